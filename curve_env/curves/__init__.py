@@ -1,0 +1,1 @@
+"""Closed-curve geometry: arc length, projection and loaders for every curve kind."""

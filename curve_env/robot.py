@@ -1,0 +1,76 @@
+"""Robot description (an e-puck by default) and the differential-drive wheel limit."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Body, wheels and actuation limits of one robot; defaults describe an e-puck.
+
+    A differential-drive robot with wheel rim speeds v_r, v_l has forward speed
+    v = (v_r + v_l) / 2 and turn rate omega = (v_r - v_l) / axle_length. Every field must be a
+    finite positive number: `validate` (run on construction) raises `ValueError` otherwise.
+    """
+
+    radius: float = 0.035
+    """body radius [m] (e-puck: 70 mm diameter)"""
+    mass: float = 0.15
+    """body mass [kg]"""
+    wheel_radius: float = 0.0205
+    """wheel radius [m]"""
+    axle_length: float = 0.053
+    """distance between the two wheels' contact points [m]"""
+    max_wheel_speed: float = 6.28
+    """wheel angular speed limit [rad/s] (e-puck: about one turn per second)"""
+    max_accel: float = 2.0
+    """holonomic actuation: acceleration command limit, norm of (ax, ay) [m/s^2]"""
+    holonomic_max_speed: float = 0.5
+    """holonomic actuation: speed limit of the point mass [m/s]"""
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise `ValueError` naming the first field that is not a finite positive number."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"RobotParams.{f.name} must be a number, got {value!r}")
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(
+                    f"RobotParams.{f.name} must be finite and > 0, got {value!r}"
+                )
+
+    @property
+    def max_speed(self) -> float:
+        """forward speed with both wheels at their limit [m/s] (e-puck: about 0.1287)"""
+        return self.max_wheel_speed * self.wheel_radius
+
+    @property
+    def max_omega(self) -> float:
+        """turn rate on the spot with the wheels at opposite limits [rad/s] (e-puck: about 4.86)"""
+        return 2.0 * self.max_speed / self.axle_length
+
+
+def wheel_limit(
+    v: ArrayLike, omega: ArrayLike, params: RobotParams
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Scale unicycle commands so that neither wheel exceeds its rim speed limit.
+
+    `v` [m/s] and `omega` [rad/s] broadcast against each other (any shape). A command whose
+    faster wheel, |v| + |omega| * axle_length / 2, exceeds `params.max_speed` is multiplied by
+    the one factor that brings that wheel to the limit, so the ratio v : omega (the path's
+    curvature) is kept; commands within the limits are returned unchanged.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    omega = np.asarray(omega, dtype=np.float64)
+    fastest_wheel = np.abs(v) + np.abs(omega) * (0.5 * params.axle_length)
+    over = fastest_wheel > params.max_speed
+    scale = np.where(over, params.max_speed / np.where(over, fastest_wheel, 1.0), 1.0)
+    return v * scale, omega * scale

@@ -1,0 +1,461 @@
+"""Rigid-body world of disc robots in a walled arena: the only module that imports pymunk.
+
+Description
+-----------
+Robots are dynamic discs (no gravity, no damping) inside four static walls whose inner faces lie
+exactly on the boundary of [0, W] x [0, H]. Each robot is driven through a kinematic *control
+body* joined to it by a `PivotJoint` and, for unicycle actuation, a `GearJoint` (pymunk's tank
+example). Both joints have `max_bias = 0` (they correct velocity only, never position) and a
+finite `max_force`, so a robot follows its command in free motion but pushes others, and is
+pushed, with a bounded force; contacts stay rigid. Writing a dynamic body's velocity directly
+would discard contact impulses and let robots tunnel through walls and each other.
+
+Every physics substep the control bodies' velocities are set from the robots' current state
+(read and written for all bodies at once with `pymunk.batch`; no per-body Python loops):
+
+* unicycle (v [m/s], omega [rad/s]): control velocity v * (cos phi, sin phi) and angular
+  velocity omega. pymunk integrates positions at the start of a step with the velocity solved
+  in the previous one, so phi is the heading at the middle of the *next* integration interval,
+  phi = theta + w * dt + omega * dt / 2 (theta, w: the robot's current angle and angular
+  velocity). The position then integrates the unicycle to second order; the velocity differs
+  from the instantaneous heading by at most omega_max * dt / 2, which is below 1% of the speed
+  for dt <= 4 ms (default: 16 substeps of a 50 ms control step, 0.76%).
+* holonomic (ax, ay) [m/s^2], the paper's point mass x'' = u: the control velocity is the
+  robot's current velocity plus u * dt, its norm clamped at `holonomic_max_speed`. The robot has
+  an infinite moment of inertia, so its heading never changes.
+
+Settings (SI units; pymunk's pixel-scale defaults are replaced)
+---------------------------------------------------------------
+| setting | value | why |
+|---|---|---|
+| `collision_slop` | 0.5 mm | allowed overlap before correction; well inside the 2 mm / 5 mm limits |
+| `collision_bias` | 0 | overlap beyond the slop is removed in one substep (split-impulse bias: it moves positions without adding velocity) |
+| `iterations` | 10 | fixed solver iterations (deterministic cost and result) |
+| `damping`, `gravity` | 1, (0, 0) | a top-down arena |
+| pivot `max_force` | mass * 80 m/s^2 | free motion tracks a full reversal (2 v_max) within one 3.125 ms substep |
+| gear `max_force` | moment * 3200 rad/s^2 | likewise for a full turn-rate reversal (2 omega_max) |
+| friction | 0.1 robot-robot and robot-wall | small: robots slide past each other and along walls |
+| elasticity | 0 | no bouncing |
+
+Contacts: after every substep the active arbiters are read with `pymunk.batch`; a touching pair
+counts once per robot per control step (`robot_contacts`: distinct robots touched,
+`wall_contacts`: distinct walls touched). Bodies and constraints are inserted in ascending slot
+order, so the same inputs give bitwise-identical results.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+import pymunk.batch as batch
+from numpy.typing import ArrayLike, NDArray
+
+from curve_env.robot import RobotParams, wheel_limit
+
+ACTUATIONS = ("unicycle", "holonomic")
+
+COLLISION_SLOP = 0.0005
+"""overlap allowed before the solver pushes shapes apart [m]"""
+COLLISION_BIAS = 0.0
+"""fraction of overlap left after one second; 0 removes it within a substep"""
+SOLVER_ITERATIONS = 10
+"""fixed number of solver iterations per substep"""
+DRIVE_ACCEL = 80.0
+"""pivot max_force / robot mass [m/s^2]: the linear traction of a robot's drive"""
+TURN_ACCEL = 3200.0
+"""gear max_force / robot moment [rad/s^2]: the angular traction of a robot's drive"""
+ROBOT_ROBOT_FRICTION = 0.1
+"""Coulomb friction coefficient between two robots"""
+ROBOT_WALL_FRICTION = 0.1
+"""Coulomb friction coefficient between a robot and a wall"""
+WALL_HALF_THICKNESS = 0.05
+"""radius of the wall segments, which lie outside the arena [m]"""
+
+# pymunk multiplies the two shapes' friction; these give the coefficients above.
+_ROBOT_SHAPE_FRICTION = math.sqrt(ROBOT_ROBOT_FRICTION)
+_WALL_SHAPE_FRICTION = ROBOT_WALL_FRICTION / _ROBOT_SHAPE_FRICTION
+
+_READ_FIELDS = batch.BodyFields.ANGLE | batch.BodyFields.VELOCITY | batch.BodyFields.ANGULAR_VELOCITY
+_STATE_FIELDS = _READ_FIELDS | batch.BodyFields.POSITION
+_WRITE_FIELDS = batch.BodyFields.VELOCITY | batch.BodyFields.ANGULAR_VELOCITY
+_ARBITER_FIELDS = batch.ArbiterFields.BODY_A_ID | batch.ArbiterFields.BODY_B_ID
+
+
+def _columns(fields: batch.BodyFields) -> tuple[int, dict[batch.BodyFields, slice]]:
+    layout = batch.get_body_layout(fields)
+    cols = {f: slice(layout[f][0], layout[f][0] + layout[f][1]) for f in batch.BodyFields
+            if f in fields and f != batch.BodyFields.BODY_ID}
+    return layout.float_stride, cols
+
+
+_READ_STRIDE, _READ_COLS = _columns(_READ_FIELDS)
+_STATE_STRIDE, _STATE_COLS = _columns(_STATE_FIELDS)
+_WRITE_STRIDE, _WRITE_COLS = _columns(_WRITE_FIELDS)
+
+
+@dataclass
+class WorldState:
+    """Snapshot of every slot; dead slots hold zeros and `alive` False. Arrays are fresh copies."""
+
+    alive: NDArray[np.bool_]
+    """(n_slots,) slot holds a robot"""
+    position: NDArray[np.float64]
+    """(n_slots, 2) centre [m]"""
+    heading: NDArray[np.float64]
+    """(n_slots,) body angle, wrapped to [-pi, pi) [rad]"""
+    velocity: NDArray[np.float64]
+    """(n_slots, 2) world-frame velocity [m/s]"""
+    angular_velocity: NDArray[np.float64]
+    """(n_slots,) [rad/s]"""
+    robot_contacts: NDArray[np.int64]
+    """(n_slots,) distinct robots touched during the last control step"""
+    wall_contacts: NDArray[np.int64]
+    """(n_slots,) distinct walls touched during the last control step"""
+
+
+@dataclass
+class _Robot:
+    body: pymunk.Body
+    control: pymunk.Body
+    shape: pymunk.Circle
+    joints: tuple[pymunk.Constraint, ...]
+
+
+class World:
+    """Disc robots in a walled arena, stepped at the control rate with physics substeps.
+
+    Arguments:
+        robot: body and actuation limits of every robot.
+        n_slots: number of robot slots; robots are added to and removed from slots.
+        arena: (W, H) [m]; walls bound [0, W] x [0, H].
+        control_dt: duration of one `step` [s].
+        substeps: physics steps per `step`; dt = control_dt / substeps. Keep dt <= 4 ms for
+            unicycle lateral slip below 1% at the maximum turn rate.
+        actuation: "unicycle" (commands (v, omega)) or "holonomic" (commands (ax, ay)).
+    """
+
+    def __init__(
+        self,
+        robot: RobotParams,
+        *,
+        n_slots: int,
+        arena: tuple[float, float] = (2.0, 1.5),
+        control_dt: float = 0.05,
+        substeps: int = 16,
+        actuation: str = "unicycle",
+    ) -> None:
+        if not isinstance(robot, RobotParams):
+            raise ValueError(f"robot must be a RobotParams, got {robot!r}")
+        robot.validate()
+        if isinstance(n_slots, bool) or not isinstance(n_slots, (int, np.integer)) or n_slots < 1:
+            raise ValueError(f"n_slots must be an integer >= 1, got {n_slots!r}")
+        try:
+            width, height = (float(a) for a in arena)
+        except (TypeError, ValueError):
+            raise ValueError(f"arena must be (width, height) [m], got {arena!r}") from None
+        if not all(math.isfinite(a) and a > 2.0 * robot.radius for a in (width, height)):
+            raise ValueError(
+                f"arena sides must be finite and > one robot diameter, got {arena!r}"
+            )
+        if not (isinstance(control_dt, (int, float)) and 0.0 < control_dt <= 1.0):
+            raise ValueError(f"control_dt must be in (0, 1] s, got {control_dt!r}")
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+        if actuation not in ACTUATIONS:
+            raise ValueError(f"actuation must be one of {ACTUATIONS}, got {actuation!r}")
+
+        self.robot = robot
+        self.n_slots = int(n_slots)
+        self.arena = (width, height)
+        self.control_dt = float(control_dt)
+        self.substeps = int(substeps)
+        self.dt = self.control_dt / self.substeps
+        self.actuation = actuation
+
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        space.iterations = SOLVER_ITERATIONS
+        space.collision_slop = COLLISION_SLOP
+        space.collision_bias = COLLISION_BIAS
+        self._space: pymunk.Space | None = space
+        self._walls = self._add_walls(space, width, height)
+        self._robots: list[_Robot | None] = [None] * self.n_slots
+
+        self._read = batch.Buffer()
+        self._arbiters = batch.Buffer()
+        self._write = batch.Buffer()
+        self._robot_contacts = np.zeros(self.n_slots, dtype=np.int64)
+        self._wall_contacts = np.zeros(self.n_slots, dtype=np.int64)
+        self._rebuild_rows()
+
+    # ------------------------------------------------------------------ structure
+
+    @staticmethod
+    def _add_walls(space: pymunk.Space, width: float, height: float) -> list[pymunk.Body]:
+        t = WALL_HALF_THICKNESS
+        lines = [  # segment centre lines, one wall thickness outside the arena
+            ((-t, -t), (width + t, -t)),
+            ((width + t, -t), (width + t, height + t)),
+            ((width + t, height + t), (-t, height + t)),
+            ((-t, height + t), (-t, -t)),
+        ]
+        walls = []
+        for a, b in lines:
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            shape = pymunk.Segment(body, a, b, t)
+            shape.friction = _WALL_SHAPE_FRICTION
+            shape.elasticity = 0.0
+            space.add(body, shape)
+            walls.append(body)
+        return walls
+
+    def _rebuild_rows(self) -> None:
+        """Map slots to batch records; native record order changes on every add/remove."""
+        self._read.clear()
+        batch.get_space_bodies(self._space, batch.BodyFields.BODY_ID, self._read)
+        ids = np.frombuffer(self._read.int_buf(), dtype=np.uintp).astype(np.uint64)
+        row_of = {int(i): r for r, i in enumerate(ids)}
+        self._n_rows = len(ids)
+        self._slots = np.array([s for s, rb in enumerate(self._robots) if rb is not None],
+                               dtype=np.int64)
+        alive = [self._robots[s] for s in self._slots]
+        self._robot_rows = np.array([row_of[rb.body.id] for rb in alive], dtype=np.int64)
+        self._control_rows = np.array([row_of[rb.control.id] for rb in alive], dtype=np.int64)
+        # nodes for contact counting: robot slots, then walls as n_slots + wall index
+        node_ids = np.array([rb.body.id for rb in alive] + [w.id for w in self._walls],
+                            dtype=np.uint64)
+        node_vals = np.concatenate([self._slots, self.n_slots + np.arange(len(self._walls))])
+        order = np.argsort(node_ids)
+        self._node_ids = node_ids[order]
+        self._node_vals = node_vals[order]
+        self._write_arr = np.zeros((self._n_rows, _WRITE_STRIDE), dtype=np.float64)
+        self._write = batch.Buffer()
+        self._write.set_float_buf(self._write_arr.reshape(-1))
+
+    def _check_open(self) -> pymunk.Space:
+        if self._space is None:
+            raise RuntimeError("World is closed")
+        return self._space
+
+    def _check_slots(self, slots: ArrayLike, *, alive: bool) -> NDArray[np.int64]:
+        arr = np.asarray(slots)
+        if arr.ndim != 1 or not (arr.size == 0 or np.issubdtype(arr.dtype, np.integer)):
+            raise ValueError(f"slots must be a 1-d integer array, got {slots!r}")
+        arr = arr.astype(np.int64)
+        bad = arr[(arr < 0) | (arr >= self.n_slots)]
+        if bad.size:
+            raise ValueError(f"slot {int(bad[0])} out of range [0, {self.n_slots})")
+        if np.unique(arr).size != arr.size:
+            raise ValueError(f"slots contain duplicates: {arr.tolist()}")
+        for s in arr:
+            if (self._robots[s] is not None) != alive:
+                state = "empty" if alive else "occupied"
+                raise ValueError(f"slot {int(s)} is {state}")
+        return arr
+
+    def add(self, slots: ArrayLike, positions: ArrayLike, headings: ArrayLike) -> None:
+        """Put robots at rest into empty `slots` (k,) at `positions` (k, 2) [m], `headings` (k,) [rad].
+
+        Raises `ValueError` for bad or occupied slots, non-finite values, a robot not fully
+        inside the arena, or one overlapping another robot.
+        """
+        space = self._check_open()
+        slots = self._check_slots(slots, alive=False)
+        k = slots.size
+        pos = np.asarray(positions, dtype=np.float64)
+        head = np.asarray(headings, dtype=np.float64)
+        if pos.shape != (k, 2):
+            raise ValueError(f"positions must have shape ({k}, 2), got {pos.shape}")
+        if head.shape != (k,):
+            raise ValueError(f"headings must have shape ({k},), got {head.shape}")
+        r = self.robot.radius
+        for i, s in enumerate(slots):
+            if not (np.all(np.isfinite(pos[i])) and np.isfinite(head[i])):
+                raise ValueError(f"slot {int(s)}: non-finite pose {pos[i].tolist()}, {head[i]!r}")
+            x, y = pos[i]
+            if not (r <= x <= self.arena[0] - r and r <= y <= self.arena[1] - r):
+                raise ValueError(f"slot {int(s)}: robot at {pos[i].tolist()} not inside the arena")
+        others = np.concatenate([self.state().position[self._slots], pos])
+        d = np.linalg.norm(others[:, None, :] - others[None, -k:, :], axis=-1) if k else None
+        if k:
+            d[np.arange(len(others) - k, len(others)), np.arange(k)] = np.inf
+            hit = np.argwhere(d < 2.0 * r)
+            if hit.size:
+                j = int(hit[0, 1])
+                raise ValueError(
+                    f"slot {int(slots[j])}: robot at {pos[j].tolist()} overlaps another robot"
+                )
+
+        order = np.argsort(slots)
+        for i in order:
+            self._robots[slots[i]] = self._make_robot(space, pos[i], float(head[i]))
+        self._rebuild_rows()
+
+    def _make_robot(self, space: pymunk.Space, position: NDArray, heading: float) -> _Robot:
+        p = self.robot
+        holonomic = self.actuation == "holonomic"
+        moment = math.inf if holonomic else pymunk.moment_for_circle(p.mass, 0.0, p.radius)
+        body = pymunk.Body(p.mass, moment)
+        body.position = float(position[0]), float(position[1])
+        body.angle = heading
+        shape = pymunk.Circle(body, p.radius)
+        shape.friction = _ROBOT_SHAPE_FRICTION
+        shape.elasticity = 0.0
+        control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        control.position = body.position
+        control.angle = heading
+        pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
+        pivot.max_bias = 0.0
+        pivot.max_force = p.mass * DRIVE_ACCEL
+        joints: tuple[pymunk.Constraint, ...] = (pivot,)
+        if not holonomic:  # an infinite moment needs no gear (and would make it singular)
+            gear = pymunk.GearJoint(control, body, 0.0, 1.0)
+            gear.max_bias = 0.0
+            gear.max_force = moment * TURN_ACCEL
+            joints = (pivot, gear)
+        space.add(body, shape, control, *joints)
+        return _Robot(body, control, shape, joints)
+
+    def remove(self, slots: ArrayLike) -> None:
+        """Take the robots in occupied `slots` (k,) out of the world."""
+        space = self._check_open()
+        slots = self._check_slots(slots, alive=True)
+        for s in np.sort(slots):
+            rb = self._robots[s]
+            space.remove(*rb.joints, rb.shape, rb.body, rb.control)
+            self._robots[s] = None
+            self._robot_contacts[s] = 0
+            self._wall_contacts[s] = 0
+        self._rebuild_rows()
+
+    # ------------------------------------------------------------------ stepping
+
+    def _check_commands(self, commands: ArrayLike) -> NDArray[np.float64]:
+        cmd = np.asarray(commands)
+        if cmd.shape != (self.n_slots, 2):
+            raise ValueError(f"commands must have shape ({self.n_slots}, 2), got {cmd.shape}")
+        if not (np.issubdtype(cmd.dtype, np.floating) or np.issubdtype(cmd.dtype, np.integer)):
+            raise ValueError(f"commands must be real numbers, got dtype {cmd.dtype}")
+        live = cmd[self._slots].astype(np.float64)
+        bad = ~np.all(np.isfinite(live), axis=1)
+        if bad.any():
+            s = int(self._slots[np.argmax(bad)])
+            raise ValueError(f"slot {s}: non-finite command {cmd[s].tolist()}")
+        return live
+
+    def step(self, commands: ArrayLike) -> None:
+        """Advance one control step with `commands` (n_slots, 2) held for all substeps.
+
+        unicycle: (v [m/s], omega [rad/s]), scaled into the wheel limits if beyond them;
+        holonomic: (ax, ay) [m/s^2], norm clipped at `robot.max_accel`. Rows of empty slots are
+        ignored. A non-finite command of a robot raises `ValueError` naming its slot.
+        """
+        space = self._check_open()
+        live = self._check_commands(commands)
+        dt = self.dt
+        robot_rows, control_rows = self._robot_rows, self._control_rows
+        write = self._write_arr
+        if self.actuation == "unicycle":
+            v, omega = wheel_limit(live[:, 0], live[:, 1], self.robot)
+        else:
+            accel = live
+            norm = np.linalg.norm(accel, axis=1, keepdims=True)
+            accel = np.where(norm > self.robot.max_accel,
+                             accel * (self.robot.max_accel / np.maximum(norm, 1e-300)), accel)
+            dv = accel * dt
+            vmax = self.robot.holonomic_max_speed
+
+        pairs = []
+        for _ in range(self.substeps):
+            rec = self._read_bodies(_READ_FIELDS, _READ_STRIDE)
+            write[:, 0:2] = rec[:, _READ_COLS[batch.BodyFields.VELOCITY]]
+            write[:, 2] = rec[:, _READ_COLS[batch.BodyFields.ANGULAR_VELOCITY]][:, 0]
+            if self.actuation == "unicycle":
+                theta = rec[robot_rows, _READ_COLS[batch.BodyFields.ANGLE]][:, 0]
+                w = write[robot_rows, 2]
+                phi = theta + w * dt + omega * (0.5 * dt)
+                write[control_rows, 0] = v * np.cos(phi)
+                write[control_rows, 1] = v * np.sin(phi)
+                write[control_rows, 2] = omega
+            else:
+                target = write[robot_rows, 0:2] + dv
+                speed = np.linalg.norm(target, axis=1, keepdims=True)
+                target = np.where(speed > vmax, target * (vmax / np.maximum(speed, 1e-300)), target)
+                write[control_rows, 0:2] = target
+                write[control_rows, 2] = 0.0
+            batch.set_space_bodies(space, _WRITE_FIELDS, self._write)
+            space.step(dt)
+            self._arbiters.clear()
+            batch.get_space_arbiters(space, _ARBITER_FIELDS, self._arbiters)
+            ab = np.frombuffer(self._arbiters.int_buf(), dtype=np.uintp)
+            if ab.size:
+                pairs.append(ab.astype(np.uint64))
+        self._count_contacts(pairs)
+
+    def _read_bodies(self, fields: batch.BodyFields, stride: int) -> NDArray[np.float64]:
+        self._read.clear()
+        batch.get_space_bodies(self._space, fields, self._read)
+        rec = np.frombuffer(self._read.float_buf(), dtype=np.float64).reshape(-1, stride)
+        if rec.shape[0] != self._n_rows:
+            raise RuntimeError(f"pymunk returned {rec.shape[0]} bodies, expected {self._n_rows}")
+        return rec
+
+    def _count_contacts(self, pairs: list[NDArray[np.uint64]]) -> None:
+        self._robot_contacts[:] = 0
+        self._wall_contacts[:] = 0
+        if not pairs:
+            return
+        ids = np.concatenate(pairs).reshape(-1, 2)
+        idx = np.searchsorted(self._node_ids, ids)
+        nodes = self._node_vals[np.minimum(idx, len(self._node_ids) - 1)]
+        lo, hi = nodes.min(axis=1), nodes.max(axis=1)
+        m = self.n_slots + len(self._walls)
+        key = np.unique(lo * m + hi)
+        lo, hi = key // m, key % m
+        rr = hi < self.n_slots
+        n = self.n_slots
+        self._robot_contacts += np.bincount(lo[rr], minlength=n)[:n]
+        self._robot_contacts += np.bincount(hi[rr], minlength=n)[:n]
+        self._wall_contacts += np.bincount(lo[~rr], minlength=n)[:n]
+
+    # ------------------------------------------------------------------ reading
+
+    def state(self) -> WorldState:
+        """Fresh arrays over all slots (see `WorldState`)."""
+        n = self.n_slots
+        alive = np.zeros(n, dtype=bool)
+        position = np.zeros((n, 2))
+        heading = np.zeros(n)
+        velocity = np.zeros((n, 2))
+        angular_velocity = np.zeros(n)
+        if self._space is not None and self._slots.size:
+            rec = self._read_bodies(_STATE_FIELDS, _STATE_STRIDE)[self._robot_rows]
+            s = self._slots
+            alive[s] = True
+            position[s] = rec[:, _STATE_COLS[batch.BodyFields.POSITION]]
+            angle = rec[:, _STATE_COLS[batch.BodyFields.ANGLE]][:, 0]
+            wrapped = np.mod(angle + math.pi, 2.0 * math.pi) - math.pi
+            heading[s] = np.where(wrapped >= math.pi, wrapped - 2.0 * math.pi, wrapped)
+            velocity[s] = rec[:, _STATE_COLS[batch.BodyFields.VELOCITY]]
+            angular_velocity[s] = rec[:, _STATE_COLS[batch.BodyFields.ANGULAR_VELOCITY]][:, 0]
+        return WorldState(
+            alive=alive,
+            position=position,
+            heading=heading,
+            velocity=velocity,
+            angular_velocity=angular_velocity,
+            robot_contacts=self._robot_contacts.copy(),
+            wall_contacts=self._wall_contacts.copy(),
+        )
+
+    def close(self) -> None:
+        """Release the pymunk space; idempotent. Afterwards `state()` reports no robots."""
+        self._space = None
+        self._robots = [None] * self.n_slots
+        self._slots = np.zeros(0, dtype=np.int64)
+        self._robot_contacts[:] = 0
+        self._wall_contacts[:] = 0

@@ -1,0 +1,354 @@
+"""Curve: a closed curve sampled as a closed polyline, with arc length and fast projection.
+
+Every curve kind (polyline, B-spline, parametric, implicit, built-ins) reduces to this one class:
+M vertices in travel order, exactly the user's points for polylines, and within about 1e-7 m of
+the true curve for smooth kinds. Between vertices, points are on the segments; tangents and
+curvatures are interpolated linearly in arc length from their vertex values.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from itertools import chain
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from curve_env.curves import validate
+from curve_env.curves.validate import CurveError
+
+SpeedProfile = str | list | Callable[[NDArray[np.float64]], ArrayLike] | None
+"""None, "density", [[u [m], scale], ...] knots (periodic, piecewise linear) or a callable s(u)"""
+
+_WINDOW = 6
+"""half-width of the hinted projection's segment window [segments]"""
+_WINDOW_ROUNDS = 3
+"""re-centrings of the window before a hinted point falls back to the global search"""
+
+
+@dataclass(frozen=True)
+class Projection:
+    """Closest points on a curve for n query points."""
+
+    u: NDArray[np.float64]
+    """(n,) arc length of the closest point [m], in [0, L)"""
+    point: NDArray[np.float64]
+    """(n, 2) closest point [m]"""
+    distance: NDArray[np.float64]
+    """(n,) signed distance [m], > 0 outside the enclosed region"""
+    tangent: NDArray[np.float64]
+    """(n, 2) unit tangent at the closest point, direction of travel"""
+
+
+class Curve:
+    """A closed curve given by its vertices (M, 2) [m] in travel order.
+
+    Arguments:
+        vertices: (M, 2) closed polyline [m], last vertex not repeated.
+        name: label used in messages and specs.
+        spacing: desired gap u_d between robots along the curve [m], or None.
+        speed_profile: None, "density" (slower where vertices are denser), [[u, scale], ...]
+            knots, or a callable s(u) > 0 of arc length u [m].
+        spec: JSON-able spec that rebuilds this curve (kept only if it serialises).
+    """
+
+    def __init__(
+        self,
+        vertices: ArrayLike,
+        *,
+        name: str = "curve",
+        spacing: float | None = None,
+        speed_profile: SpeedProfile = None,
+        spec: dict[str, Any] | None = None,
+    ) -> None:
+        v = np.array(vertices, dtype=np.float64)  # (M, 2)
+        validate.check_closed_polyline(v, where=f"{name}: points")
+        if spacing is not None and not (
+            isinstance(spacing, (int, float)) and not isinstance(spacing, bool)
+            and math.isfinite(spacing) and spacing > 0
+        ):
+            raise CurveError(f"{name}: spacing must be a positive number of metres, got {spacing!r}")
+        v.setflags(write=False)
+        self.name = str(name)
+        self.vertices = v
+        self.spacing = None if spacing is None else float(spacing)
+        m = len(v)
+        self._m = m
+        seg = np.roll(v, -1, axis=0) - v  # (M, 2)
+        self._seg = seg
+        self._seglen = np.hypot(seg[:, 0], seg[:, 1])  # (M,)
+        self.arc = np.concatenate([[0.0], np.cumsum(self._seglen)])  # (M + 1,)
+        self.arc.setflags(write=False)
+        self.length = float(self.arc[-1])
+        self._h_max = float(self._seglen.max())
+        d = seg / self._seglen[:, None]  # (M, 2) unit segment directions
+        self._dir = d
+        prev = np.roll(d, 1, axis=0)
+        bis = prev + d
+        self._vtan = bis / np.linalg.norm(bis, axis=1)[:, None]  # (M, 2) vertex tangents
+        turn = np.arctan2(prev[:, 0] * d[:, 1] - prev[:, 1] * d[:, 0], (prev * d).sum(axis=1))
+        self._vcurv = turn / (0.5 * (self._seglen + np.roll(self._seglen, 1)))  # (M,) [1/m]
+        area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        self.orientation = 1 if area > 0 else -1
+        self.area = abs(area)
+        kmax = float(np.abs(self._vcurv).max())
+        self.min_radius = math.inf if kmax == 0.0 else 1.0 / kmax
+        lo, hi = v.min(axis=0), v.max(axis=0)
+        self.bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+        self._profile_u: NDArray[np.float64] | None = None
+        self._profile_s: NDArray[np.float64] | None = None
+        self._profile_fn: Callable | None = None
+        self._set_profile(speed_profile)
+        self._spec = _jsonable(spec)
+        self._tree: cKDTree | None = None
+
+    def __repr__(self) -> str:
+        return f"Curve({self.name!r}, M={len(self.vertices)}, L={self.length:.6g} m)"
+
+    # ---------------------------------------------------------------- speed profile
+    def _set_profile(self, profile: SpeedProfile) -> None:
+        if profile is None:
+            return
+        if isinstance(profile, str):
+            if profile != "density":
+                raise CurveError(
+                    f"{self.name}: speed_profile must be 'density', a list of [u, scale] knots "
+                    f"or a callable, got {profile!r}"
+                )
+            local = 0.5 * (self._seglen + np.roll(self._seglen, 1))  # (M,) [m]
+            self._profile_u = self.arc[:-1].copy()
+            self._profile_s = local / self._seglen.mean()
+            return
+        if callable(profile):
+            s = np.broadcast_to(np.asarray(profile(self.arc[:-1].copy()), dtype=np.float64), (self._m,))
+            _check_scale(s, f"{self.name}: speed_profile")
+            self._profile_fn = profile
+            return
+        knots = validate.as_points(profile, f"{self.name}: speed_profile", min_count=1)
+        u, s = knots[:, 0], knots[:, 1]
+        if (u < 0).any() or (u >= self.length).any():
+            i = int(np.argmax((u < 0) | (u >= self.length)))
+            raise CurveError(
+                f"{self.name}: speed_profile[{i}]: u={u[i]:g} m is outside [0, L={self.length:.6g})"
+            )
+        if (np.diff(u) <= 0).any():
+            i = int(np.argmax(np.diff(u) <= 0)) + 1
+            raise CurveError(f"{self.name}: speed_profile[{i}]: knots must increase strictly in u")
+        _check_scale(s, f"{self.name}: speed_profile")
+        self._profile_u, self._profile_s = u, s
+
+    def _profile_knots(self) -> list[list[float]] | None:
+        """The profile as JSON knots [[u, s], ...] (callables sampled at the vertices)."""
+        if self._profile_fn is not None:
+            u = self.arc[:-1]
+            return np.stack([u, self.speed_scale(u)], axis=1).tolist()
+        if self._profile_u is None:
+            return None
+        return np.stack([self._profile_u, self._profile_s], axis=1).tolist()
+
+    # ---------------------------------------------------------------- evaluation
+    def _locate(self, u: ArrayLike) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """Segment index and fraction along it for arc lengths `u` (...,) [m]."""
+        u = np.mod(np.asarray(u, dtype=np.float64), self.length)
+        i = np.clip(np.searchsorted(self.arc, u, side="right") - 1, 0, self._m - 1)
+        return i, (u - self.arc[i]) / self._seglen[i]
+
+    def point(self, u: ArrayLike) -> NDArray[np.float64]:
+        """Point at arc length `u` (...,) [m] mod L -> (..., 2) [m]."""
+        i, f = self._locate(u)
+        return self.vertices[i] + f[..., None] * self._seg[i]
+
+    def tangent(self, u: ArrayLike) -> NDArray[np.float64]:
+        """Unit tangent (direction of travel) at `u` (...,) [m] -> (..., 2)."""
+        i, f = self._locate(u)
+        t = (1.0 - f)[..., None] * self._vtan[i] + f[..., None] * self._vtan[(i + 1) % self._m]
+        return t / np.linalg.norm(t, axis=-1, keepdims=True)
+
+    def normal(self, u: ArrayLike) -> NDArray[np.float64]:
+        """Unit normal at `u` (...,) [m]: the tangent rotated +90 deg (to the left) -> (..., 2)."""
+        t = self.tangent(u)
+        return np.stack([-t[..., 1], t[..., 0]], axis=-1)
+
+    def curvature(self, u: ArrayLike) -> NDArray[np.float64]:
+        """Signed curvature at `u` (...,) [m] -> (...,) [1/m], > 0 turning left."""
+        i, f = self._locate(u)
+        return (1.0 - f) * self._vcurv[i] + f * self._vcurv[(i + 1) % self._m]
+
+    def speed_scale(self, u: ArrayLike) -> NDArray[np.float64]:
+        """Speed profile s(u) > 0 at `u` (...,) [m] -> (...,); all ones without a profile."""
+        u = np.mod(np.asarray(u, dtype=np.float64), self.length)
+        if self._profile_fn is not None:
+            return np.broadcast_to(np.asarray(self._profile_fn(u), dtype=np.float64), u.shape).copy()
+        if self._profile_u is None:
+            return np.ones_like(u)
+        return np.interp(u, self._profile_u, self._profile_s, period=self.length)
+
+    def ahead(self, u: ArrayLike, ds: ArrayLike) -> NDArray[np.float64]:
+        """Point at arc length u + ds (wrapping at L), for `u`, `ds` (...,) [m] -> (..., 2) [m]."""
+        return self.point(np.asarray(u, dtype=np.float64) + np.asarray(ds, dtype=np.float64))
+
+    def arc_gap(self, u_i: ArrayLike, u_j: ArrayLike) -> NDArray[np.float64]:
+        """Signed gap from u_i to u_j along travel (...,) [m], in [-L/2, L/2)."""
+        half = 0.5 * self.length
+        diff = np.asarray(u_j, dtype=np.float64) - np.asarray(u_i, dtype=np.float64)
+        return np.mod(diff + half, self.length) - half
+
+    # ---------------------------------------------------------------- projection
+    def project(self, points: ArrayLike, hint: ArrayLike | None = None) -> Projection:
+        """Closest point on the curve for each of `points` (n, 2) [m].
+
+        `hint` holds each point's previous arc length u* (n,) [m]; with it the search is local
+        (a Newton step along the tangent, then a window of segments around it; cost independent of
+        M), falling back to the global search only where the window cannot contain the minimum.
+        Without it the search is global and exact; ties go to the smallest u.
+        """
+        p = np.asarray(points, dtype=np.float64)
+        if p.ndim == 1:
+            p = p.reshape(1, -1)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ValueError(f"points must have shape (n, 2), got {np.shape(points)}")
+        if not np.isfinite(p).all():
+            raise ValueError("points must be finite")
+        if hint is None or self._m <= 2 * _WINDOW + 1:
+            seg, t = self._project_global(p)
+        else:
+            h = np.asarray(hint, dtype=np.float64).reshape(-1)
+            if h.shape != (len(p),) or not np.isfinite(h).all():
+                raise ValueError(f"hint must be finite with shape ({len(p)},), got {np.shape(hint)}")
+            seg, t = self._project_local(p, h)
+        return self._projection(p, seg, t)
+
+    def _segment_distance(
+        self, p: NDArray[np.float64], seg: NDArray[np.intp]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Fraction t in [0, 1] of the closest point on segments `seg` (...,) to `p` (..., 2),
+        and the squared distance (...,) [m^2]."""
+        a = self.vertices[seg]
+        ab = self._seg[seg]
+        t = np.clip(((p - a) * ab).sum(axis=-1) / (self._seglen[seg] ** 2), 0.0, 1.0)
+        diff = p - (a + t[..., None] * ab)
+        return t, (diff * diff).sum(axis=-1)
+
+    def _project_global(self, p: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        if self._tree is None:
+            self._tree = cKDTree(self.vertices)
+        n = len(p)
+        d0, _ = self._tree.query(p)
+        # The best segment has an end within d* + h/2 <= d0 + h/2 of p.
+        lists = self._tree.query_ball_point(p, d0 * (1 + 1e-12) + 0.5 * self._h_max + 1e-12, return_sorted=False)
+        counts = np.fromiter(map(len, lists), dtype=np.intp, count=n)
+        cand = np.fromiter(chain.from_iterable(lists), dtype=np.intp, count=int(counts.sum()))
+        pid = np.repeat(np.arange(n), counts)
+        seg = np.concatenate([cand, (cand - 1) % self._m])  # (K,)
+        pid = np.concatenate([pid, pid])
+        t, d2 = self._segment_distance(p[pid], seg)
+        u = np.mod(self.arc[seg] + t * self._seglen[seg], self.length)
+        order = np.lexsort((d2, pid))
+        first = order[np.searchsorted(pid[order], np.arange(n))]
+        best = d2[first]
+        # Candidates within rounding of the minimum are ties: keep the smallest u.
+        tie = d2 <= best[pid] * (1 + 1e-9) + 1e-24
+        order = np.lexsort((u, ~tie, pid))
+        first = order[np.searchsorted(pid[order], np.arange(n))]
+        return seg[first], t[first]
+
+    def _project_local(
+        self, p: NDArray[np.float64], hint: NDArray[np.float64]
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        n = len(p)
+        q, tan = self.point(hint), self.tangent(hint)
+        centre, _ = self._locate(hint + ((p - q) * tan).sum(axis=1))
+        offsets = np.arange(-_WINDOW, _WINDOW + 1)
+        seg = np.empty(n, dtype=np.intp)
+        t = np.empty(n)
+        todo = np.arange(n)
+        for _ in range(_WINDOW_ROUNDS):
+            win = (centre[todo, None] + offsets) % self._m  # (k, 2W + 1)
+            tw, d2 = self._segment_distance(p[todo, None, :], win)
+            k = np.argmin(d2, axis=1)
+            rows = np.arange(len(todo))
+            seg[todo], t[todo] = win[rows, k], tw[rows, k]
+            edge = (k == 0) | (k == 2 * _WINDOW)
+            centre[todo] = seg[todo]
+            todo = todo[edge]
+            if len(todo) == 0:
+                return seg, t
+        seg[todo], t[todo] = self._project_global(p[todo])
+        return seg, t
+
+    def _projection(self, p: NDArray[np.float64], seg: NDArray[np.intp], t: NDArray[np.float64]) -> Projection:
+        q = self.vertices[seg] + t[:, None] * self._seg[seg]  # (n, 2)
+        u = np.mod(self.arc[seg] + t * self._seglen[seg], self.length)
+        diff = p - q
+        dist = np.hypot(diff[:, 0], diff[:, 1])
+        # Side: the segment's left normal inside it; at a vertex the bisector pseudo-normal,
+        # which gives the right sign at convex and concave corners alike.
+        d = self._dir[seg]
+        side = d[:, 0] * diff[:, 1] - d[:, 1] * diff[:, 0]
+        vert = np.where(t >= 1.0, (seg + 1) % self._m, seg)
+        at_vertex = (t <= 0.0) | (t >= 1.0)
+        vt = self._vtan[vert]
+        side = np.where(at_vertex, vt[:, 0] * diff[:, 1] - vt[:, 1] * diff[:, 0], side)
+        sign = np.where(side > 0, -1.0, 1.0) * self.orientation
+        return Projection(u=u, point=q, distance=sign * dist, tangent=self.tangent(u))
+
+    # ---------------------------------------------------------------- derived curves, specs
+    def resample(self, m: int) -> Curve:
+        """A polyline of `m` vertices uniform in arc length (the paper uses 400); keeps the
+        speed profile and spacing."""
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 3:
+            raise ValueError(f"m must be an integer >= 3, got {m!r}")
+        u = np.arange(m) * (self.length / m)
+        out = Curve(self.point(u), name=self.name, spacing=self.spacing)
+        ratio = self.length / out.length
+        if self._profile_fn is not None:
+            fn = self._profile_fn
+            out._profile_fn = lambda s: fn(np.asarray(s) * ratio)
+        elif self._profile_u is not None:
+            out._profile_u = np.minimum(self._profile_u / ratio, np.nextafter(out.length, 0))
+            out._profile_s = self._profile_s.copy()
+        return out
+
+    def to_spec(self) -> dict[str, Any]:
+        """JSON-able spec; `load(to_spec())` rebuilds the same curve.
+
+        The original spec when there is one, else the vertices as a polyline plus the profile.
+        """
+        if self._spec is not None:
+            return copy.deepcopy(self._spec)
+        spec: dict[str, Any] = {"type": "polyline", "name": self.name, "points": self.vertices.tolist()}
+        if self.spacing is not None:
+            spec["spacing"] = self.spacing
+        knots = self._profile_knots()
+        if knots is not None:
+            spec["speed_profile"] = knots
+        return spec
+
+    def check_for_robots(self, arena: tuple[float, float] = (2.0, 1.5), robot_radius: float = 0.035) -> None:
+        """Raise `CurveError` (a ValueError) unless robots of `robot_radius` [m] can track this
+        curve in `arena` (width, height) [m]: inside with a one-radius margin, curvature radius
+        >= robot radius, no parts closer than a robot diameter."""
+        validate.check_for_robots(self, arena, robot_radius)
+
+
+def _check_scale(s: NDArray[np.float64], where: str) -> None:
+    bad = ~(np.isfinite(s) & (s > 0))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise CurveError(f"{where}: scale {s[i]!r} at knot {i} must be finite and > 0")
+
+
+def _jsonable(spec: dict[str, Any] | None) -> dict[str, Any] | None:
+    """`spec` if it survives a JSON round trip unchanged in meaning, else None."""
+    if spec is None:
+        return None
+    try:
+        return json.loads(json.dumps(spec, allow_nan=False))
+    except (TypeError, ValueError):
+        return None

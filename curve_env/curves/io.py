@@ -1,0 +1,202 @@
+"""load(path_or_spec) and save(curve, path): JSON, CSV, SVG files, spec dicts, built-in names."""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from curve_env.curves import builtin
+from curve_env.curves.base import Curve
+from curve_env.curves.bspline import bspline
+from curve_env.curves.polyline import polyline
+from curve_env.curves.validate import CurveError
+
+MAX_FILE_BYTES = 50_000_000
+"""largest curve file read [bytes]"""
+SVG_SCALE = 0.001
+"""default SVG scale: one user unit is 1 mm [m / unit]"""
+
+_COMMON = {"type", "name", "speed_profile", "spacing", "closed"}
+_KEYS: dict[str, set[str]] = {
+    "bspline": {"control_points", "points", "degree"},
+    "polyline": {"points"},
+    "implicit": {"expression", "bounds", "resolution"},
+    "circle": {"center", "radius"},
+    "ellipse": {"center", "semi_axes", "angle"},
+    "rounded_rectangle": {"center", "size", "corner_radius"},
+    "builtin": {"params"},
+    "svg": {"path", "scale"},
+}
+"""type -> keys allowed besides the common ones"""
+
+
+def load(
+    path_or_spec: Curve | str | os.PathLike | dict[str, Any],
+    *,
+    arena: tuple[float, float] = (2.0, 1.5),
+    robot_radius: float = 0.035,
+) -> Curve:
+    """A curve from a `Curve` (returned as is), a built-in name, a spec dict, or a .json / .csv /
+    .svg file, checked for robots of `robot_radius` [m] in `arena` (width, height) [m].
+
+    Raises `CurveError` (a ValueError) naming the defect and where it is.
+    """
+    if isinstance(path_or_spec, Curve):
+        return path_or_spec
+    if isinstance(path_or_spec, dict):
+        curve = from_spec(path_or_spec, where="spec")
+    elif isinstance(path_or_spec, str) and path_or_spec in builtin.available():
+        curve = builtin.make(path_or_spec)
+    elif isinstance(path_or_spec, (str, os.PathLike)):
+        curve = _load_file(Path(path_or_spec))
+    else:
+        raise CurveError(
+            f"expected a Curve, built-in name, spec dict or path, got {type(path_or_spec).__name__}"
+        )
+    curve.check_for_robots(arena=arena, robot_radius=robot_radius)
+    return curve
+
+
+def save(curve: Curve, path: str | os.PathLike) -> None:
+    """Write `curve.to_spec()` as JSON to `path`; `load(path)` rebuilds the same curve."""
+    Path(path).write_text(json.dumps(curve.to_spec(), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _read_text(path: Path) -> str:
+    try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise CurveError(f"{path.name}: file is {size} bytes, more than {MAX_FILE_BYTES}")
+        data = path.read_bytes()
+    except OSError as exc:
+        raise CurveError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CurveError(f"{path.name}: not UTF-8 text (byte {exc.start})") from exc
+    if "\x00" in text:
+        raise CurveError(f"{path.name}: binary data (NUL byte at {text.index(chr(0))})")
+    if not text.strip():
+        raise CurveError(f"{path.name}: the file is empty")
+    return text
+
+
+def _load_file(path: Path) -> Curve:
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".csv", ".svg"):
+        raise CurveError(f"{path.name}: unknown file type {suffix!r}; expected .json, .csv or .svg")
+    text = _read_text(path)
+    if suffix == ".json":
+        try:
+            spec = json.loads(text, parse_constant=_reject_constant)
+        except json.JSONDecodeError as exc:
+            raise CurveError(f"{path.name}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
+        except RecursionError as exc:
+            raise CurveError(f"{path.name}: JSON nested too deeply") from exc
+        if not isinstance(spec, dict):
+            raise CurveError(f"{path.name}: expected a JSON object, got {type(spec).__name__}")
+        return from_spec(spec, where=path.name, base_dir=path.parent)
+    if suffix == ".csv":
+        return polyline(_read_csv(text, path.name), name=path.stem)
+    from curve_env.curves.svg import svg_curve
+
+    return svg_curve(text, where=path.name, name=path.stem, scale=SVG_SCALE)
+
+
+def _reject_constant(name: str) -> float:
+    raise CurveError(f"non-finite number {name} in JSON")
+
+
+def _read_csv(text: str, where: str) -> list[list[float]]:
+    rows = []
+    for lineno, row in enumerate(csv.reader(_io.StringIO(text)), start=1):
+        cells = [c.strip() for c in row]
+        if not cells or all(c == "" for c in cells):
+            continue
+        if len(cells) != 2:
+            raise CurveError(f"{where}: line {lineno}: expected 2 columns x,y, got {len(cells)}")
+        try:
+            xy = [float(c) for c in cells]
+        except ValueError as exc:
+            if not rows and lineno == 1:
+                continue  # a header line
+            raise CurveError(f"{where}: line {lineno}: not a number: {row!r:.60}") from exc
+        if not all(math.isfinite(c) for c in xy):
+            raise CurveError(f"{where}: line {lineno}: non-finite coordinate {cells}")
+        rows.append(xy)
+    return rows
+
+
+def from_spec(spec: dict[str, Any], where: str = "spec", base_dir: Path | None = None) -> Curve:
+    """Build a curve from a spec dict (the JSON format); `where` names the source in errors."""
+    kind = spec.get("type")
+    if kind not in _KEYS:
+        raise CurveError(f"{where}: 'type' must be one of {sorted(_KEYS)}, got {kind!r:.40}")
+    allowed = _COMMON | _KEYS[kind] | ({"name"} if kind == "builtin" else set())
+    unknown = sorted(str(k) for k in spec if k not in allowed)
+    if unknown:
+        raise CurveError(f"{where}: unknown key(s) {unknown} for type {kind!r}; allowed: {sorted(allowed)}")
+    if "closed" in spec and spec["closed"] is not True:
+        raise CurveError(f"{where}: 'closed' is {spec['closed']!r}: only closed curves are supported")
+    name = spec.get("name", kind if kind != "builtin" else None)
+    if not isinstance(name, str) or not name:
+        raise CurveError(f"{where}: 'name' must be a non-empty string, got {name!r:.40}")
+    common = {"name": name, "spec": spec}
+    for key in ("spacing", "speed_profile"):
+        if key in spec:
+            common[key] = spec[key]
+    if "spacing" in common:
+        _positive(common["spacing"], f"{where}: 'spacing'")
+    try:
+        return _build(kind, spec, common, where, base_dir)
+    except CurveError as exc:
+        if str(exc).startswith(where):
+            raise
+        raise CurveError(f"{where}: {exc}") from exc
+
+
+def _build(kind: str, spec: dict[str, Any], common: dict[str, Any], where: str, base_dir: Path | None) -> Curve:
+    if kind == "polyline":
+        return polyline(_required(spec, "points", where), **common)
+    if kind == "bspline":
+        return bspline(spec.get("control_points"), points=spec.get("points"), degree=spec.get("degree", 3), **common)
+    if kind in ("circle", "ellipse", "rounded_rectangle"):
+        params = {k: spec[k] for k in _KEYS[kind] if k in spec}
+        return getattr(builtin, kind)(**params, **common)
+    if kind == "builtin":
+        params = spec.get("params", {})
+        if not isinstance(params, dict):
+            raise CurveError(f"'params' must be an object, got {type(params).__name__}")
+        extra = {k: common[k] for k in ("spacing", "speed_profile") if k in common}
+        return builtin.make(common["name"], **params, **extra)
+    if kind == "implicit":
+        from curve_env.curves.implicit import implicit
+
+        params = {k: spec[k] for k in ("bounds", "resolution") if k in spec}
+        return implicit(_required(spec, "expression", where), **params, **common)
+    from curve_env.curves.svg import svg_curve
+
+    file = _required(spec, "path", where)
+    if not isinstance(file, str):
+        raise CurveError(f"'path' must be a string, got {type(file).__name__}")
+    path = Path(file) if base_dir is None or Path(file).is_absolute() else base_dir / file
+    scale = spec.get("scale", SVG_SCALE)
+    _positive(scale, f"{where}: 'scale'")
+    return svg_curve(_read_text(path), where=path.name, scale=float(scale), **common)
+
+
+def _required(spec: dict[str, Any], key: str, where: str) -> Any:
+    if key not in spec:
+        raise CurveError(f"{where}: missing key {key!r} for type {spec['type']!r}")
+    return spec[key]
+
+
+def _positive(value: Any, where: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise CurveError(f"{where} must be a positive number of metres, got {value!r:.40}")
+

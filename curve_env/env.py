@@ -1,0 +1,504 @@
+"""The closed-curve tracking environment: a PettingZoo ParallelEnv.
+
+Description
+-----------
+n e-puck-sized disc robots in a walled 2.0 m x 1.5 m arena (pymunk physics) must reach one of
+the closed curves (tasks), move along it at a desired speed, keep an along-curve spacing of at
+least u_d and never collide. A curve of length L takes N = L / u_d robots (u_d is adjusted so N
+is whole). Robots choose a curve through admission messages (the paper's Algorithms 1 and 2),
+which are part of their actions. Robots may join and leave during an episode.
+
+Action Space
+------------
+`Box(-1, 1, (9,), float32)` per robot; see `curve_env.spaces` for the table and
+`CurveTrackingEnv.encode_action` / `decode_action`. Unicycle: (v / v_max, omega / omega_max),
+scaled so neither wheel exceeds its limit. Holonomic: (ax, ay) / a_max. Values outside [-1, 1]
+are clipped; NaN, inf and wrong shapes raise ValueError naming the agent.
+
+Observation Space
+-----------------
+`Box(D,)` float32 with finite bounds; the index table is in `curve_env.spaces` (`env.layout`
+gives named slices). Everything is local to the robot: its own motion, its target curve near
+it, ring gaps to its neighbours on that curve, robots within its sensing radius, its inbox.
+
+Rewards
+-------
+Named terms times `reward` weights (`curve_env.rewards`), each reported per robot in
+`infos[agent]["reward_terms"]`: distance to the assigned curve, approach (robots not admitted),
+spacing below u_d, speed error along the curve, collisions and messages.
+
+Episode End
+-----------
+Truncation after `max_cycles` control steps. A robot that leaves (schedule or
+`remove_robots`) appears once with termination True. Joiners get fresh names from
+`possible_agents`; names are never reused within an episode.
+
+Arguments
+---------
+See `curve_env.config.EnvConfig` (each field documented with units); unknown keys raise.
+
+Version History
+---------------
+- v0: initial release.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import EzPickle, seeding
+from numpy.typing import NDArray
+from pettingzoo import ParallelEnv
+
+from curve_env import neighbours, observations, rewards
+from curve_env.comms import MessageBus
+from curve_env.config import EnvConfig
+from curve_env.curves import Curve, load
+from curve_env.physics import World
+from curve_env.robot import wheel_limit
+from curve_env.spaces import ACTION_DIM, ActionCodec, DecodedActions, Message, MsgType, ObsLayout, action_space
+
+SPAWN_CLEARANCE = 0.02
+"""free space between spawned robots and any other robot [m]"""
+STATE_FIELDS = 8
+"""per slot in `state()`: alive, x, y, cos heading, sin heading, vx, vy, assigned curve"""
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """Arrays describing the last step, rows = robots alive during it (for metrics and render)."""
+
+    time: float  # [s]
+    slots: NDArray[np.int64]  # (n,)
+    position: NDArray  # (n, 2) [m]
+    heading: NDArray  # (n,) [rad]
+    velocity: NDArray  # (n, 2) [m/s]
+    target: NDArray[np.int64]  # (n,)
+    assigned: NDArray[np.int64]  # (n,)
+    u: NDArray  # (n,) arc length on the target curve [m]
+    distance: NDArray  # (n,) signed distance to the target curve [m]
+    along_speed: NDArray  # (n,) [m/s]
+    desired_speed: NDArray  # (n,) [m/s]
+    ring_gap: NDArray  # (n, 2) [m]
+    has_ring: NDArray[np.bool_]  # (n,)
+    robot_contacts: NDArray[np.int64]  # (n,)
+    wall_contacts: NDArray[np.int64]  # (n,)
+    reward: NDArray  # (n,)
+    terms: dict[str, NDArray]
+    links: NDArray[np.int64]  # (m, 3) sender row, receiver row, message type
+
+
+class CurveTrackingEnv(ParallelEnv, EzPickle):
+    """Robots tracking closed curves; see the module docstring for the specification."""
+
+    metadata = {
+        "name": "closed_curve_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 20,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, **config) -> None:
+        EzPickle.__init__(self, **config)
+        cfg = EnvConfig.from_kwargs(**config)
+        self.cfg = cfg
+        self.render_mode = cfg.render_mode
+        self.max_cycles = cfg.max_cycles
+        self.curves: tuple[Curve, ...] = tuple(self._load_curve(c) for c in cfg.curves)
+        self.lengths = np.array([c.length for c in self.curves])
+        requested = np.array([c.spacing or cfg.spacing for c in self.curves])
+        self.capacities = np.maximum(1, np.floor(self.lengths / requested + 1e-9)).astype(np.int64)
+        self.spacings = self.lengths / self.capacities
+        if cfg.comm_radius < self.spacings.max():
+            raise ValueError(
+                f"comm_radius {cfg.comm_radius} m is below the spacing u_d "
+                f"{self.spacings.max():.3f} m (the paper's assumption 4 needs comm_radius >= u_d)"
+            )
+        self.possible_agents = [f"robot_{i}" for i in range(cfg.max_robots)]
+        self._slot_of = {a: i for i, a in enumerate(self.possible_agents)}
+        self.layout = ObsLayout(
+            n_neighbours=cfg.n_neighbours, n_preview=len(cfg.preview_distances),
+            n_curves=cfg.max_curves, n_inbox=cfg.n_inbox, max_robots=max(cfg.max_robots, 1),
+        )
+        self.codec = ActionCodec(n_curves=cfg.max_curves, max_robots=max(cfg.max_robots, 1))
+        self._obs_space = self.layout.space()
+        self._act_space = action_space()
+        self.state_space = gymnasium.spaces.Box(
+            -4.0, 4.0, shape=(max(cfg.max_robots, 1) * STATE_FIELDS,), dtype=np.float32
+        )
+        self._preview = np.asarray(cfg.preview_distances, dtype=np.float64)
+        self.agents: list[str] = []
+        self._world: World | None = None
+        self._renderer = None
+        self._rng: np.random.Generator | None = None
+        self.record: StepRecord | None = None
+
+    # ----------------------------------------------------------------- API
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        """The (shared) observation space."""
+        return self._obs_space
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        """The (shared) action space."""
+        return self._act_space
+
+    def encode_action(self, motion, target: int = -1, message: Message | None = None) -> NDArray:
+        """One robot's flat action from motion in [-1, 1]^2, a target curve and a message."""
+        return self.codec.encode(motion, target, message)
+
+    def decode_action(self, action: NDArray) -> tuple[NDArray, int, Message]:
+        """(motion, target curve, Message) from a flat action."""
+        return self.codec.decode_one(action)
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._rng is None:
+            self._rng, _ = seeding.np_random(seed)
+        cfg = self.cfg
+        if self._world is not None:
+            self._world.close()
+        self._world = World(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
+                            control_dt=cfg.control_dt, substeps=cfg.substeps,
+                            actuation=cfg.actuation)
+        n_slots = max(cfg.max_robots, 1)
+        self._bus = MessageBus(n_slots, self.capacities, cfg.comm_radius, cfg.n_inbox,
+                               cfg.claim_tolerance)
+        self._hint = np.zeros((n_slots, len(self.curves)))
+        self._hinted = np.zeros(n_slots, dtype=bool)
+        self._target = np.full(n_slots, -1, dtype=np.int64)
+        self._last_obs = np.zeros((n_slots, self.layout.size), dtype=np.float32)
+        self._next_slot = 0
+        self._cycle = 0
+        self._events = list(cfg.schedule)
+        self._pending_leave: list[int] = []
+        self.agents = []
+        joined = self._spawn(cfg.n_robots)
+        obs, _, infos = self._observe(None, joined, np.zeros(0, dtype=np.int64))
+        return obs, infos
+
+    def step(self, actions: dict):
+        if self._world is None:
+            raise ValueError("call reset() before step()")
+        acting = [a for a in self.agents if self._slot_of[a] not in self._pending_leave]
+        act = self._action_array(actions, acting)
+        leavers = list(self._pending_leave)
+        self._pending_leave = []
+        if leavers:
+            self._world.remove(np.asarray(leavers, dtype=np.int64))
+            self._bus.leave(np.asarray(leavers, dtype=np.int64))
+        slots = np.asarray([self._slot_of[a] for a in acting], dtype=np.int64)
+        dec = self.codec.decode(act)
+        self._world.step(self._commands(slots, dec.motion))
+        self._cycle += 1
+        now = self._cycle * self.cfg.control_dt
+        joined, scheduled_leavers = self._apply_schedule(now)
+        obs, rew, infos = self._observe((slots, dec), joined, scheduled_leavers)
+        for s in leavers:
+            name = self.possible_agents[s]
+            obs[name] = self._last_obs[s].copy()
+            rew[name] = 0.0
+            infos[name] = {"left": True}
+        gone = set(leavers) | set(int(s) for s in scheduled_leavers)
+        if scheduled_leavers.size:
+            self._world.remove(scheduled_leavers)
+            self._bus.leave(scheduled_leavers)
+        truncate = self._cycle >= self.max_cycles
+        names = list(obs.keys())
+        terminations = {a: self._slot_of[a] in gone for a in names}
+        truncations = {a: truncate and not terminations[a] for a in names}
+        self.agents = [] if truncate else [a for a in self.agents if self._slot_of[a] not in gone]
+        if self.render_mode == "human":
+            self.render()
+        return obs, rew, terminations, truncations, infos
+
+    def add_robots(self, k: int) -> dict[str, NDArray]:
+        """Add k robots now at clear random poses; returns their first observations."""
+        if self._world is None:
+            raise ValueError("call reset() before add_robots()")
+        if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
+            raise ValueError(f"add_robots needs a count k >= 0, got {k!r}")
+        joined = self._spawn(int(k))
+        obs, _, _ = self._observe(None, joined, np.zeros(0, dtype=np.int64), only=joined)
+        return obs
+
+    def remove_robots(self, names: list[str]) -> None:
+        """Mark robots to leave; each appears once with termination True at the next step."""
+        if self._world is None:
+            raise ValueError("call reset() before remove_robots()")
+        for name in names:
+            if name not in self._slot_of:
+                raise ValueError(f"remove_robots: unknown agent {name!r}")
+            if name not in self.agents or self._slot_of[name] in self._pending_leave:
+                raise ValueError(f"remove_robots: agent {name!r} is not alive")
+            self._pending_leave.append(self._slot_of[name])
+
+    def state(self) -> NDArray[np.float32]:
+        """Global state: per slot (alive, x, y, cos h, sin h, vx, vy, assigned curve)."""
+        n_slots = max(self.cfg.max_robots, 1)
+        out = np.zeros((n_slots, STATE_FIELDS), dtype=np.float64)
+        if self._world is not None:
+            st = self._world.state()
+            out[:, 0] = st.alive
+            out[:, 1:3] = st.position
+            out[:, 3] = np.cos(st.heading)
+            out[:, 4] = np.sin(st.heading)
+            out[:, 5:7] = st.velocity
+            out[:, 7] = self._bus.assigned
+            out[~st.alive] = 0.0
+        return np.clip(out.reshape(-1), -4.0, 4.0).astype(np.float32)
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        if self._renderer is None:
+            from curve_env.render import Renderer
+
+            self._renderer = Renderer(self.cfg.arena, [c.vertices for c in self.curves],
+                                      self.cfg.robot.radius, mode=self.render_mode,
+                                      fps=self.metadata["render_fps"])
+        return self._renderer.draw(self.snapshot())
+
+    def snapshot(self):
+        """What the renderer draws: a read-only copy of the last step."""
+        from curve_env.render import Snapshot
+
+        rec = self.record
+        if rec is None:
+            return Snapshot(time=0.0, position=np.zeros((0, 2)), heading=np.zeros(0),
+                            assigned=np.zeros(0, dtype=np.int64), slots=np.zeros(0, dtype=np.int64),
+                            links=np.zeros((0, 3), dtype=np.int64))
+        return Snapshot(time=rec.time, position=rec.position.copy(), heading=rec.heading.copy(),
+                        assigned=rec.assigned.copy(), slots=rec.slots.copy(),
+                        links=rec.links.copy())
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._world is not None:
+            self._world.close()
+            self._world = None
+
+    # ------------------------------------------------------------ internals
+    def _load_curve(self, spec) -> Curve:
+        curve = load(spec, arena=self.cfg.arena, robot_radius=self.cfg.robot.radius)
+        if self.cfg.curve_resolution:
+            curve = curve.resample(self.cfg.curve_resolution)
+        return curve
+
+    def _action_array(self, actions: dict, acting: list[str]) -> NDArray[np.float64]:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        alive = set(self.agents)
+        for name in actions:
+            if name not in alive:
+                kind = "unknown" if name not in self._slot_of else "not alive"
+                raise ValueError(f"action for {kind} agent {name!r}")
+        out = np.zeros((len(acting), ACTION_DIM), dtype=np.float64)
+        for r, name in enumerate(acting):
+            if name not in actions:
+                raise ValueError(f"missing action for agent {name!r}")
+            try:
+                a = np.asarray(actions[name], dtype=np.float64)
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"action of agent {name!r} is not numeric: {err}") from None
+            if a.shape != (ACTION_DIM,):
+                raise ValueError(f"action of agent {name!r} has shape {a.shape}, expected ({ACTION_DIM},)")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"action of agent {name!r} contains NaN or inf: {a.tolist()}")
+            out[r] = a
+        return out
+
+    def _commands(self, slots: NDArray[np.int64], motion: NDArray) -> NDArray:
+        robot = self.cfg.robot
+        cmd = np.zeros((max(self.cfg.max_robots, 1), 2))
+        if self.cfg.actuation == "unicycle":
+            v, w = wheel_limit(motion[:, 0] * robot.max_speed, motion[:, 1] * robot.max_omega, robot)
+            cmd[slots, 0], cmd[slots, 1] = v, w
+        else:
+            acc = motion * robot.max_accel
+            norm = np.hypot(acc[:, 0], acc[:, 1])
+            over = norm > robot.max_accel
+            acc[over] *= (robot.max_accel / norm[over])[:, None]
+            cmd[slots] = acc
+        return cmd
+
+    def _spawn(self, k: int) -> NDArray[np.int64]:
+        if self._next_slot + k > self.cfg.max_robots:
+            raise ValueError(
+                f"cannot add {k} robots: {self._next_slot} of max_robots={self.cfg.max_robots} "
+                "names are used (names are never reused in an episode)"
+            )
+        if k == 0:
+            return np.zeros(0, dtype=np.int64)
+        st = self._world.state()
+        placed = [p for p in st.position[st.alive]]
+        r = self.cfg.robot.radius
+        w, h = self.cfg.arena
+        min_d = 2 * r + SPAWN_CLEARANCE
+        new: list[NDArray] = []
+        for _ in range(200):
+            cand = self._rng.uniform((r + 0.01, r + 0.01), (w - r - 0.01, h - r - 0.01), size=(64, 2))
+            for p in cand:
+                others = np.asarray(placed + new).reshape(-1, 2)
+                if others.size == 0 or np.min(np.hypot(*(others - p).T)) >= min_d:
+                    new.append(p)
+                    if len(new) == k:
+                        break
+            if len(new) == k:
+                break
+        if len(new) < k:
+            raise ValueError(f"could not place {k} robots clear of the others in the arena")
+        slots = np.arange(self._next_slot, self._next_slot + k, dtype=np.int64)
+        self._next_slot += k
+        headings = self._rng.uniform(-np.pi, np.pi, size=k)
+        if self.cfg.actuation == "holonomic":
+            headings = np.zeros(k)
+        self._world.add(slots, np.asarray(new), headings)
+        self._hinted[slots] = False
+        self.agents = sorted(self.agents + [self.possible_agents[s] for s in slots],
+                             key=self._slot_of.__getitem__)
+        return slots
+
+    def _apply_schedule(self, now: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        joined, leaving = [], []
+        while self._events and self._events[0].t <= now + 1e-9:
+            ev = self._events.pop(0)
+            alive = [self._slot_of[a] for a in self.agents
+                     if self._slot_of[a] not in leaving and self._slot_of[a] not in self._pending_leave]
+            if isinstance(ev.remove, tuple):
+                for name in ev.remove:
+                    if name not in self._slot_of or self._slot_of[name] not in alive:
+                        raise ValueError(f"schedule removes {name!r}, which is not alive at t={ev.t} s")
+                    leaving.append(self._slot_of[name])
+            elif ev.remove:
+                k = min(ev.remove, len(alive))
+                leaving += [int(s) for s in self._rng.choice(alive, size=k, replace=False)]
+            if ev.add:
+                joined += list(self._spawn(ev.add))
+        return np.asarray(joined, dtype=np.int64), np.asarray(sorted(leaving), dtype=np.int64)
+
+    def _project_all(self, slots: NDArray[np.int64], pos: NDArray):
+        """Projection of every robot onto every curve, warm-started from the last step."""
+        n, c = slots.size, len(self.curves)
+        u = np.zeros((n, c))
+        d = np.zeros((n, c))
+        pt = np.zeros((n, c, 2))
+        tg = np.zeros((n, c, 2))
+        hinted = self._hinted[slots]
+        for ci, curve in enumerate(self.curves):
+            for mask, hint in ((hinted, True), (~hinted, False)):
+                if not mask.any():
+                    continue
+                p = curve.project(pos[mask], hint=self._hint[slots[mask], ci] if hint else None)
+                u[mask, ci], d[mask, ci], pt[mask, ci], tg[mask, ci] = p.u, p.distance, p.point, p.tangent
+        self._hint[slots] = u
+        self._hinted[slots] = True
+        return u, d, pt, tg
+
+    def _observe(self, acted, joined: NDArray[np.int64], leaving: NDArray[np.int64], only=None):
+        """Observe every alive robot; `acted` = (slots, DecodedActions) of this step's actors."""
+        cfg = self.cfg
+        st = self._world.state()
+        slots = np.flatnonzero(st.alive).astype(np.int64)
+        n = slots.size
+        pos, head, vel = st.position[slots], st.heading[slots], st.velocity[slots]
+        u_all, d_all, pt_all, tg_all = self._project_all(slots, pos)
+        rows = np.arange(n)
+        dec = _default_decoded(n)
+        if acted is not None:
+            row_of = np.full(max(cfg.max_robots, 1), -1, dtype=np.int64)
+            row_of[slots] = rows
+            ar = row_of[acted[0]]
+            keep = ar >= 0
+            dec = _scatter_decoded(dec, ar[keep], acted[1], keep)
+        chosen = np.where((dec.target >= 0) & (dec.target < len(self.curves)), dec.target, -1)
+        nearest_curve = np.argmin(np.abs(d_all), axis=1) if n else np.zeros(0, dtype=np.int64)
+        pre = np.where(self._bus.assigned[slots] >= 0, self._bus.assigned[slots],
+                       np.where(chosen >= 0, chosen, np.where(self._target[slots] >= 0,
+                                                              self._target[slots], nearest_curve)))
+        comm = self._bus.step(self._cycle, slots, pos, dec, pre, d_all[rows, pre])
+        assigned = self._bus.assigned[slots].copy()
+        target = np.where(assigned >= 0, assigned, pre)
+        self._target[slots] = target
+        u, dist = u_all[rows, target], d_all[rows, target]
+        point, tangent = pt_all[rows, target], tg_all[rows, target]
+        curvature = np.zeros(n)
+        speed_scale = np.ones(n)
+        preview = np.zeros((n, self._preview.size, 2))
+        for ci, curve in enumerate(self.curves):
+            m = target == ci
+            if m.any():
+                curvature[m] = curve.curvature(u[m])
+                speed_scale[m] = curve.speed_scale(u[m])
+                preview[m] = curve.point(u[m][:, None] + self._preview[None, :])
+        admitted = assigned >= 0
+        ring = neighbours.ring(target, u, admitted, self.lengths)
+        ring_uid = np.stack((np.where(ring.ahead >= 0, slots[ring.ahead], -1),
+                             np.where(ring.behind >= 0, slots[ring.behind], -1)), axis=1)
+        ring_gap = np.stack((ring.gap_ahead, ring.gap_behind), axis=1)
+        nb_rows, _ = neighbours.nearest(pos, cfg.n_neighbours, cfg.sensing_radius)
+        desired = cfg.desired_speed * speed_scale
+        inp = observations.ObsInputs(
+            uid=slots, position=pos, heading=head, velocity=vel,
+            angular_velocity=st.angular_velocity[slots], target=target, assigned=assigned,
+            distance=dist, point=point, tangent=tangent, curvature=curvature,
+            desired_speed=desired, spacing=self.spacings[target], ring_gap=ring_gap,
+            ring_uid=ring_uid, preview=preview, neighbour_rows=nb_rows, curve_distance=d_all,
+            curve_point=pt_all, refused=self._bus.refused[slots], inbox=comm.inbox,
+        )
+        obs = observations.build(inp, self.layout)
+        self._last_obs[slots] = obs
+        along = np.einsum("ij,ij->i", vel, tangent)
+        contacts = st.robot_contacts[slots] + st.wall_contacts[slots]
+        has_ring = ring.ahead >= 0
+        total, terms = rewards.compute(cfg.reward, admitted & (target == assigned), dist,
+                                       self.spacings[target], ring_gap, has_ring, along, desired,
+                                       cfg.robot.max_speed, contacts, comm.sent)
+        self.record = StepRecord(
+            time=self._cycle * cfg.control_dt, slots=slots, position=pos, heading=head,
+            velocity=vel, target=target, assigned=assigned, u=u, distance=dist,
+            along_speed=along, desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
+            robot_contacts=st.robot_contacts[slots], wall_contacts=st.wall_contacts[slots],
+            reward=total, terms=terms, links=comm.links,
+        )
+        keep = rows if only is None else rows[np.isin(slots, only)]
+        names = [self.possible_agents[s] for s in slots[keep]]
+        obs_d = {a: obs[r] for a, r in zip(names, keep)}
+        rew_d = {a: float(total[r]) for a, r in zip(names, keep)}
+        info_d = {
+            a: {
+                "reward_terms": {k: float(v[r]) for k, v in terms.items()},
+                "u": float(u[r]),
+                "distance": float(dist[r]),
+                "along_speed": float(along[r]),
+                "target": int(target[r]),
+                "assigned": int(assigned[r]),
+                "robot_contacts": int(st.robot_contacts[slots[r]]),
+                "wall_contacts": int(st.wall_contacts[slots[r]]),
+                "messages_sent": int(comm.sent[r]),
+            }
+            for a, r in zip(names, keep)
+        }
+        return obs_d, rew_d, info_d
+
+
+def _default_decoded(n: int) -> DecodedActions:
+    """Decoded 'do nothing' actions for n robots (joiners act from the next step on)."""
+    z = np.zeros(n, dtype=np.int64)
+    f = np.zeros(n, dtype=bool)
+    return DecodedActions(motion=np.zeros((n, 2)), target=z - 1, msg_type=z + int(MsgType.NONE),
+                          to=z - 1, uid_k=z - 1, uid_j=z - 1, b0=f, b1=f.copy())
+
+
+def _scatter_decoded(base: DecodedActions, rows: NDArray, dec: DecodedActions,
+                     keep: NDArray) -> DecodedActions:
+    """`base` with rows `rows` replaced by the kept entries of `dec`."""
+    out = {}
+    for name in base.__dataclass_fields__:
+        arr = getattr(base, name).copy()
+        arr[rows] = getattr(dec, name)[keep]
+        out[name] = arr
+    return DecodedActions(**out)

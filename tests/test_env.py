@@ -1,0 +1,232 @@
+"""The PettingZoo env: PettingZoo's own API tests, determinism, spaces and bad actions."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pettingzoo.test as pzt
+import pytest
+
+import curve_env
+from curve_env import closed_curve_v0
+from curve_env.spaces import Message, MsgType
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+SCHEDULE = [{"t": 1.0, "add": 2}, {"t": 2.0, "remove": 1}, {"t": 3.0, "add": 1, "remove": 2}]
+
+
+def make(**kw):
+    cfg = dict(curves="circle", n_robots=4, max_cycles=200)
+    cfg.update(kw)
+    return curve_env.parallel_env(**cfg)
+
+
+def test_parallel_api_with_joins_and_leaves():
+    env = make(schedule=SCHEDULE, max_cycles=120)
+    pzt.parallel_api_test(env, num_cycles=120)
+
+
+def test_parallel_api_two_curves_holonomic():
+    env = make(curves=["circle", "peanut"], actuation="holonomic", n_robots=5)
+    pzt.parallel_api_test(env, num_cycles=60)
+
+
+def test_aec_api():
+    pzt.api_test(curve_env.env(curves="circle", n_robots=3, max_cycles=50), num_cycles=40)
+
+
+def test_seed_tests():
+    pzt.seed_test(lambda: curve_env.env(curves="circle", n_robots=3, max_cycles=40), num_cycles=20)
+    pzt.parallel_seed_test(lambda: make(n_robots=3, max_cycles=40), num_cycles=20)
+
+
+def test_max_cycles():
+    pzt.max_cycles_test(closed_curve_v0)
+
+
+def test_render_modes():
+    pzt.render_test(lambda render_mode=None: curve_env.env(curves="circle", n_robots=3,
+                                                           render_mode=render_mode))
+
+
+def test_state():
+    pzt.state_test(curve_env.env(curves="circle", n_robots=3), make(n_robots=3))
+
+
+def test_registry():
+    import gymnasium
+    import pettingzoo
+
+    env = pettingzoo.make(curve_env.PARALLEL_ID, "parallel", n_robots=2)
+    obs, _ = env.reset(seed=1)
+    assert len(obs) == 2
+    assert curve_env.SINGLE_ROBOT_ID in gymnasium.registry
+
+
+def _episode_digest(seed: int, steps: int) -> str:
+    env = make(schedule=SCHEDULE + [{"t": 5.0, "add": 2}, {"t": 6.0, "remove": 3}],
+               max_cycles=steps, n_robots=6, max_robots=20)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    h = hashlib.sha256()
+    while env.agents:
+        acts = {a: rng.uniform(-1, 1, 9).astype(np.float32) for a in env.agents}
+        obs, rew, term, trunc, _ = env.step(acts)
+        for a in sorted(obs):
+            h.update(a.encode())
+            h.update(np.ascontiguousarray(obs[a]).tobytes())
+            h.update(np.float64(rew[a]).tobytes())
+            h.update(bytes([term[a], trunc[a]]))
+    return h.hexdigest()
+
+
+def test_full_episode_determinism_in_process():
+    assert _episode_digest(3, 300) == _episode_digest(3, 300)
+    assert _episode_digest(3, 300) != _episode_digest(4, 300)
+
+
+def test_determinism_across_processes_2000_steps():
+    code = textwrap.dedent(
+        """
+        import sys
+        sys.path.insert(0, %r)
+        from tests.test_env import _episode_digest
+        print(_episode_digest(11, 2000))
+        """
+        % os.getcwd()
+    )
+    digests = set()
+    for hashseed in ("1", "12345"):
+        env = dict(os.environ, PYTHONHASHSEED=hashseed)
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             env=env, timeout=600, check=True)
+        digests.add(out.stdout.strip())
+    assert len(digests) == 1
+    assert len(next(iter(digests))) == 64
+
+
+def test_observations_inside_space_every_step():
+    env = make(curves=["circle", "warehouse_loop"], schedule=SCHEDULE, max_cycles=150)
+    obs, _ = env.reset(seed=0)
+    space = env.observation_space("robot_0")
+    rng = np.random.default_rng(0)
+    while env.agents:
+        for a, o in obs.items():
+            assert space.contains(o), a
+        obs, *_ = env.step({a: rng.uniform(-1, 1, 9).astype(np.float32) for a in env.agents})
+
+
+def test_spaces_are_the_same_object():
+    env = make()
+    assert env.observation_space("robot_0") is env.observation_space("robot_1")
+    assert env.action_space("robot_0") is env.action_space("robot_0")
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.full(9, np.nan), "NaN"),
+        (np.full(9, np.inf), "NaN or inf"),
+        (np.zeros(3), "shape"),
+        (np.zeros((9, 1)), "shape"),
+        ("abc", "numeric"),
+    ],
+)
+def test_bad_actions_name_the_agent(bad, match):
+    env = make(n_robots=3)
+    env.reset(seed=0)
+    acts = {a: env.action_space(a).sample() for a in env.agents}
+    acts["robot_1"] = bad
+    with pytest.raises(ValueError, match=match) as err:
+        env.step(acts)
+    assert "robot_1" in str(err.value)
+
+
+def test_unknown_missing_and_dead_agents():
+    env = make(n_robots=3, max_robots=5)
+    env.reset(seed=0)
+    zero = np.zeros(9, dtype=np.float32)
+    with pytest.raises(ValueError, match="robot_9"):
+        env.step({**{a: zero for a in env.agents}, "robot_9": zero})
+    with pytest.raises(ValueError, match="robot_4"):
+        env.step({**{a: zero for a in env.agents}, "robot_4": zero})
+    with pytest.raises(ValueError, match="missing action for agent 'robot_2'"):
+        env.step({"robot_0": zero, "robot_1": zero})
+
+
+def test_out_of_bounds_actions_are_clipped():
+    a, b = make(n_robots=2), make(n_robots=2)
+    a.reset(seed=5)
+    b.reset(seed=5)
+    big = np.array([5.0, -7.0, 0, -1, -1, -1, -1, -1, -1], dtype=np.float32)
+    clipped = np.clip(big, -1, 1)
+    oa, *_ = a.step({n: big for n in a.agents})
+    ob, *_ = b.step({n: clipped for n in b.agents})
+    for n in oa:
+        np.testing.assert_array_equal(oa[n], ob[n])
+
+
+def test_joiners_get_fresh_names_and_leavers_terminate_once():
+    env = make(n_robots=3, max_robots=6, max_cycles=100)
+    env.reset(seed=0)
+    zero = np.zeros(9, dtype=np.float32)
+    new = env.add_robots(2)
+    assert sorted(new) == ["robot_3", "robot_4"]
+    env.remove_robots(["robot_0"])
+    obs, rew, term, trunc, info = env.step({a: zero for a in env.agents})
+    assert term["robot_0"] is True and "robot_0" not in env.agents
+    assert set(obs) == {"robot_0", "robot_1", "robot_2", "robot_3", "robot_4"}
+    obs, rew, term, trunc, info = env.step({a: zero for a in env.agents})
+    assert "robot_0" not in obs
+    assert env.add_robots(1).keys() == {"robot_5"}
+    with pytest.raises(ValueError, match="max_robots"):
+        env.add_robots(1)
+
+
+def test_reward_terms_reported():
+    env = make(n_robots=3)
+    env.reset(seed=0)
+    _, rew, _, _, info = env.step({a: np.zeros(9, dtype=np.float32) for a in env.agents})
+    for a, r in rew.items():
+        terms = info[a]["reward_terms"]
+        assert set(terms) == {"distance", "approach", "spacing", "speed", "collision", "message"}
+        w = env.cfg.reward
+        assert r == pytest.approx(sum(getattr(w, k) * v for k, v in terms.items()))
+
+
+def test_codec_round_trip():
+    env = make(n_robots=3)
+    msg = Message(MsgType.RING, to=2, uid_k=1, uid_j=0, b0=True, b1=False)
+    act = env.encode_action((0.5, -0.25), target=0, message=msg)
+    assert env.action_space("robot_0").contains(act)
+    motion, target, back = env.decode_action(act)
+    np.testing.assert_allclose(motion, [0.5, -0.25], atol=1e-6)
+    assert target == 0 and back == msg
+
+
+@pytest.mark.parametrize(
+    "kw, name",
+    [
+        ({"n_robots": -1}, "n_robots"),
+        ({"max_cycles": 0}, "max_cycles"),
+        ({"actuation": "tank"}, "actuation"),
+        ({"control_dt": float("nan")}, "control_dt"),
+        ({"spacing": 0.0}, "spacing"),
+        ({"desired_speed": 1.0}, "desired_speed"),
+        ({"bogus": 1}, "bogus"),
+        ({"n_robots": 5, "max_robots": 3}, "max_robots"),
+        ({"schedule": [{"t": -1, "add": 1}]}, "schedule"),
+        ({"robot": {"mass": -0.1}}, "mass"),
+        ({"comm_radius": 0.05}, "comm_radius"),
+        ({"n_robots": 400}, "fit"),
+    ],
+)
+def test_bad_config_names_the_parameter(kw, name):
+    with pytest.raises(ValueError, match=name):
+        curve_env.parallel_env(**{"curves": "circle", **kw})

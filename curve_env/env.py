@@ -273,6 +273,21 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                         assigned=rec.assigned.copy(), slots=rec.slots.copy(),
                         links=rec.links.copy())
 
+    @property
+    def message_counters(self):
+        """Episode totals of the message bus (`curve_env.comms.Counters`)."""
+        return self._bus.counters
+
+    @property
+    def admission_attempts(self) -> list:
+        """Closed admission attempts (`curve_env.comms.Attempt`), oldest first."""
+        return list(self._bus.closed)
+
+    @property
+    def assigned(self) -> dict[str, int]:
+        """Curve index each alive agent is admitted to (-1 none)."""
+        return {a: int(self._bus.assigned[self._slot_of[a]]) for a in self.agents}
+
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()

@@ -107,7 +107,7 @@ class Snapshot:
 
 def _blend(colour: tuple[int, int, int], weight: float) -> tuple[int, int, int]:
     """`colour` mixed with the background; weight 1 is the colour itself."""
-    return tuple(int(round(b + weight * (c - b))) for c, b in zip(colour, _BACKGROUND))
+    return tuple(round(b + weight * (c - b)) for c, b in zip(colour, _BACKGROUND))
 
 
 def _arrow_stations(vertices: NDArray[np.float64], spacing: float):
@@ -172,11 +172,10 @@ class Renderer:
         self._pygame = pg = _import_pygame()
         self.mode = mode
         self.fps = int(fps)
-        self._scale = (int(width_px) - 2 * _MARGIN_PX) / arena_w
-        """pixels per metre"""
+        self._scale = (int(width_px) - 2 * _MARGIN_PX) / arena_w  # [px/m]
         self.width = int(width_px)
-        self.height = int(round(arena_h * self._scale)) + 2 * _MARGIN_PX
-        self._robot_px = max(2, int(round(robot_radius * self._scale)))
+        self.height = round(arena_h * self._scale) + 2 * _MARGIN_PX
+        self._robot_px = max(2, round(robot_radius * self._scale))
         self._trails: dict[int, deque] = {}
         self._last_time = -np.inf
         self._closed = False
@@ -261,7 +260,7 @@ class Renderer:
         bg.fill(_OUTSIDE)
         corner = self._to_px(np.array([[0.0, arena_h]]))[0]
         rect = pg.Rect(int(corner[0]), int(corner[1]),
-                       int(round(arena_w * self._scale)), int(round(arena_h * self._scale)))
+                       round(arena_w * self._scale), round(arena_h * self._scale))
         pg.draw.rect(bg, _BACKGROUND, rect)
         pg.draw.rect(bg, _WALL, rect.inflate(_WALL_PX, _WALL_PX), width=_WALL_PX)
         for i, vertices in enumerate(curves):
@@ -301,7 +300,7 @@ class Renderer:
             if len(trail) < 2:
                 continue
             step = max(1, -(-(len(trail) - 1) // _TRAIL_CHUNKS))
-            for k, start in enumerate(range(0, len(trail) - 1, step)):
+            for start in range(0, len(trail) - 1, step):
                 chunk = trail[start:start + step + 1]
                 weight = 0.15 + 0.6 * (start + step) / (len(trail) - 1 + step)
                 pg.draw.lines(self._canvas, _blend(colour, weight), False, chunk, 2)

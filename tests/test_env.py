@@ -63,7 +63,10 @@ def test_registry():
     import gymnasium
     import pettingzoo
 
-    env = pettingzoo.make(curve_env.PARALLEL_ID, "parallel", n_robots=2)
+    env = pettingzoo.make("parallel", curve_env.PARALLEL_ID, n_robots=2)
+    aec = pettingzoo.make("aec", curve_env.PARALLEL_ID, n_robots=2)
+    aec.reset(seed=1)
+    assert aec.agents == ["robot_0", "robot_1"]
     obs, _ = env.reset(seed=1)
     assert len(obs) == 2
     assert curve_env.SINGLE_ROBOT_ID in gymnasium.registry

@@ -13,7 +13,8 @@ proj = c.project(positions, hint=proj.u)     # local search from the previous u*
 
 from curve_env.curves.base import Curve, Projection
 from curve_env.curves.builtin import available, make
+from curve_env.curves.implicit import ImplicitCurve
 from curve_env.curves.io import load, save
 from curve_env.curves.validate import CurveError
 
-__all__ = ["Curve", "CurveError", "Projection", "available", "load", "make", "save"]
+__all__ = ["Curve", "CurveError", "ImplicitCurve", "Projection", "available", "load", "make", "save"]

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from curve_env.curves.base import Curve, SpeedProfile
 from curve_env.curves.bspline import bspline
+from curve_env.curves.implicit import implicit
 from curve_env.curves.parametric import parametric
 from curve_env.curves.polyline import polyline
 from curve_env.curves.validate import CurveError
@@ -223,16 +224,47 @@ def bspline_loop(
                    speed_profile=speed_profile, spec=spec)
 
 
+def peanut(
+    *, center: Pair = CENTRE, c: float = 0.55, a: float = 0.5775, name: str = "peanut",
+    spacing: float | None = None, speed_profile: SpeedProfile = None, spec: dict | None = None,
+) -> Curve:
+    """Cassini oval ((x-cx)^2 + (y-cy)^2)^2 - 2c^2((x-cx)^2 - (y-cy)^2) = a^4 - c^4 [m]: one
+    peanut-shaped loop for c < a < c sqrt(2) (the waist narrows as a approaches c)."""
+    cx, cy = (float(v) for v in _pair(center, "center"))
+    c = _number(c, "c", 0.0, 1e6)
+    a = _number(a, "a", c, c * math.sqrt(2.0))
+    expression = (
+        f"((x - {cx!r})**2 + (y - {cy!r})**2)**2 - 2 * {c * c!r} * ((x - {cx!r})**2 - (y - {cy!r})**2)"
+        f" - {a**4 - c**4!r}"
+    )
+    return implicit(expression, name=name, spacing=spacing, speed_profile=speed_profile, spec=spec)
+
+
+def superellipse(
+    *, center: Pair = CENTRE, semi_axes: Pair = (0.7, 0.45), exponent: float = 4.0,
+    name: str = "implicit_loop", spacing: float | None = None, speed_profile: SpeedProfile = None,
+    spec: dict | None = None,
+) -> Curve:
+    """Implicit superellipse |(x-cx)/a|^n + |(y-cy)/b|^n = 1 [m], traced from its expression."""
+    cx, cy = (float(v) for v in _pair(center, "center"))
+    a, b = (float(v) for v in _pair(semi_axes, "semi_axes", positive=True))
+    n = _number(exponent, "exponent", 1.0, 10.0)
+    expression = f"abs((x - {cx!r}) / {a!r})**{n!r} + abs((y - {cy!r}) / {b!r})**{n!r} - 1"
+    return implicit(expression, name=name, spacing=spacing, speed_profile=speed_profile, spec=spec)
+
+
 _BUILDERS: dict[str, tuple[Callable[..., Curve], str]] = {
     "circle": (circle, "parametric"),
     "ellipse": (ellipse, "parametric"),
     "rounded_rectangle": (rounded_rectangle, "parametric"),
     "warehouse_loop": (warehouse_loop, "bspline"),
     "flower": (flower, "parametric"),
+    "peanut": (peanut, "implicit"),
     "station_loop": (station_loop, "polyline"),
     "bspline_loop": (bspline_loop, "bspline"),
     "polyline_loop": (polyline_loop, "polyline"),
     "parametric_loop": (limacon, "parametric"),
+    "implicit_loop": (superellipse, "implicit"),
 }
 """name -> (builder, kind)"""
 

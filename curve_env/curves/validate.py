@@ -96,11 +96,11 @@ def check_closed_polyline(v: NDArray[np.float64], where: str = "points") -> None
     if fold.any():
         i = int(np.argmax(fold))
         raise CurveError(f"{where}[{i}]: the curve folds back on itself at {v[i].tolist()}")
+    _check_self_intersection(v, seg, seglen, where)
     length = float(seglen.sum())
     area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
     if abs(area) <= 1e-6 * length**2:
         raise CurveError(f"{where}: the curve encloses zero area ({area:.3g} m^2)")
-    _check_self_intersection(v, seg, seglen, where)
 
 
 def _check_self_intersection(

@@ -10,6 +10,11 @@ from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
 RENDER_MODES = (None, "human", "rgb_array")
+MAX_FILL = 0.35
+"""largest fraction of the arena that robots (padded by SPAWN_PAD) may cover: random placement
+beyond about a third of the area jams"""
+SPAWN_PAD = 0.01
+"""padding added to the robot radius in the fit check [m]"""
 
 
 @dataclass(frozen=True)
@@ -169,8 +174,8 @@ class EnvConfig:
                 f"max_robots={self.max_robots} is below n_robots plus scheduled joins ({total})"
             )
         free = self.arena[0] * self.arena[1]
-        disc = math.pi * (2.0 * self.robot.radius) ** 2
-        if total * disc > 0.5 * free:
+        disc = math.pi * (self.robot.radius + SPAWN_PAD) ** 2
+        if total * disc > MAX_FILL * free:
             raise ValueError(
                 f"{total} robots of radius {self.robot.radius} m do not fit in the "
                 f"{self.arena[0]} x {self.arena[1]} m arena"

@@ -301,10 +301,24 @@ class Curve:
     # ---------------------------------------------------------------- derived curves, specs
     def resample(self, m: int) -> Curve:
         """A polyline of `m` vertices uniform in arc length (the paper uses 400); keeps the
-        speed profile and spacing."""
+        speed profile and spacing.
+
+        With m >= M the current vertices are kept (so a polygon keeps its corners and its
+        length) and each segment gets a share of the new vertices proportional to its length.
+        """
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 3:
             raise ValueError(f"m must be an integer >= 3, got {m!r}")
-        u = np.arange(m) * (self.length / m)
+        if m < self._m:
+            u = np.arange(m) * (self.length / m)
+        else:
+            share = self._seglen * ((m - self._m) / self.length)  # (M,) extra vertices, real
+            extra = np.floor(share).astype(np.intp)
+            left = (m - self._m) - int(extra.sum())
+            extra[np.argsort(extra - share, kind="stable")[:left]] += 1  # largest remainders
+            per = extra + 1
+            first = np.repeat(self.arc[:-1], per)
+            k = np.arange(m) - np.repeat(np.cumsum(per) - per, per)
+            u = first + k * np.repeat(self._seglen / per, per)
         out = Curve(self.point(u), name=self.name, spacing=self.spacing)
         ratio = self.length / out.length
         if self._profile_fn is not None:

@@ -1,0 +1,243 @@
+"""The logical layer (paper, Section IV): one admission state machine per robot.
+
+Each robot runs `RobotProtocol.step` once per control step on its own observation (inbox, ring
+gaps and ring neighbours, neighbour slots, curve slots) and its own memory; it returns the target
+curve, the one message it sends this step (others wait in its outbox, replies and ring messages
+first) and how it should move.
+
+Requester k (not admitted)
+    picks a target: the first curve, in index (preference) order, that has not refused it;
+    approaches it; when an admitted robot j of that curve is in its neighbour slots within
+    `request_range`, it waits at `standoff` from the curve and sends REQUEST (uid_k = k) to the
+    nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] or no
+    reply within `reply_timeout` makes it ask again. On its target curve (|distance| < the claim
+    tolerance) with no admitted robot of that curve in sight it sends CLAIM. Refused by every
+    curve, it moves at least `clear_distance` away from all curves, stops, and retries after
+    `retry_after` (a leaver may have freed a place).
+Admitted robot j, on REQUEST (Algorithm 1)
+    both ring gaps > u_d (1 + margin) -> reply [1, 1]; otherwise RING [k, j, 0] to the ring
+    neighbour ahead (alone on the curve: reply [1, 0]).
+Ring robot i, on RING [k, j, m] (Algorithm 2)
+    j == i: the message came back, reply [1, m] to k; m == 1: pass it to the ring neighbour
+    behind; gap ahead > u_d (1 + margin): turn it back with m = 1 (to the robot behind); else pass
+    it on with m = 0 to the robot ahead. A robot drops a (k, j, 0) message it has already passed
+    on (the ring changed and the message would circle forever).
+Reservations
+    a robot that grants a place ([1, 1] in Algorithm 1, m = 1 in Algorithm 2) counts u_d against
+    its gaps until the newcomer is its ring neighbour, its gap has shrunk by u_d / 2, or
+    `reserve_timeout`, so concurrent requests do not over-admit.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.presets import Preset
+from curve_env.spaces import Message, MsgType
+
+TRACK, APPROACH, HOLD, CLEAR, STOP = "track", "approach", "hold", "clear", "stop"
+"""motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
+standoff; move away from every curve; stand still"""
+
+
+@dataclass(frozen=True)
+class View:
+    """The part of one robot's observation the protocol reads."""
+
+    uid: int
+    admitted: bool
+    assigned: int  # curve index, -1 none
+    obs_target: int  # the curve the observation's curve fields describe
+    distance: float  # signed distance to obs_target [m]
+    spacing: float  # u_d of obs_target [m]
+    ring_gap: NDArray  # (2,) ahead, behind [m]
+    ring_uid: NDArray  # (2,) ahead, behind, -1 none
+    neighbours: NDArray  # (K, 8) NEIGHBOUR_FIELDS
+    curves: NDArray  # (C, 5) CURVE_FIELDS
+    inbox: NDArray  # (B, 7) INBOX_FIELDS
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What one robot does this step."""
+
+    target: int
+    message: Message
+    mode: str
+
+
+@dataclass
+class _Reservation:
+    uid_k: int
+    gap0: float
+    until: float
+
+
+@dataclass
+class RobotProtocol:
+    """One robot's admission memory and rules (see the module docstring)."""
+
+    preset: Preset
+    n_curves: int
+    claim_tolerance: float
+    control_dt: float
+    outbox: deque = field(default_factory=deque)
+    refused: dict = field(default_factory=dict)  # curve -> time refused [s]
+    waiting_since: float | None = None  # time of the pending request [s]
+    waiting_for: int = -1  # uid of j
+    waiting_curve: int = -1  # the curve asked for
+    retry_at: float | None = None  # all refused: when to try again [s]
+    last_claim: float = -1e9
+    originated: dict = field(default_factory=dict)  # uid_k -> time this robot started a ring pass
+    passed: dict = field(default_factory=dict)  # (uid_k, uid_j) -> time passed on with m = 0
+    reservations: list = field(default_factory=list)
+
+    # ------------------------------------------------------------------ helpers
+    def _free(self, gap: float, u_d: float) -> bool:
+        reserved = u_d * len(self.reservations)
+        return gap - reserved > u_d * (1.0 + self.preset.gap_margin)
+
+    def _send(self, msg: Message) -> None:
+        self.outbox.append(msg)
+
+    def target_curve(self) -> int:
+        """First curve in preference order that has not refused this robot, -1 if none."""
+        for c in range(self.n_curves):
+            if c not in self.refused:
+                return c
+        return -1
+
+    def _admitted_near(self, v: View, curve: int, radius: float) -> int:
+        """uid of the nearest admitted robot of `curve` in the neighbour slots within radius."""
+        nb = v.neighbours
+        d = np.hypot(nb[:, 1], nb[:, 2])
+        ok = (nb[:, 0] > 0.5) & (nb[:, 7] > 0.5) & (np.rint(nb[:, 6]) == curve) & (d <= radius)
+        if not ok.any():
+            return -1
+        return int(np.rint(nb[np.flatnonzero(ok)[np.argmin(d[ok])], 5]))
+
+    # ------------------------------------------------------------------ step
+    def step(self, v: View, now: float) -> Decision:
+        """Read the inbox, update the memory, and decide this step's target, message and mode."""
+        for row in v.inbox:
+            if row[0] < 0.5:
+                continue
+            kind = MsgType(int(round(row[1])))
+            sender, k, j = (int(round(x)) for x in row[2:5])
+            b0, b1 = bool(row[5] > 0.5), bool(row[6] > 0.5)
+            if kind == MsgType.REQUEST:
+                self._on_request(v, now, k)
+            elif kind == MsgType.RING:
+                self._on_ring(v, now, k, j, b0)
+            elif kind == MsgType.REPLY:
+                self._on_reply(v, now, sender, b0, b1)
+        self._expire(v, now)
+        if v.admitted:
+            self.refused.clear()
+            self.waiting_since, self.retry_at = None, None
+            return Decision(v.assigned, self._pop(), TRACK)
+        return self._seek(v, now)
+
+    def _pop(self) -> Message:
+        return self.outbox.popleft() if self.outbox else Message()
+
+    def _expire(self, v: View, now: float) -> None:
+        ring = set(int(x) for x in v.ring_uid)
+        keep = []
+        for r in self.reservations:
+            shrunk = float(np.min(v.ring_gap)) < r.gap0 - 0.5 * v.spacing
+            if now < r.until and r.uid_k not in ring and not shrunk and v.admitted:
+                keep.append(r)
+        self.reservations = keep
+        horizon = self.preset.reply_timeout
+        self.originated = {k: t for k, t in self.originated.items() if now - t < horizon}
+        self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
+        if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
+            self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
+
+    # ------------------------------------------------------------------ admitted robots
+    def _reserve(self, v: View, now: float, k: int, gap: float) -> None:
+        self.reservations.append(_Reservation(k, gap, now + self.preset.reserve_timeout))
+
+    def _on_request(self, v: View, now: float, k: int) -> None:
+        """Algorithm 1."""
+        me = v.uid
+        if not v.admitted:
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=False, b1=False))
+            return
+        gap_a, gap_b = float(v.ring_gap[0]), float(v.ring_gap[1])
+        if self._free(gap_a, v.spacing) and self._free(gap_b, v.spacing):
+            self._reserve(v, now, k, min(gap_a, gap_b))
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=True, b1=True))
+            return
+        ahead = int(v.ring_uid[0])
+        if ahead < 0 or ahead == me:
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=True, b1=False))
+            return
+        self.originated[k] = now
+        self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=me, b0=False))
+
+    def _on_ring(self, v: View, now: float, k: int, j: int, m: bool) -> None:
+        """Algorithm 2."""
+        me = v.uid
+        if not v.admitted:
+            return
+        if j == me:
+            self.originated.pop(k, None)
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=True, b1=m))
+            return
+        ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
+        if m:
+            if behind >= 0:
+                self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=j, b0=True))
+            return
+        if (k, j) in self.passed:
+            return
+        if self._free(float(v.ring_gap[0]), v.spacing) and behind >= 0:
+            self._reserve(v, now, k, float(v.ring_gap[0]))
+            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=j, b0=True))
+            return
+        if ahead >= 0:
+            self.passed[(k, j)] = now
+            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=j, b0=False))
+
+    # ------------------------------------------------------------------ requesters
+    def _on_reply(self, v: View, now: float, sender: int, b0: bool, b1: bool) -> None:
+        if self.waiting_for not in (-1, sender):
+            return
+        c = self.waiting_curve if self.waiting_curve >= 0 else self.target_curve()
+        self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
+        if b0 and not b1 and c >= 0:
+            self.refused[c] = now
+
+    def _seek(self, v: View, now: float) -> Decision:
+        if self.retry_at is not None and now >= self.retry_at:
+            self.refused.clear()
+            self.retry_at = None
+        c = self.target_curve()
+        if c < 0:
+            if self.retry_at is None:
+                self.retry_at = now + self.preset.retry_after
+            clear = bool(np.all(np.abs(v.curves[: self.n_curves, 1]) >= self.preset.clear_distance))
+            return Decision(-1, self._pop(), STOP if clear else CLEAR)
+        if v.obs_target != c:  # the observation describes another curve until the env switches
+            return Decision(c, self._pop(), HOLD)
+        msg = self._pop()
+        j = self._admitted_near(v, c, self.preset.request_range)
+        seen = self._admitted_near(v, c, np.inf)
+        if self.waiting_since is not None:
+            return Decision(c, msg, HOLD)
+        if j >= 0 and msg.type == MsgType.NONE:
+            self.waiting_since, self.waiting_for, self.waiting_curve = now, j, c
+            return Decision(c, Message(MsgType.REQUEST, to=j, uid_k=v.uid), HOLD)
+        if seen >= 0:
+            return Decision(c, msg, HOLD)
+        if (abs(v.distance) < 0.8 * self.claim_tolerance and msg.type == MsgType.NONE
+                and now - self.last_claim >= self.preset.claim_retry):
+            self.last_claim = now
+            return Decision(c, Message(MsgType.CLAIM), APPROACH)
+        return Decision(c, msg, APPROACH)

@@ -1,0 +1,160 @@
+"""The paper's control laws as pure functions over batches of robots (rows), in the robot frame.
+
+All vectors are in each robot's own frame (x along the heading, y to the left), as the
+observation gives them; for holonomic robots the heading stays 0, so this frame is the world
+frame. Shapes: n robots, P preview points, K neighbour slots.
+
+Control law (paper, eq. 2 with eqs. 7-10 and, for parametric curves, eqs. 22-26)
+-------------------------------------------------------------------------------
+    F = attraction + f_r + f_q
+
+* parametric attraction (eqs. 23-26): K (g((u* + ds) mod L) - x). The point g(u* + ds) is read
+  from the observation: the closest point (u*) and the preview points (u* + preview_distances)
+  form a polyline, interpolated at arc length ds (`carrot`).
+* implicit attraction (eqs. 2-6) with f the signed distance (> 0 outside): -K grad f^2 = 2 K f n_in
+  = 2 K * (closest point - x), and f_t = omega_t R_theta(-grad f^2 / |grad f^2|), theta = -pi/2
+  outside, +pi/2 inside; on the curve (eq. 6) the tangent there. For a counter-clockwise curve this
+  is the tangent of travel; its sign follows the curve's direction of travel.
+* f_r (eqs. 8-9): sum over neighbours j closer than d_s of K_r (d_s - d_ij) (x_i - x_j) / d_ij.
+* f_q (eq. 10): along the tangent, K_u (u_d - gap_behind)+ forward and K_u (u_d - gap_ahead)+
+  backward, from the ring gaps to the admitted neighbours on the curve.
+
+Dynamics: the paper's point mass uses x'' = F - b x' (`acceleration`). A velocity-commanded
+robot (the e-puck's wheels are speed-servoed) uses the overdamped limit of the same law,
+b x' = F, i.e. the commanded velocity is F / b (`velocity`): its equilibria and steady speed are
+those of the paper's law (eq. 20: x'_par -> omega / b; here K ds / b), without the transient.
+
+Unicycle conversion (feedback linearization of a point P at look-ahead l ahead of the axle):
+P = x + l (cos phi, sin phi) has velocity, in the robot frame, (v, l * omega). To give P the
+desired velocity V = (V_x, V_y): v = V_x, omega = V_y / l. With `turn_feedforward`, V_y gets
+l * kappa * (V . t) added, the turn rate of a robot following the curve, so that the axle (whose
+position the observation and the metrics use), not P, runs on the curve. The command is then
+scaled so no wheel exceeds its limit (keeping v : omega) and normalised by v_max, omega_max.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from curve_env.robot import RobotParams, wheel_limit
+
+
+def lookahead_arc(omega: float, unit: str, K: float, b: float, desired: NDArray,
+                  nominal_speed: float, point_spacing: NDArray) -> NDArray:
+    """Arc length ds (n,) [m] from the curve point u* to the attraction point g(u* + ds).
+
+    unit 'points': omega points of local spacing point_spacing (n,) [m] times desired / nominal
+    (the observed desired speed carries the speed profile, i.e. the local point density);
+    'm': omega metres; 'speed': chosen so the steady speed K ds / b is omega * desired [m/s].
+    """
+    desired = np.asarray(desired, dtype=np.float64)
+    if unit == "points":
+        return omega * np.asarray(point_spacing, dtype=np.float64) * desired / nominal_speed
+    if unit == "m":
+        return np.full_like(desired, omega)
+    if unit == "speed":
+        return omega * desired * b / K
+    raise ValueError(f"unit must be 'points', 'm' or 'speed', got {unit!r}")
+
+
+def carrot(curve_point: NDArray, preview: NDArray, preview_arc: NDArray, ds: NDArray) -> NDArray:
+    """Point g(u* + ds) relative to the robot (n, 2) [m], by linear interpolation along the polyline
+    (closest point (n, 2), preview points (n, P, 2)) whose arc lengths from u* are
+    (0, preview_arc (P,)). ds (n,) beyond the last preview point extrapolates along the last chord.
+    """
+    pts = np.concatenate((curve_point[:, None, :], preview), axis=1)  # (n, P+1, 2)
+    arcs = np.concatenate(([0.0], np.asarray(preview_arc, dtype=np.float64)))  # (P+1,)
+    ds = np.clip(np.asarray(ds, dtype=np.float64), 0.0, None)
+    i = np.clip(np.searchsorted(arcs, ds, side="right") - 1, 0, arcs.size - 2)  # (n,)
+    frac = (ds - arcs[i]) / (arcs[i + 1] - arcs[i])
+    rows = np.arange(pts.shape[0])
+    return pts[rows, i] + frac[:, None] * (pts[rows, i + 1] - pts[rows, i])
+
+
+def parametric_attraction(K: float, curve_point: NDArray, preview: NDArray,
+                          preview_arc: NDArray, ds: NDArray) -> NDArray:
+    """-grad U_att^omega = K (g(u* + ds) - x) (eqs. 25-26) -> (n, 2)."""
+    return K * carrot(curve_point, preview, preview_arc, ds)
+
+
+def implicit_attraction(K: float, omega_t: NDArray, distance: NDArray, curve_point: NDArray,
+                        tangent: NDArray, on_curve: float = 1e-4) -> NDArray:
+    """-K grad f^2 + f_t (eqs. 2-6) with f the signed distance (n,) [m] -> (n, 2).
+
+    omega_t (n,) is |f_t|; the steady along-curve speed is omega_t / b.
+    """
+    grad_term = 2.0 * K * curve_point  # -K grad f^2 = -2 K f grad f, and curve_point = -f grad f
+    norm = np.hypot(curve_point[:, 0], curve_point[:, 1])
+    unit = curve_point / np.maximum(norm, 1e-12)[:, None]
+    # R_theta with theta = -pi/2 outside (f > 0), +pi/2 inside
+    outside = distance > 0.0
+    rot = np.where(outside[:, None], np.stack((unit[:, 1], -unit[:, 0]), axis=1),
+                   np.stack((-unit[:, 1], unit[:, 0]), axis=1))
+    # omega < 0 for curves travelled clockwise (paper, Fig. 1)
+    sign = np.where(np.einsum("ij,ij->i", rot, tangent) < 0.0, -1.0, 1.0)
+    direction = np.where((np.abs(distance) > on_curve)[:, None], sign[:, None] * rot, tangent)
+    return grad_term + np.asarray(omega_t, dtype=np.float64)[:, None] * direction
+
+
+def repulsion(K_r: float, d_s: float, neighbours: NDArray) -> NDArray:
+    """f_r (eqs. 8-9) from the neighbour slots (n, K, 8) (present, rel x, rel y, ...) -> (n, 2)."""
+    present = neighbours[..., 0] > 0.5
+    rel = neighbours[..., 1:3]
+    d = np.hypot(rel[..., 0], rel[..., 1])
+    active = present & (d < d_s)
+    mag = np.where(active, K_r * (d_s - d) / np.maximum(d, 1e-9), 0.0)  # (n, K)
+    return -(mag[..., None] * rel).sum(axis=1)
+
+
+def spacing_force(K_u: float, u_d: NDArray, ring_gap: NDArray, tangent: NDArray,
+                  active: NDArray) -> NDArray:
+    """f_q (eq. 10) along the tangent (n, 2) from ring gaps (n, 2) (ahead, behind) [m]."""
+    push = np.clip(u_d - ring_gap[:, 1], 0.0, None) - np.clip(u_d - ring_gap[:, 0], 0.0, None)
+    return np.where(np.asarray(active)[:, None], K_u * push[:, None] * tangent, 0.0)
+
+
+def standoff_attraction(K: float, distance: NDArray, curve_point: NDArray, tangent: NDArray,
+                        standoff: float) -> NDArray:
+    """Attraction K (x_s - x) to the point x_s at `standoff` [m] from the curve on the robot's
+    side of it, along the normal (no motion along the curve) -> (n, 2)."""
+    n_out = outward_normal(distance, curve_point, tangent)
+    side = np.where(distance < 0.0, -1.0, 1.0)
+    return K * (curve_point + (side * standoff)[:, None] * n_out)
+
+
+def outward_normal(distance: NDArray, curve_point: NDArray, tangent: NDArray) -> NDArray:
+    """Unit normal pointing out of the enclosed region at the closest point (n, 2)."""
+    norm = np.hypot(curve_point[:, 0], curve_point[:, 1])
+    from_curve = -curve_point * (np.sign(distance) / np.maximum(norm, 1e-12))[:, None]
+    right = np.stack((tangent[:, 1], -tangent[:, 0]), axis=1)  # outward for a CCW curve
+    return np.where((norm > 1e-6)[:, None] & (distance != 0.0)[:, None], from_curve, right)
+
+
+def to_velocity(F: NDArray, b: float) -> NDArray:
+    """Velocity form of the law: x' = F / b (n, 2) [m/s]."""
+    return F / b
+
+
+def to_acceleration(F: NDArray, b: float, velocity: NDArray) -> NDArray:
+    """Acceleration form (paper eq. 2): x'' = F - b x' (n, 2) [m/s^2]."""
+    return F - b * velocity
+
+
+def unicycle_command(V: NDArray, lookahead: float, curvature: NDArray | None,
+                     tangent: NDArray | None, robot: RobotParams) -> NDArray:
+    """Normalised (v / v_max, omega / omega_max) (n, 2) giving P (at `lookahead` l [m] ahead of
+    the axle) the velocity V (n, 2) [m/s] in the robot frame; with `curvature` (n,) [1/m] and
+    `tangent` (n, 2), the turn rate kappa * (V . t) of the curve is fed forward."""
+    vy = V[:, 1].copy()
+    if curvature is not None and tangent is not None:
+        vy += lookahead * curvature * np.einsum("ij,ij->i", V, tangent)
+    v, w = wheel_limit(V[:, 0], vy / lookahead, robot)
+    return np.stack((v / robot.max_speed, w / robot.max_omega), axis=1)
+
+
+def holonomic_command(accel: NDArray, robot: RobotParams) -> NDArray:
+    """Normalised (ax, ay) / a_max (n, 2), the norm clipped at 1 (direction kept)."""
+    a = accel / robot.max_accel
+    norm = np.hypot(a[:, 0], a[:, 1])
+    return a / np.maximum(norm, 1.0)[:, None]

@@ -1,0 +1,155 @@
+"""ReferencePolicy: the paper's controller and admission protocol acting through the env's API.
+
+    env = curve_env.parallel_env(curves="circle", n_robots=6)
+    policy = ReferencePolicy(env, preset="epuck")      # or "paper", or a baselines.Preset
+    obs, infos = env.reset(seed=0)
+    policy.reset()
+    while env.agents:
+        obs, rew, term, trunc, infos = env.step(policy(obs))
+
+Each robot acts from its own observation (curve point, tangent, curvature, desired speed, ring
+gaps and ring neighbours, preview points, neighbour slots, curve slots, inbox), the static
+configuration (robot limits, control period, preview distances, claim tolerance, the number of
+curves and their point spacing for omega given in points) and its own protocol memory
+(`baselines.admission.RobotProtocol`). Nothing is random: the same observations give the same
+actions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines import controller as law
+from baselines.admission import APPROACH, CLEAR, HOLD, STOP, TRACK, RobotProtocol, View
+from baselines.presets import Preset, get
+
+
+class ReferencePolicy:
+    """The reference controller for all robots of `env` (a `CurveTrackingEnv`)."""
+
+    def __init__(self, env, preset: str | Preset = "epuck") -> None:
+        self.env = env
+        self.preset = get(preset)
+        cfg = env.cfg
+        self.robot = cfg.robot
+        self.actuation = cfg.actuation
+        self.dt = float(cfg.control_dt)
+        self.layout = env.layout
+        self.codec = env.codec
+        self.n_curves = len(env.curves)
+        self.preview_arc = np.asarray(cfg.preview_distances, dtype=np.float64)
+        self.nominal_speed = float(cfg.desired_speed)
+        self.claim_tolerance = float(cfg.claim_tolerance)
+        # mean point spacing h = L / M of each curve [m] (the paper's omega counts points)
+        self.point_spacing = np.array([c.length / len(c.vertices) for c in env.curves])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all protocol memory (call after `env.reset`)."""
+        self._protocols: dict[int, RobotProtocol] = {}
+        self._step = 0
+
+    def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
+        """Actions {agent: (9,) float32} for the alive agents among `obs` (leavers are skipped)."""
+        alive = set(getattr(self.env, "agents", obs.keys()))
+        names = [a for a in obs if a in alive]
+        if not names:
+            self._step += 1
+            return {}
+        arr = np.stack([np.asarray(obs[a], dtype=np.float32) for a in names])
+        uids = arr[:, self.layout["status"]][:, 1].round().astype(np.int64)
+        acts = self.act(arr, uids)
+        return {a: acts[i] for i, a in enumerate(names)}
+
+    # ------------------------------------------------------------------ batched
+    def act(self, obs: NDArray, uids: NDArray) -> NDArray[np.float32]:
+        """(n, 9) actions for observations (n, D) of the robots with uids (n,); one call per step."""
+        obs = np.asarray(obs, dtype=np.float64)
+        uids = np.asarray(uids, dtype=np.int64)
+        now = self._step * self.dt
+        self._step += 1
+        for u in [u for u in self._protocols if u not in set(uids.tolist())]:
+            del self._protocols[u]
+        L = self.layout
+        status = obs[:, L["status"]]
+        nbs = L.neighbours(obs)
+        curves = L.curves(obs)
+        inbox = L.inbox(obs)
+        decisions = []
+        for r, uid in enumerate(uids.tolist()):
+            proto = self._protocols.get(uid)
+            if proto is None:
+                proto = RobotProtocol(self.preset, self.n_curves, self.claim_tolerance, self.dt)
+                self._protocols[uid] = proto
+            view = View(
+                uid=uid, admitted=bool(status[r, 0] > 0.5), assigned=int(round(status[r, 3])),
+                obs_target=int(round(status[r, 2])), distance=float(obs[r, L["curve_distance"]][0]),
+                spacing=float(obs[r, L["spacing"]][0]), ring_gap=obs[r, L["ring_gap"]],
+                ring_uid=np.rint(obs[r, L["ring_uid"]]).astype(np.int64), neighbours=nbs[r],
+                curves=curves[r], inbox=inbox[r],
+            )
+            decisions.append(proto.step(view, now))
+        modes = np.array([d.mode for d in decisions])
+        targets = np.array([d.target for d in decisions], dtype=np.int64)
+        motion = self.motion(obs, modes, targets)
+        out = np.empty((obs.shape[0], 9), dtype=np.float32)
+        for r, d in enumerate(decisions):
+            out[r] = self.codec.encode(motion[r], d.target, d.message)
+        return out
+
+    def motion(self, obs: NDArray, modes: NDArray, targets: NDArray) -> NDArray:
+        """Normalised motion commands (n, 2) for each row's mode (admission.TRACK, ...)."""
+        p, L = self.preset, self.layout
+        n = obs.shape[0]
+        vel = obs[:, L["velocity"]]
+        dist = obs[:, L["curve_distance"]][:, 0]
+        cp = obs[:, L["curve_point"]]
+        tan = obs[:, L["curve_tangent"]]
+        kappa = obs[:, L["curve_curvature"]][:, 0]
+        desired = obs[:, L["desired_speed"]][:, 0]
+        u_d = obs[:, L["spacing"]][:, 0]
+        ring_gap = obs[:, L["ring_gap"]]
+        preview = L.preview(obs)
+        nbs = L.neighbours(obs)
+        curves = L.curves(obs)[:, : self.n_curves]
+        obs_target = np.rint(obs[:, L["status"]][:, 2]).astype(np.int64)
+        admitted = obs[:, L["status"]][:, 0] > 0.5
+
+        h = self.point_spacing[np.clip(obs_target, 0, self.n_curves - 1)]
+        ds = law.lookahead_arc(p.omega, p.omega_unit, p.K, p.b, desired, self.nominal_speed, h)
+        if p.law == "parametric":
+            attract = law.parametric_attraction(p.K, cp, preview, self.preview_arc, ds)
+        else:
+            attract = law.implicit_attraction(p.K, p.K * ds, dist, cp, tan)
+        f_r = law.repulsion(p.K_r, p.d_s, nbs)
+        f_q = law.spacing_force(p.K_u, u_d, ring_gap, tan, admitted & (modes == TRACK))
+        hold = law.standoff_attraction(p.K, dist, cp, tan, p.standoff)
+        # before the env switches the observed curve: the curve slot's bearing and distance
+        rows = np.arange(n)
+        slot = curves[rows, np.clip(targets, 0, self.n_curves - 1)]
+        other = (targets >= 0) & (targets != obs_target)
+        hold = np.where(other[:, None], p.K * slot[:, 2:4] * (np.abs(slot[:, 1]) - p.standoff)[:, None],
+                        hold)
+        near = np.clip(p.clear_distance + 0.05 - np.abs(curves[..., 1]), 0.0, None)  # (n, C)
+        away = -p.K * (curves[..., 2:4] * near[..., None]).sum(axis=1)
+
+        F = np.zeros((n, 2))
+        F = np.where((modes == TRACK)[:, None], attract + f_q, F)
+        F = np.where((modes == APPROACH)[:, None], attract, F)
+        F = np.where((modes == HOLD)[:, None], hold, F)
+        F = np.where((modes == CLEAR)[:, None], away, F)
+        F = F + f_r
+
+        if p.dynamics == "velocity":
+            V = law.to_velocity(F, p.b)
+            accel = (V - vel) / self.dt
+        else:
+            accel = law.to_acceleration(F, p.b, vel)
+            V = vel + accel * self.dt
+        if self.actuation == "holonomic":
+            return law.holonomic_command(accel, self.robot)
+        ff = p.turn_feedforward
+        on_curve = (modes == TRACK) | (modes == APPROACH)
+        kap = np.where(on_curve, kappa, 0.0) if ff else None
+        return law.unicycle_command(V, p.lookahead, kap, tan if ff else None, self.robot)

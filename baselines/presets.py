@@ -1,0 +1,111 @@
+"""Named parameter sets of the reference controller: the paper's and one tuned for e-pucks."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+LAWS = ("parametric", "implicit")
+DYNAMICS = ("acceleration", "velocity")
+OMEGA_UNITS = ("points", "m", "speed")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Gains and protocol settings of `baselines.policy.ReferencePolicy` (SI units).
+
+    The control law (paper eqs. 2-10 and 22-26) is the force
+
+        F = attraction(K, omega) + f_r(K_r, d_s) + f_q(K_u, u_d)
+
+    applied either as the paper's acceleration, x'' = F - b x' (`dynamics="acceleration"`), or as
+    its overdamped velocity form, x' = F / b (`dynamics="velocity"`, for velocity-commanded robots).
+    """
+
+    name: str = "custom"
+    """label used in reports"""
+    law: str = "parametric"
+    """'parametric' (attraction to g(u* + omega), eqs. 22-26) or 'implicit' (-K grad f^2 + f_t, eqs. 2-6)"""
+    dynamics: str = "velocity"
+    """'acceleration' (paper eq. 2, x'' = F - b x') or 'velocity' (x' = F / b)"""
+    K: float = 90.0
+    """attraction gain K [1/s^2]; in the velocity form K / b is the approach rate [1/s]"""
+    K_u: float = 45.0
+    """along-curve spacing gain K_u of f_q [1/s^2]"""
+    K_r: float = 300.0
+    """repulsion gain K_r of f_r inside the safety distance [1/s^2]"""
+    b: float = 15.0
+    """damping b [1/s]"""
+    omega: float = 1.0
+    """look-ahead: a number of curve points ('points'), an arc length [m] ('m'), or a multiple of
+    the observed desired speed ('speed': the steady speed K * ds / b equals omega * desired)"""
+    omega_unit: str = "speed"
+    """unit of `omega`: 'points', 'm' or 'speed'"""
+    d_s: float = 0.11
+    """safety distance d_s of the repulsion f_r between robot centres [m]"""
+    lookahead: float = 0.015
+    """unicycle only: distance l of the feedback-linearized point P ahead of the axle [m]"""
+    turn_feedforward: bool = True
+    """unicycle only: add l * kappa * v_along to P's lateral velocity so the axle, not P, follows the curve"""
+    standoff: float = 0.15
+    """distance from its target curve at which a robot waits for admission [m]"""
+    request_range: float = 0.35
+    """a waiting robot requests admission from an admitted robot closer than this [m]"""
+    gap_margin: float = 0.03
+    """a gap counts as free only if larger than u_d * (1 + gap_margin)"""
+    reply_timeout: float = 4.0
+    """a requester gives up waiting for a reply after this long [s]"""
+    reserve_timeout: float = 20.0
+    """a granted place is counted against the granter's gap at most this long [s]"""
+    claim_retry: float = 1.0
+    """wait between claims of an empty curve [s]"""
+    clear_distance: float = 0.2
+    """robots refused by every curve wait at least this far from all curves [m]"""
+    retry_after: float = 20.0
+    """robots refused by every curve retry admission after this long [s]"""
+
+    def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise ValueError(f"law must be one of {LAWS}, got {self.law!r}")
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
+        if self.omega_unit not in OMEGA_UNITS:
+            raise ValueError(f"omega_unit must be one of {OMEGA_UNITS}, got {self.omega_unit!r}")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("name", "law", "dynamics", "omega_unit", "turn_feedforward"):
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
+            if v < 0 or (v == 0 and f.name not in ("gap_margin", "K_u", "K_r")):
+                raise ValueError(f"Preset.{f.name} must be > 0, got {v!r}")
+
+
+PAPER = Preset(
+    name="paper", law="parametric", dynamics="acceleration", K=100.0, K_u=500.0, K_r=500.0,
+    b=15.0, omega=5.0, omega_unit="points", d_s=0.1,
+)
+"""The paper's parameters (Section V): K=100, K_u=K_r=500, b=15, omega=5 points (curves of 400
+points, env `curve_resolution=400`), for holonomic point masses (env `actuation="holonomic"`).
+The steady speed is K * 5 * h / b for point spacing h (0.26 m/s on the 400-point circle)."""
+
+EPUCK = Preset(
+    name="epuck", law="parametric", dynamics="velocity", K=90.0, K_u=45.0, K_r=300.0, b=15.0,
+    omega=1.0, omega_unit="speed", d_s=0.11, lookahead=0.015,
+)
+"""Tuned for velocity-commanded e-pucks (0.129 m/s): approach rate K / b = 6 /s, so the
+look-ahead is ds = desired * b / K (13 mm at 0.08 m/s; the chord cuts a 82 mm bend by 1 mm);
+spacing rate K_u / b = 3 /s; repulsion rate K_r / b = 20 /s inside d_s = 0.11 m."""
+
+PRESETS = {"paper": PAPER, "epuck": EPUCK}
+
+
+def get(preset: str | Preset, **overrides) -> Preset:
+    """A preset by name ('paper', 'epuck') or as given, with field overrides."""
+    if isinstance(preset, Preset):
+        p = preset
+    elif isinstance(preset, str) and preset in PRESETS:
+        p = PRESETS[preset]
+    else:
+        raise ValueError(f"unknown preset {preset!r}; available: {sorted(PRESETS)} or a Preset")
+    return replace(p, **overrides) if overrides else p

@@ -32,8 +32,8 @@ Settings (SI units; pymunk's pixel-scale defaults are replaced)
 | `collision_bias` | 0 | overlap beyond the slop is removed in one substep (split-impulse bias: it moves positions without adding velocity) |
 | `iterations` | 10 | fixed solver iterations (deterministic cost and result) |
 | `damping`, `gravity` | 1, (0, 0) | a top-down arena |
-| pivot `max_force` | mass * 80 m/s^2 | free motion tracks a full reversal (2 v_max) within one 3.125 ms substep |
-| gear `max_force` | moment * 3200 rad/s^2 | likewise for a full turn-rate reversal (2 omega_max) |
+| pivot `max_force` | mass * 60 m/s^2 | free motion tracks a change of v by v_max within 2.1 ms; stronger drives pile more momentum into jams (more overlap) |
+| gear `max_force` | moment * 4000 rad/s^2 | likewise for a full turn-rate reversal (2 omega_max) |
 | friction | 0.1 robot-robot and robot-wall | small: robots slide past each other and along walls |
 | elasticity | 0 | no bouncing |
 
@@ -63,9 +63,9 @@ COLLISION_BIAS = 0.0
 """fraction of overlap left after one second; 0 removes it within a substep"""
 SOLVER_ITERATIONS = 10
 """fixed number of solver iterations per substep"""
-DRIVE_ACCEL = 80.0
+DRIVE_ACCEL = 60.0
 """pivot max_force / robot mass [m/s^2]: the linear traction of a robot's drive"""
-TURN_ACCEL = 3200.0
+TURN_ACCEL = 4000.0
 """gear max_force / robot moment [rad/s^2]: the angular traction of a robot's drive"""
 ROBOT_ROBOT_FRICTION = 0.1
 """Coulomb friction coefficient between two robots"""

@@ -34,7 +34,10 @@ def as_points(value: Any, where: str, min_count: int = 3) -> NDArray[np.float64]
             arr = np.asarray(value)
         except (TypeError, ValueError):
             arr = None
-    if arr is None or arr.dtype.kind not in "iuf" or arr.ndim != 2 or arr.shape[1] != 2:
+    has_bool = isinstance(value, (list, tuple)) and any(
+        isinstance(c, bool) for row in value if isinstance(row, (list, tuple)) for c in row
+    )
+    if arr is None or has_bool or arr.dtype.kind not in "iuf" or arr.ndim != 2 or arr.shape[1] != 2:
         _diagnose_points(value, where)
         raise CurveError(f"{where}: expected a list of at least {min_count} [x, y] pairs")
     pts = arr.astype(np.float64)  # (n, 2)

@@ -120,8 +120,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     for curve in args.curve or ():
         _check_curve(curve)
     actuation = args.actuation or ("holonomic" if args.preset == "paper" else "unicycle")
-    config = dict(curves=tuple(args.curve or ["circle"]), n_robots=args.robots,
-                  max_cycles=steps, actuation=actuation, schedule=_schedule(args.schedule))
+    config = {"curves": tuple(args.curve or ["circle"]), "n_robots": args.robots,
+              "max_cycles": steps, "actuation": actuation, "schedule": _schedule(args.schedule)}
     if args.spacing is not None:
         config["spacing"] = args.spacing
     if args.speed is not None:

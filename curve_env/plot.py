@@ -105,8 +105,8 @@ def _draw_arena(ax, env, names, rows: Rows, LineCollection) -> None:
         for u in curve.length * (np.arange(ARROWS_PER_CURVE) + 0.5) / ARROWS_PER_CURVE:
             p, t = curve.point(u), curve.tangent(u)
             ax.annotate("", xy=p + 0.05 * t, xytext=p, zorder=3,
-                        arrowprops=dict(arrowstyle="-|>", color=_colour(i), lw=2,
-                                        mutation_scale=16))
+                        arrowprops={"arrowstyle": "-|>", "color": _colour(i), "lw": 2,
+                                    "mutation_scale": 16})
     radius = env.cfg.robot.radius
     for s in np.unique(rows.slots):
         m = rows.slots == s

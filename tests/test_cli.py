@@ -32,7 +32,7 @@ def _reference_policy_missing() -> str | None:
 def _cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "SDL_VIDEODRIVER": "dummy"}
     return subprocess.run([sys.executable, "-m", "curve_env", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, check=False)
 
 
 def test_curves_lists_every_builtin():

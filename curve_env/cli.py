@@ -214,7 +214,7 @@ def _episode(env, policy, recorder, seed: int, steps: int, quiet: bool) -> Itera
         env.render()
     yield
     with tqdm(total=steps, unit="step", desc="simulating", file=sys.stderr, delay=2.0,
-              disable=quiet, leave=False) as bar:
+              mininterval=0.5, disable=quiet, leave=False) as bar:
         while env.agents:
             actions = policy({a: obs[a] for a in env.agents})
             obs, rewards, _, _, _ = env.step(actions)

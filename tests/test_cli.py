@@ -21,14 +21,6 @@ KEYS = {
 }
 
 
-def _reference_policy_missing() -> str | None:
-    try:
-        from baselines import ReferencePolicy  # noqa: F401
-    except ImportError as err:
-        return f"baselines.ReferencePolicy is not importable yet ({err})"
-    return None
-
-
 def _cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "SDL_VIDEODRIVER": "dummy"}
     return subprocess.run([sys.executable, "-m", "curve_env", *args], cwd=cwd, env=env,
@@ -45,16 +37,19 @@ def test_curves_lists_every_builtin():
     assert circle[1:] == ["parametric", "3.142", "0.242", "13"]
 
 
-@pytest.mark.skipif(_reference_policy_missing() is not None,
-                    reason=_reference_policy_missing() or "")
 def test_run_reference_policy_writes_json(tmp_path):
     out = _cli("run", "--seconds", "5", "--json", str(tmp_path / "out.json"), cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    metrics = json.loads((tmp_path / "out.json").read_text())
+    metrics = json.loads((tmp_path / "out.json").read_text(), parse_constant=_no_constant)
     assert KEYS <= set(metrics)
     assert metrics["steps"] == 100 and metrics["robots"] == 6
     assert set(metrics["admitted"]) == {"circle"}
+    assert metrics["admitted"]["circle"] + metrics["refused"] == 6
     assert "curve_distance_mean" in out.stdout and "Traceback" not in out.stderr
+
+
+def _no_constant(name: str):
+    raise AssertionError(f"{name} in the metrics JSON")
 
 
 def test_run_zero_policy_writes_json_and_png(tmp_path, capsys):

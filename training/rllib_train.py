@@ -1,0 +1,260 @@
+"""Train one PPO policy shared by every robot on Ray RLlib: `python -m training.rllib_train`.
+
+```bash
+python -m training.rllib_train --config training/configs/circle.yaml --iterations 50 --seed 0
+python -m training.rllib_train --curves circle --robots 6 --schedule '[{"t": 20, "add": 2}]'
+python -m training.rllib_train --address auto --num-env-runners 16 --iterations 500   # cluster
+```
+
+The configuration is the SB3 script's (`training.train.resolve`: defaults < `--config` YAML <
+flags), with the same env and adapter flags: `--curves`, `--robots`, `--max-robots`,
+`--actuation`, `--schedule`, `--max-cycles`, `--reward NAME=VALUE`, `--obs-mode`, `--comms`,
+`--learn-comms`, `--residual`. So the YAML `env` and `adapter` sections pose the same problem to
+both engines (`training.rllib_env.AdaptedParallelEnv`); robots that join mid-episode get their
+spaces from `possible_agents` (`training.rllib_env.JoinerParallelPettingZooEnv`). Every robot maps
+to the one module `shared` (parameter sharing).
+
+Hyperparameters: the YAML `ppo` section and `--hp NAME=VALUE` use SB3 names, translated by
+`SB3_TO_RLLIB` (`n_steps` x the config's `train.n_envs` = env steps per batch); a name not in
+that table goes to `PPOConfig.training(...)` unchanged, and so does a YAML `rllib` section
+(applied last). Keys RLlib has no counterpart for (`log_std_init`, ...) are reported and ignored.
+
+Output, under `runs/<scenario>__rllib_ppo__<seed>__<unix time>/` (or `--run-dir`):
+
+| file | what |
+|---|---|
+| `config.json` | the resolved configuration: env, adapter, RLlib training kwargs, seed |
+| `progress.csv` | one row per iteration: env and robot steps, returns, episodes, seconds |
+| `checkpoints/iter_<k>/` | every `--checkpoint-every` iterations (`Algorithm.from_checkpoint`) |
+| `checkpoint/` | the final checkpoint; `training.rllib_env.RLlibPolicy` evaluates it |
+
+Running on a Ray cluster
+------------------------
+The same script trains on a cluster; only `--address` and `--num-env-runners` change. Every node
+needs this project installed the same way (`pip install torch==2.13.0`, then
+`pip install -e '.[rllib]'`, as `scripts/ci_rllib.sh` does).
+
+1. On the head node: `ray start --head --port 6379` (it also serves Ray Client on port 10001).
+2. On each worker node: `ray start --address <head-ip>:6379`.
+3. On a node of the cluster: `python -m training.rllib_train --address auto --num-env-runners 16`,
+   or from a machine outside it, through Ray Client:
+   `python -m training.rllib_train --address ray://<head-ip>:10001 --num-env-runners 16`.
+
+Each env runner is a Ray actor with one CPU; sampling scales with `--num-env-runners`, the
+learner stays in the driver (`num_learners=0`). Without `--address` a local Ray is started.
+Run files are written where the driver runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from training.cli import parse_given
+
+SHARED = "shared"
+"""id of the one RLModule every robot maps to"""
+SB3_TO_RLLIB = {
+    "learning_rate": "lr", "gamma": "gamma", "gae_lambda": "lambda_", "clip_range": "clip_param",
+    "ent_coef": "entropy_coeff", "vf_coef": "vf_loss_coeff", "max_grad_norm": "grad_clip",
+    "n_epochs": "num_epochs", "batch_size": "minibatch_size",
+}
+"""SB3 PPO keyword -> PPOConfig.training keyword (same meaning)"""
+MODEL_CONFIG = "model_config"
+"""key of the training kwargs that goes to the RLModuleSpec instead (network shape)"""
+SB3_ONLY = ("log_std_init", "normalize_advantage", "target_kl", "use_sde", "sde_sample_freq",
+            "clip_range_vf", "ortho_init", "activation_fn")
+"""SB3 keywords (or policy_kwargs) without an RLlib counterpart here: ignored with a note"""
+
+
+@dataclass
+class Args:
+    config: str | None = None
+    """YAML config (training/configs/<scenario>.yaml): env, adapter, ppo, rllib sections"""
+    scenario: str | None = None
+    """scenario name for the run name (default: the config's, else the first curve)"""
+    seed: int = 0
+    """seed of the env runners (env resets) and the policy"""
+    run_dir: str | None = None
+    """output directory (default runs/<scenario>__rllib_ppo__<seed>__<unix time>)"""
+    iterations: int = 10
+    """PPO iterations (each: sample one batch, update the policy)"""
+    num_env_runners: int = 0
+    """sampling actors; 0 samples in the driver process (local runs)"""
+    checkpoint_every: int = 10
+    """save checkpoints/iter_<k>/ every this many iterations (0: only the final checkpoint/)"""
+    address: str | None = None
+    """Ray cluster to join: 'auto' (started with `ray start` on this node) or 'ray://host:10001'"""
+    curves: list[str] | None = None
+    """curves to train on (repeatable)"""
+    robots: int | None = None
+    """robots at reset (n_robots)"""
+    max_robots: int | None = None
+    """robot slots (default: n_robots plus the schedule's joins)"""
+    actuation: str | None = None
+    """'unicycle' or 'holonomic'"""
+    schedule: str | None = None
+    """joins/leaves as JSON, e.g. '[{"t": 10, "add": 2}, {"t": 20, "remove": 1}]'"""
+    max_cycles: int | None = None
+    """control steps per training episode"""
+    reward: list[str] | None = None
+    """reward weight override NAME=VALUE (repeatable; names in curve_env.config.RewardWeights)"""
+    learn_comms: bool | None = None
+    """the policy also drives the communication part (full Box(9) action)"""
+    residual: bool | None = None
+    """policy motion output is added to the reference controller's command"""
+    residual_scale: float | None = None
+    """scale of the residual motion output"""
+    obs_mode: str | None = None
+    """'motion' (scaled subset for motion) or 'full' (the env observation as is)"""
+    comms: str | None = None
+    """source of messages when not learned: 'reference' or 'none'"""
+    hp: list[str] | None = None
+    """hyperparameter override NAME=VALUE (repeatable; SB3 names are translated, others passed on)"""
+
+
+def resolve(given: dict[str, Any]) -> dict[str, Any]:
+    """The run configuration: env and adapter as `training.train.resolve` makes them, PPO kwargs."""
+    import yaml
+
+    from curve_env.config import EnvConfig
+    from training import train as sb3_train
+
+    shared = {f.name for f in fields(sb3_train.Args)}
+    base = sb3_train.resolve({k: v for k, v in given.items() if k in shared})
+    doc = yaml.safe_load(Path(given["config"]).read_text()) if given.get("config") else {}
+    training, ignored = rllib_training(base["hyperparameters"], int(base["train"]["n_envs"]))
+    training.update((doc or {}).get("rllib") or {})
+    EnvConfig.from_kwargs(**base["env"])  # fail here, with the env's message, not in an actor
+    args = Args(**given)
+    for name, low in (("iterations", 1), ("num_env_runners", 0), ("checkpoint_every", 0)):
+        if getattr(args, name) < low:
+            raise ValueError(f"{name} must be >= {low}, got {getattr(args, name)}")
+    return {"scenario": base["scenario"], "algo": "rllib_ppo", "seed": args.seed,
+            "config_file": args.config, "env": base["env"], "adapter": base["adapter"],
+            "training": training, "ignored_hyperparameters": ignored,
+            "run": {k: getattr(args, k) for k in ("iterations", "num_env_runners",
+                                                  "checkpoint_every", "address", "run_dir")}}
+
+
+def rllib_training(hp: dict[str, Any], n_envs: int = 1) -> tuple[dict[str, Any], list[str]]:
+    """(PPOConfig.training kwargs, ignored keys) from SB3-named or RLlib-named hyperparameters."""
+    out: dict[str, Any] = {}
+    ignored: list[str] = []
+    for k, v in hp.items():
+        if k == "n_steps":
+            out["train_batch_size_per_learner"] = int(v) * max(1, n_envs)
+        elif k == "policy_kwargs":
+            for pk, pv in (v or {}).items():
+                if pk == "net_arch" and isinstance(pv, list):
+                    out[MODEL_CONFIG] = {"fcnet_hiddens": list(pv), "fcnet_activation": "tanh"}
+                else:
+                    ignored.append(f"policy_kwargs.{pk}")
+        elif k in SB3_TO_RLLIB:
+            out[SB3_TO_RLLIB[k]] = v
+        elif k in SB3_ONLY:
+            ignored.append(k)
+        else:
+            out[k] = v
+    return out, ignored
+
+
+def ppo_config(config: dict[str, Any]):
+    """The PPOConfig: one shared module, `num_env_runners` samplers, seeded."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+    from training.rllib_env import ADAPTER_KEY, ENV_NAME
+
+    training = dict(config["training"])
+    module = RLModuleSpec(model_config=training.pop(MODEL_CONFIG, None))
+    return (
+        PPOConfig()
+        .environment(ENV_NAME, env_config={**config["env"], ADAPTER_KEY: config["adapter"]})
+        .env_runners(num_env_runners=config["run"]["num_env_runners"], num_cpus_per_env_runner=1)
+        .learners(num_learners=0)
+        .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, *a, **kw: SHARED)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: module}))
+        .training(**training)
+        .debugging(seed=config["seed"])
+    )
+
+
+def progress_row(it: int, result: dict[str, Any], seconds: float) -> dict[str, Any]:
+    """One progress.csv row; SB3's column names let evaluate's learning-curve plot read it."""
+    runners = result.get("env_runners", {})
+    per_agent = runners.get("agent_episode_returns_mean") or {}
+    robot_return = (sum(per_agent.values()) / len(per_agent)) if per_agent else None
+    return {
+        "iteration": it,
+        "time/total_timesteps": int(result.get("num_env_steps_sampled_lifetime", 0)),
+        "robot_steps": int(sum((runners.get("num_agent_steps_sampled_lifetime") or {}).values())),
+        "rollout/ep_rew_mean": robot_return,
+        "episode_return_mean": runners.get("episode_return_mean"),
+        "episodes": int(runners.get("num_episodes_lifetime", 0)),
+        "seconds": round(seconds, 2),
+    }
+
+
+def main(argv: list[str] | None = None) -> Path:
+    """Resolve the configuration, train, checkpoint; returns the run directory."""
+    import ray
+    import torch
+    from ray.tune.registry import register_env
+
+    from training.rllib_env import ENV_NAME, make_env
+
+    given = parse_given(Args, argv, __doc__.split("\n\n")[0])
+    config = resolve(given)
+    for key in config["ignored_hyperparameters"]:
+        print(f"note: hyperparameter {key!r} has no RLlib counterpart here; ignored")
+    torch.set_num_threads(1)  # more threads made PPO far slower on the 2-core machines here
+    run = config["run"]
+    seed = config["seed"]
+    run_dir = Path(run["run_dir"] or
+                   f"runs/{config['scenario']}__rllib_ppo__{seed}__{int(time.time())}").resolve()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config["argv"] = list(sys.argv[1:] if argv is None else argv)
+    (run_dir / "config.json").write_text(json.dumps(config, indent=1, default=str))
+
+    if run["address"] is None:
+        ray.init(num_cpus=run["num_env_runners"] + 1, include_dashboard=False)
+    else:
+        ray.init(address=run["address"])
+    register_env(ENV_NAME, make_env)
+    algo = None
+    t0 = time.time()
+    try:
+        algo = ppo_config(config).build_algo()
+        with (run_dir / "progress.csv").open("w", newline="") as f:
+            writer = None
+            for it in range(1, run["iterations"] + 1):
+                row = progress_row(it, algo.train(), time.time() - t0)
+                if writer is None:
+                    writer = csv.DictWriter(f, fieldnames=list(row))
+                    writer.writeheader()
+                writer.writerow(row)
+                f.flush()
+                ret = row["rollout/ep_rew_mean"]
+                print(f"iter {it:4d}  env steps {row['time/total_timesteps']}  robot steps "
+                      f"{row['robot_steps']}  robot return {'n/a' if ret is None else f'{ret:.4g}'}"
+                      f"  {row['seconds']} s", flush=True)
+                if run["checkpoint_every"] and it % run["checkpoint_every"] == 0:
+                    algo.save_to_path(str(run_dir / "checkpoints" / f"iter_{it}"))
+        algo.save_to_path(str(run_dir / "checkpoint"))
+    finally:
+        if algo is not None:
+            algo.stop()
+        ray.shutdown()
+    print(f"trained {run['iterations']} iterations in {time.time() - t0:.0f} s -> {run_dir}")
+    return run_dir
+
+
+if __name__ == "__main__":
+    main()

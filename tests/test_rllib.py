@@ -1,0 +1,175 @@
+"""RLlib adapter (training/rllib_env.py) and trainer (training/rllib_train.py).
+
+Runs only where the `rllib` extra is installed (its own venv: scripts/ci_rllib.sh).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip(
+    "ray.rllib", reason="Ray RLlib is not installed: the rllib extra lives in its own venv "
+    "(Ray pins gymnasium 1.2.2); run scripts/ci_rllib.sh"
+)
+torch = pytest.importorskip("torch", reason="torch is not installed (pip install torch==2.13.0)")
+
+from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+import curve_env
+from training import rllib_train
+from training.rllib_env import (
+    AdaptedParallelEnv,
+    JoinerParallelPettingZooEnv,
+    RLlibPolicy,
+    is_checkpoint,
+    make_env,
+)
+from training.vec_env import AdapterOptions
+
+torch.set_num_threads(1)
+
+JOINING = {"curves": ["circle"], "n_robots": 2, "max_cycles": 30,
+           "schedule": [{"t": 0.25, "add": 2}, {"t": 0.75, "remove": ["robot_0"]}]}
+"""2 robots, 2 more join at step 5, robot_0 leaves at step 15 (control_dt 0.05 s)"""
+
+
+SB3_CONFIG = """
+scenario: circle
+env: {curves: [circle], n_robots: 6, max_cycles: 600, reward: {approach: 10.0}}
+adapter: {obs_mode: motion, comms: reference}
+train: {n_envs: 2}
+ppo:
+  n_steps: 512
+  batch_size: 512
+  n_epochs: 5
+  learning_rate: 0.0003
+  gae_lambda: 0.95
+  policy_kwargs: {net_arch: [128, 128], log_std_init: -1.0}
+rllib: {vf_clip_param: 50.0}
+"""
+"""a config in the layout of training/configs/*.yaml"""
+
+
+def _zero_actions(env) -> dict:
+    return {a: np.zeros(9, dtype=np.float32) for a in env.agents}
+
+
+def test_stock_wrapper_misses_joiners():
+    stock = ParallelPettingZooEnv(curve_env.parallel_env(**JOINING))
+    assert sorted(stock.possible_agents) == ["robot_0", "robot_1"]
+    assert "robot_3" not in stock.observation_space.spaces
+
+
+def test_spaces_cover_every_possible_agent():
+    raw = curve_env.parallel_env(**JOINING)
+    env = JoinerParallelPettingZooEnv(raw)
+    assert env.possible_agents == [f"robot_{i}" for i in range(4)]
+    for a in env.possible_agents:
+        assert env.get_observation_space(a) is raw.observation_space(a)
+        assert env.get_action_space(a) is raw.action_space(a)
+        assert env.observation_space[a] is raw.observation_space(a)
+    assert env.agents == ["robot_0", "robot_1"]
+
+
+def test_joiners_and_leavers_through_an_episode():
+    env = JoinerParallelPettingZooEnv(curve_env.parallel_env(**JOINING))
+    obs, _ = env.reset(seed=3)
+    seen, steps, left = set(obs), 0, None
+    while True:
+        obs, rew, term, trunc, _ = env.step(_zero_actions(env))
+        steps += 1
+        seen |= set(obs)
+        for a, o in obs.items():
+            assert env.get_observation_space(a).contains(o), a
+            assert a in rew and a in term and a in trunc
+        if term.get("robot_0"):
+            left = steps
+        assert env.agents == env.par_env.agents
+        if term["__all__"] or trunc["__all__"]:
+            break
+    assert seen == set(env.possible_agents)
+    assert left == 15
+    assert steps == 30 and trunc["__all__"] and not term["__all__"]
+
+
+def test_episode_ends_when_a_robot_leaves_on_the_last_step():
+    cfg = dict(JOINING, schedule=[{"t": 1.5, "remove": ["robot_1"]}])
+    env = JoinerParallelPettingZooEnv(curve_env.parallel_env(**cfg))
+    env.reset(seed=0)
+    for _ in range(30):
+        _, _, term, trunc, _ = env.step(_zero_actions(env))
+    assert term["robot_1"] and not trunc["robot_1"] and trunc["robot_0"]
+    assert trunc["__all__"] and not term["__all__"] and env.agents == []
+
+
+def test_adapter_spaces_and_actions_with_joiners():
+    env = make_env({**JOINING, "adapter": {"obs_mode": "motion", "comms": "reference"}})
+    adapted = env.par_env
+    assert isinstance(adapted, AdaptedParallelEnv)
+    space = adapted.transform.space()
+    assert all(env.get_action_space(a).shape == (2,) for a in env.possible_agents)
+    assert all(env.get_observation_space(a) == space for a in env.possible_agents)
+    obs, _ = env.reset(seed=1)
+    seen = set(obs)
+    while True:
+        obs, _, term, trunc, _ = env.step({a: np.ones(2, dtype=np.float32) for a in env.agents})
+        seen |= set(obs)
+        assert all(space.contains(o) for o in obs.values())
+        if term["__all__"] or trunc["__all__"]:
+            break
+    assert seen == set(env.possible_agents)
+
+
+def test_sb3_config_maps_to_rllib(tmp_path):
+    path = tmp_path / "circle.yaml"
+    path.write_text(SB3_CONFIG)
+    config = rllib_train.resolve({"config": str(path), "robots": 4})
+    assert config["scenario"] == "circle" and config["env"]["n_robots"] == 4
+    assert config["adapter"]["obs_mode"] == "motion" and config["adapter"]["comms"] == "reference"
+    t = config["training"]
+    assert t["train_batch_size_per_learner"] == 512 * 2 and t["minibatch_size"] == 512
+    assert t["num_epochs"] == 5 and t["lambda_"] == 0.95 and t["lr"] == 0.0003
+    assert t["model_config"]["fcnet_hiddens"] == [128, 128]
+    assert t["vf_clip_param"] == 50.0 and config["env"]["reward"]["approach"] == 10.0
+    assert config["ignored_hyperparameters"] == ["policy_kwargs.log_std_init"]
+
+
+def test_one_training_iteration_with_joiners(tmp_path, monkeypatch):
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    run_dir = tmp_path / "run"
+    argv = ["--robots", "2", "--max-cycles", "30", "--schedule", json.dumps(JOINING["schedule"]),
+            "--iterations", "1", "--hp", "n_steps=120", "--hp", "batch_size=60",
+            "--hp", "n_epochs=1", "--num-env-runners", "0", "--seed", "1",
+            "--run-dir", str(run_dir), "--checkpoint-every", "0"]
+    assert rllib_train.main(argv) == run_dir
+
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["env"]["n_robots"] == 2 and config["adapter"]["obs_mode"] == "motion"
+    assert config["training"]["train_batch_size_per_learner"] == 120
+    rows = list(csv.DictReader((run_dir / "progress.csv").open()))
+    assert len(rows) == 1 and int(rows[0]["time/total_timesteps"]) >= 120
+    assert int(rows[0]["robot_steps"]) > int(rows[0]["time/total_timesteps"])  # 2 to 4 robots
+    assert is_checkpoint(run_dir / "checkpoint")
+
+    policy = RLlibPolicy(run_dir / "checkpoint")
+    assert policy.name == "run" and policy.options == AdapterOptions(**config["adapter"])
+    env = curve_env.parallel_env(**JOINING)
+    obs, _ = env.reset(seed=5)
+    policy.reset(env, seed=5)
+    while env.agents:
+        actions = policy({a: obs[a] for a in env.agents})  # obs also holds the leaver's last
+        assert set(actions) == set(env.agents)
+        assert all(a.shape == (9,) and np.all(np.abs(a) <= 1.0) for a in actions.values())
+        obs, *_ = env.step(actions)
+
+
+def test_bad_config_fails_before_ray_starts(tmp_path):
+    with pytest.raises(ValueError, match="n_robots"):
+        rllib_train.main(["--robots", "-1", "--run-dir", str(tmp_path / "run")])
+    with pytest.raises(ValueError, match="iterations"):
+        rllib_train.main(["--iterations", "0", "--run-dir", str(tmp_path / "run")])
+    assert not (tmp_path / "run").exists()

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,8 +57,8 @@ class Args:
     """episode length [s]"""
     settle: float = 30.0
     """settling time [s] before tracking metrics count (see curve_env.metrics)"""
-    actuation: str = "unicycle"
-    """'unicycle' or 'holonomic'"""
+    actuation: str | None = None
+    """'unicycle' or 'holonomic' (default: the config's, else unicycle)"""
     config: str | None = None
     """YAML training config whose `env` section sets the other env options (e.g. reward weights)"""
     comms: str = "reference"
@@ -318,23 +317,29 @@ def plot_learning_curve(run_dir: Path, path: Path) -> bool:
 
 def write_videos(policies: list, names: list[str], base_env: dict, grid: list, seconds: float,
                  out_dir: Path) -> None:
-    """One video per policy of the grid's first episode (needs pygame-ce and imageio)."""
+    """One video per policy of the grid's first episode (needs pygame-ce and imageio).
+
+    One env (and renderer) serves every policy, reset with the same seed: creating a second
+    pygame renderer after closing the first crashed the process here.
+    """
     from curve_env.video import write_video
 
     curve, n, seed = grid[0]
-    for pol, name in zip(policies, names):
-        cfg = env_config_for(base_env, curve, n, seconds)
-        cfg["render_mode"] = "rgb_array"
-        env = curve_env.parallel_env(**cfg)
-        obs, _ = env.reset(seed=seed)
-        pol.reset(env, seed=seed)
-        frames = [env.render()]
-        while env.agents:
-            obs, *_ = env.step(pol(obs))
-            frames.append(env.render())
+    cfg = env_config_for(base_env, curve, n, seconds)
+    cfg["render_mode"] = "rgb_array"
+    env = curve_env.parallel_env(**cfg)
+    try:
+        for pol, name in zip(policies, names):
+            obs, _ = env.reset(seed=seed)
+            pol.reset(env, seed=seed)
+            frames = [env.render()]
+            while env.agents:
+                obs, *_ = env.step(pol(obs))
+                frames.append(env.render())
+            safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+            write_video(frames, out_dir / f"{safe}.mp4", fps=env.metadata["render_fps"])
+    finally:
         env.close()
-        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
-        write_video(frames, out_dir / f"{safe}.mp4", fps=env.metadata["render_fps"])
 
 
 # ------------------------------------------------------------------------------- main
@@ -345,13 +350,13 @@ def main(argv: list[str] | None = None) -> dict:
 
     torch.set_num_threads(1)
     args = Args(**parse_given(Args, argv, __doc__.split("\n\n")[0]))
-    base_env: dict[str, Any] = {"actuation": args.actuation}
+    base_env: dict[str, Any] = {}
     if args.config:
         import yaml
 
         base_env.update(yaml.safe_load(Path(args.config).read_text()).get("env", {}))
-        base_env["actuation"] = args.actuation if "--actuation" in (argv or sys.argv) \
-            else base_env.get("actuation", "unicycle")
+    if args.actuation is not None:
+        base_env["actuation"] = args.actuation
     policies = [load_policy(p, comms=args.comms) for p in args.policy]
     grid = episode_grid(args.curve, args.robots, args.episodes, args.seed)
     results = evaluate_policies(policies, grid, base_env, args.seconds, args.settle,

@@ -24,8 +24,10 @@ FINE = 200_000
 """samples of the true curve used by the brute-force search"""
 
 
-# ---------------------------------------------------------------- true curves (independent of the library)
-def _polar(center: tuple[float, float], r: Callable[[NDArray], NDArray]) -> Callable[[NDArray], NDArray]:
+# ---------------------------------------------------------------- true curves (not the library)
+def _polar(
+    center: tuple[float, float], r: Callable[[NDArray], NDArray]
+) -> Callable[[NDArray], NDArray]:
     def g(t: NDArray) -> NDArray:
         th = 2 * np.pi * t
         return np.asarray(center) + r(th)[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
@@ -56,11 +58,19 @@ def _cassini(cx: float, cy: float, c: float, a: float) -> Callable[[NDArray], ND
     return _polar((cx, cy), r)
 
 
-def _superellipse(cx: float, cy: float, a: float, b: float, n: float) -> Callable[[NDArray], NDArray]:
+def _superellipse(
+    cx: float, cy: float, a: float, b: float, n: float
+) -> Callable[[NDArray], NDArray]:
     def g(t: NDArray) -> NDArray:
         th = 2 * np.pi * t
         c, s = np.cos(th), np.sin(th)
-        return np.stack([cx + a * np.sign(c) * np.abs(c) ** (2 / n), cy + b * np.sign(s) * np.abs(s) ** (2 / n)], axis=1)
+        return np.stack(
+            [
+                cx + a * np.sign(c) * np.abs(c) ** (2 / n),
+                cy + b * np.sign(s) * np.abs(s) ** (2 / n),
+            ],
+            axis=1,
+        )
 
     return g
 
@@ -86,7 +96,9 @@ def _true_points(name: str) -> NDArray:
     cx, cy = builtin.CENTRE
     g = {
         "circle": _polar((cx, cy), lambda th: 0.5 + 0 * th),
-        "ellipse": lambda t: np.stack([cx + 0.7 * np.cos(2 * np.pi * t), cy + 0.45 * np.sin(2 * np.pi * t)], axis=1),
+        "ellipse": lambda t: np.stack(
+            [cx + 0.7 * np.cos(2 * np.pi * t), cy + 0.45 * np.sin(2 * np.pi * t)], axis=1
+        ),
         "warehouse_loop": _periodic_bspline(builtin.WAREHOUSE_CONTROL),
         "flower": _polar((cx, cy), lambda th: 0.5 + 0.08 * np.cos(5 * th)),
         "peanut": _cassini(cx, cy, 0.55, 0.5775),
@@ -98,7 +110,10 @@ def _true_points(name: str) -> NDArray:
         return g(t)
     if name == "rounded_rectangle":
         return _rounded_rectangle_points(1.5, 1.0, 0.2, FINE)
-    return np.asarray({"station_loop": builtin.STATION_POINTS, "polyline_loop": builtin.POLYGON_POINTS}[name], float)
+    return np.asarray(
+        {"station_loop": builtin.STATION_POINTS, "polyline_loop": builtin.POLYGON_POINTS}[name],
+        float,
+    )
 
 
 def brute_force(true: NDArray, p: NDArray) -> NDArray:
@@ -123,7 +138,9 @@ def inside(poly: NDArray, p: NDArray) -> NDArray:
     out = np.zeros(len(p), dtype=bool)
     for i, (x, y) in enumerate(p):
         cross = (a[:, 1] > y) != (b[:, 1] > y)
-        xs = a[cross, 0] + (y - a[cross, 1]) * (b[cross, 0] - a[cross, 0]) / (b[cross, 1] - a[cross, 1])
+        xs = a[cross, 0] + (y - a[cross, 1]) * (b[cross, 0] - a[cross, 0]) / (
+            b[cross, 1] - a[cross, 1]
+        )
         out[i] = np.count_nonzero(xs > x) % 2 == 1
     return out
 
@@ -136,7 +153,9 @@ def made() -> dict[str, curves.Curve]:
     return {name: curves.make(name) for name in NAMES}
 
 
-def _queries(curve: curves.Curve, rng: np.random.Generator, n_near: int = 40, n_far: int = 20) -> NDArray:
+def _queries(
+    curve: curves.Curve, rng: np.random.Generator, n_near: int = 40, n_far: int = 20
+) -> NDArray:
     u = rng.uniform(0, curve.length, n_near)
     near = curve.point(u) + rng.normal(0, 0.03, n_near)[:, None] * curve.normal(u)
     xmin, ymin, xmax, ymax = curve.bounds
@@ -163,7 +182,9 @@ def test_circle_length_and_projection_analytic() -> None:
     assert (np.abs(c.arc_gap(u, proj.u)) <= np.abs(r - 0.5) * h / 0.5 + 1e-7).all()
     assert np.abs(c.curvature(proj.u) - 2.0).max() < 1e-4
     t_expected = np.stack([-rel[:, 1], rel[:, 0]], axis=1) / r[:, None]
-    assert (np.linalg.norm(proj.tangent - t_expected, axis=1) <= np.abs(r - 0.5) * h / 0.25 + 1e-6).all()
+    assert (
+        np.linalg.norm(proj.tangent - t_expected, axis=1) <= np.abs(r - 0.5) * h / 0.25 + 1e-6
+    ).all()
 
 
 def test_ellipse_length_analytic() -> None:
@@ -191,7 +212,15 @@ def test_ellipse_projection_analytic() -> None:
 
 # ---------------------------------------------------------------- every built-in
 def test_available_lists_every_kind() -> None:
-    required = {"circle", "ellipse", "rounded_rectangle", "warehouse_loop", "flower", "peanut", "station_loop"}
+    required = {
+        "circle",
+        "ellipse",
+        "rounded_rectangle",
+        "warehouse_loop",
+        "flower",
+        "peanut",
+        "station_loop",
+    }
     assert required <= set(NAMES)
     assert {builtin.kind(n) for n in NAMES} == {"polyline", "bspline", "parametric", "implicit"}
 
@@ -232,7 +261,12 @@ def test_hinted_projection_follows_global_along_walk(made: dict, name: str) -> N
         proj = c.project(p)
         step = 0.005 * c.tangent(proj.u) + rng.normal(0, 0.002, (n, 2))
         # Stay within 3 cm of the curve: pull back towards it when drifting out.
-        step -= 0.3 * np.clip(np.abs(proj.distance) - 0.02, 0, None)[:, None] * (p - proj.point) / np.maximum(np.abs(proj.distance), 1e-12)[:, None]
+        step -= (
+            0.3
+            * np.clip(np.abs(proj.distance) - 0.02, 0, None)[:, None]
+            * (p - proj.point)
+            / np.maximum(np.abs(proj.distance), 1e-12)[:, None]
+        )
         p = p + step
         local, exact = c.project(p, hint=hint), c.project(p)
         assert np.abs(local.distance - exact.distance).max() < 1e-9
@@ -277,7 +311,9 @@ def test_point_tangent_normal_consistent(made: dict, name: str) -> None:
     c = made[name]
     u = np.random.default_rng(11).uniform(0, c.length, 200)
     t, n = c.tangent(u), c.normal(u)
-    assert np.allclose(np.linalg.norm(t, axis=1), 1.0) and np.allclose((t * n).sum(axis=1), 0.0, atol=1e-12)
+    assert np.allclose(np.linalg.norm(t, axis=1), 1.0) and np.allclose(
+        (t * n).sum(axis=1), 0.0, atol=1e-12
+    )
     assert np.allclose(n, np.stack([-t[:, 1], t[:, 0]], axis=1))
     eps = 2e-3
     fd = (c.point(u + eps) - c.point(u - eps)) / (2 * eps)
@@ -333,7 +369,8 @@ def test_station_loop_density_profile_slows_at_stations(made: dict) -> None:
     u = c.arc[:-1]
     x = np.abs(c.vertices[:, 0] - 1.0)
     s = c.speed_scale(u)
-    assert s[x < 0.2].max() < 0.5 < 1.0 < s[x > 0.3].min()
+    assert s[x < 0.2].max() < 0.5
+    assert s[x > 0.3].min() > 1.0
     assert np.isclose(np.mean(np.diff(c.arc)), c.length / len(c.vertices))
 
 
@@ -343,7 +380,9 @@ def test_explicit_and_callable_profiles() -> None:
     assert np.isclose(c.speed_scale(c.length - 0.5 * (c.length - 1.0)), 0.75)  # periodic
     f = curves.make("circle", speed_profile=lambda u: 1.0 + 0.5 * np.sin(u))
     assert np.isclose(f.speed_scale(1.0), 1.0 + 0.5 * math.sin(1.0))
-    assert np.allclose(f.resample(400).speed_scale([0.0, 1.0]), f.speed_scale([0.0, 1.0]), atol=1e-3)
+    assert np.allclose(
+        f.resample(400).speed_scale([0.0, 1.0]), f.speed_scale([0.0, 1.0]), atol=1e-3
+    )
     for bad in ([[0.0, -1.0]], [[0.0, 1.0], [0.0, 2.0]], [[100.0, 1.0]], "fast", lambda u: 0 * u):
         with pytest.raises(ValueError, match="speed_profile"):
             curves.make("circle", speed_profile=bad)
@@ -360,7 +399,9 @@ def test_kinds_from_python_objects() -> None:
     assert np.allclose(q.distance, [-0.25, 0.2])  # > 0 outside whatever the orientation
     b = bspline(square)
     assert b.orientation == 1 and b.min_radius > 0.1
-    scalar = parametric(lambda t: (1 + 0.3 * math.cos(2 * math.pi * t), 0.75 + 0.3 * math.sin(2 * math.pi * t)))
+    scalar = parametric(
+        lambda t: (1 + 0.3 * math.cos(2 * math.pi * t), 0.75 + 0.3 * math.sin(2 * math.pi * t))
+    )
     assert abs(scalar.length - 0.6 * math.pi) < 1e-6
     imp = implicit(lambda x, y: (x - 1) ** 2 + (y - 0.75) ** 2 - 0.09)
     assert abs(imp.length - 0.6 * math.pi) < 1e-6
@@ -386,8 +427,10 @@ def test_load_accepts_every_form(tmp_path) -> None:
     csv.write_text("x,y\n0.5,0.5\n1.5,0.5\n1.5,1.0\n0.5,1.0\n")
     assert np.isclose(curves.load(csv).length, 3.0)
     svg = tmp_path / "loop.svg"
-    svg.write_text('<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 2000 1500">'
-                   '<path d="M 500 500 L 1500 500 L 1500 1000 L 500 1000 Z"/></svg>')
+    svg.write_text(
+        '<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 2000 1500">'
+        '<path d="M 500 500 L 1500 500 L 1500 1000 L 500 1000 Z"/></svg>'
+    )
     s = curves.load(svg)
     assert np.isclose(s.length, 3.0) and s.orientation == -1  # y flipped
     (tmp_path / "spec.json").write_text('{"type": "svg", "path": "loop.svg", "scale": 0.0005}')
@@ -396,7 +439,7 @@ def test_load_accepts_every_form(tmp_path) -> None:
     assert abs(e.length - 4 * 0.5 * ellipe(1 - 0.36)) < 1e-6
 
 
-# ---------------------------------------------------------------- hypothesis: random star-shaped loops
+# ---------------------------------------------------------------- hypothesis: random star loops
 @st.composite
 def star_loops(draw: st.DrawFn) -> NDArray:
     n = draw(st.integers(5, 10))

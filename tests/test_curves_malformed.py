@@ -50,7 +50,11 @@ BATCHES = [sorted(MANIFEST)[i : i + BATCH] for i in range(0, len(MANIFEST), BATC
 def test_malformed_files_raise_value_error(batch: list[str]) -> None:
     run = subprocess.run(
         [sys.executable, "-c", RUNNER, *(str(CORPUS / n) for n in batch)],
-        capture_output=True, text=True, timeout=TIMEOUT, cwd=Path(__file__).resolve().parent.parent,
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+        cwd=Path(__file__).resolve().parent.parent,
     )
     assert run.returncode == 0, f"runner crashed ({run.returncode}): {run.stderr[-2000:]}"
     lines = [line.split("\t", 3) for line in run.stdout.splitlines()]

@@ -17,4 +17,13 @@ from curve_env.curves.implicit import ImplicitCurve
 from curve_env.curves.io import load, save
 from curve_env.curves.validate import CurveError
 
-__all__ = ["Curve", "CurveError", "ImplicitCurve", "Projection", "available", "load", "make", "save"]
+__all__ = [
+    "Curve",
+    "CurveError",
+    "ImplicitCurve",
+    "Projection",
+    "available",
+    "load",
+    "make",
+    "save",
+]

@@ -8,7 +8,6 @@ curvatures are interpolated linearly in arc length from their vertex values.
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from collections.abc import Callable
@@ -55,7 +54,8 @@ class Curve:
         spacing: desired gap u_d between robots along the curve [m], or None.
         speed_profile: None, "density" (slower where vertices are denser), [[u, scale], ...]
             knots, or a callable s(u) > 0 of arc length u [m].
-        spec: JSON-able spec that rebuilds this curve (kept only if it serialises).
+        spec: JSON-able spec that rebuilds this curve (ignored by `to_spec` if it does not
+            serialise).
     """
 
     def __init__(
@@ -70,10 +70,14 @@ class Curve:
         v = np.array(vertices, dtype=np.float64)  # (M, 2)
         validate.check_closed_polyline(v, where=f"{name}: points")
         if spacing is not None and not (
-            isinstance(spacing, (int, float)) and not isinstance(spacing, bool)
-            and math.isfinite(spacing) and spacing > 0
+            isinstance(spacing, (int, float))
+            and not isinstance(spacing, bool)
+            and math.isfinite(spacing)
+            and spacing > 0
         ):
-            raise CurveError(f"{name}: spacing must be a positive number of metres, got {spacing!r}")
+            raise CurveError(
+                f"{name}: spacing must be a positive number of metres, got {spacing!r}"
+            )
         v.setflags(write=False)
         self.name = str(name)
         self.vertices = v
@@ -87,6 +91,10 @@ class Curve:
         self.arc.setflags(write=False)
         self.length = float(self.arc[-1])
         self._h_max = float(self._seglen.max())
+        # Components for the vectorized segment distances.
+        self._vx, self._vy = v[:, 0].copy(), v[:, 1].copy()
+        self._sx, self._sy = seg[:, 0].copy(), seg[:, 1].copy()
+        self._inv_len2 = 1.0 / self._seglen**2
         d = seg / self._seglen[:, None]  # (M, 2) unit segment directions
         self._dir = d
         prev = np.roll(d, 1, axis=0)
@@ -105,7 +113,7 @@ class Curve:
         self._profile_s: NDArray[np.float64] | None = None
         self._profile_fn: Callable | None = None
         self._set_profile(speed_profile)
-        self._spec = _jsonable(spec)
+        self._spec = None if spec is None else dict(spec)
         self._tree: cKDTree | None = None
 
     def __repr__(self) -> str:
@@ -126,7 +134,9 @@ class Curve:
             self._profile_s = local / self._seglen.mean()
             return
         if callable(profile):
-            s = np.broadcast_to(np.asarray(profile(self.arc[:-1].copy()), dtype=np.float64), (self._m,))
+            s = np.broadcast_to(
+                np.asarray(profile(self.arc[:-1].copy()), dtype=np.float64), (self._m,)
+            )
             _check_scale(s, f"{self.name}: speed_profile")
             self._profile_fn = profile
             return
@@ -166,7 +176,10 @@ class Curve:
 
     def tangent(self, u: ArrayLike) -> NDArray[np.float64]:
         """Unit tangent (direction of travel) at `u` (...,) [m] -> (..., 2)."""
-        i, f = self._locate(u)
+        return self._tangent_at(*self._locate(u))
+
+    def _tangent_at(self, i: NDArray[np.intp], f: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Unit tangent (..., 2) at fraction `f` along segments `i` (...,)."""
         t = (1.0 - f)[..., None] * self._vtan[i] + f[..., None] * self._vtan[(i + 1) % self._m]
         return t / np.linalg.norm(t, axis=-1, keepdims=True)
 
@@ -184,7 +197,9 @@ class Curve:
         """Speed profile s(u) > 0 at `u` (...,) [m] -> (...,); all ones without a profile."""
         u = np.mod(np.asarray(u, dtype=np.float64), self.length)
         if self._profile_fn is not None:
-            return np.broadcast_to(np.asarray(self._profile_fn(u), dtype=np.float64), u.shape).copy()
+            return np.broadcast_to(
+                np.asarray(self._profile_fn(u), dtype=np.float64), u.shape
+            ).copy()
         if self._profile_u is None:
             return np.ones_like(u)
         return np.interp(u, self._profile_u, self._profile_s, period=self.length)
@@ -220,7 +235,9 @@ class Curve:
         else:
             h = np.asarray(hint, dtype=np.float64).reshape(-1)
             if h.shape != (len(p),) or not np.isfinite(h).all():
-                raise ValueError(f"hint must be finite with shape ({len(p)},), got {np.shape(hint)}")
+                raise ValueError(
+                    f"hint must be finite with shape ({len(p)},), got {np.shape(hint)}"
+                )
             seg, t = self._project_local(p, h)
         return self._projection(p, seg, t)
 
@@ -229,19 +246,26 @@ class Curve:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Fraction t in [0, 1] of the closest point on segments `seg` (...,) to `p` (..., 2),
         and the squared distance (...,) [m^2]."""
-        a = self.vertices[seg]
-        ab = self._seg[seg]
-        t = np.clip(((p - a) * ab).sum(axis=-1) / (self._seglen[seg] ** 2), 0.0, 1.0)
-        diff = p - (a + t[..., None] * ab)
-        return t, (diff * diff).sum(axis=-1)
+        px, py = p[..., 0], p[..., 1]
+        ax, ay = self._vx[seg], self._vy[seg]
+        bx, by = self._sx[seg], self._sy[seg]
+        t = np.minimum(
+            np.maximum(((px - ax) * bx + (py - ay) * by) * self._inv_len2[seg], 0.0), 1.0
+        )
+        dx, dy = px - ax - t * bx, py - ay - t * by
+        return t, dx * dx + dy * dy
 
-    def _project_global(self, p: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    def _project_global(
+        self, p: NDArray[np.float64]
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         if self._tree is None:
             self._tree = cKDTree(self.vertices)
         n = len(p)
         d0, _ = self._tree.query(p)
         # The best segment has an end within d* + h/2 <= d0 + h/2 of p.
-        lists = self._tree.query_ball_point(p, d0 * (1 + 1e-12) + 0.5 * self._h_max + 1e-12, return_sorted=False)
+        lists = self._tree.query_ball_point(
+            p, d0 * (1 + 1e-12) + 0.5 * self._h_max + 1e-12, return_sorted=False
+        )
         counts = np.fromiter(map(len, lists), dtype=np.intp, count=n)
         cand = np.fromiter(chain.from_iterable(lists), dtype=np.intp, count=int(counts.sum()))
         pid = np.repeat(np.arange(n), counts)
@@ -262,8 +286,9 @@ class Curve:
         self, p: NDArray[np.float64], hint: NDArray[np.float64]
     ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
         n = len(p)
-        q, tan = self.point(hint), self.tangent(hint)
-        centre, _ = self._locate(hint + ((p - q) * tan).sum(axis=1))
+        i, f = self._locate(hint)
+        q = self.vertices[i] + f[:, None] * self._seg[i]
+        centre, _ = self._locate(hint + ((p - q) * self._tangent_at(i, f)).sum(axis=1))
         offsets = np.arange(-_WINDOW, _WINDOW + 1)
         seg = np.empty(n, dtype=np.intp)
         t = np.empty(n)
@@ -282,7 +307,9 @@ class Curve:
         seg[todo], t[todo] = self._project_global(p[todo])
         return seg, t
 
-    def _projection(self, p: NDArray[np.float64], seg: NDArray[np.intp], t: NDArray[np.float64]) -> Projection:
+    def _projection(
+        self, p: NDArray[np.float64], seg: NDArray[np.intp], t: NDArray[np.float64]
+    ) -> Projection:
         q = self.vertices[seg] + t[:, None] * self._seg[seg]  # (n, 2)
         u = np.mod(self.arc[seg] + t * self._seglen[seg], self.length)
         diff = p - q
@@ -296,7 +323,7 @@ class Curve:
         vt = self._vtan[vert]
         side = np.where(at_vertex, vt[:, 0] * diff[:, 1] - vt[:, 1] * diff[:, 0], side)
         sign = np.where(side > 0, -1.0, 1.0) * self.orientation
-        return Projection(u=u, point=q, distance=sign * dist, tangent=self.tangent(u))
+        return Projection(u=u, point=q, distance=sign * dist, tangent=self._tangent_at(seg, t))
 
     # ---------------------------------------------------------------- derived curves, specs
     def resample(self, m: int) -> Curve:
@@ -335,8 +362,15 @@ class Curve:
         The original spec when there is one, else the vertices as a polyline plus the profile.
         """
         if self._spec is not None:
-            return copy.deepcopy(self._spec)
-        spec: dict[str, Any] = {"type": "polyline", "name": self.name, "points": self.vertices.tolist()}
+            try:
+                return json.loads(json.dumps(self._spec, allow_nan=False))
+            except (TypeError, ValueError):
+                pass  # e.g. a callable speed profile: describe the curve by its vertices instead
+        spec: dict[str, Any] = {
+            "type": "polyline",
+            "name": self.name,
+            "points": self.vertices.tolist(),
+        }
         if self.spacing is not None:
             spec["spacing"] = self.spacing
         knots = self._profile_knots()
@@ -344,7 +378,9 @@ class Curve:
             spec["speed_profile"] = knots
         return spec
 
-    def check_for_robots(self, arena: tuple[float, float] = (2.0, 1.5), robot_radius: float = 0.035) -> None:
+    def check_for_robots(
+        self, arena: tuple[float, float] = (2.0, 1.5), robot_radius: float = 0.035
+    ) -> None:
         """Raise `CurveError` (a ValueError) unless robots of `robot_radius` [m] can track this
         curve in `arena` (width, height) [m]: inside with a one-radius margin, curvature radius
         >= robot radius, no parts closer than a robot diameter."""
@@ -356,13 +392,3 @@ def _check_scale(s: NDArray[np.float64], where: str) -> None:
     if bad.any():
         i = int(np.argmax(bad))
         raise CurveError(f"{where}: scale {s[i]!r} at knot {i} must be finite and > 0")
-
-
-def _jsonable(spec: dict[str, Any] | None) -> dict[str, Any] | None:
-    """`spec` if it survives a JSON round trip unchanged in meaning, else None."""
-    if spec is None:
-        return None
-    try:
-        return json.loads(json.dumps(spec, allow_nan=False))
-    except (TypeError, ValueError):
-        return None

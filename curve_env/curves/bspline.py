@@ -27,7 +27,11 @@ def bspline(
     `points` (n, 2) [m] (chord-length parameter). Exactly one of the two must be given."""
     if (control_points is None) == (points is None):
         raise CurveError(f"{name}: give exactly one of 'control_points' or 'points'")
-    if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)) or not 1 <= degree <= 5:
+    if (
+        isinstance(degree, bool)
+        or not isinstance(degree, (int, np.integer))
+        or not 1 <= degree <= 5
+    ):
         raise CurveError(f"{name}: degree must be an integer in [1, 5], got {degree!r}")
     key = "control_points" if points is None else "points"
     where = f"{name}: {key}"
@@ -35,11 +39,16 @@ def bspline(
     if len(pts) > 3 and np.array_equal(pts[0], pts[-1]):
         pts = pts[:-1]
     if len(pts) < degree + 1:
-        raise CurveError(f"{where}: a degree-{degree} spline needs at least {degree + 1} points, got {len(pts)}")
+        raise CurveError(
+            f"{where}: a degree-{degree} spline needs at least {degree + 1} points, got {len(pts)}"
+        )
     gaps = np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)
     if (gaps < DUPLICATE_TOL).any():
         i = int(np.argmax(gaps < DUPLICATE_TOL))
-        raise CurveError(f"{where}[{i}] and [{(i + 1) % len(pts)}]: duplicate consecutive points {pts[i].tolist()}")
+        raise CurveError(
+            f"{where}[{i}] and [{(i + 1) % len(pts)}]: duplicate consecutive points "
+            f"{pts[i].tolist()}"
+        )
     n, k = len(pts), int(degree)
     if points is None:
         knots = np.arange(-k, n + k + 1, dtype=np.float64)

@@ -42,20 +42,33 @@ def _pair(value: Any, key: str, positive: bool = False) -> NDArray[np.float64]:
 
 
 def circle(
-    *, center: Pair = CENTRE, radius: float = 0.5, name: str = "circle",
-    spacing: float | None = None, speed_profile: SpeedProfile = None, spec: dict | None = None,
+    *,
+    center: Pair = CENTRE,
+    radius: float = 0.5,
+    name: str = "circle",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
+    spec: dict | None = None,
 ) -> Curve:
     """Circle of `radius` [m] about `center` [m], counter-clockwise from angle 0."""
     c, r = _pair(center, "center"), _number(radius, "radius", 0.0, 1e6)
     return parametric(
         lambda t: c + r * np.stack([np.cos(2 * np.pi * t), np.sin(2 * np.pi * t)], axis=-1),
-        name=name, spacing=spacing, speed_profile=speed_profile, spec=spec,
+        name=name,
+        spacing=spacing,
+        speed_profile=speed_profile,
+        spec=spec,
     )
 
 
 def ellipse(
-    *, center: Pair = CENTRE, semi_axes: Pair = (0.7, 0.45), angle: float = 0.0,
-    name: str = "ellipse", spacing: float | None = None, speed_profile: SpeedProfile = None,
+    *,
+    center: Pair = CENTRE,
+    semi_axes: Pair = (0.7, 0.45),
+    angle: float = 0.0,
+    name: str = "ellipse",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
     spec: dict | None = None,
 ) -> Curve:
     """Ellipse with `semi_axes` (a, b) [m] about `center` [m], major axis at `angle` [rad],
@@ -72,16 +85,23 @@ def ellipse(
 
 
 def rounded_rectangle(
-    *, center: Pair = CENTRE, size: Pair = (1.5, 1.0), corner_radius: float = 0.2,
-    name: str = "rounded_rectangle", spacing: float | None = None,
-    speed_profile: SpeedProfile = None, spec: dict | None = None,
+    *,
+    center: Pair = CENTRE,
+    size: Pair = (1.5, 1.0),
+    corner_radius: float = 0.2,
+    name: str = "rounded_rectangle",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
+    spec: dict | None = None,
 ) -> Curve:
     """Rectangle of `size` (w, h) [m] about `center` [m] with quarter-circle corners of
     `corner_radius` [m]; counter-clockwise from the middle of the right side."""
     c, (w, h) = _pair(center, "center"), _pair(size, "size", positive=True)
     r = _number(corner_radius, "corner_radius", 0.0, 1e6)
     if 2 * r >= min(w, h):
-        raise CurveError(f"parameter 'corner_radius' {r:g} m must be below half of min(size) {min(w, h) / 2:g} m")
+        raise CurveError(
+            f"parameter 'corner_radius' {r:g} m must be below half of min(size) {min(w, h) / 2:g} m"
+        )
     sx, sy = w / 2 - r, h / 2 - r  # half straight lengths [m]
     quarter = 0.5 * math.pi * r
     # Pieces in travel order: (kind, length, anchor, heading); a line starts at its anchor with
@@ -117,30 +137,55 @@ def rounded_rectangle(
 
 
 WAREHOUSE_CONTROL = [
-    (0.30, 0.30), (1.00, 0.22), (1.70, 0.30), (1.80, 0.75), (1.72, 1.22), (1.38, 1.28),
-    (1.18, 0.80), (0.98, 0.78), (0.80, 1.25), (0.35, 1.24), (0.20, 0.78),
+    (0.30, 0.30),
+    (1.00, 0.22),
+    (1.70, 0.30),
+    (1.80, 0.75),
+    (1.72, 1.22),
+    (1.38, 1.28),
+    (1.18, 0.80),
+    (0.98, 0.78),
+    (0.80, 1.25),
+    (0.35, 1.24),
+    (0.20, 0.78),
 ]
 """control points of the warehouse loop [m]: a loop with a notch (concave part, tight bend)"""
 
 
 def warehouse_loop(
-    *, control_points: list = WAREHOUSE_CONTROL, name: str = "warehouse_loop",
-    spacing: float | None = None, speed_profile: SpeedProfile = None, spec: dict | None = None,
+    *,
+    control_points: list = WAREHOUSE_CONTROL,
+    name: str = "warehouse_loop",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
+    spec: dict | None = None,
 ) -> Curve:
     """Non-convex periodic cubic B-spline through a warehouse-like loop with a notch."""
-    return bspline(control_points, name=name, spacing=spacing, speed_profile=speed_profile, spec=spec)
+    return bspline(
+        control_points, name=name, spacing=spacing, speed_profile=speed_profile, spec=spec
+    )
 
 
 def flower(
-    *, center: Pair = CENTRE, r0: float = 0.5, amplitude: float = 0.08, petals: int = 5,
-    name: str = "flower", spacing: float | None = None, speed_profile: SpeedProfile = None,
+    *,
+    center: Pair = CENTRE,
+    r0: float = 0.5,
+    amplitude: float = 0.08,
+    petals: int = 5,
+    name: str = "flower",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
     spec: dict | None = None,
 ) -> Curve:
     """Polar flower r(theta) = r0 + amplitude cos(petals theta) [m] about `center` [m]."""
     c = _pair(center, "center")
     r0 = _number(r0, "r0", 0.0, 1e6)
     a = _number(amplitude, "amplitude", 0.0, r0)
-    if isinstance(petals, bool) or not isinstance(petals, (int, np.integer)) or not 1 <= petals <= 64:
+    if (
+        isinstance(petals, bool)
+        or not isinstance(petals, (int, np.integer))
+        or not 1 <= petals <= 64
+    ):
         raise CurveError(f"parameter 'petals' must be an integer in [1, 64], got {petals!r}")
 
     def g(t: NDArray) -> NDArray:
@@ -152,8 +197,14 @@ def flower(
 
 
 def limacon(
-    *, center: Pair = (1.05, 0.75), b: float = 0.45, a: float = 0.18, name: str = "parametric_loop",
-    spacing: float | None = None, speed_profile: SpeedProfile = None, spec: dict | None = None,
+    *,
+    center: Pair = (1.05, 0.75),
+    b: float = 0.45,
+    a: float = 0.18,
+    name: str = "parametric_loop",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
+    spec: dict | None = None,
 ) -> Curve:
     """Convex limacon r(theta) = b + a cos(theta) [m] about `center` [m] (needs b >= 2a)."""
     c = _pair(center, "center")
@@ -186,8 +237,12 @@ STATION_POINTS = _station_points().tolist()
 
 
 def station_loop(
-    *, points: list = STATION_POINTS, name: str = "station_loop", spacing: float | None = None,
-    speed_profile: SpeedProfile = "density", spec: dict | None = None,
+    *,
+    points: list = STATION_POINTS,
+    name: str = "station_loop",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = "density",
+    spec: dict | None = None,
 ) -> Curve:
     """Closed polyline with non-uniform point density: robots slow down where points are dense
     (speed profile "density"), as the paper does with its non-uniform discretization."""
@@ -195,38 +250,70 @@ def station_loop(
 
 
 POLYGON_POINTS = [
-    (0.30, 0.30), (1.00, 0.30), (1.00, 0.70), (1.70, 0.70), (1.70, 1.20), (0.30, 1.20),
+    (0.30, 0.30),
+    (1.00, 0.30),
+    (1.00, 0.70),
+    (1.70, 0.70),
+    (1.70, 1.20),
+    (0.30, 1.20),
 ]
 """an L-shaped (non-convex) polygon [m]"""
 
 
 def polyline_loop(
-    *, points: list = POLYGON_POINTS, name: str = "polyline_loop", spacing: float | None = None,
-    speed_profile: SpeedProfile = None, spec: dict | None = None,
+    *,
+    points: list = POLYGON_POINTS,
+    name: str = "polyline_loop",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
+    spec: dict | None = None,
 ) -> Curve:
     """Closed polyline through `points` [m], kept exactly (a non-convex L-shaped polygon)."""
     return polyline(points, name=name, spacing=spacing, speed_profile=speed_profile, spec=spec)
 
 
 BLOB_POINTS = [
-    (1.60, 0.75), (1.45, 1.15), (1.00, 1.20), (0.55, 1.10), (0.40, 0.70), (0.60, 0.35),
-    (1.05, 0.45), (1.40, 0.30),
+    (1.60, 0.75),
+    (1.45, 1.15),
+    (1.00, 1.20),
+    (0.55, 1.10),
+    (0.40, 0.70),
+    (0.60, 0.35),
+    (1.05, 0.45),
+    (1.40, 0.30),
 ]
 """points the interpolating B-spline loop passes through [m]"""
 
 
 def bspline_loop(
-    *, points: list = BLOB_POINTS, degree: int = 3, name: str = "bspline_loop",
-    spacing: float | None = None, speed_profile: SpeedProfile = None, spec: dict | None = None,
+    *,
+    points: list = BLOB_POINTS,
+    degree: int = 3,
+    name: str = "bspline_loop",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
+    spec: dict | None = None,
 ) -> Curve:
     """Periodic B-spline interpolating `points` [m] (chord-length parameter)."""
-    return bspline(points=points, degree=degree, name=name, spacing=spacing,
-                   speed_profile=speed_profile, spec=spec)
+    return bspline(
+        points=points,
+        degree=degree,
+        name=name,
+        spacing=spacing,
+        speed_profile=speed_profile,
+        spec=spec,
+    )
 
 
 def peanut(
-    *, center: Pair = CENTRE, c: float = 0.55, a: float = 0.5775, name: str = "peanut",
-    spacing: float | None = None, speed_profile: SpeedProfile = None, spec: dict | None = None,
+    *,
+    center: Pair = CENTRE,
+    c: float = 0.55,
+    a: float = 0.5775,
+    name: str = "peanut",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
+    spec: dict | None = None,
 ) -> Curve:
     """Cassini oval ((x-cx)^2 + (y-cy)^2)^2 - 2c^2((x-cx)^2 - (y-cy)^2) = a^4 - c^4 [m]: one
     peanut-shaped loop for c < a < c sqrt(2) (the waist narrows as a approaches c)."""
@@ -234,15 +321,21 @@ def peanut(
     c = _number(c, "c", 0.0, 1e6)
     a = _number(a, "a", c, c * math.sqrt(2.0))
     expression = (
-        f"((x - {cx!r})**2 + (y - {cy!r})**2)**2 - 2 * {c * c!r} * ((x - {cx!r})**2 - (y - {cy!r})**2)"
+        f"((x - {cx!r})**2 + (y - {cy!r})**2)**2"
+        f" - 2 * {c * c!r} * ((x - {cx!r})**2 - (y - {cy!r})**2)"
         f" - {a**4 - c**4!r}"
     )
     return implicit(expression, name=name, spacing=spacing, speed_profile=speed_profile, spec=spec)
 
 
 def superellipse(
-    *, center: Pair = CENTRE, semi_axes: Pair = (0.7, 0.45), exponent: float = 4.0,
-    name: str = "implicit_loop", spacing: float | None = None, speed_profile: SpeedProfile = None,
+    *,
+    center: Pair = CENTRE,
+    semi_axes: Pair = (0.7, 0.45),
+    exponent: float = 4.0,
+    name: str = "implicit_loop",
+    spacing: float | None = None,
+    speed_profile: SpeedProfile = None,
     spec: dict | None = None,
 ) -> Curve:
     """Implicit superellipse |(x-cx)/a|^n + |(y-cy)/b|^n = 1 [m], traced from its expression."""

@@ -19,11 +19,22 @@ MAX_LENGTH = 10_000
 
 Fn = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
-_BINARY = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: np.divide, ast.Pow: np.power}
+_BINARY = {
+    ast.Add: np.add,
+    ast.Sub: np.subtract,
+    ast.Mult: np.multiply,
+    ast.Div: np.divide,
+    ast.Pow: np.power,
+}
 _UNARY = {ast.USub: np.negative, ast.UAdd: np.positive}
 _CALLS: dict[str, tuple[Callable, int]] = {
-    "abs": (np.abs, 1), "sqrt": (np.sqrt, 1), "sin": (np.sin, 1), "cos": (np.cos, 1),
-    "exp": (np.exp, 1), "min": (np.minimum, 2), "max": (np.maximum, 2),
+    "abs": (np.abs, 1),
+    "sqrt": (np.sqrt, 1),
+    "sin": (np.sin, 1),
+    "cos": (np.cos, 1),
+    "exp": (np.exp, 1),
+    "min": (np.minimum, 2),
+    "max": (np.maximum, 2),
 }
 """name -> (numpy function, least number of arguments; min/max reduce over more)"""
 _CONSTANTS = {"pi": np.pi}
@@ -36,7 +47,9 @@ def compile_expression(text: str, where: str = "expression") -> Fn:
     if not text.strip():
         raise CurveError(f"{where}: the expression is empty")
     if len(text) > MAX_LENGTH:
-        raise CurveError(f"{where}: the expression is {len(text)} characters, more than {MAX_LENGTH}")
+        raise CurveError(
+            f"{where}: the expression is {len(text)} characters, more than {MAX_LENGTH}"
+        )
     try:
         tree = ast.parse(text.strip(), mode="eval")
         fn = _compile(tree.body, where)
@@ -50,7 +63,9 @@ def compile_expression(text: str, where: str = "expression") -> Fn:
     def f(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
         x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
         with np.errstate(all="ignore"):
-            return np.broadcast_to(fn(x, y), np.broadcast_shapes(x.shape, y.shape)).astype(np.float64)
+            return np.broadcast_to(fn(x, y), np.broadcast_shapes(x.shape, y.shape)).astype(
+                np.float64
+            )
 
     return f
 
@@ -102,7 +117,11 @@ def _compile(node: ast.AST, where: str) -> Fn:
         fn, least = _CALLS[node.func.id]
         n = len(node.args)
         if n < least or (least == 1 and n != 1):
-            raise _reject(node, where, f"{node.func.id}() takes {'1' if least == 1 else '2 or more'} arguments, got {n}")
+            raise _reject(
+                node,
+                where,
+                f"{node.func.id}() takes {'1' if least == 1 else '2 or more'} arguments, got {n}",
+            )
         args = [_compile(a, where) for a in node.args]
         if least == 1:
             (arg,) = args
@@ -115,4 +134,6 @@ def _compile(node: ast.AST, where: str) -> Fn:
             return out
 
         return reduce
-    raise _reject(node, where, "only numbers, x, y, pi, + - * / **, and calls of " + ", ".join(_CALLS))
+    raise _reject(
+        node, where, "only numbers, x, y, pi, + - * / **, and calls of " + ", ".join(_CALLS)
+    )

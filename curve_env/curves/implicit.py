@@ -1,4 +1,4 @@
-"""ImplicitCurve: the traced zero level set of f(x, y), keeping f and its gradient (paper Sec. II)."""
+"""ImplicitCurve: the traced zero level set of f(x, y), keeping f and grad f (paper Sec. II)."""
 
 from __future__ import annotations
 
@@ -52,12 +52,14 @@ def _call(f: Callable, x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArra
     try:
         with np.errstate(all="ignore"):
             out = np.asarray(f(x, y), dtype=np.float64)
-    except Exception:  # a scalar-only f fails on arrays in arbitrary ways; retried per point below
+    except Exception:  # noqa: BLE001 -- a scalar-only f fails on arrays in arbitrary ways; retried per point below
         out = None
     if out is None or out.shape != x.shape:
         try:
             with np.errstate(all="ignore"):
-                out = np.array([float(f(float(a), float(b))) for a, b in zip(x.ravel(), y.ravel())]).reshape(x.shape)
+                out = np.array(
+                    [float(f(float(a), float(b))) for a, b in zip(x.ravel(), y.ravel())]
+                ).reshape(x.shape)
         except Exception as exc:
             raise CurveError(f"f(x, y) failed or did not return a number: {exc}") from exc
     return out
@@ -79,7 +81,9 @@ def _newton(f: Callable, p: NDArray[np.float64], step: float, where: str) -> NDA
         bad = ~(np.isfinite(v) & np.isfinite(g2) & (g2 > 0))
         if bad.any():
             i = int(np.argmax(bad))
-            raise CurveError(f"{where}: f or its gradient is zero or not finite near {p[i].round(6).tolist()}")
+            raise CurveError(
+                f"{where}: f or its gradient is zero or not finite near {p[i].round(6).tolist()}"
+            )
         p = p - (v / g2)[:, None] * g
     check_coordinates(p, f"{where}: refined point")
     return p
@@ -113,10 +117,16 @@ def implicit(
     if isinstance(f, str):
         f = compile_expression(f, where=f"{name}: expression")
     elif not callable(f):
-        raise CurveError(f"{name}: f must be a callable or an expression string, got {type(f).__name__}")
+        raise CurveError(
+            f"{name}: f must be a callable or an expression string, got {type(f).__name__}"
+        )
     box = _bounds(bounds, name)
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or not 16 <= resolution <= 4000:
-        raise CurveError(f"{name}: resolution must be an integer in [16, 4000], got {resolution!r}")
+    if (
+        isinstance(resolution, bool)
+        or not isinstance(resolution, (int, np.integer))
+        or not 16 <= resolution <= 2000
+    ):
+        raise CurveError(f"{name}: resolution must be an integer in [16, 2000], got {resolution!r}")
     xmin, ymin, xmax, ymax = box
     cell = max(xmax - xmin, ymax - ymin) / resolution
     xs = np.linspace(xmin, xmax, max(2, round((xmax - xmin) / cell)) + 1)
@@ -130,11 +140,14 @@ def implicit(
     lines = contourpy.contour_generator(xs, ys, z, line_type=contourpy.LineType.Separate).lines(0.0)
     if len(lines) != 1:
         raise CurveError(
-            f"{name}: f = 0 must be exactly one closed curve inside bounds {list(box)}, found {len(lines)} pieces"
+            f"{name}: f = 0 must be exactly one closed curve inside bounds {list(box)}, "
+            f"found {len(lines)} pieces"
         )
     p = np.asarray(lines[0], dtype=np.float64)
     if len(p) < 4 or not np.allclose(p[0], p[-1]):
-        raise CurveError(f"{name}: f = 0 is not closed inside bounds {list(box)} (it reaches the edge)")
+        raise CurveError(
+            f"{name}: f = 0 is not closed inside bounds {list(box)} (it reaches the edge)"
+        )
     p = p[:-1]
     step = 1e-6 * max(cell, 1e-6)
     p = _newton(f, p, step, name)
@@ -167,7 +180,12 @@ def _bounds(bounds: Any, name: str) -> tuple[float, float, float, float]:
         raise CurveError(f"{name}: bounds must be [xmin, ymin, xmax, ymax], got {bounds!r:.60}")
     vals = []
     for c in bounds:
-        if isinstance(c, bool) or not isinstance(c, (int, float, np.integer, np.floating)) or not math.isfinite(c) or abs(c) > 1e6:
+        if (
+            isinstance(c, bool)
+            or not isinstance(c, (int, float, np.integer, np.floating))
+            or not math.isfinite(c)
+            or abs(c) > 1e6
+        ):
             raise CurveError(f"{name}: bounds entry {c!r:.30} is not a finite number")
         vals.append(float(c))
     xmin, ymin, xmax, ymax = vals

@@ -16,7 +16,7 @@ from curve_env.curves.bspline import bspline
 from curve_env.curves.polyline import polyline
 from curve_env.curves.validate import CurveError
 
-MAX_FILE_BYTES = 50_000_000
+MAX_FILE_BYTES = 20_000_000
 """largest curve file read [bytes]"""
 SVG_SCALE = 0.001
 """default SVG scale: one user unit is 1 mm [m / unit]"""
@@ -64,7 +64,9 @@ def load(
 
 def save(curve: Curve, path: str | os.PathLike) -> None:
     """Write `curve.to_spec()` as JSON to `path`; `load(path)` rebuilds the same curve."""
-    Path(path).write_text(json.dumps(curve.to_spec(), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    Path(path).write_text(
+        json.dumps(curve.to_spec(), indent=1, allow_nan=False) + "\n", encoding="utf-8"
+    )
 
 
 def _read_text(path: Path) -> str:
@@ -95,7 +97,9 @@ def _load_file(path: Path) -> Curve:
         try:
             spec = json.loads(text, parse_constant=_reject_constant)
         except json.JSONDecodeError as exc:
-            raise CurveError(f"{path.name}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from exc
+            raise CurveError(
+                f"{path.name}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}"
+            ) from exc
         except RecursionError as exc:
             raise CurveError(f"{path.name}: JSON nested too deeply") from exc
         if not isinstance(spec, dict):
@@ -140,9 +144,13 @@ def from_spec(spec: dict[str, Any], where: str = "spec", base_dir: Path | None =
     allowed = _COMMON | _KEYS[kind] | ({"name"} if kind == "builtin" else set())
     unknown = sorted(str(k) for k in spec if k not in allowed)
     if unknown:
-        raise CurveError(f"{where}: unknown key(s) {unknown} for type {kind!r}; allowed: {sorted(allowed)}")
+        raise CurveError(
+            f"{where}: unknown key(s) {unknown} for type {kind!r}; allowed: {sorted(allowed)}"
+        )
     if "closed" in spec and spec["closed"] is not True:
-        raise CurveError(f"{where}: 'closed' is {spec['closed']!r}: only closed curves are supported")
+        raise CurveError(
+            f"{where}: 'closed' is {spec['closed']!r}: only closed curves are supported"
+        )
     name = spec.get("name", kind if kind != "builtin" else None)
     if not isinstance(name, str) or not name:
         raise CurveError(f"{where}: 'name' must be a non-empty string, got {name!r:.40}")
@@ -160,11 +168,18 @@ def from_spec(spec: dict[str, Any], where: str = "spec", base_dir: Path | None =
         raise CurveError(f"{where}: {exc}") from exc
 
 
-def _build(kind: str, spec: dict[str, Any], common: dict[str, Any], where: str, base_dir: Path | None) -> Curve:
+def _build(
+    kind: str, spec: dict[str, Any], common: dict[str, Any], where: str, base_dir: Path | None
+) -> Curve:
     if kind == "polyline":
         return polyline(_required(spec, "points", where), **common)
     if kind == "bspline":
-        return bspline(spec.get("control_points"), points=spec.get("points"), degree=spec.get("degree", 3), **common)
+        return bspline(
+            spec.get("control_points"),
+            points=spec.get("points"),
+            degree=spec.get("degree", 3),
+            **common,
+        )
     if kind in ("circle", "ellipse", "rounded_rectangle"):
         params = {k: spec[k] for k in _KEYS[kind] if k in spec}
         return getattr(builtin, kind)(**params, **common)
@@ -197,6 +212,9 @@ def _required(spec: dict[str, Any], key: str, where: str) -> Any:
 
 
 def _positive(value: Any, where: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value > 0)
+    ):
         raise CurveError(f"{where} must be a positive number of metres, got {value!r:.40}")
-

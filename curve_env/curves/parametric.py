@@ -1,4 +1,4 @@
-"""Curves from a callable g(t), t in [0, 1): sampled to within about 1e-7 m, uniform in arc length."""
+"""Curves from a callable g(t), t in [0, 1): sampled within about 1e-7 m, uniform in arc length."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def evaluate(g: Callable, t: NDArray[np.float64], where: str) -> NDArray[np.floa
     try:
         with np.errstate(all="ignore"):
             out = np.asarray(g(t), dtype=np.float64)
-    except Exception:  # a scalar-only g fails on arrays in arbitrary ways; retried per point below
+    except Exception:  # noqa: BLE001 -- a scalar-only g fails on arrays in arbitrary ways; retried per point below
         out = None
     if out is not None and out.shape == (2, len(t)) and len(t) != 2:
         out = out.T
@@ -98,4 +98,6 @@ def parametric(
     """
     if not callable(g):
         raise CurveError(f"{name}: g must be callable, got {type(g).__name__}")
-    return Curve(sample(g, name), name=name, spacing=spacing, speed_profile=speed_profile, spec=spec)
+    return Curve(
+        sample(g, name), name=name, spacing=spacing, speed_profile=speed_profile, spec=spec
+    )

@@ -1,4 +1,4 @@
-"""Closed polyline through the user's points, kept exactly (optionally with a density speed profile)."""
+"""Closed polyline through the user's points, kept exactly (optionally a density speed profile)."""
 
 from __future__ import annotations
 

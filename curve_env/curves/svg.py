@@ -16,6 +16,8 @@ from curve_env.curves.validate import CurveError, check_coordinates
 
 MAX_VERTICES = 200_000
 """vertex cap for a sampled SVG path"""
+MAX_PATH_DATA = 300_000
+"""longest accepted `d` attribute [characters]; parsing it stays well under a second"""
 _PROBE = 64
 """samples per segment used to measure its length and curvature"""
 
@@ -41,6 +43,8 @@ def svg_curve(text: str, *, where: str, scale: float, name: str = "svg", **kwarg
     d = elem.get("d")
     if not d or not d.strip():
         raise CurveError(f"{where}: the first <path> has no 'd' attribute")
+    if len(d) > MAX_PATH_DATA:
+        raise CurveError(f"{where}: path data is {len(d)} characters, more than {MAX_PATH_DATA}")
     try:
         path = parse_path(d)
     except Exception as exc:  # svgpathtools raises assorted errors on malformed path data
@@ -50,14 +54,17 @@ def svg_curve(text: str, *, where: str, scale: float, name: str = "svg", **kwarg
         raise CurveError(f"{where}: the path is empty")
     if len(path.continuous_subpaths()) > 1:
         raise CurveError(f"{where}: the path has more than one subpath (M commands)")
-    ends = np.array([[s.start.real, s.start.imag] for s in segments] + [[segments[-1].end.real, segments[-1].end.imag]])
+    ends = np.array(
+        [[s.start.real, s.start.imag] for s in segments]
+        + [[segments[-1].end.real, segments[-1].end.imag]]
+    )
     check_coordinates(ends * scale, f"{where}: path point")
     extent = float(np.ptp(ends, axis=0).max())
     gap = abs(segments[-1].end - segments[0].start)
     if gap > 1e-9 * max(extent, 1.0):
         raise CurveError(
-            f"{where}: the path is open: it ends at ({segments[-1].end.real:g}, {segments[-1].end.imag:g}) "
-            f"but starts at ({segments[0].start.real:g}, {segments[0].start.imag:g}) (add Z to close it)"
+            f"{where}: the path is open: it ends at {_xy(segments[-1].end)} but starts at "
+            f"{_xy(segments[0].start)} (add Z to close it)"
         )
     pts = np.concatenate([_sample_segment(s, scale, Line) for s in segments])  # (n, 2) SVG units
     if len(pts) > MAX_VERTICES:
@@ -65,6 +72,10 @@ def svg_curve(text: str, *, where: str, scale: float, name: str = "svg", **kwarg
     height = _canvas_height(root)
     pts[:, 1] = (0.0 if height is None else height) - pts[:, 1]
     return Curve(pts * scale, name=name, **kwargs)
+
+
+def _xy(z: complex) -> str:
+    return f"({z.real:g}, {z.imag:g})"
 
 
 def _sample_segment(seg: Any, scale: float, line_type: type) -> NDArray[np.float64]:
@@ -82,7 +93,9 @@ def _sample_segment(seg: Any, scale: float, line_type: type) -> NDArray[np.float
         return np.empty((0, 2))
     keep = ell > 1e-12 * length
     dk, lk = d[keep], ell[keep]
-    turn = np.abs(np.arctan2(dk[:-1, 0] * dk[1:, 1] - dk[:-1, 1] * dk[1:, 0], (dk[:-1] * dk[1:]).sum(axis=1)))
+    turn = np.abs(
+        np.arctan2(dk[:-1, 0] * dk[1:, 1] - dk[:-1, 1] * dk[1:, 0], (dk[:-1] * dk[1:]).sum(axis=1))
+    )
     kmax = float(np.max(turn / (0.5 * (lk[:-1] + lk[1:])), initial=0.0))
     h = min(MAX_STEP, math.sqrt(8.0 * SAGITTA / max(kmax, 1e-12)))
     n = min(MAX_VERTICES, max(2, math.ceil(length / h)))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import chain
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -34,9 +35,12 @@ def as_points(value: Any, where: str, min_count: int = 3) -> NDArray[np.float64]
             arr = np.asarray(value)
         except (TypeError, ValueError):
             arr = None
-    has_bool = isinstance(value, (list, tuple)) and any(
-        isinstance(c, bool) for row in value if isinstance(row, (list, tuple)) for c in row
-    )
+    has_bool = False  # numpy would silently read JSON true/false as 1/0
+    if isinstance(value, (list, tuple)):
+        try:
+            has_bool = bool in set(map(type, chain.from_iterable(value)))
+        except TypeError:
+            has_bool = True  # a row that is not a sequence: let the diagnosis name it
     if arr is None or has_bool or arr.dtype.kind not in "iuf" or arr.ndim != 2 or arr.shape[1] != 2:
         _diagnose_points(value, where)
         raise CurveError(f"{where}: expected a list of at least {min_count} [x, y] pairs")
@@ -124,9 +128,7 @@ def _check_self_intersection(
     if not keep.any():
         return
     ab = np.unique(np.sort(np.stack([a[keep], b[keep]], axis=1), axis=1), axis=0)  # (K', 2)
-    hit = segments_intersect(
-        v[ab[:, 0]], v[(ab[:, 0] + 1) % m], v[ab[:, 1]], v[(ab[:, 1] + 1) % m]
-    )
+    hit = segments_intersect(v[ab[:, 0]], v[(ab[:, 0] + 1) % m], v[ab[:, 1]], v[(ab[:, 1] + 1) % m])
     if hit.any():
         i, j = ab[int(np.argmax(hit))]
         raise CurveError(
@@ -141,7 +143,9 @@ def segments_intersect(
     """Whether segments [a, b] and [c, d] (all (K, 2)) share a point (touching counts)."""
 
     def orient(p: NDArray, q: NDArray, r: NDArray) -> NDArray:
-        return np.sign((q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0]))
+        return np.sign(
+            (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
+        )
 
     o1, o2 = orient(a, b, c), orient(a, b, d)
     o3, o4 = orient(c, d, a), orient(c, d, b)
@@ -159,7 +163,9 @@ def check_for_robots(curve: Curve, arena: tuple[float, float], robot_radius: flo
     Inside the arena with a margin of one robot radius, curvature radius >= robot radius, and no
     two parts of the curve closer than a robot diameter unless they are near along the curve.
     """
-    if not (isinstance(robot_radius, (int, float)) and math.isfinite(robot_radius) and robot_radius > 0):
+    if not (
+        isinstance(robot_radius, (int, float)) and math.isfinite(robot_radius) and robot_radius > 0
+    ):
         raise CurveError(f"robot_radius must be a positive number of metres, got {robot_radius!r}")
     width, height = (float(s) for s in arena)
     if not (math.isfinite(width) and math.isfinite(height) and width > 0 and height > 0):
@@ -181,7 +187,8 @@ def check_for_robots(curve: Curve, arena: tuple[float, float], robot_radius: flo
         k = np.abs(curve.curvature(curve.arc[:-1]))
         i = int(np.argmax(k))
         raise CurveError(
-            f"curve {curve.name!r}: curvature radius {curve.min_radius:.4g} m at u={curve.arc[i]:.4g} m "
+            f"curve {curve.name!r}: curvature radius {curve.min_radius:.4g} m "
+            f"at u={curve.arc[i]:.4g} m "
             f"{curve.vertices[i].tolist()} is below the robot radius {r:g} m"
         )
     diameter = 2.0 * r
@@ -204,7 +211,8 @@ def check_for_robots(curve: Curve, arena: tuple[float, float], robot_radius: flo
         k = int(np.argmin(np.where(close, dist, np.inf)))
         i, j = pairs[k]
         raise CurveError(
-            f"curve {curve.name!r} nearly touches itself: u={i * du:.4g} m {pts[i].round(4).tolist()} "
+            f"curve {curve.name!r} nearly touches itself: "
+            f"u={i * du:.4g} m {pts[i].round(4).tolist()} "
             f"and u={j * du:.4g} m {pts[j].round(4).tolist()} are {dist[k]:.4g} m apart, less "
             f"than a robot diameter {diameter:g} m"
         )

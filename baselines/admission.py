@@ -15,13 +15,15 @@ Requester k (not admitted)
     curve, it moves at least `clear_distance` away from all curves, stops, and retries after
     `retry_after` (a leaver may have freed a place).
 Admitted robot j, on REQUEST (Algorithm 1)
-    both ring gaps > u_d (1 + margin) -> reply [1, 1]; otherwise RING [k, j, 0] to the ring
-    neighbour ahead (alone on the curve: reply [1, 0]).
+    both ring gaps > u_d (1 + margin) (protocol 'short': either gap) -> reply [1, 1]; otherwise
+    RING [k, j, 0] to the ring neighbour ahead (alone on the curve: reply [1, 0]).
 Ring robot i, on RING [k, j, m] (Algorithm 2)
     j == i: the message came back, reply [1, m] to k; m == 1: pass it to the ring neighbour
     behind; gap ahead > u_d (1 + margin): turn it back with m = 1 (to the robot behind); else pass
-    it on with m = 0 to the robot ahead. A robot drops a (k, j, 0) message it has already passed
-    on (the ring changed and the message would circle forever).
+    it on with m = 0 to the robot ahead. With protocol 'short' a message with m = 1 goes straight
+    to j when j is in the neighbour slots within `request_range` (fewer hops than the paper's
+    return path; the paper preset keeps the hop-by-hop return). A robot drops a (k, j, 0) message
+    it has already passed on (the ring changed and the message would circle forever).
 Reservations
     a robot that grants a place ([1, 1] in Algorithm 1, m = 1 in Algorithm 2) counts u_d against
     its gaps until the newcomer is its ring neighbour, its gap has shrunk by u_d / 2, or
@@ -170,7 +172,8 @@ class RobotProtocol:
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=False, b1=False))
             return
         gap_a, gap_b = float(v.ring_gap[0]), float(v.ring_gap[1])
-        if self._free(gap_a, v.spacing) and self._free(gap_b, v.spacing):
+        free_a, free_b = self._free(gap_a, v.spacing), self._free(gap_b, v.spacing)
+        if (free_a and free_b) or (self.preset.protocol == "short" and (free_a or free_b)):
             self._reserve(v, now, k, min(gap_a, gap_b))
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=True, b1=True))
             return
@@ -191,19 +194,31 @@ class RobotProtocol:
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=True, b1=m))
             return
         ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
+        back = self._back_to(v, j, behind)
         if m:
-            if behind >= 0:
-                self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=j, b0=True))
+            if back >= 0:
+                self._send(Message(MsgType.RING, to=back, uid_k=k, uid_j=j, b0=True))
             return
         if (k, j) in self.passed:
             return
-        if self._free(float(v.ring_gap[0]), v.spacing) and behind >= 0:
+        if self._free(float(v.ring_gap[0]), v.spacing) and back >= 0:
             self._reserve(v, now, k, float(v.ring_gap[0]))
-            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=j, b0=True))
+            self._send(Message(MsgType.RING, to=back, uid_k=k, uid_j=j, b0=True))
             return
         if ahead >= 0:
             self.passed[(k, j)] = now
             self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=j, b0=False))
+
+    def _back_to(self, v: View, j: int, behind: int) -> int:
+        """Where a message with m = 1 goes: straight to j when j is in this robot's neighbour
+        slots within `request_range` (protocol 'short'), else the ring neighbour behind."""
+        if self.preset.protocol == "short":
+            nb = v.neighbours
+            d = np.hypot(nb[:, 1], nb[:, 2])
+            near = (nb[:, 0] > 0.5) & (np.rint(nb[:, 5]) == j) & (d <= self.preset.request_range)
+            if near.any():
+                return j
+        return behind
 
     # ------------------------------------------------------------------ requesters
     def _on_reply(self, v: View, now: float, sender: int, b0: bool, b1: bool) -> None:

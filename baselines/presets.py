@@ -8,6 +8,7 @@ from dataclasses import dataclass, fields, replace
 LAWS = ("parametric", "implicit")
 DYNAMICS = ("acceleration", "velocity")
 OMEGA_UNITS = ("points", "m", "speed")
+PROTOCOLS = ("paper", "short")
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,11 @@ class Preset:
     """distance from its target curve at which a robot waits for admission [m]"""
     request_range: float = 0.35
     """a waiting robot requests admission from an admitted robot closer than this [m]"""
+    protocol: str = "short"
+    """'paper': Algorithms 1 and 2 as printed; 'short': the same answers with fewer messages --
+    Algorithm 1 grants if either gap is free (either proves n < N; the paper forwards when only
+    the gap ahead is free, over a gap that may exceed the communication radius), and a message
+    turned back (m = 1) goes straight to j when j is in sight instead of hop by hop"""
     gap_margin: float = 0.03
     """a gap counts as free only if larger than u_d * (1 + gap_margin)"""
     reply_timeout: float = 4.0
@@ -71,9 +77,12 @@ class Preset:
             raise ValueError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
         if self.omega_unit not in OMEGA_UNITS:
             raise ValueError(f"omega_unit must be one of {OMEGA_UNITS}, got {self.omega_unit!r}")
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("name", "law", "dynamics", "omega_unit", "turn_feedforward"):
+            if f.name in ("name", "law", "dynamics", "omega_unit", "turn_feedforward",
+                          "protocol"):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
@@ -83,7 +92,7 @@ class Preset:
 
 PAPER = Preset(
     name="paper", law="parametric", dynamics="acceleration", K=100.0, K_u=500.0, K_r=500.0,
-    b=15.0, omega=5.0, omega_unit="points", d_s=0.1,
+    b=15.0, omega=5.0, omega_unit="points", d_s=0.1, protocol="paper",
 )
 """The paper's parameters (Section V): K=100, K_u=K_r=500, b=15, omega=5 points (curves of 400
 points, env `curve_resolution=400`), for holonomic point masses (env `actuation="holonomic"`).

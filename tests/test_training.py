@@ -248,3 +248,15 @@ def test_obs_transform_motion_mode_is_scaled_subset():
     assert tf.space().contains(x[0])
     full = ObsTransform.for_env(env, "full")
     np.testing.assert_array_equal(full(obs["robot_0"]), obs["robot_0"])
+
+
+@pytest.mark.parametrize("path", sorted(__import__("pathlib").Path("training/configs").glob("*.yaml")),
+                         ids=lambda p: p.stem)
+def test_every_config_resolves_and_builds(path):
+    cfg = train.resolve({"config": str(path)})
+    assert cfg["scenario"] == path.stem
+    venv = CurveVecEnv(cfg["env"], seed=0, options=AdapterOptions(**cfg["adapter"]))
+    venv.reset()
+    obs, *_ = venv.step(np.zeros((venv.num_envs, venv.action_space.shape[0]), dtype=np.float32))
+    assert obs.shape == (venv.num_envs,) + venv.observation_space.shape
+    venv.close()

@@ -302,6 +302,8 @@ def test_arc_gap_antisymmetric_and_wrapping(made: dict, name: str) -> None:
     assert np.isclose(c.arc_gap(L - 0.01, 0.02), 0.03)
     assert np.isclose(c.arc_gap(0.02, L - 0.01), -0.03)
     assert np.isclose(c.arc_gap(0.0, L / 2), -L / 2)
+    assert (c.arc_gap(np.zeros(5), [-1e-17, -1e-300, 0.0, L, -L]) < L / 2).all()
+    assert c.project(np.zeros((0, 2))).u.shape == (0,)
     assert np.allclose(c.point(ui + L), c.point(ui), atol=1e-12)
     assert np.allclose(c.ahead(L - 0.01, 0.03), c.point(0.02), atol=1e-12)
 
@@ -426,6 +428,14 @@ def test_load_accepts_every_form(tmp_path) -> None:
     csv = tmp_path / "loop.csv"
     csv.write_text("x,y\n0.5,0.5\n1.5,0.5\n1.5,1.0\n0.5,1.0\n")
     assert np.isclose(curves.load(csv).length, 3.0)
+    csv.write_text("0.5, 0.5\n1.5, 0.5\n\n1.5, 1.0\n0.5, 1.0\n0.5, 0.5\n")  # no header, closed
+    assert np.array_equal(curves.load(csv).vertices, [[0.5, 0.5], [1.5, 0.5], [1.5, 1.0], [0.5, 1.0]])
+    arcs = tmp_path / "arcs.svg"
+    arcs.write_text('<svg xmlns="http://www.w3.org/2000/svg" width="2000" height="1500">'
+                    '<path d="M 1400 750 A 400 400 0 0 0 600 750 A 400 400 0 0 0 1400 750 Z"/></svg>')
+    a = curves.load(arcs)
+    assert abs(a.length - 0.8 * math.pi) < 1e-6 and a.orientation == 1
+    assert np.abs(np.linalg.norm(a.vertices - [1.0, 0.75], axis=1) - 0.4).max() < 1e-9
     svg = tmp_path / "loop.svg"
     svg.write_text(
         '<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 2000 1500">'

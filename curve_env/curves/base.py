@@ -212,7 +212,8 @@ class Curve:
         """Signed gap from u_i to u_j along travel (...,) [m], in [-L/2, L/2)."""
         half = 0.5 * self.length
         diff = np.asarray(u_j, dtype=np.float64) - np.asarray(u_i, dtype=np.float64)
-        return np.mod(diff + half, self.length) - half
+        gap = np.mod(diff + half, self.length) - half
+        return np.where(gap >= half, gap - self.length, gap)  # mod can round up to L
 
     # ---------------------------------------------------------------- projection
     def project(self, points: ArrayLike, hint: ArrayLike | None = None) -> Projection:
@@ -230,6 +231,8 @@ class Curve:
             raise ValueError(f"points must have shape (n, 2), got {np.shape(points)}")
         if not np.isfinite(p).all():
             raise ValueError("points must be finite")
+        if len(p) == 0:
+            return self._projection(p, np.zeros(0, dtype=np.intp), np.zeros(0))
         if hint is None or self._m <= 2 * _WINDOW + 1:
             seg, t = self._project_global(p)
         else:

@@ -429,10 +429,14 @@ def test_load_accepts_every_form(tmp_path) -> None:
     csv.write_text("x,y\n0.5,0.5\n1.5,0.5\n1.5,1.0\n0.5,1.0\n")
     assert np.isclose(curves.load(csv).length, 3.0)
     csv.write_text("0.5, 0.5\n1.5, 0.5\n\n1.5, 1.0\n0.5, 1.0\n0.5, 0.5\n")  # no header, closed
-    assert np.array_equal(curves.load(csv).vertices, [[0.5, 0.5], [1.5, 0.5], [1.5, 1.0], [0.5, 1.0]])
+    assert np.array_equal(
+        curves.load(csv).vertices, [[0.5, 0.5], [1.5, 0.5], [1.5, 1.0], [0.5, 1.0]]
+    )
     arcs = tmp_path / "arcs.svg"
-    arcs.write_text('<svg xmlns="http://www.w3.org/2000/svg" width="2000" height="1500">'
-                    '<path d="M 1400 750 A 400 400 0 0 0 600 750 A 400 400 0 0 0 1400 750 Z"/></svg>')
+    arcs.write_text(
+        '<svg xmlns="http://www.w3.org/2000/svg" width="2000" height="1500">'
+        '<path d="M 1400 750 A 400 400 0 0 0 600 750 A 400 400 0 0 0 1400 750 Z"/></svg>'
+    )
     a = curves.load(arcs)
     assert abs(a.length - 0.8 * math.pi) < 1e-6 and a.orientation == 1
     assert np.abs(np.linalg.norm(a.vertices - [1.0, 0.75], axis=1) - 0.4).max() < 1e-9

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -19,6 +20,7 @@ from training.vec_env import (AdapterOptions, CurveVecEnv, ObsTransform, compose
                               supersuit_vec_env)
 
 torch.set_num_threads(1)
+CONFIGS = Path(__file__).resolve().parents[1] / "training" / "configs"
 
 SCHEDULED = dict(curves="circle", n_robots=3, max_cycles=120,
                  schedule=[{"t": 1.0, "add": 2}, {"t": 2.0, "remove": 2}, {"t": 3.5, "add": 1},
@@ -250,8 +252,7 @@ def test_obs_transform_motion_mode_is_scaled_subset():
     np.testing.assert_array_equal(full(obs["robot_0"]), obs["robot_0"])
 
 
-@pytest.mark.parametrize("path", sorted(__import__("pathlib").Path("training/configs").glob("*.yaml")),
-                         ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.yaml")), ids=lambda p: p.stem)
 def test_every_config_resolves_and_builds(path):
     cfg = train.resolve({"config": str(path)})
     assert cfg["scenario"] == path.stem

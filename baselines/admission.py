@@ -15,7 +15,8 @@ Requester k (not admitted)
     curve, it moves at least `clear_distance` away from all curves, stops, and retries after
     `retry_after` (a leaver may have freed a place).
 Admitted robot j, on REQUEST (Algorithm 1)
-    both ring gaps > u_d (1 + margin) (protocol 'short': either gap) -> reply [1, 1]; otherwise
+    not on the curve (|distance| > the claim tolerance, e.g. just admitted) -> reply [0, 0] (the
+    requester asks again after `claim_retry`); both ring gaps > u_d (1 + margin) (protocol 'short': either gap) -> reply [1, 1]; otherwise
     RING [k, j, 0] to the ring neighbour ahead (alone on the curve: reply [1, 0]).
 Ring robot i, on RING [k, j, m] (Algorithm 2)
     j == i: the message came back, reply [1, m] to k; m == 1: pass it to the ring neighbour
@@ -94,6 +95,7 @@ class RobotProtocol:
     waiting_curve: int = -1  # the curve asked for
     retry_at: float | None = None  # all refused: when to try again [s]
     last_claim: float = -1e9
+    last_reply: float = -1e9  # time of the last reply received [s]
     originated: dict = field(default_factory=dict)  # uid_k -> time this robot started a ring pass
     passed: dict = field(default_factory=dict)  # (uid_k, uid_j) -> time passed on with m = 0
     reservations: list = field(default_factory=list)
@@ -168,7 +170,7 @@ class RobotProtocol:
     def _on_request(self, v: View, now: float, k: int) -> None:
         """Algorithm 1."""
         me = v.uid
-        if not v.admitted:
+        if not v.admitted or abs(v.distance) > self.claim_tolerance:
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=False, b1=False))
             return
         gap_a, gap_b = float(v.ring_gap[0]), float(v.ring_gap[1])
@@ -226,6 +228,7 @@ class RobotProtocol:
             return
         c = self.waiting_curve if self.waiting_curve >= 0 else self.target_curve()
         self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
+        self.last_reply = now
         if b0 and not b1 and c >= 0:
             self.refused[c] = now
 
@@ -246,7 +249,7 @@ class RobotProtocol:
         seen = self._admitted_near(v, c, np.inf)
         if self.waiting_since is not None:
             return Decision(c, msg, HOLD)
-        if j >= 0 and msg.type == MsgType.NONE:
+        if j >= 0 and msg.type == MsgType.NONE and now - self.last_reply >= self.preset.claim_retry:
             self.waiting_since, self.waiting_for, self.waiting_curve = now, j, c
             return Decision(c, Message(MsgType.REQUEST, to=j, uid_k=v.uid), HOLD)
         if seen >= 0:

@@ -131,6 +131,12 @@ def outward_normal(distance: NDArray, curve_point: NDArray, tangent: NDArray) ->
     return np.where((norm > 1e-6)[:, None] & (distance != 0.0)[:, None], from_curve, right)
 
 
+def saturate(V: NDArray, limit: float) -> NDArray:
+    """V (n, 2) with its norm clipped at `limit` (direction kept)."""
+    norm = np.hypot(V[:, 0], V[:, 1])
+    return V * (limit / np.maximum(norm, limit))[:, None]
+
+
 def to_velocity(F: NDArray, b: float) -> NDArray:
     """Velocity form of the law: x' = F / b (n, 2) [m/s]."""
     return F / b

@@ -41,6 +41,8 @@ class ReferencePolicy:
         self.preview_arc = np.asarray(cfg.preview_distances, dtype=np.float64)
         self.nominal_speed = float(cfg.desired_speed)
         self.claim_tolerance = float(cfg.claim_tolerance)
+        holonomic = cfg.actuation == "holonomic"
+        self.top_speed = self.robot.holonomic_max_speed if holonomic else self.robot.max_speed
         # mean point spacing h = L / M of each curve [m] (the paper's omega counts points)
         self.point_spacing = np.array([c.length / len(c.vertices) for c in env.curves])
         self.reset()
@@ -134,18 +136,17 @@ class ReferencePolicy:
         near = np.clip(p.clear_distance + 0.05 - np.abs(curves[..., 1]), 0.0, None)  # (n, C)
         away = -p.K * (curves[..., 2:4] * near[..., None]).sum(axis=1)
 
-        F = np.zeros((n, 2))
-        F = np.where((modes == TRACK)[:, None], attract + f_q, F)
-        F = np.where((modes == APPROACH)[:, None], attract, F)
-        F = np.where((modes == HOLD)[:, None], hold, F)
-        F = np.where((modes == CLEAR)[:, None], away, F)
-        F = F + f_r
-
+        goal = np.zeros((n, 2))
+        goal = np.where((modes == TRACK)[:, None] | (modes == APPROACH)[:, None], attract, goal)
+        goal = np.where((modes == HOLD)[:, None], hold, goal)
+        goal = np.where((modes == CLEAR)[:, None], away, goal)
         if p.dynamics == "velocity":
-            V = law.to_velocity(F, p.b)
+            # the goal term saturates at the top speed, so f_r and f_q always dominate it
+            V = law.saturate(law.to_velocity(goal, p.b), self.top_speed)
+            V = V + law.to_velocity(f_q + f_r, p.b)
             accel = (V - vel) / self.dt
         else:
-            accel = law.to_acceleration(F, p.b, vel)
+            accel = law.to_acceleration(goal + f_q + f_r, p.b, vel)
             V = vel + accel * self.dt
         if self.actuation == "holonomic":
             return law.holonomic_command(accel, self.robot)

@@ -186,7 +186,7 @@ class ObsLayout:
     high: NDArray[np.float32] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        d, v, uid = self.max_distance, self.max_speed, float(self.max_robots - 1)
+        d, v, uid = self.max_distance, self.max_speed, float(max(self.max_robots - 1, 1))
         nc = float(self.n_curves - 1)
         nb = [(0.0, 1.0), (-d, d), (-d, d), (-2 * v, 2 * v), (-2 * v, 2 * v), (-1.0, uid),
               (-1.0, nc), (0.0, 1.0)]

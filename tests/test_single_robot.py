@@ -1,0 +1,37 @@
+"""The Gymnasium single-robot view: Gymnasium's env checker and a reference-driven episode."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import curve_env
+
+
+def test_gymnasium_env_checker():
+    env = gymnasium.make(curve_env.SINGLE_ROBOT_ID, max_cycles=50)
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_episode_with_reference_neighbours_truncates():
+    env = gymnasium.make(curve_env.SINGLE_ROBOT_ID, neighbours=2, max_cycles=40)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    steps, done = 0, False
+    while not done:
+        obs, rew, term, trunc, info = env.step(np.zeros(2, dtype=np.float32))
+        assert np.isfinite(rew) and "reward_terms" in info
+        steps += 1
+        done = term or trunc
+    assert steps == 40 and trunc
+
+
+def test_bad_action_and_bad_config():
+    env = gymnasium.make(curve_env.SINGLE_ROBOT_ID, max_cycles=10)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="motion"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="neighbours"):
+        gymnasium.make(curve_env.SINGLE_ROBOT_ID, neighbours=-1)

@@ -96,7 +96,9 @@ PAPER = Preset(
 )
 """The paper's parameters (Section V): K=100, K_u=K_r=500, b=15, omega=5 points (curves of 400
 points, env `curve_resolution=400`), for holonomic point masses (env `actuation="holonomic"`).
-The steady speed is K * 5 * h / b for point spacing h (0.26 m/s on the 400-point circle)."""
+The steady speed is K * 5 * h / b for point spacing h (0.26 m/s on the 400-point circle). These
+gains need a control period of 0.02 s or less (env `control_dt`): sampled at 20 Hz, the ring
+mode of stiffness 4 K_u has K dt^2 = 5 > 2 (2 - b dt), unstable (the paper is continuous-time)."""
 
 EPUCK = Preset(
     name="epuck", law="parametric", dynamics="velocity", K=90.0, K_u=45.0, K_r=300.0, b=15.0,

@@ -1,0 +1,180 @@
+"""The paper's claims, measured by running the reference controller in the env.
+
+Every test runs `baselines.ReferencePolicy` from seeded random starts, records each step with
+`curve_env.metrics.EpisodeRecorder`, and checks the claim on the robot-steps after the settling
+time (`curve_env.metrics.compute`; a robot counts once admitted for half the settling time).
+Thresholds are those of issue 4; the measured figures are printed (`pytest -s`).
+
+| claim | measured | threshold |
+|---|---|---|
+| Proposition 1 | max / mean \\|distance\\| to the assigned curve | 10 mm / 5 mm |
+| Proposition 2 | speed error and CV along the curve (uniformly discretized curves) | 10 % / 0.1 |
+| speed profile | mean \\|v - v_desired(u)\\| / v_desired(u) | 10 % |
+| spacing | min ring gap / u_d after settling; robot-robot contacts over the episode | 0.9 / 0 |
+| admission | robots per curve, never above N; messages per admission attempt vs 2n | N1, N2 / 2n |
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines import ReferencePolicy
+from baselines.presets import PAPER
+from curve_env.env import CurveTrackingEnv
+from curve_env.metrics import EpisodeRecorder, compute
+
+SETTLE = 30.0
+"""settling time [s]"""
+KINDS = ["circle", "ellipse", "rounded_rectangle", "warehouse_loop", "flower", "peanut"]
+"""uniformly discretized built-ins of every kind (parametric, B-spline with a tight bend, implicit)"""
+
+
+def run(config: dict, seconds: float, seed: int, preset="epuck", settle: float = SETTLE) -> dict:
+    """Run one episode; returns the metrics plus per-attempt message counts and curve loads."""
+    env = CurveTrackingEnv(max_cycles=round(seconds / config.get("control_dt", 0.05)), **config)
+    policy = ReferencePolicy(env, preset)
+    recorder = EpisodeRecorder()
+    obs, _ = env.reset(seed=seed)
+    policy.reset()
+    recorder.record(env)
+    load_max = np.zeros(len(env.curves), dtype=np.int64)
+    loads: list[np.ndarray] = []  # robots admitted to each curve, per step
+    closed_at: list[int] = []  # step at which each closed attempt closed
+    while env.agents:
+        obs, rewards, *_ = env.step(policy(obs))
+        recorder.record(env, rewards)
+        a = env.record.assigned
+        load = np.bincount(a[a >= 0], minlength=len(env.curves))
+        load_max = np.maximum(load_max, load)
+        loads.append(load)
+        closed_at += [env._cycle] * (len(env.admission_attempts) - len(closed_at))
+    m = compute(recorder, env, settle=settle)
+    attempts = []
+    for att, end in zip(env.admission_attempts, closed_at):
+        if att.outcome not in ("admitted", "refused"):
+            continue
+        during = [ld[att.curve] for ld in loads[max(att.start_step - 1, 0):end]]
+        attempts.append((att.messages, max(att.n_on_curve, 1), max(during + [att.n_on_curve, 1])))
+    m["attempts"] = attempts
+    m["load_max"] = load_max.tolist()
+    m["capacities"] = env.capacities.tolist()
+    m["referee_rejected"] = env.message_counters.referee_rejected
+    env.close()
+    return m
+
+
+def report(label: str, m: dict) -> None:
+    worst = max((msg / (2 * n) for msg, n, _ in m["attempts"]), default=0.0)
+    print(
+        f"\n[{label}] admitted={m['admitted']} N={m['capacities']} refused={m['refused']} "
+        f"dist mean={1e3 * m['curve_distance_mean']:.2f} mm max={1e3 * m['curve_distance_max']:.2f} mm "
+        f"speed mean={m['speed_mean']:.4f} m/s cv={m['speed_cv']:.4f} err={100 * m['speed_error']:.2f}% "
+        f"gap/u_d min={m['spacing_min_ratio']} contacts={m['contacts']} "
+        f"min sep={1e3 * m['min_separation']:.1f} mm messages={m['messages_total']} "
+        f"max per admission={m['messages_per_admission_max']} (max msgs/2n={worst:.2f}) "
+        f"referee rejected={m['referee_rejected']}"
+    )
+
+
+def check_tracking(m: dict, profile: bool = False) -> None:
+    assert m["curve_distance_max"] < 0.010, "Proposition 1: a robot left its curve by 10 mm"
+    assert m["curve_distance_mean"] < 0.005
+    assert m["speed_error"] < 0.10, "Proposition 2: speed not within 10 % of desired"
+    if not profile:
+        assert m["speed_cv"] < 0.10
+    assert m["spacing_min_ratio"] >= 0.9
+    assert m["contacts"] == 0
+
+
+def check_messages(m: dict) -> None:
+    """The paper's worst case: at most 2n messages per admission, n robots on the curve."""
+    for msgs, n, _ in m["attempts"]:
+        assert msgs <= 2 * n, f"an admission took {msgs} messages with n={n} on the curve"
+
+
+def capacity(curve, **config) -> int:
+    return int(CurveTrackingEnv(curves=curve, **config).capacities[0])
+
+
+@pytest.mark.parametrize("curve", KINDS)
+def test_tracking_spacing_full_curve(curve):
+    """Propositions 1 and 2 and spacing with the curve at capacity (n = N), e-puck, unicycle."""
+    n = capacity(curve)
+    m = run({"curves": curve, "n_robots": n}, seconds=60.0, seed=7)
+    report(f"{curve} n={n}", m)
+    assert m["admitted"][curve] == n
+    check_tracking(m)
+    check_messages(m)
+
+
+def test_speed_profile_station_loop():
+    """With a speed profile (a polyline 4x denser at two stations) the speed follows it.
+
+    desired_speed 0.06 m/s: the profile peaks at 1.65, and 1.65 x 0.08 m/s would exceed the
+    e-puck's 0.129 m/s. Few robots (4 of N = 18): constant spacing and a varying speed cannot
+    both hold (gaps shrink where robots slow), and the claim is about speed.
+    """
+    m = run({"curves": "station_loop", "n_robots": 4, "desired_speed": 0.06}, seconds=60.0, seed=3)
+    report("station_loop profile n=4", m)
+    check_tracking(m, profile=True)
+
+
+def test_holonomic_paper_preset():
+    """The paper's preset on point masses (holonomic), 400-point curves, as in Section V.
+
+    The paper's omega = 5 points gives the speed K * 5 * h / b (h = L / 400): 0.26 m/s on the
+    circle, 0.39 m/s on the warehouse loop; the env's desired speed is set to it (which needs a
+    faster robot config). Control at 50 Hz: sampled at the default 20 Hz, K_u = K_r = 500 with
+    b = 15 is unstable (a ring mode of stiffness 4 K_u has k dt^2 = 5 > 2 (2 - b dt)); the paper
+    integrates its law in continuous time.
+    """
+    for curve, seed in (("circle", 11), ("warehouse_loop", 12)):
+        cfg = {"curves": curve, "actuation": "holonomic", "curve_resolution": 400,
+               "control_dt": 0.02, "substeps": 8}
+        env = CurveTrackingEnv(**cfg)
+        h = env.curves[0].length / len(env.curves[0].vertices)
+        n = int(env.capacities[0])
+        speed = PAPER.K * PAPER.omega * h / PAPER.b
+        cfg.update(n_robots=n, desired_speed=speed,
+                   robot={"max_wheel_speed": 30.0, "max_accel": 20.0})
+        m = run(cfg, seconds=40.0, seed=seed, preset="paper", settle=20.0)
+        report(f"holonomic paper {curve} n={n} v={speed:.3f} m/s", m)
+        assert m["admitted"][curve] == n
+        check_tracking(m)
+        check_messages(m)
+
+
+def test_join_and_leave():
+    """A robot added at t = 30 s is admitted and settles; after a removal at 40 s the others keep
+    tracking (measured from 55 s on, the joiner included)."""
+    cfg = {"curves": "circle", "n_robots": 8, "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]}
+    m = run(cfg, seconds=75.0, seed=5, settle=55.0)
+    report("join/leave circle 8+1-1", m)
+    assert m["admitted"]["circle"] == 8
+    assert m["refused"] == 0
+    check_tracking(m)
+    check_messages(m)
+
+
+TWO_CURVES = [
+    {"type": "builtin", "name": "circle", "params": {"center": [0.5, 0.75], "radius": 0.35},
+     "spacing": 0.43},
+    {"type": "builtin", "name": "circle", "params": {"center": [1.5, 0.75], "radius": 0.3},
+     "spacing": 0.47},
+]
+"""two disjoint circles with capacities N1 = 5 and N2 = 4"""
+
+
+def test_admission_two_curves():
+    """12 robots, capacities 5 and 4: exactly 5 on the preferred curve, 4 on the other, 3 refused;
+    never more than N on a curve; every admission within 2n messages."""
+    m = run({"curves": TWO_CURVES, "n_robots": 12}, seconds=60.0, seed=1, settle=30.0)
+    report("admission 12 robots, N=(5, 4)", m)
+    counts = list(m["admitted"].values())
+    assert m["capacities"] == [5, 4]
+    assert counts == [5, 4]
+    assert m["refused"] == 3
+    assert m["load_max"] == [5, 4]
+    check_messages(m)
+    check_tracking(m)

@@ -57,7 +57,8 @@ def main() -> None:
     parser.add_argument("--actuation", default="unicycle", choices=["unicycle", "holonomic"])
     args = parser.parse_args()
     print(f"{args.actuation}, {args.substeps} substeps per 50 ms control step")
-    print(f"{'n':>6} {'step [ms]':>10} {'per substep [us]':>17} {'state [ms]':>11} {'x real time':>12}")
+    print(f"{'n':>6} {'step [ms]':>10} {'per substep [us]':>17} {'state [ms]':>11} "
+          f"{'x real time':>12}")
     for n in (10, 100, 1000):
         steps = args.steps if n < 1000 else max(20, args.steps // 5)
         t = bench(n, steps, args.substeps, args.actuation)

@@ -33,9 +33,20 @@ Settings (SI units; pymunk's pixel-scale defaults are replaced)
 | `iterations` | 10 | fixed solver iterations (deterministic cost and result) |
 | `damping`, `gravity` | 1, (0, 0) | a top-down arena |
 | pivot `max_force` | mass * 60 m/s^2 | free motion tracks a change of v by v_max within 2.1 ms; stronger drives pile more momentum into jams (more overlap) |
+| pivot `max_force`, holonomic | mass * 2 * max_accel | applies any command; a pushed point mass yields to contacts (x'' = u + contact forces) |
 | gear `max_force` | moment * 4000 rad/s^2 | likewise for a full turn-rate reversal (2 omega_max) |
 | friction | 0.1 robot-robot and robot-wall | small: robots slide past each other and along walls |
 | elasticity | 0 | no bouncing |
+
+Measured (tests/test_physics.py; robots jammed at their limits into the centre, corners and
+walls): 50 robots for 10^4 steps, robot-robot overlap < 1 mm and wall penetration < 1 mm
+(unicycle), < 2 mm and < 1 mm (holonomic); 100 robots for 2 x 10^4 steps, < 1.4 / 1.1 mm
+(unicycle), < 2.3 / 1.5 mm (holonomic). Overlap is found only once shapes overlap, so a fresh
+impact penetrates up to speed * dt: 0.4 mm (unicycle) and 1.6 mm (holonomic, 0.5 m/s) into a
+wall, twice that between two robots. Free robots' lateral slip is at most 0.76% of their
+speed. Robots squeezed between others can briefly be pushed faster than their own speed limit
+(rigid discs pinched at an angle), up to about 2.5 x max_speed (unicycle) and 1.8 x
+holonomic_max_speed.
 
 Contacts: after every substep the active arbiters are read with `pymunk.batch`; a touching pair
 counts once per robot per control step (`robot_contacts`: distinct robots touched,
@@ -50,8 +61,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-import pymunk.batch as batch
 from numpy.typing import ArrayLike, NDArray
+from pymunk import batch
 
 from curve_env.robot import RobotParams, wheel_limit
 
@@ -65,6 +76,8 @@ SOLVER_ITERATIONS = 10
 """fixed number of solver iterations per substep"""
 DRIVE_ACCEL = 60.0
 """pivot max_force / robot mass [m/s^2]: the linear traction of a robot's drive"""
+HOLONOMIC_DRIVE_MARGIN = 2.0
+"""holonomic pivot max_force / (mass * max_accel): enough to apply any command, soft in jams"""
 TURN_ACCEL = 4000.0
 """gear max_force / robot moment [rad/s^2]: the angular traction of a robot's drive"""
 ROBOT_ROBOT_FRICTION = 0.1
@@ -78,7 +91,9 @@ WALL_HALF_THICKNESS = 0.05
 _ROBOT_SHAPE_FRICTION = math.sqrt(ROBOT_ROBOT_FRICTION)
 _WALL_SHAPE_FRICTION = ROBOT_WALL_FRICTION / _ROBOT_SHAPE_FRICTION
 
-_READ_FIELDS = batch.BodyFields.ANGLE | batch.BodyFields.VELOCITY | batch.BodyFields.ANGULAR_VELOCITY
+_READ_FIELDS = (
+    batch.BodyFields.ANGLE | batch.BodyFields.VELOCITY | batch.BodyFields.ANGULAR_VELOCITY
+)
 _STATE_FIELDS = _READ_FIELDS | batch.BodyFields.POSITION
 _WRITE_FIELDS = batch.BodyFields.VELOCITY | batch.BodyFields.ANGULAR_VELOCITY
 _ARBITER_FIELDS = batch.ArbiterFields.BODY_A_ID | batch.ArbiterFields.BODY_B_ID
@@ -162,7 +177,8 @@ class World:
             )
         if not (isinstance(control_dt, (int, float)) and 0.0 < control_dt <= 1.0):
             raise ValueError(f"control_dt must be in (0, 1] s, got {control_dt!r}")
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        if (isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer))
+                or substeps < 1):
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
         if actuation not in ACTUATIONS:
             raise ValueError(f"actuation must be one of {ACTUATIONS}, got {actuation!r}")
@@ -279,13 +295,13 @@ class World:
             x, y = pos[i]
             if not (r <= x <= self.arena[0] - r and r <= y <= self.arena[1] - r):
                 raise ValueError(f"slot {int(s)}: robot at {pos[i].tolist()} not inside the arena")
-        others = np.concatenate([self.state().position[self._slots], pos])
-        d = np.linalg.norm(others[:, None, :] - others[None, -k:, :], axis=-1) if k else None
-        if k:
-            d[np.arange(len(others) - k, len(others)), np.arange(k)] = np.inf
-            hit = np.argwhere(d < 2.0 * r)
+        if k:  # each new robot against every live robot and every other new one
+            others = np.concatenate([self.state().position[self._slots], pos])
+            d = np.linalg.norm(pos[:, None, :] - others[None, :, :], axis=-1)
+            d[np.arange(k), others.shape[0] - k + np.arange(k)] = np.inf
+            hit = np.flatnonzero(np.any(d < 2.0 * r, axis=1))
             if hit.size:
-                j = int(hit[0, 1])
+                j = int(hit[-1])
                 raise ValueError(
                     f"slot {int(slots[j])}: robot at {pos[j].tolist()} overlaps another robot"
                 )
@@ -310,7 +326,8 @@ class World:
         control.angle = heading
         pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
         pivot.max_bias = 0.0
-        pivot.max_force = p.mass * DRIVE_ACCEL
+        drive_accel = HOLONOMIC_DRIVE_MARGIN * p.max_accel if holonomic else DRIVE_ACCEL
+        pivot.max_force = p.mass * drive_accel
         joints: tuple[pymunk.Constraint, ...] = (pivot,)
         if not holonomic:  # an infinite moment needs no gear (and would make it singular)
             gear = pymunk.GearJoint(control, body, 0.0, 1.0)
@@ -352,7 +369,9 @@ class World:
 
         unicycle: (v [m/s], omega [rad/s]), scaled into the wheel limits if beyond them;
         holonomic: (ax, ay) [m/s^2], norm clipped at `robot.max_accel`. Rows of empty slots are
-        ignored. A non-finite command of a robot raises `ValueError` naming its slot.
+        ignored. A non-finite command of a robot raises `ValueError` naming its slot, before
+        anything moves. pymunk moves bodies before it solves velocities, so during the first
+        substep a robot still moves with the previous command.
         """
         space = self._check_open()
         live = self._check_commands(commands)

@@ -177,16 +177,16 @@ def test_space_is_in_si_units_with_deterministic_solver_settings():
 
 
 @pytest.mark.parametrize("kwargs, name", [
-    (dict(n_slots=0), "n_slots"),
-    (dict(n_slots=2.5), "n_slots"),
-    (dict(n_slots=2, arena=(0.05, 1.5)), "arena"),
-    (dict(n_slots=2, arena=(math.nan, 1.5)), "arena"),
-    (dict(n_slots=2, arena="big"), "arena"),
-    (dict(n_slots=2, control_dt=0.0), "control_dt"),
-    (dict(n_slots=2, control_dt=math.nan), "control_dt"),
-    (dict(n_slots=2, substeps=0), "substeps"),
-    (dict(n_slots=2, substeps=2.0), "substeps"),
-    (dict(n_slots=2, actuation="tracked"), "actuation"),
+    ({"n_slots": 0}, "n_slots"),
+    ({"n_slots": 2.5}, "n_slots"),
+    ({"n_slots": 2, "arena": (0.05, 1.5)}, "arena"),
+    ({"n_slots": 2, "arena": (math.nan, 1.5)}, "arena"),
+    ({"n_slots": 2, "arena": "big"}, "arena"),
+    ({"n_slots": 2, "control_dt": 0.0}, "control_dt"),
+    ({"n_slots": 2, "control_dt": math.nan}, "control_dt"),
+    ({"n_slots": 2, "substeps": 0}, "substeps"),
+    ({"n_slots": 2, "substeps": 2.0}, "substeps"),
+    ({"n_slots": 2, "actuation": "tracked"}, "actuation"),
 ])
 def test_world_rejects_bad_arguments(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -236,7 +236,7 @@ FREE_POSES = np.array([[0.6, 0.45], [1.4, 0.45], [0.6, 1.05], [1.4, 1.05]])
 
 
 def random_free_commands(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Wheel extremes (including full reversal and spinning in place) and random in-limit commands."""
+    """Wheel extremes (full reversal, spinning in place, ...) and random in-limit commands."""
     wheels = rng.choice([-1.0, -0.5, 0.0, 0.5, 1.0], size=(n, 2))
     rnd = rng.random(n) < 0.3
     wheels[rnd] = rng.uniform(-1.0, 1.0, (rnd.sum(), 2))

@@ -274,10 +274,10 @@ class World:
         return arr
 
     def add(self, slots: ArrayLike, positions: ArrayLike, headings: ArrayLike) -> None:
-        """Put robots at rest into empty `slots` (k,) at `positions` (k, 2) [m], `headings` (k,) [rad].
+        """Put robots at rest into empty `slots` (k,) at `positions` (k, 2), `headings` (k,).
 
-        Raises `ValueError` for bad or occupied slots, non-finite values, a robot not fully
-        inside the arena, or one overlapping another robot.
+        Positions in [m], headings in [rad]. Raises `ValueError` for bad or occupied slots,
+        non-finite values, a robot not fully inside the arena, or one overlapping another robot.
         """
         space = self._check_open()
         slots = self._check_slots(slots, alive=False)

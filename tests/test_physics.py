@@ -165,6 +165,18 @@ def test_wheel_limit_broadcasts_and_accepts_scalars():
 # ---------------------------------------------------------------------------- construction
 
 
+def test_physics_is_the_only_module_importing_pymunk():
+    import pathlib
+    import re
+
+    package = pathlib.Path(physics.__file__).parent
+    importers = sorted(
+        str(f.relative_to(package)) for f in package.rglob("*.py")
+        if re.search(r"^\s*(import|from)\s+pymunk", f.read_text(), re.MULTILINE)
+    )
+    assert importers == ["physics.py"]
+
+
 def test_space_is_in_si_units_with_deterministic_solver_settings():
     world = World(P, n_slots=2)
     space = world._space

@@ -233,3 +233,9 @@ def test_codec_round_trip():
 def test_bad_config_names_the_parameter(kw, name):
     with pytest.raises(ValueError, match=name):
         curve_env.parallel_env(**{"curves": "circle", **kw})
+
+
+def test_package_functions_survive_importing_the_env_module():
+    import curve_env.env  # noqa: F401  (the submodule must not shadow the AEC constructor)
+
+    assert callable(curve_env.env) and callable(curve_env.parallel_env)

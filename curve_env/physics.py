@@ -41,7 +41,7 @@ Settings (SI units; pymunk's pixel-scale defaults are replaced)
 Measured (tests/test_physics.py; robots jammed at their limits into the centre, corners and
 walls): 50 robots for 10^4 steps, robot-robot overlap < 1 mm and wall penetration < 1 mm
 (unicycle), < 2 mm and < 1 mm (holonomic); 100 robots for 2 x 10^4 steps, < 1.4 / 1.1 mm
-(unicycle), < 2.3 / 1.5 mm (holonomic). Overlap is found only once shapes overlap, so a fresh
+(unicycle), < 2.4 / 1.5 mm (holonomic). Overlap is found only once shapes overlap, so a fresh
 impact penetrates up to speed * dt: 0.4 mm (unicycle) and 1.6 mm (holonomic, 0.5 m/s) into a
 wall, twice that between two robots. Free robots' lateral slip is at most 0.76% of their
 speed. Robots squeezed between others can briefly be pushed faster than their own speed limit

@@ -11,7 +11,8 @@ pushed, with a bounded force; contacts stay rigid. Writing a dynamic body's velo
 would discard contact impulses and let robots tunnel through walls and each other.
 
 Every physics substep the control bodies' velocities are set from the robots' current state
-(read and written for all bodies at once with `pymunk.batch`; no per-body Python loops):
+(read and written for all bodies at once with `pymunk.batch`'s C iterators, the velocities
+computed by a numba kernel; no per-body Python loops):
 
 * unicycle (v [m/s], omega [rad/s]): control velocity v * (cos phi, sin phi) and angular
   velocity omega. pymunk integrates positions at the start of a step with the velocity solved
@@ -59,10 +60,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import pymunk
 from numpy.typing import ArrayLike, NDArray
 from pymunk import batch
+from pymunk._chipmunk import ffi as _ffi
+from pymunk._chipmunk import lib as _lib
 
 from curve_env.robot import RobotParams, wheel_limit
 
@@ -109,6 +113,79 @@ def _columns(fields: batch.BodyFields) -> tuple[int, dict[batch.BodyFields, slic
 _READ_STRIDE, _READ_COLS = _columns(_READ_FIELDS)
 _STATE_STRIDE, _STATE_COLS = _columns(_STATE_FIELDS)
 _WRITE_STRIDE, _WRITE_COLS = _columns(_WRITE_FIELDS)
+# the substep kernels index records as (angle, vx, vy, w) and write (vx, vy, w)
+if (_READ_STRIDE, _WRITE_STRIDE) != (4, 3) or [
+    _READ_COLS[batch.BodyFields.ANGLE], _READ_COLS[batch.BodyFields.VELOCITY],
+    _READ_COLS[batch.BodyFields.ANGULAR_VELOCITY], _WRITE_COLS[batch.BodyFields.VELOCITY],
+] != [slice(0, 1), slice(1, 3), slice(3, 4), slice(0, 2)]:
+    raise ImportError(f"unexpected pymunk.batch record layout {_READ_COLS}, {_WRITE_COLS}")
+
+
+_GET_BODIES = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
+_SET_BODIES = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
+_GET_ARBITERS = _ffi.addressof(_lib, "pmSpaceArbiterIteratorFuncBatched")
+
+
+class _BatchCall:
+    """One `pymunk.batch` call (get/set bodies, get arbiters) with its argument struct made once.
+
+    `pymunk.batch.get_space_bodies` and its siblings build a cffi struct on every call, about
+    10 us each: more than the whole pymunk step of 10 robots, three times per substep. This makes
+    the same C call through pymunk's own batch iterator functions on a struct built once.
+    """
+
+    def __init__(self, space: pymunk.Space, each, func, fields, buffer: batch.Buffer) -> None:
+        self._each = each
+        self._space = space._space
+        self._func = func
+        self.buffer = buffer  # keeps the arrays the struct points to alive
+        self._data = _ffi.new("pmBatchedData *")
+        self._data.fields = fields.value
+        self._data.floatArray = buffer._float_arr
+        self._data.intArray = buffer._int_arr
+        self.floats = buffer._float_arr
+        self.ints = buffer._int_arr
+
+    def __call__(self) -> None:
+        self._each(self._space, self._func, self._data)
+
+
+@numba.njit(cache=True)
+def _unicycle_substep(rec, write, robot_rows, control_rows, v, omega, dt):  # pragma: no cover
+    """Fill `write` (rows, 3: vx, vy, w) from `rec` (rows, 4: angle, vx, vy, w): every body keeps
+    its velocity, control bodies get v (cos phi, sin phi) and omega (see the module docstring)."""
+    for i in range(write.shape[0]):
+        write[i, 0] = rec[i, 1]
+        write[i, 1] = rec[i, 2]
+        write[i, 2] = rec[i, 3]
+    half = 0.5 * dt
+    for j in range(robot_rows.shape[0]):
+        r, c = robot_rows[j], control_rows[j]
+        phi = rec[r, 0] + rec[r, 3] * dt + omega[j] * half
+        write[c, 0] = v[j] * math.cos(phi)
+        write[c, 1] = v[j] * math.sin(phi)
+        write[c, 2] = omega[j]
+
+
+@numba.njit(cache=True)
+def _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax):  # pragma: no cover
+    """Fill `write` like `_unicycle_substep`; control bodies get the robot's velocity plus
+    `dv` (robots, 2), its norm clamped at `vmax`, and no turn rate."""
+    for i in range(write.shape[0]):
+        write[i, 0] = rec[i, 1]
+        write[i, 1] = rec[i, 2]
+        write[i, 2] = rec[i, 3]
+    for j in range(robot_rows.shape[0]):
+        r, c = robot_rows[j], control_rows[j]
+        x = rec[r, 1] + dv[j, 0]
+        y = rec[r, 2] + dv[j, 1]
+        speed = math.sqrt(x * x + y * y)
+        if speed > vmax:
+            f = vmax / max(speed, 1e-300)
+            x, y = x * f, y * f
+        write[c, 0] = x
+        write[c, 1] = y
+        write[c, 2] = 0.0
 
 
 @dataclass
@@ -202,8 +279,8 @@ class World:
         self._robots: list[_Robot | None] = [None] * self.n_slots
 
         self._read = batch.Buffer()
-        self._arbiters = batch.Buffer()
-        self._write = batch.Buffer()
+        self._get_arbiters = _BatchCall(space, _lib.cpSpaceEachCachedArbiter, _GET_ARBITERS,
+                                        _ARBITER_FIELDS, batch.Buffer())
         self._robot_contacts = np.zeros(self.n_slots, dtype=np.int64)
         self._wall_contacts = np.zeros(self.n_slots, dtype=np.int64)
         self._rebuild_rows()
@@ -249,8 +326,19 @@ class World:
         self._node_ids = node_ids[order]
         self._node_vals = node_vals[order]
         self._write_arr = np.zeros((self._n_rows, _WRITE_STRIDE), dtype=np.float64)
-        self._write = batch.Buffer()
-        self._write.set_float_buf(self._write_arr.reshape(-1))
+        write = batch.Buffer()
+        write.set_float_buf(self._write_arr.reshape(-1))
+        self._set_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, _SET_BODIES,
+                                      _WRITE_FIELDS, write)
+        # pymunk appends the substep reads into this array in place: it reallocates a buffer
+        # only once it is (nearly) full, so the array has one spare record it never reaches.
+        self._read_arr = np.zeros((self._n_rows + 1, _READ_STRIDE), dtype=np.float64)
+        read = batch.Buffer()
+        read.set_float_buf(self._read_arr.reshape(-1))
+        self._get_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, _GET_BODIES,
+                                      _READ_FIELDS, read)
+        self._rec = self._read_arr[: self._n_rows]
+        self._rows_i = (self._robot_rows.astype(np.intp), self._control_rows.astype(np.intp))
 
     def _check_open(self) -> pymunk.Space:
         if self._space is None:
@@ -376,9 +464,9 @@ class World:
         space = self._check_open()
         live = self._check_commands(commands)
         dt = self.dt
-        robot_rows, control_rows = self._robot_rows, self._control_rows
         write = self._write_arr
-        if self.actuation == "unicycle":
+        unicycle = self.actuation == "unicycle"
+        if unicycle:
             v, omega = wheel_limit(live[:, 0], live[:, 1], self.robot)
         else:
             accel = live
@@ -388,31 +476,31 @@ class World:
             dv = accel * dt
             vmax = self.robot.holonomic_max_speed
 
+        robot_rows, control_rows = self._rows_i
+        get_bodies, set_bodies, get_arbiters = self._get_bodies, self._set_bodies, self._get_arbiters
+        read, written, ab = get_bodies.floats, set_bodies.floats, get_arbiters.ints
+        n_read, n_written = self._n_rows * _READ_STRIDE, written.num
+        rec = self._rec
         pairs = []
         for _ in range(self.substeps):
-            rec = self._read_bodies(_READ_FIELDS, _READ_STRIDE)
-            write[:, 0:2] = rec[:, _READ_COLS[batch.BodyFields.VELOCITY]]
-            write[:, 2] = rec[:, _READ_COLS[batch.BodyFields.ANGULAR_VELOCITY]][:, 0]
-            if self.actuation == "unicycle":
-                theta = rec[robot_rows, _READ_COLS[batch.BodyFields.ANGLE]][:, 0]
-                w = write[robot_rows, 2]
-                phi = theta + w * dt + omega * (0.5 * dt)
-                write[control_rows, 0] = v * np.cos(phi)
-                write[control_rows, 1] = v * np.sin(phi)
-                write[control_rows, 2] = omega
+            read.num = 0
+            get_bodies()
+            if read.num != n_read:
+                raise RuntimeError(f"pymunk returned {read.num // _READ_STRIDE} bodies, "
+                                   f"expected {self._n_rows}")
+            if unicycle:
+                _unicycle_substep(rec, write, robot_rows, control_rows, v, omega, dt)
             else:
-                target = write[robot_rows, 0:2] + dv
-                speed = np.linalg.norm(target, axis=1, keepdims=True)
-                target = np.where(speed > vmax, target * (vmax / np.maximum(speed, 1e-300)), target)
-                write[control_rows, 0:2] = target
-                write[control_rows, 2] = 0.0
-            batch.set_space_bodies(space, _WRITE_FIELDS, self._write)
+                _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax)
+            written.num = 0  # the set iterator reads records from the start
+            set_bodies()
+            written.num = n_written
             space.step(dt)
-            self._arbiters.clear()
-            batch.get_space_arbiters(space, _ARBITER_FIELDS, self._arbiters)
-            ab = np.frombuffer(self._arbiters.int_buf(), dtype=np.uintp)
-            if ab.size:
-                pairs.append(ab.astype(np.uint64))
+            ab.num = 0
+            get_arbiters()
+            if ab.num:
+                pairs.append(np.frombuffer(_ffi.buffer(ab.arr, ab.num * _ffi.sizeof("uintptr_t")),
+                                           dtype=np.uintp).astype(np.uint64))
         self._count_contacts(pairs)
 
     def _read_bodies(self, fields: batch.BodyFields, stride: int) -> NDArray[np.float64]:

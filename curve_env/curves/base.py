@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from itertools import chain
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
@@ -288,45 +289,19 @@ class Curve:
     def _project_local(
         self, p: NDArray[np.float64], hint: NDArray[np.float64]
     ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-        n = len(p)
-        i, f = self._locate(hint)
-        q = self.vertices[i] + f[:, None] * self._seg[i]
-        centre, _ = self._locate(hint + ((p - q) * self._tangent_at(i, f)).sum(axis=1))
-        offsets = np.arange(-_WINDOW, _WINDOW + 1)
-        seg = np.empty(n, dtype=np.intp)
-        t = np.empty(n)
-        todo = np.arange(n)
-        for _ in range(_WINDOW_ROUNDS):
-            win = (centre[todo, None] + offsets) % self._m  # (k, 2W + 1)
-            tw, d2 = self._segment_distance(p[todo, None, :], win)
-            k = np.argmin(d2, axis=1)
-            rows = np.arange(len(todo))
-            seg[todo], t[todo] = win[rows, k], tw[rows, k]
-            edge = (k == 0) | (k == 2 * _WINDOW)
-            centre[todo] = seg[todo]
-            todo = todo[edge]
-            if len(todo) == 0:
-                return seg, t
-        seg[todo], t[todo] = self._project_global(p[todo])
+        seg, t, lost = _local_search(p, hint, self.arc, self._vx, self._vy, self._sx, self._sy,
+                                     self._seglen, self._inv_len2, self._vtan, self.length)
+        if lost.any():
+            seg[lost], t[lost] = self._project_global(p[lost])
         return seg, t
 
     def _projection(
         self, p: NDArray[np.float64], seg: NDArray[np.intp], t: NDArray[np.float64]
     ) -> Projection:
-        q = self.vertices[seg] + t[:, None] * self._seg[seg]  # (n, 2)
-        u = np.mod(self.arc[seg] + t * self._seglen[seg], self.length)
-        diff = p - q
-        dist = np.hypot(diff[:, 0], diff[:, 1])
-        # Side: the segment's left normal inside it; at a vertex the bisector pseudo-normal,
-        # which gives the right sign at convex and concave corners alike.
-        d = self._dir[seg]
-        side = d[:, 0] * diff[:, 1] - d[:, 1] * diff[:, 0]
-        vert = np.where(t >= 1.0, (seg + 1) % self._m, seg)
-        at_vertex = (t <= 0.0) | (t >= 1.0)
-        vt = self._vtan[vert]
-        side = np.where(at_vertex, vt[:, 0] * diff[:, 1] - vt[:, 1] * diff[:, 0], side)
-        sign = np.where(side > 0, -1.0, 1.0) * self.orientation
-        return Projection(u=u, point=q, distance=sign * dist, tangent=self._tangent_at(seg, t))
+        u, q, dist, tangent = _closest(p, seg.astype(np.intp), t, self.arc, self._vx, self._vy,
+                                       self._sx, self._sy, self._seglen, self._dir, self._vtan,
+                                       self.length, float(self.orientation))
+        return Projection(u=u, point=q, distance=dist, tangent=tangent)
 
     # ---------------------------------------------------------------- derived curves, specs
     def resample(self, m: int) -> Curve:
@@ -395,3 +370,90 @@ def _check_scale(s: NDArray[np.float64], where: str) -> None:
     if bad.any():
         i = int(np.argmax(bad))
         raise CurveError(f"{where}: scale {s[i]!r} at knot {i} must be finite and > 0")
+
+
+# ------------------------------------------------------------------ compiled projection kernels
+# Scalar forms of `Curve._locate`, `_tangent_at` and `_segment_distance`, operation for
+# operation (same rounding), fused so that a hinted projection of n points is one call.
+
+
+@numba.njit(cache=True, inline="always")
+def _locate_one(u, arc, seglen, length):  # pragma: no cover
+    u = u % length
+    i = min(max(np.searchsorted(arc, u, side="right") - 1, 0), seglen.shape[0] - 1)
+    return i, (u - arc[i]) / seglen[i]
+
+
+@numba.njit(cache=True, inline="always")
+def _tangent_one(i, f, vtan):  # pragma: no cover
+    j = i + 1 if i + 1 < vtan.shape[0] else 0
+    tx = (1.0 - f) * vtan[i, 0] + f * vtan[j, 0]
+    ty = (1.0 - f) * vtan[i, 1] + f * vtan[j, 1]
+    norm = math.sqrt(tx * tx + ty * ty)
+    return tx / norm, ty / norm
+
+
+@numba.njit(cache=True)
+def _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length):  # pragma: no cover
+    """Segment and fraction (n,) of the closest point in a window around each hint; `lost` (n,)
+    marks points whose minimum stayed on the window's edge for all rounds."""
+    n, m = p.shape[0], seglen.shape[0]
+    seg = np.empty(n, dtype=np.intp)
+    frac = np.empty(n)
+    lost = np.zeros(n, dtype=np.bool_)
+    for r in range(n):
+        px, py = p[r, 0], p[r, 1]
+        i, f = _locate_one(hint[r], arc, seglen, length)
+        tx, ty = _tangent_one(i, f, vtan)
+        qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
+        centre, _ = _locate_one(hint[r] + ((px - qx) * tx + (py - qy) * ty), arc, seglen, length)
+        edge = True
+        for _round in range(_WINDOW_ROUNDS):
+            best_k, best_d2, best_s, best_t = 0, 0.0, 0, 0.0
+            for k in range(2 * _WINDOW + 1):
+                s = centre + k - _WINDOW
+                if s < 0:
+                    s += m
+                elif s >= m:
+                    s -= m
+                ax, ay, bx, by = vx[s], vy[s], sx[s], sy[s]
+                t = min(max(((px - ax) * bx + (py - ay) * by) * inv_len2[s], 0.0), 1.0)
+                dx, dy = px - ax - t * bx, py - ay - t * by
+                d2 = dx * dx + dy * dy
+                if k == 0 or d2 < best_d2:
+                    best_k, best_d2, best_s, best_t = k, d2, s, t
+            seg[r], frac[r] = best_s, best_t
+            centre = best_s
+            edge = best_k == 0 or best_k == 2 * _WINDOW
+            if not edge:
+                break
+        lost[r] = edge
+    return seg, frac, lost
+
+
+@numba.njit(cache=True)
+def _closest(p, seg, frac, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
+             orientation):  # pragma: no cover
+    """Arc length u (n,), point (n, 2), signed distance (n,) and tangent (n, 2) of the points
+    at fraction `frac` along segments `seg` (see `Curve._projection`)."""
+    n, m = p.shape[0], seglen.shape[0]
+    u = np.empty(n)
+    q = np.empty((n, 2))
+    dist = np.empty(n)
+    tangent = np.empty((n, 2))
+    for r in range(n):
+        s, t = seg[r], frac[r]
+        qx, qy = vx[s] + t * sx[s], vy[s] + t * sy[s]
+        q[r, 0], q[r, 1] = qx, qy
+        u[r] = (arc[s] + t * seglen[s]) % length
+        dx, dy = p[r, 0] - qx, p[r, 1] - qy
+        d = math.hypot(dx, dy)
+        # side: the segment's left normal inside it; at a vertex the bisector pseudo-normal
+        if t <= 0.0 or t >= 1.0:
+            v = (s + 1) % m if t >= 1.0 else s
+            side = vtan[v, 0] * dy - vtan[v, 1] * dx
+        else:
+            side = direc[s, 0] * dy - direc[s, 1] * dx
+        dist[r] = (-1.0 if side > 0 else 1.0) * orientation * d
+        tangent[r, 0], tangent[r, 1] = _tangent_one(s, t, vtan)
+    return u, q, dist, tangent

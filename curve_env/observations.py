@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -49,51 +51,99 @@ def to_robot_frame(vectors: NDArray, heading: NDArray) -> NDArray:
 def build(inp: ObsInputs, layout: ObsLayout) -> NDArray[np.float32]:
     """(n, D) observations, clipped to the layout's finite bounds."""
     n = inp.uid.shape[0]
-    obs = np.zeros((n, layout.size), dtype=np.float64)
     if n == 0:
-        return obs.astype(np.float32)
-    h = inp.heading
-    obs[:, layout["velocity"]] = to_robot_frame(inp.velocity, h)
-    obs[:, layout["angular_velocity"]] = inp.angular_velocity[:, None]
-    obs[:, layout["curve_distance"]] = inp.distance[:, None]
-    obs[:, layout["curve_point"]] = to_robot_frame(inp.point - inp.position, h)
-    obs[:, layout["curve_tangent"]] = to_robot_frame(inp.tangent, h)
-    obs[:, layout["curve_curvature"]] = inp.curvature[:, None]
-    obs[:, layout["desired_speed"]] = inp.desired_speed[:, None]
-    obs[:, layout["spacing"]] = inp.spacing[:, None]
-    obs[:, layout["ring_gap"]] = inp.ring_gap
-    obs[:, layout["ring_uid"]] = inp.ring_uid
-    rel_preview = to_robot_frame(inp.preview - inp.position[:, None, :], h)
-    obs[:, layout["preview"]] = rel_preview.reshape(n, -1)
-
-    k = layout.n_neighbours
-    rows = inp.neighbour_rows
-    present = rows >= 0
-    safe = np.where(present, rows, 0)
-    nb = np.zeros((n, k, 8))
-    nb[..., 0] = present
-    nb[..., 1:3] = to_robot_frame(inp.position[safe] - inp.position[:, None, :], h)
-    nb[..., 3:5] = to_robot_frame(inp.velocity[safe] - inp.velocity[:, None, :], h)
-    nb[..., 5] = inp.uid[safe]
-    nb[..., 6] = inp.assigned[safe]
-    nb[..., 7] = inp.assigned[safe] >= 0
-    nb[~present] = 0.0
-    nb[~present, 5:7] = -1.0
-    obs[:, layout["neighbours"]] = nb.reshape(n, -1)
-
-    c_used = inp.curve_distance.shape[1]
-    cv = np.zeros((n, layout.n_curves, 5))
-    rel = inp.curve_point - inp.position[:, None, :]
-    norm = np.maximum(np.hypot(rel[..., 0], rel[..., 1]), 1e-12)[..., None]
-    cv[:, :c_used, 0] = 1.0
-    cv[:, :c_used, 1] = inp.curve_distance
-    cv[:, :c_used, 2:4] = to_robot_frame(rel / norm, h)
-    cv[:, :c_used, 4] = inp.refused
-    obs[:, layout["curves"]] = cv.reshape(n, -1)
-
-    obs[:, layout["status"]] = np.stack(
-        (inp.assigned >= 0, inp.uid, inp.target, inp.assigned), axis=1
+        return np.zeros((0, layout.size), dtype=np.float32)
+    if (inp.preview.shape[1], inp.neighbour_rows.shape[1], inp.inbox.shape[1]) != (
+            layout.n_preview, layout.n_neighbours, layout.n_inbox):
+        raise ValueError("preview, neighbour_rows and inbox must match the layout")
+    if layout.size != 19 + 2 * layout.n_preview + 8 * layout.n_neighbours + 5 * layout.n_curves \
+            + 7 * layout.n_inbox:
+        raise ValueError("observation layout does not match the compiled builder")
+    f64, i64 = np.float64, np.int64
+    return _build(
+        np.asarray(inp.uid, dtype=i64), np.asarray(inp.position, dtype=f64),
+        np.asarray(inp.heading, dtype=f64), np.asarray(inp.velocity, dtype=f64),
+        np.asarray(inp.angular_velocity, dtype=f64), np.asarray(inp.target, dtype=i64),
+        np.asarray(inp.assigned, dtype=i64), np.asarray(inp.distance, dtype=f64),
+        np.asarray(inp.point, dtype=f64), np.asarray(inp.tangent, dtype=f64),
+        np.asarray(inp.curvature, dtype=f64), np.asarray(inp.desired_speed, dtype=f64),
+        np.asarray(inp.spacing, dtype=f64), np.asarray(inp.ring_gap, dtype=f64),
+        np.asarray(inp.ring_uid, dtype=i64), np.asarray(inp.preview, dtype=f64),
+        np.asarray(inp.neighbour_rows, dtype=i64), np.asarray(inp.curve_distance, dtype=f64),
+        np.asarray(inp.curve_point, dtype=f64), np.asarray(inp.refused, dtype=np.bool_),
+        np.asarray(inp.inbox, dtype=np.float32), layout.n_curves,
+        layout.low.astype(f64), layout.high.astype(f64),
     )
-    obs[:, layout["inbox"]] = inp.inbox.reshape(n, -1)
-    np.clip(obs, layout.low, layout.high, out=obs)
-    return obs.astype(np.float32)
+
+
+@numba.njit(cache=True)
+def _build(uid, position, heading, velocity, angular_velocity, target, assigned, distance, point,
+           tangent, curvature, desired_speed, spacing, ring_gap, ring_uid, preview,
+           neighbour_rows, curve_distance, curve_point, refused, inbox, n_curves, low,
+           high):  # pragma: no cover
+    """Rows of the observation in layout order (see `ObsLayout`), clipped, as float32.
+
+    Robot-frame rotations are those of `to_robot_frame`, operation for operation."""
+    n, n_preview, k = uid.shape[0], preview.shape[1], neighbour_rows.shape[1]
+    c_used, n_inbox = curve_distance.shape[1], inbox.shape[1]
+    d = low.shape[0]
+    out = np.empty((n, d), dtype=np.float32)
+    row = np.zeros(d)
+    for r in range(n):
+        c, s = math.cos(heading[r]), math.sin(heading[r])
+        px, py = position[r, 0], position[r, 1]
+        vx, vy = velocity[r, 0], velocity[r, 1]
+        row[0], row[1] = c * vx + s * vy, -s * vx + c * vy
+        row[2] = angular_velocity[r]
+        row[3] = distance[r]
+        x, y = point[r, 0] - px, point[r, 1] - py
+        row[4], row[5] = c * x + s * y, -s * x + c * y
+        x, y = tangent[r, 0], tangent[r, 1]
+        row[6], row[7] = c * x + s * y, -s * x + c * y
+        row[8] = curvature[r]
+        row[9] = desired_speed[r]
+        row[10] = spacing[r]
+        row[11], row[12] = ring_gap[r, 0], ring_gap[r, 1]
+        row[13], row[14] = ring_uid[r, 0], ring_uid[r, 1]
+        j = 15
+        for q in range(n_preview):
+            x, y = preview[r, q, 0] - px, preview[r, q, 1] - py
+            row[j], row[j + 1] = c * x + s * y, -s * x + c * y
+            j += 2
+        for q in range(k):
+            o = neighbour_rows[r, q]
+            if o >= 0:
+                row[j] = 1.0
+                x, y = position[o, 0] - px, position[o, 1] - py
+                row[j + 1], row[j + 2] = c * x + s * y, -s * x + c * y
+                x, y = velocity[o, 0] - vx, velocity[o, 1] - vy
+                row[j + 3], row[j + 4] = c * x + s * y, -s * x + c * y
+                row[j + 5] = uid[o]
+                row[j + 6] = assigned[o]
+                row[j + 7] = 1.0 if assigned[o] >= 0 else 0.0
+            else:
+                row[j:j + 8] = 0.0
+                row[j + 5] = row[j + 6] = -1.0
+            j += 8
+        for q in range(n_curves):
+            if q < c_used:
+                x, y = curve_point[r, q, 0] - px, curve_point[r, q, 1] - py
+                norm = max(math.hypot(x, y), 1e-12)
+                x, y = x / norm, y / norm
+                row[j] = 1.0
+                row[j + 1] = curve_distance[r, q]
+                row[j + 2], row[j + 3] = c * x + s * y, -s * x + c * y
+                row[j + 4] = 1.0 if refused[r, q] else 0.0
+            else:
+                row[j:j + 5] = 0.0
+            j += 5
+        row[j] = 1.0 if assigned[r] >= 0 else 0.0
+        row[j + 1], row[j + 2], row[j + 3] = uid[r], target[r], assigned[r]
+        j += 4
+        for q in range(n_inbox):
+            for f in range(7):
+                row[j] = inbox[r, q, f]
+                j += 1
+        for j in range(d):
+            out[r, j] = min(max(row[j], low[j]), high[j])
+    return out

@@ -2,32 +2,86 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 
 def nearest(positions: NDArray, k: int, radius: float) -> tuple[NDArray, NDArray]:
     """The k nearest other robots of each robot within `radius` [m].
 
     positions: (n, 2) [m]. Returns (index (n, k) int, -1 where absent; distance (n, k) [m],
-    inf where absent), nearest first. Uses a KD-tree: O(n log n), never all pairs.
+    inf where absent), nearest first (equal distances by index). Uses a uniform grid of cells
+    at least `radius` wide: O(n) for a bounded density, never all pairs.
     """
-    n = positions.shape[0]
+    p = np.ascontiguousarray(positions, dtype=np.float64)
+    n = p.shape[0]
     if n <= 1:
         return np.full((n, k), -1, dtype=np.int64), np.full((n, k), np.inf)
-    kk = min(k + 1, n)
-    dist, idx = cKDTree(positions).query(positions, k=kk, distance_upper_bound=radius)
-    dist = dist.reshape(n, kk)[:, 1:]  # column 0 is the robot itself (distance 0, ties by index)
-    idx = idx.reshape(n, kk)[:, 1:].astype(np.int64)
-    absent = ~np.isfinite(dist)
-    idx[absent] = -1
+    return _grid_nearest(p, int(k), float(radius))
+
+
+_MAX_CELLS_PER_SIDE = 256
+"""the grid's cells grow beyond `radius` where more would be needed along one side"""
+
+
+@numba.njit(cache=True)
+def _grid_nearest(p, k, radius):  # pragma: no cover
+    n = p.shape[0]
+    r2 = radius * radius  # a neighbour is strictly closer than radius (as cKDTree's bound)
+    x0, y0, x1, y1 = p[0, 0], p[0, 1], p[0, 0], p[0, 1]
+    for i in range(n):
+        x0, x1 = min(x0, p[i, 0]), max(x1, p[i, 0])
+        y0, y1 = min(y0, p[i, 1]), max(y1, p[i, 1])
+    cell = max(radius, max(x1 - x0, y1 - y0) / _MAX_CELLS_PER_SIDE, 1e-12)
+    nx, ny = int((x1 - x0) / cell) + 1, int((y1 - y0) / cell) + 1
+    cx = np.empty(n, dtype=np.int64)
+    cy = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for i in range(n):
+        cx[i] = min(int((p[i, 0] - x0) / cell), nx - 1)
+        cy[i] = min(int((p[i, 1] - y0) / cell), ny - 1)
+        start[cy[i] * nx + cx[i] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):  # ascending index within each cell
+        c = cy[i] * nx + cx[i]
+        members[fill[c]] = i
+        fill[c] += 1
     out_i = np.full((n, k), -1, dtype=np.int64)
     out_d = np.full((n, k), np.inf)
-    out_i[:, : kk - 1] = idx
-    out_d[:, : kk - 1] = dist
+    best = np.empty(k)
+    for i in range(n):
+        found = 0
+        for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
+            for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, nx)):
+                c = gy * nx + gx
+                for m in range(start[c], start[c + 1]):
+                    j = members[m]
+                    if j == i:
+                        continue
+                    dx, dy = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1]
+                    d2 = dx * dx + dy * dy
+                    if not d2 < r2:
+                        continue
+                    # insertion into the sorted (d2, index) list of the k best so far
+                    q = found if found < k else k
+                    while q > 0 and (best[q - 1] > d2 or (best[q - 1] == d2 and out_i[i, q - 1] > j)):
+                        if q < k:
+                            best[q] = best[q - 1]
+                            out_i[i, q] = out_i[i, q - 1]
+                        q -= 1
+                    if q < k:
+                        best[q] = d2
+                        out_i[i, q] = j
+                        found = min(found + 1, k)
+        for q in range(found):
+            out_d[i, q] = math.sqrt(best[q])
     return out_i, out_d
 
 

@@ -311,6 +311,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             if name not in alive:
                 kind = "unknown" if name not in self._slot_of else "not alive"
                 raise ValueError(f"action for {kind} agent {name!r}")
+        try:  # fast path: every action present, numeric, of the right shape and finite
+            out = np.array([actions[name] for name in acting], dtype=np.float64)
+            if out.shape == (len(acting), ACTION_DIM) and np.isfinite(out).all():
+                return out
+        except (KeyError, TypeError, ValueError):
+            pass  # the loop below names the first offending agent
         out = np.zeros((len(acting), ACTION_DIM), dtype=np.float64)
         for r, name in enumerate(acting):
             if name not in actions:
@@ -480,22 +486,28 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             reward=total, terms=terms, links=comm.links,
         )
         keep = rows if only is None else rows[np.isin(slots, only)]
-        names = [self.possible_agents[s] for s in slots[keep]]
-        obs_d = {a: obs[r] for a, r in zip(names, keep)}
-        rew_d = {a: float(total[r]) for a, r in zip(names, keep)}
+        names = [self.possible_agents[s] for s in slots[keep].tolist()]
+        obs_d = dict(zip(names, obs[keep]))
+        rew_d = dict(zip(names, total[keep].tolist()))
+        term_rows = np.stack([terms[k][keep] for k in rewards.TERMS], axis=1).tolist()
         info_d = {
             a: {
-                "reward_terms": {k: float(v[r]) for k, v in terms.items()},
-                "u": float(u[r]),
-                "distance": float(dist[r]),
-                "along_speed": float(along[r]),
-                "target": int(target[r]),
-                "assigned": int(assigned[r]),
-                "robot_contacts": int(st.robot_contacts[slots[r]]),
-                "wall_contacts": int(st.wall_contacts[slots[r]]),
-                "messages_sent": int(comm.sent[r]),
+                "reward_terms": dict(zip(rewards.TERMS, tr)),
+                "u": ur,
+                "distance": dr,
+                "along_speed": sr,
+                "target": tg,
+                "assigned": asg,
+                "robot_contacts": rc,
+                "wall_contacts": wc,
+                "messages_sent": ms,
             }
-            for a, r in zip(names, keep)
+            for a, tr, ur, dr, sr, tg, asg, rc, wc, ms in zip(
+                names, term_rows, u[keep].tolist(), dist[keep].tolist(), along[keep].tolist(),
+                target[keep].tolist(), assigned[keep].tolist(),
+                st.robot_contacts[slots[keep]].tolist(), st.wall_contacts[slots[keep]].tolist(),
+                comm.sent[keep].tolist(),
+            )
         }
         return obs_d, rew_d, info_d
 

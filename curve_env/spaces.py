@@ -121,13 +121,18 @@ class ActionCodec:
         """Decode (n, 9) actions in [-1, 1] (values outside are clipped first)."""
         a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
         n_uid = self.max_robots + 1
+        # the five binned fields (TARGET .. MSG_J) at once, one row each: _bin_decode per column
+        n_bins = np.array([self.n_curves + 1, len(MsgType), n_uid, n_uid, n_uid], dtype=np.float64)
+        x = np.ascontiguousarray(a[:, TARGET:MSG_J + 1].T)
+        bins = np.clip(np.floor((x + 1.0) * 0.5 * n_bins[:, None]), 0, n_bins[:, None] - 1)
+        bins = bins.astype(np.int64) - np.array([1, 0, 1, 1, 1])[:, None]
         return DecodedActions(
             motion=a[:, MOTION],
-            target=_bin_decode(a[:, TARGET], self.n_curves + 1) - 1,
-            msg_type=_bin_decode(a[:, MSG_TYPE], len(MsgType)),
-            to=_bin_decode(a[:, MSG_TO], n_uid) - 1,
-            uid_k=_bin_decode(a[:, MSG_K], n_uid) - 1,
-            uid_j=_bin_decode(a[:, MSG_J], n_uid) - 1,
+            target=bins[0],
+            msg_type=bins[1],
+            to=bins[2],
+            uid_k=bins[3],
+            uid_j=bins[4],
             b0=a[:, MSG_B0] > 0.0,
             b1=a[:, MSG_B1] > 0.0,
         )

@@ -89,7 +89,7 @@ class MessageBus:
         distance to it [m] (used to check claims).
         """
         n = slots.shape[0]
-        row_of = {int(s): r for r, s in enumerate(slots)}
+        row_of = None
         inbox = np.zeros((n, self.n_inbox, 7), dtype=np.float32)
         filled = np.zeros(n, dtype=np.int64)
         sent = (dec.msg_type != MsgType.NONE).astype(np.int64)
@@ -104,6 +104,8 @@ class MessageBus:
                 self._claim(step, r, me, positions, slots, int(target[r]), target_distance[r])
                 continue
             to = int(dec.to[r])
+            if row_of is None:
+                row_of = {int(s): r for r, s in enumerate(slots)}
             rr = row_of.get(to)
             if rr is None or to == me:
                 cnt.malformed += 1

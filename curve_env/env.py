@@ -428,13 +428,17 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         pos, head, vel = st.position[slots], st.heading[slots], st.velocity[slots]
         u_all, d_all, pt_all, tg_all = self._project_all(slots, pos)
         rows = np.arange(n)
-        dec = _default_decoded(n)
-        if acted is not None:
+        if acted is not None and np.array_equal(acted[0], slots):
+            dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
+        elif acted is not None:
+            dec = _default_decoded(n)
             row_of = np.full(max(cfg.max_robots, 1), -1, dtype=np.int64)
             row_of[slots] = rows
             ar = row_of[acted[0]]
             keep = ar >= 0
             dec = _scatter_decoded(dec, ar[keep], acted[1], keep)
+        else:
+            dec = _default_decoded(n)
         chosen = np.where((dec.target >= 0) & (dec.target < len(self.curves)), dec.target, -1)
         nearest_curve = np.argmin(np.abs(d_all), axis=1) if n else np.zeros(0, dtype=np.int64)
         pre = np.where(self._bus.assigned[slots] >= 0, self._bus.assigned[slots],
@@ -452,9 +456,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         for ci, curve in enumerate(self.curves):
             m = target == ci
             if m.any():
-                curvature[m] = curve.curvature(u[m])
+                curvature[m], preview[m] = curve.curvature_and_points(u[m], self._preview)
                 speed_scale[m] = curve.speed_scale(u[m])
-                preview[m] = curve.point(u[m][:, None] + self._preview[None, :])
         admitted = assigned >= 0
         ring = neighbours.ring(target, u, admitted, self.lengths)
         ring_uid = np.stack((np.where(ring.ahead >= 0, slots[ring.ahead], -1),

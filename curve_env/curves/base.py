@@ -194,6 +194,16 @@ class Curve:
         i, f = self._locate(u)
         return (1.0 - f) * self._vcurv[i] + f * self._vcurv[(i + 1) % self._m]
 
+    def curvature_and_points(
+        self, u: ArrayLike, ds: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """`curvature(u)` (n,) [1/m] and `point(u[:, None] + ds[None, :])` (n, P, 2) [m] for
+        arc lengths `u` (n,) and offsets `ds` (P,) [m], in one pass."""
+        u = np.ascontiguousarray(u, dtype=np.float64).reshape(-1)
+        ds = np.ascontiguousarray(ds, dtype=np.float64).reshape(-1)
+        return _curvature_points(u, ds, self.arc, self._seglen, self._vcurv, self._vx, self._vy,
+                                 self._sx, self._sy, self.length)
+
     def speed_scale(self, u: ArrayLike) -> NDArray[np.float64]:
         """Speed profile s(u) > 0 at `u` (...,) [m] -> (...,); all ones without a profile."""
         u = np.mod(np.asarray(u, dtype=np.float64), self.length)
@@ -457,3 +467,20 @@ def _closest(p, seg, frac, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
         dist[r] = (-1.0 if side > 0 else 1.0) * orientation * d
         tangent[r, 0], tangent[r, 1] = _tangent_one(s, t, vtan)
     return u, q, dist, tangent
+
+
+@numba.njit(cache=True)
+def _curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length):  # pragma: no cover
+    """`Curve.curvature(u)` and `Curve.point(u + ds)`, operation for operation."""
+    n, p, m = u.shape[0], ds.shape[0], seglen.shape[0]
+    curv = np.empty(n)
+    pts = np.empty((n, p, 2))
+    for r in range(n):
+        i, f = _locate_one(u[r], arc, seglen, length)
+        j = i + 1 if i + 1 < m else 0
+        curv[r] = (1.0 - f) * vcurv[i] + f * vcurv[j]
+        for q in range(p):
+            i, f = _locate_one(u[r] + ds[q], arc, seglen, length)
+            pts[r, q, 0] = vx[i] + f * sx[i]
+            pts[r, q, 1] = vy[i] + f * sy[i]
+    return curv, pts

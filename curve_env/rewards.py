@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -34,16 +35,40 @@ def compute(
     robot on that curve; along_speed (n,) velocity along the tangent [m/s]; desired_speed (n,)
     [m/s]; contacts (n,) contacts this step; sent (n,) messages sent this step.
     """
-    adm = admitted.astype(np.float64)
-    absd = np.abs(distance)
-    shortfall = np.maximum(0.0, spacing - ring_gap.min(axis=1)) / spacing
-    terms = {
-        "distance": -adm * np.minimum(absd, 1.0) / DISTANCE_SCALE,
-        "approach": -(1.0 - adm) * np.minimum(absd, APPROACH_CLIP),
-        "spacing": -adm * has_ring * shortfall,
-        "speed": -adm * np.abs(along_speed - desired_speed) / max_speed,
-        "collision": -contacts.astype(np.float64),
-        "message": -sent.astype(np.float64),
-    }
-    total = sum(getattr(weights, name) * terms[name] for name in TERMS)
+    weights_arr = np.array([getattr(weights, name) for name in TERMS], dtype=np.float64)
+    gap = np.asarray(ring_gap, dtype=np.float64)
+    total, rows = _compute(
+        weights_arr, np.asarray(admitted, dtype=np.bool_), np.asarray(distance, dtype=np.float64),
+        np.asarray(spacing, dtype=np.float64), gap[:, 0].copy(), gap[:, 1].copy(),
+        np.asarray(has_ring, dtype=np.bool_), np.asarray(along_speed, dtype=np.float64),
+        np.asarray(desired_speed, dtype=np.float64), float(max_speed),
+        np.asarray(contacts, dtype=np.float64), np.asarray(sent, dtype=np.float64),
+    )
+    return total, dict(zip(TERMS, rows))
+
+
+@numba.njit(cache=True)
+def _compute(weights, admitted, distance, spacing, gap_ahead, gap_behind, has_ring, along_speed,
+             desired_speed, max_speed, contacts, sent):  # pragma: no cover
+    """Total (n,) and terms (len(TERMS), n) in TERMS order, each operation as in numpy form:
+    distance -adm min(|d|, 1) / DISTANCE_SCALE, approach -(1 - adm) min(|d|, APPROACH_CLIP),
+    spacing -adm has_ring max(0, u_d - min gap) / u_d, speed -adm |v - v_d| / v_max,
+    collision -contacts, message -sent; total = sum of weight * term in TERMS order."""
+    n = distance.shape[0]
+    terms = np.empty((6, n))
+    total = np.empty(n)
+    for r in range(n):
+        adm = 1.0 if admitted[r] else 0.0
+        absd = abs(distance[r])
+        shortfall = max(0.0, spacing[r] - min(gap_ahead[r], gap_behind[r])) / spacing[r]
+        terms[0, r] = -adm * min(absd, 1.0) / DISTANCE_SCALE
+        terms[1, r] = -(1.0 - adm) * min(absd, APPROACH_CLIP)
+        terms[2, r] = -adm * (1.0 if has_ring[r] else 0.0) * shortfall
+        terms[3, r] = -adm * abs(along_speed[r] - desired_speed[r]) / max_speed
+        terms[4, r] = -contacts[r]
+        terms[5, r] = -sent[r]
+        acc = 0.0
+        for t in range(6):
+            acc += weights[t] * terms[t, r]
+        total[r] = acc
     return total, terms

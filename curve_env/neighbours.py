@@ -106,35 +106,52 @@ def ring(
     Only robots admitted to a curve form its ring; a robot that is not admitted gets the
     admitted robots around its own u*. `lengths` (C,) holds each curve's length L [m].
     """
+    target = np.asarray(target, dtype=np.int64)
+    lengths = np.asarray(lengths, dtype=np.float64)
+    if target.size and (target.min() < 0 or target.max() >= lengths.size):
+        raise ValueError(f"target curves must be in [0, {lengths.size}), got {target.tolist()}")
+    ahead, behind, gap_a, gap_b = _ring(target, np.asarray(u, dtype=np.float64),
+                                        np.asarray(admitted, dtype=np.bool_), lengths)
+    return Ring(ahead=ahead, behind=behind, gap_ahead=gap_a, gap_behind=gap_b)
+
+
+@numba.njit(cache=True)
+def _ring(target, u, admitted, lengths):  # pragma: no cover
+    """Per curve: its admitted robots sorted by u (stable), each robot with that target finds
+    the members after and before its u (a member skips itself); gaps mod L."""
     n = target.shape[0]
     ahead = np.full(n, -1, dtype=np.int64)
     behind = np.full(n, -1, dtype=np.int64)
-    gap_a = lengths[target].astype(np.float64) if n else np.zeros(0)
+    gap_a = np.empty(n)
+    for r in range(n):
+        gap_a[r] = lengths[target[r]]
     gap_b = gap_a.copy()
-    rows = np.arange(n)
-    for c in np.unique(target):
-        length = lengths[c]
-        members = rows[(target == c) & admitted]
-        if members.size == 0:
+    for c in range(lengths.shape[0]):
+        m = 0
+        for r in range(n):
+            if target[r] == c and admitted[r]:
+                m += 1
+        if m == 0:
             continue
-        order = members[np.argsort(u[members], kind="stable")]
+        members = np.empty(m, dtype=np.int64)
+        k = 0
+        for r in range(n):
+            if target[r] == c and admitted[r]:
+                members[k] = r
+                k += 1
+        order = members[np.argsort(u[members], kind="mergesort")]
         ring_u = u[order]
-        seekers = rows[target == c]
-        # position of each seeker in the sorted ring; a member skips itself
-        pos_right = np.searchsorted(ring_u, u[seekers], side="right")
-        pos_left = np.searchsorted(ring_u, u[seekers], side="left")
-        is_member = admitted[seekers]
-        m = order.size
-        a_idx = pos_right % m
-        b_idx = np.where(is_member, pos_left - 1, pos_right - 1) % m
-        a_rows, b_rows = order[a_idx], order[b_idx]
-        ga = np.mod(u[a_rows] - u[seekers], length)
-        gb = np.mod(u[seekers] - u[b_rows], length)
-        alone = is_member & (m == 1)
-        ga = np.where(alone, length, ga)
-        gb = np.where(alone, length, gb)
-        ahead[seekers] = np.where(alone, -1, a_rows)
-        behind[seekers] = np.where(alone, -1, b_rows)
-        gap_a[seekers] = ga
-        gap_b[seekers] = gb
-    return Ring(ahead=ahead, behind=behind, gap_ahead=gap_a, gap_behind=gap_b)
+        length = lengths[c]
+        for r in range(n):
+            if target[r] != c:
+                continue
+            if admitted[r] and m == 1:
+                continue  # alone on its ring: no neighbours, gaps L
+            right = np.searchsorted(ring_u, u[r], side="right")
+            left = np.searchsorted(ring_u, u[r], side="left") if admitted[r] else right
+            a_row = order[right % m]
+            b_row = order[(left - 1) % m]
+            ahead[r], behind[r] = a_row, b_row
+            gap_a[r] = (u[a_row] - u[r]) % length
+            gap_b[r] = (u[r] - u[b_row]) % length
+    return ahead, behind, gap_a, gap_b

@@ -113,8 +113,11 @@ def _columns(fields: batch.BodyFields) -> tuple[int, dict[batch.BodyFields, slic
 _READ_STRIDE, _READ_COLS = _columns(_READ_FIELDS)
 _STATE_STRIDE, _STATE_COLS = _columns(_STATE_FIELDS)
 _WRITE_STRIDE, _WRITE_COLS = _columns(_WRITE_FIELDS)
-# the substep kernels index records as (angle, vx, vy, w) and write (vx, vy, w)
-if (_READ_STRIDE, _WRITE_STRIDE) != (4, 3) or [
+# the kernels index records as (angle, vx, vy, w) and (angle, x, y, vx, vy, w), write (vx, vy, w)
+if (_READ_STRIDE, _STATE_STRIDE, _WRITE_STRIDE) != (4, 6, 3) or [
+    _STATE_COLS[batch.BodyFields.ANGLE], _STATE_COLS[batch.BodyFields.POSITION],
+    _STATE_COLS[batch.BodyFields.VELOCITY], _STATE_COLS[batch.BodyFields.ANGULAR_VELOCITY],
+] != [slice(0, 1), slice(1, 3), slice(3, 5), slice(5, 6)] or [
     _READ_COLS[batch.BodyFields.ANGLE], _READ_COLS[batch.BodyFields.VELOCITY],
     _READ_COLS[batch.BodyFields.ANGULAR_VELOCITY], _WRITE_COLS[batch.BodyFields.VELOCITY],
 ] != [slice(0, 1), slice(1, 3), slice(3, 4), slice(0, 2)]:
@@ -186,6 +189,27 @@ def _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax):  # pragm
         write[c, 0] = x
         write[c, 1] = y
         write[c, 2] = 0.0
+
+
+@numba.njit(cache=True)
+def _state_arrays(rec, robot_rows, slots, n):  # pragma: no cover
+    """alive (n,), position (n, 2), heading wrapped to [-pi, pi) (n,), velocity (n, 2) and
+    angular velocity (n,) of every slot from records (angle, x, y, vx, vy, w); zeros if dead."""
+    alive = np.zeros(n, dtype=np.bool_)
+    position = np.zeros((n, 2))
+    heading = np.zeros(n)
+    velocity = np.zeros((n, 2))
+    angular_velocity = np.zeros(n)
+    two_pi = 2.0 * math.pi
+    for j in range(slots.shape[0]):
+        s, r = slots[j], robot_rows[j]
+        alive[s] = True
+        position[s, 0], position[s, 1] = rec[r, 1], rec[r, 2]
+        wrapped = (rec[r, 0] + math.pi) % two_pi - math.pi
+        heading[s] = wrapped - two_pi if wrapped >= math.pi else wrapped
+        velocity[s, 0], velocity[s, 1] = rec[r, 3], rec[r, 4]
+        angular_velocity[s] = rec[r, 5]
+    return alive, position, heading, velocity, angular_velocity
 
 
 @dataclass
@@ -338,6 +362,11 @@ class World:
         self._get_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, _GET_BODIES,
                                       _READ_FIELDS, read)
         self._rec = self._read_arr[: self._n_rows]
+        self._state_arr = np.zeros((self._n_rows + 1, _STATE_STRIDE), dtype=np.float64)
+        state = batch.Buffer()
+        state.set_float_buf(self._state_arr.reshape(-1))
+        self._get_state = _BatchCall(self._space, _lib.cpSpaceEachBody, _GET_BODIES,
+                                     _STATE_FIELDS, state)
         self._rows_i = (self._robot_rows.astype(np.intp), self._control_rows.astype(np.intp))
 
     def _check_open(self) -> pymunk.Space:
@@ -503,13 +532,15 @@ class World:
                                            dtype=np.uintp).astype(np.uint64))
         self._count_contacts(pairs)
 
-    def _read_bodies(self, fields: batch.BodyFields, stride: int) -> NDArray[np.float64]:
-        self._read.clear()
-        batch.get_space_bodies(self._space, fields, self._read)
-        rec = np.frombuffer(self._read.float_buf(), dtype=np.float64).reshape(-1, stride)
-        if rec.shape[0] != self._n_rows:
-            raise RuntimeError(f"pymunk returned {rec.shape[0]} bodies, expected {self._n_rows}")
-        return rec
+    def _read_state(self) -> NDArray[np.float64]:
+        """(rows, 6) records (angle, x, y, vx, vy, w) of every body, in native order."""
+        floats = self._get_state.floats
+        floats.num = 0
+        self._get_state()
+        if floats.num != self._n_rows * _STATE_STRIDE:
+            raise RuntimeError(f"pymunk returned {floats.num // _STATE_STRIDE} bodies, "
+                               f"expected {self._n_rows}")
+        return self._state_arr[: self._n_rows]
 
     def _count_contacts(self, pairs: list[NDArray[np.uint64]]) -> None:
         self._robot_contacts[:] = 0
@@ -533,22 +564,12 @@ class World:
 
     def state(self) -> WorldState:
         """Fresh arrays over all slots (see `WorldState`)."""
-        n = self.n_slots
-        alive = np.zeros(n, dtype=bool)
-        position = np.zeros((n, 2))
-        heading = np.zeros(n)
-        velocity = np.zeros((n, 2))
-        angular_velocity = np.zeros(n)
         if self._space is not None and self._slots.size:
-            rec = self._read_bodies(_STATE_FIELDS, _STATE_STRIDE)[self._robot_rows]
-            s = self._slots
-            alive[s] = True
-            position[s] = rec[:, _STATE_COLS[batch.BodyFields.POSITION]]
-            angle = rec[:, _STATE_COLS[batch.BodyFields.ANGLE]][:, 0]
-            wrapped = np.mod(angle + math.pi, 2.0 * math.pi) - math.pi
-            heading[s] = np.where(wrapped >= math.pi, wrapped - 2.0 * math.pi, wrapped)
-            velocity[s] = rec[:, _STATE_COLS[batch.BodyFields.VELOCITY]]
-            angular_velocity[s] = rec[:, _STATE_COLS[batch.BodyFields.ANGULAR_VELOCITY]][:, 0]
+            arrays = _state_arrays(self._read_state(), self._robot_rows, self._slots, self.n_slots)
+        else:
+            arrays = _state_arrays(np.zeros((0, _STATE_STRIDE)), np.zeros(0, dtype=np.int64),
+                                   np.zeros(0, dtype=np.int64), self.n_slots)
+        alive, position, heading, velocity, angular_velocity = arrays
         return WorldState(
             alive=alive,
             position=position,

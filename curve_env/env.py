@@ -409,12 +409,14 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         pt = np.zeros((n, c, 2))
         tg = np.zeros((n, c, 2))
         hinted = self._hinted[slots]
+        if hinted.all() or not hinted.any():  # one group (every step but a join): no masks
+            groups = ((slice(None), bool(hinted.all())),)
+        else:
+            groups = ((hinted, True), (~hinted, False))
         for ci, curve in enumerate(self.curves):
-            for mask, hint in ((hinted, True), (~hinted, False)):
-                if not mask.any():
-                    continue
-                p = curve.project(pos[mask], hint=self._hint[slots[mask], ci] if hint else None)
-                u[mask, ci], d[mask, ci], pt[mask, ci], tg[mask, ci] = p.u, p.distance, p.point, p.tangent
+            for rows, hint in groups:
+                p = curve.project(pos[rows], hint=self._hint[slots[rows], ci] if hint else None)
+                u[rows, ci], d[rows, ci], pt[rows, ci], tg[rows, ci] = p.u, p.distance, p.point, p.tangent
         self._hint[slots] = u
         self._hinted[slots] = True
         return u, d, pt, tg
@@ -455,9 +457,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         preview = np.zeros((n, self._preview.size, 2))
         for ci, curve in enumerate(self.curves):
             m = target == ci
-            if m.any():
-                curvature[m], preview[m] = curve.curvature_and_points(u[m], self._preview)
-                speed_scale[m] = curve.speed_scale(u[m])
+            if m.all():
+                m = slice(None)  # every robot on this curve: views instead of masked copies
+            elif not m.any():
+                continue
+            curvature[m], preview[m] = curve.curvature_and_points(u[m], self._preview)
+            speed_scale[m] = curve.speed_scale(u[m])
         admitted = assigned >= 0
         ring = neighbours.ring(target, u, admitted, self.lengths)
         ring_uid = np.stack((np.where(ring.ahead >= 0, slots[ring.ahead], -1),

@@ -145,11 +145,14 @@ class ActionCodec:
         n_uid = self.max_robots + 1
         out = np.empty(ACTION_DIM, dtype=np.float64)
         out[MOTION] = np.clip(np.asarray(motion, dtype=np.float64), -1.0, 1.0)
-        out[TARGET] = _bin_encode(int(target) + 1, self.n_curves + 1)
-        out[MSG_TYPE] = _bin_encode(int(m.type), len(MsgType))
-        out[MSG_TO] = _bin_encode(int(m.to) + 1, n_uid)
-        out[MSG_K] = _bin_encode(int(m.uid_k) + 1, n_uid)
-        out[MSG_J] = _bin_encode(int(m.uid_j) + 1, n_uid)
+        # _bin_encode in Python floats (the same IEEE operations): one robot, called per step
+        out[TARGET:MSG_J + 1] = [
+            -1.0 + (2.0 * (int(target) + 1) + 1.0) / (self.n_curves + 1),
+            -1.0 + (2.0 * int(m.type) + 1.0) / len(MsgType),
+            -1.0 + (2.0 * (int(m.to) + 1) + 1.0) / n_uid,
+            -1.0 + (2.0 * (int(m.uid_k) + 1) + 1.0) / n_uid,
+            -1.0 + (2.0 * (int(m.uid_j) + 1) + 1.0) / n_uid,
+        ]
         out[MSG_B0] = 1.0 if m.b0 else -1.0
         out[MSG_B1] = 1.0 if m.b1 else -1.0
         return out.astype(np.float32)

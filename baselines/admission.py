@@ -33,6 +33,7 @@ Reservations
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -115,14 +116,16 @@ class RobotProtocol:
                 return c
         return -1
 
-    def _admitted_near(self, v: View, curve: int, radius: float) -> int:
-        """uid of the nearest admitted robot of `curve` in the neighbour slots within radius."""
+    def _nearest_admitted(self, v: View, curve: int) -> tuple[int, float]:
+        """uid (-1 none) and distance [m] of the nearest admitted robot of `curve` in the
+        neighbour slots (the first slot among equals)."""
         nb = v.neighbours
         d = np.hypot(nb[:, 1], nb[:, 2])
-        ok = (nb[:, 0] > 0.5) & (nb[:, 7] > 0.5) & (np.rint(nb[:, 6]) == curve) & (d <= radius)
+        ok = (nb[:, 0] > 0.5) & (nb[:, 7] > 0.5) & (np.rint(nb[:, 6]) == curve)
         if not ok.any():
-            return -1
-        return int(np.rint(nb[np.flatnonzero(ok)[np.argmin(d[ok])], 5]))
+            return -1, math.inf
+        best = np.flatnonzero(ok)[np.argmin(d[ok])]
+        return int(np.rint(nb[best, 5])), float(d[best])
 
     # ------------------------------------------------------------------ step
     def step(self, v: View, now: float) -> Decision:
@@ -245,8 +248,8 @@ class RobotProtocol:
         if v.obs_target != c:  # the observation describes another curve until the env switches
             return Decision(c, self._pop(), HOLD)
         msg = self._pop()
-        j = self._admitted_near(v, c, self.preset.request_range)
-        seen = self._admitted_near(v, c, np.inf)
+        seen, seen_at = self._nearest_admitted(v, c)
+        j = seen if seen_at <= self.preset.request_range else -1  # the nearest one, if in range
         if self.waiting_since is not None:
             return Decision(c, msg, HOLD)
         if j >= 0 and msg.type == MsgType.NONE and now - self.last_reply >= self.preset.claim_retry:

@@ -152,6 +152,11 @@ class _BatchCall:
     def __call__(self) -> None:
         self._each(self._space, self._func, self._data)
 
+    @property
+    def args(self) -> tuple:
+        """(C function, arguments) to call it without a Python method call in a hot loop."""
+        return self._each, (self._space, self._func, self._data)
+
 
 @numba.njit(cache=True)
 def _unicycle_substep(rec, write, robot_rows, control_rows, v, omega, dt):  # pragma: no cover
@@ -506,14 +511,19 @@ class World:
             vmax = self.robot.holonomic_max_speed
 
         robot_rows, control_rows = self._rows_i
-        get_bodies, set_bodies, get_arbiters = self._get_bodies, self._set_bodies, self._get_arbiters
-        read, written, ab = get_bodies.floats, set_bodies.floats, get_arbiters.ints
+        (each_body, get_args), (_, set_args) = self._get_bodies.args, self._set_bodies.args
+        each_arbiter, arbiter_args = self._get_arbiters.args
+        read, written = self._get_bodies.floats, self._set_bodies.floats
+        ab = self._get_arbiters.ints
         n_read, n_written = self._n_rows * _READ_STRIDE, written.num
         rec = self._rec
+        # Space.step's bookkeeping (checks of newly added bodies, deferred removals, post-step
+        # callbacks) has work only after add/remove; later substeps call the C step directly.
+        space_step, space_ptr = _lib.cpSpaceStep, space._space
         pairs = []
-        for _ in range(self.substeps):
+        for sub in range(self.substeps):
             read.num = 0
-            get_bodies()
+            each_body(*get_args)
             if read.num != n_read:
                 raise RuntimeError(f"pymunk returned {read.num // _READ_STRIDE} bodies, "
                                    f"expected {self._n_rows}")
@@ -522,11 +532,14 @@ class World:
             else:
                 _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax)
             written.num = 0  # the set iterator reads records from the start
-            set_bodies()
+            each_body(*set_args)
             written.num = n_written
-            space.step(dt)
+            if sub == 0:
+                space.step(dt)
+            else:
+                space_step(space_ptr, dt)
             ab.num = 0
-            get_arbiters()
+            each_arbiter(*arbiter_args)
             if ab.num:
                 pairs.append(np.frombuffer(_ffi.buffer(ab.arr, ab.num * _ffi.sizeof("uintptr_t")),
                                            dtype=np.uintp).astype(np.uint64))

@@ -11,9 +11,7 @@ assert timings.
 from __future__ import annotations
 
 import argparse
-import cProfile
 import math
-import pstats
 import resource
 import statistics
 import time
@@ -21,17 +19,11 @@ import time
 import numpy as np
 
 import curve_env
+from curve_env import neighbours, observations, rewards
 
-PHASES = {
-    "actions": ("env.py", "_action_array"),
-    "physics": ("physics.py", "step"),
-    "projection": ("env.py", "_project_all"),
-    "comms": ("comms.py", "step"),
-    "neighbours": ("neighbours.py", "nearest"),
-    "ring": ("neighbours.py", "ring"),
-    "observations": ("observations.py", "build"),
-    "rewards": ("rewards.py", "compute"),
-}
+PHASES = ("actions", "physics", "state", "projection", "comms", "neighbours", "ring",
+          "observations", "rewards")
+"""timed phases of a step; the rest (decoding, glue, dict building) is reported as one"""
 
 
 def _arena_for(n: int) -> tuple[float, float]:
@@ -79,23 +71,48 @@ def steps_per_second(n: int, steps: int, repeats: int, resolution: int = 400,
     return statistics.median(rates)
 
 
-def phase_split(n: int, steps: int) -> dict[str, float]:
-    """Share of step time per phase [fraction], from a cProfile run (cumulative times)."""
+def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
+    """Mean step time [s] and its split per phase [s], from `perf_counter` timers wrapped
+    around each phase's function for this run (no profiler: the split adds up to the step)."""
     env = make_env(n)
     env.reset(seed=0)
     acts = _actions(env, np.random.default_rng(0))
-    prof = cProfile.Profile()
-    prof.enable()
-    for _ in range(steps):
-        env.step(acts)
-    prof.disable()
-    stats = pstats.Stats(prof).stats
-    total = next(v[3] for k, v in stats.items() if k[2] == "step" and k[0].endswith("env.py"))
-    out = {}
-    for name, (fname, func) in PHASES.items():
-        out[name] = sum(v[3] for k, v in stats.items() if k[0].endswith(fname) and k[2] == func) / total
-    out["dicts and rest"] = max(0.0, 1.0 - sum(out.values()))
-    return out
+    spent = dict.fromkeys(PHASES, 0.0)
+
+    def timed(name, fn):
+        def run(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[name] += time.perf_counter() - t0
+        return run
+
+    env._action_array = timed("actions", env._action_array)
+    env._world.step = timed("physics", env._world.step)
+    env._world.state = timed("state", env._world.state)
+    env._project_all = timed("projection", env._project_all)
+    env._bus.step = timed("comms", env._bus.step)
+    modules = {"neighbours": (neighbours, "nearest"), "ring": (neighbours, "ring"),
+               "observations": (observations, "build"), "rewards": (rewards, "compute")}
+    saved = {name: getattr(mod, fn) for name, (mod, fn) in modules.items()}
+    for name, (mod, fn) in modules.items():
+        setattr(mod, fn, timed(name, saved[name]))
+    try:
+        for _ in range(5):
+            env.step(acts)
+        spent.update(dict.fromkeys(PHASES, 0.0))
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            env.step(acts)
+        total = time.perf_counter() - t0
+    finally:
+        for name, (mod, fn) in modules.items():
+            setattr(mod, fn, saved[name])
+        env.close()
+    split = {k: v / steps for k, v in spent.items()}
+    split["decode, glue, dicts"] = max(0.0, total / steps - sum(split.values()))
+    return total / steps, split
 
 
 def mpe2_steps_per_second(n: int, steps: int, repeats: int) -> float | None:
@@ -139,10 +156,11 @@ def main() -> None:
     exp_n = math.log(rates[100] / rates[1000]) / math.log(10.0)
     print(f"cost exponent in n (100 -> 1000): {exp_n:.2f}")
 
-    print("\nper-phase split of a step (cProfile, n = 10 and 100)")
-    for n in (10, 100):
-        split = phase_split(n, base)
-        print(f"  n={n:4d}: " + ", ".join(f"{k} {v * 100:.0f}%" for k, v in split.items()))
+    print("\nper-phase split of a step [us] (explicit timers)")
+    for n in (10, 100, 1000):
+        step, split = phase_split(n, max(20, base // max(1, n // 10)))
+        print(f"  n={n:4d}: step {step * 1e6:.0f} us = "
+              + ", ".join(f"{k} {v * 1e6:.0f}" for k, v in split.items()))
 
     r400 = steps_per_second(10, base, reps, resolution=400)
     r40k = steps_per_second(10, base, reps, resolution=40000)

@@ -640,3 +640,48 @@ def test_determinism_across_processes():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=root, env=env).stdout.split()[-1]
     assert out == digest(scripted_run())
+
+
+def _public_batch_step(world: World, commands: np.ndarray) -> None:
+    """World.step (unicycle) through pymunk.batch's public functions and numpy: the reference
+    for the struct-once C calls and the numba substep kernel."""
+    batch = physics.batch
+    space = world._space
+    v, omega = wheel_limit(commands[world._slots, 0], commands[world._slots, 1], world.robot)
+    rr, cr = world._robot_rows, world._control_rows
+    for _ in range(world.substeps):
+        read = batch.Buffer()
+        batch.get_space_bodies(space, physics._READ_FIELDS, read)
+        rec = np.frombuffer(read.float_buf(), dtype=np.float64).reshape(-1, 4)
+        write = np.ascontiguousarray(rec[:, 1:4])
+        phi = rec[rr, 0] + write[rr, 2] * world.dt + omega * (0.5 * world.dt)
+        write[cr, 0], write[cr, 1], write[cr, 2] = v * np.cos(phi), v * np.sin(phi), omega
+        buf = batch.Buffer()
+        buf.set_float_buf(write.reshape(-1))
+        batch.set_space_bodies(space, physics._WRITE_FIELDS, buf)
+        space.step(world.dt)
+
+
+def test_fast_batch_path_matches_pymunk_batch_bitwise():
+    """The prebuilt C calls read, write and step exactly as pymunk.batch's public API does
+    (guards the private pymunk internals physics.py relies on)."""
+    rng = np.random.default_rng(11)
+    worlds = [World(P, n_slots=40), World(P, n_slots=40)]
+    poses = grid_poses(40, rng)
+    for w in worlds:
+        w.add(*poses)
+    for k in range(150):
+        cmd = stress_commands(worlds[0].state(), k, rng, "unicycle")
+        worlds[0].step(cmd)
+        _public_batch_step(worlds[1], cmd)
+    a, b = worlds[0].state(), worlds[1].state()
+    for name in ("position", "heading", "velocity", "angular_velocity"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+    assert a.robot_contacts.sum() > 0  # the swarm was jammed: contacts were exercised
+    arbiters = physics.batch.Buffer()
+    physics.batch.get_space_arbiters(worlds[0]._space, physics._ARBITER_FIELDS, arbiters)
+    worlds[0]._get_arbiters.ints.num = 0
+    worlds[0]._get_arbiters()
+    ints = worlds[0]._get_arbiters.ints
+    fast = bytes(physics._ffi.buffer(ints.arr, ints.num * physics._ffi.sizeof("uintptr_t")))
+    assert fast == bytes(arbiters.int_buf())

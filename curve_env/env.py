@@ -180,7 +180,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
     def step(self, actions: dict):
         if self._world is None:
             raise ValueError("call reset() before step()")
-        acting = [a for a in self.agents if self._slot_of[a] not in self._pending_leave]
+        pending = self._pending_leave
+        acting = ([a for a in self.agents if self._slot_of[a] not in pending] if pending
+                  else list(self.agents))
         act = self._action_array(actions, acting)
         leavers = list(self._pending_leave)
         self._pending_leave = []
@@ -205,9 +207,15 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             self._bus.leave(scheduled_leavers)
         truncate = self._cycle >= self.max_cycles
         names = list(obs.keys())
-        terminations = {a: self._slot_of[a] in gone for a in names}
-        truncations = {a: truncate and not terminations[a] for a in names}
-        self.agents = [] if truncate else [a for a in self.agents if self._slot_of[a] not in gone]
+        if gone:
+            terminations = {a: self._slot_of[a] in gone for a in names}
+            truncations = {a: truncate and not terminations[a] for a in names}
+            self.agents = [] if truncate else [a for a in self.agents if self._slot_of[a] not in gone]
+        else:  # nobody left: the same dicts without a lookup per agent
+            terminations = dict.fromkeys(names, False)
+            truncations = dict.fromkeys(names, truncate)
+            if truncate:
+                self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs, rew, terminations, truncations, infos

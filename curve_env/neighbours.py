@@ -70,7 +70,7 @@ def _grid_nearest(p, k, radius):  # pragma: no cover
                     if not d2 < r2:
                         continue
                     # insertion into the sorted (d2, index) list of the k best so far
-                    q = found if found < k else k
+                    q = min(found, k)
                     while q > 0 and (best[q - 1] > d2 or (best[q - 1] == d2 and out_i[i, q - 1] > j)):
                         if q < k:
                             best[q] = best[q - 1]

@@ -9,8 +9,9 @@ Requester k (not admitted)
     picks a target: the first curve, in index (preference) order, that has not refused it;
     approaches it; when an admitted robot j of that curve is in its neighbour slots within
     `request_range`, it waits at `standoff` from the curve and sends REQUEST (uid_k = k) to the
-    nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] or no
-    reply within `reply_timeout` makes it ask again. On its target curve (|distance| < the claim
+    nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] (j is
+    not on the curve yet: asked again, or another robot, after `claim_retry`, j not for
+    `reply_timeout`) or no reply within `reply_timeout` makes it ask again. On its target curve (|distance| < the claim
     tolerance) with no admitted robot of that curve in sight it sends CLAIM. Refused by every
     curve, it moves at least `clear_distance` away from all curves, stops, and retries after
     `retry_after` (a leaver may have freed a place).
@@ -76,8 +77,9 @@ class Decision:
 @dataclass
 class _Reservation:
     uid_k: int
-    gap0: float
-    until: float
+    gap0: float  # the reserved gap when granted [m]: the gap ahead, or the smaller one
+    ahead: bool  # True: granted on the gap ahead (Algorithm 2), else on both gaps (Algorithm 1)
+    until: float  # [s]
 
 
 @dataclass
@@ -99,6 +101,7 @@ class RobotProtocol:
     originated: dict = field(default_factory=dict)  # uid_k -> time this robot started a ring pass
     passed: dict = field(default_factory=dict)  # (uid_k, uid_j) -> time passed on with m = 0
     reservations: list = field(default_factory=list)
+    off_curve: dict = field(default_factory=dict)  # uid -> time it replied [0, 0] (not on the curve)
 
     # ------------------------------------------------------------------ helpers
     def _free(self, gap: float, u_d: float) -> bool:
@@ -115,11 +118,13 @@ class RobotProtocol:
                 return c
         return -1
 
-    def _admitted_near(self, v: View, curve: int, radius: float) -> int:
-        """uid of the nearest admitted robot of `curve` in the neighbour slots within radius."""
+    def _admitted_near(self, v: View, curve: int, radius: float, skip=()) -> int:
+        """uid of the nearest admitted robot of `curve` in the neighbour slots within radius,
+        other than those in `skip`."""
         nb = v.neighbours
         d = np.hypot(nb[:, 1], nb[:, 2])
         ok = (nb[:, 0] > 0.5) & (nb[:, 7] > 0.5) & (np.rint(nb[:, 6]) == curve) & (d <= radius)
+        ok &= ~np.isin(np.rint(nb[:, 5]), list(skip))
         if not ok.any():
             return -1
         return int(np.rint(nb[np.flatnonzero(ok)[np.argmin(d[ok])], 5]))
@@ -153,7 +158,8 @@ class RobotProtocol:
         ring = set(int(x) for x in v.ring_uid)
         keep = []
         for r in self.reservations:
-            shrunk = float(np.min(v.ring_gap)) < r.gap0 - 0.5 * v.spacing
+            gap = float(v.ring_gap[0]) if r.ahead else float(np.min(v.ring_gap))
+            shrunk = gap < r.gap0 - 0.5 * v.spacing
             if now < r.until and r.uid_k not in ring and not shrunk and v.admitted:
                 keep.append(r)
         self.reservations = keep
@@ -164,8 +170,8 @@ class RobotProtocol:
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
 
     # ------------------------------------------------------------------ admitted robots
-    def _reserve(self, v: View, now: float, k: int, gap: float) -> None:
-        self.reservations.append(_Reservation(k, gap, now + self.preset.reserve_timeout))
+    def _reserve(self, now: float, k: int, gap: float, ahead: bool) -> None:
+        self.reservations.append(_Reservation(k, gap, ahead, now + self.preset.reserve_timeout))
 
     def _on_request(self, v: View, now: float, k: int) -> None:
         """Algorithm 1."""
@@ -176,7 +182,7 @@ class RobotProtocol:
         gap_a, gap_b = float(v.ring_gap[0]), float(v.ring_gap[1])
         free_a, free_b = self._free(gap_a, v.spacing), self._free(gap_b, v.spacing)
         if (free_a and free_b) or (self.preset.protocol == "short" and (free_a or free_b)):
-            self._reserve(v, now, k, min(gap_a, gap_b))
+            self._reserve(now, k, min(gap_a, gap_b), ahead=False)
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b0=True, b1=True))
             return
         ahead = int(v.ring_uid[0])
@@ -204,7 +210,7 @@ class RobotProtocol:
         if (k, j) in self.passed:
             return
         if self._free(float(v.ring_gap[0]), v.spacing) and back >= 0:
-            self._reserve(v, now, k, float(v.ring_gap[0]))
+            self._reserve(now, k, float(v.ring_gap[0]), ahead=True)
             self._send(Message(MsgType.RING, to=back, uid_k=k, uid_j=j, b0=True))
             return
         if ahead >= 0:
@@ -231,6 +237,8 @@ class RobotProtocol:
         self.last_reply = now
         if b0 and not b1 and c >= 0:
             self.refused[c] = now
+        if not b0:
+            self.off_curve[sender] = now
 
     def _seek(self, v: View, now: float) -> Decision:
         if self.retry_at is not None and now >= self.retry_at:
@@ -245,7 +253,8 @@ class RobotProtocol:
         if v.obs_target != c:  # the observation describes another curve until the env switches
             return Decision(c, self._pop(), HOLD)
         msg = self._pop()
-        j = self._admitted_near(v, c, self.preset.request_range)
+        self.off_curve = {u: t for u, t in self.off_curve.items() if now - t < self.preset.reply_timeout}
+        j = self._admitted_near(v, c, self.preset.request_range, skip=self.off_curve)
         seen = self._admitted_near(v, c, np.inf)
         if self.waiting_since is not None:
             return Decision(c, msg, HOLD)

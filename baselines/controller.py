@@ -97,8 +97,10 @@ def implicit_attraction(K: float, omega_t: NDArray, distance: NDArray, curve_poi
     return grad_term + np.asarray(omega_t, dtype=np.float64)[:, None] * direction
 
 
-def repulsion(K_r: float, d_s: float, neighbours: NDArray) -> NDArray:
-    """f_r (eqs. 8-9) from the neighbour slots (n, K, 8) (present, rel x, rel y, ...) -> (n, 2)."""
+def repulsion(K_r: float, d_s: float | NDArray, neighbours: NDArray) -> NDArray:
+    """f_r (eqs. 8-9) from the neighbour slots (n, K, 8) (present, rel x, rel y, ...) -> (n, 2).
+
+    `d_s` [m] is a number or an array broadcasting to (n, K) (a safety distance per pair)."""
     present = neighbours[..., 0] > 0.5
     rel = neighbours[..., 1:3]
     d = np.hypot(rel[..., 0], rel[..., 1])

@@ -124,7 +124,9 @@ class ReferencePolicy:
             attract = law.parametric_attraction(p.K, cp, preview, self.preview_arc, ds)
         else:
             attract = law.implicit_attraction(p.K, p.K * ds, dist, cp, tan)
-        f_r = law.repulsion(p.K_r, p.d_s, nbs)
+        # robots not admitted give way to admitted ones (a wider safety distance to them)
+        yields = (~admitted)[:, None] & (nbs[..., 7] > 0.5)
+        f_r = law.repulsion(p.K_r, p.d_s + p.yield_distance * yields, nbs)
         f_q = law.spacing_force(p.K_u, u_d, ring_gap, tan, admitted & (modes == TRACK))
         hold = law.standoff_attraction(p.K, dist, cp, tan, p.standoff)
         # before the env switches the observed curve: the curve slot's bearing and distance

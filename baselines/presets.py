@@ -44,6 +44,8 @@ class Preset:
     """unit of `omega`: 'points', 'm' or 'speed'"""
     d_s: float = 0.11
     """safety distance d_s of the repulsion f_r between robot centres [m]"""
+    yield_distance: float = 0.06
+    """robots not admitted keep d_s + this from admitted robots, so they give way [m]"""
     lookahead: float = 0.015
     """unicycle only: distance l of the feedback-linearized point P ahead of the axle [m]"""
     turn_feedforward: bool = True
@@ -86,7 +88,7 @@ class Preset:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
-            if v < 0 or (v == 0 and f.name not in ("gap_margin", "K_u", "K_r")):
+            if v < 0 or (v == 0 and f.name not in ("gap_margin", "K_u", "K_r", "yield_distance")):
                 raise ValueError(f"Preset.{f.name} must be > 0, got {v!r}")
 
 

@@ -60,6 +60,7 @@ def run(config: dict, seconds: float, seed: int, preset="epuck", settle: float =
     m["load_max"] = load_max.tolist()
     m["capacities"] = env.capacities.tolist()
     m["referee_rejected"] = env.message_counters.referee_rejected
+    m["rows"] = recorder.rows()
     env.close()
     return m
 
@@ -146,12 +147,27 @@ def test_holonomic_paper_preset():
 
 
 def test_join_and_leave():
-    """A robot added at t = 30 s is admitted and settles; after a removal at 40 s the others keep
-    tracking (measured from 55 s on, the joiner included)."""
-    cfg = {"curves": "circle", "n_robots": 8, "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]}
+    """12 robots on the circle (N = 13); one joins at t = 30 s and fills it, one leaves at 40 s.
+
+    The joiner is admitted through the ring and settles (within 10 mm from 15 s after its
+    admission); all robots keep tracking with the same guarantees from 55 s on."""
+    n = capacity("circle") - 1
+    cfg = {"curves": "circle", "n_robots": n,
+           "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]}
     m = run(cfg, seconds=75.0, seed=5, settle=55.0)
-    report("join/leave circle 8+1-1", m)
-    assert m["admitted"]["circle"] == 8
+    rows = m["rows"]
+    t = rows.time[rows.step]
+    mine = rows.slots == n  # the joiner is robot_<n>
+    admitted_at = t[mine & (rows.assigned >= 0)].min()
+    late = mine & (t >= admitted_at + 15.0)
+    joiner_max = np.abs(rows.distance[late]).max()
+    report(f"join/leave circle {n}+1-1", m)
+    print(f"  joiner admitted {admitted_at - 30.0:.2f} s after joining, "
+          f"max |distance| from 15 s later {1e3 * joiner_max:.2f} mm, alive to {t[mine].max():.1f} s")
+    assert t[mine].max() == pytest.approx(75.0), "the random leaver was the joiner: pick another seed"
+    assert admitted_at < 45.0
+    assert joiner_max < 0.010
+    assert m["admitted"]["circle"] == n
     assert m["refused"] == 0
     check_tracking(m)
     check_messages(m)

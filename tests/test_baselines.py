@@ -1,0 +1,367 @@
+"""Unit tests of the reference controller: the laws on synthetic observations, the presets, the
+admission protocol (Algorithms 1 and 2) message by message, and the policy's contract."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines import EPUCK, PAPER, Preset, ReferencePolicy
+from baselines import controller as law
+from baselines.admission import APPROACH, CLEAR, HOLD, STOP, TRACK, RobotProtocol, View
+from baselines.presets import get
+from curve_env.env import CurveTrackingEnv
+from curve_env.robot import RobotParams
+from curve_env.spaces import MsgType
+
+ARC = np.array([0.02, 0.05, 0.1, 0.2])
+ROBOT = RobotParams()
+
+
+def straight(n: int = 1, offset: float = 0.0):
+    """Robot at (0, -offset) below the x axis travelled in +x: closest point, preview points."""
+    cp = np.tile([0.0, offset], (n, 1))
+    preview = np.stack([np.tile([a, offset], (n, 1)) for a in ARC], axis=1)
+    return cp, preview
+
+
+# ---------------------------------------------------------------------- laws
+def test_carrot_interpolates_along_the_preview_polyline():
+    cp, preview = straight(3, offset=0.01)
+    g = law.carrot(cp, preview, ARC, np.array([0.0, 0.035, 0.3]))
+    np.testing.assert_allclose(g, [[0.0, 0.01], [0.035, 0.01], [0.3, 0.01]])
+
+
+def test_lookahead_units():
+    d = np.array([0.08, 0.04])
+    np.testing.assert_allclose(law.lookahead_arc(1.0, "speed", 90.0, 15.0, d, 0.08, None),
+                               d * 15.0 / 90.0)
+    np.testing.assert_allclose(law.lookahead_arc(0.03, "m", 90.0, 15.0, d, 0.08, None), 0.03)
+    # 5 points of 8 mm, half as dense where the profile asks for half the speed
+    np.testing.assert_allclose(law.lookahead_arc(5, "points", 100.0, 15.0, d, 0.08,
+                                                 np.array([0.008, 0.008])), [0.04, 0.02])
+    with pytest.raises(ValueError, match="unit"):
+        law.lookahead_arc(1.0, "furlongs", 1.0, 1.0, d, 0.08, None)
+
+
+def test_parametric_law_on_the_curve_moves_at_the_desired_speed():
+    """Velocity form on a straight curve: x' = K ds / b = desired, no normal component."""
+    cp, preview = straight()
+    ds = law.lookahead_arc(1.0, "speed", EPUCK.K, EPUCK.b, np.array([0.08]), 0.08, None)
+    V = law.to_velocity(law.parametric_attraction(EPUCK.K, cp, preview, ARC, ds), EPUCK.b)
+    np.testing.assert_allclose(V, [[0.08, 0.0]], atol=1e-12)
+
+
+def test_parametric_law_attracts_to_the_curve():
+    cp, preview = straight(offset=0.05)  # curve 5 cm to the left
+    V = law.parametric_attraction(90.0, cp, preview, ARC, np.array([0.0133]))
+    assert V[0, 1] == pytest.approx(90.0 * 0.05)
+    assert V[0, 0] > 0.0
+
+
+def test_paper_acceleration_law_steady_speed_is_omega_over_b():
+    """Eq. 20: on the curve x'' = f_t - b x' -> 0 at x' = K ds / b."""
+    cp, preview = straight()
+    F = law.parametric_attraction(PAPER.K, cp, preview, ARC, np.array([0.039]))
+    v_ss = np.array([[PAPER.K * 0.039 / PAPER.b, 0.0]])
+    np.testing.assert_allclose(law.to_acceleration(F, PAPER.b, v_ss), 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("d, side", [(0.1, 1.0), (-0.1, -1.0)])
+def test_implicit_law_gradient_and_rotated_tangent(d, side):
+    """Circle of radius 1 about the origin, counter-clockwise, robot on the +x axis.
+
+    In the robot's frame (heading +y, the tangent): outside (f > 0) the curve is to the left."""
+    # robot at (1 + d, 0) facing +y; frame x = +y world, y = -x world
+    cp = np.array([[0.0, d]])  # closest point (1, 0) is at world (-d, 0): robot frame (0, d)
+    tangent = np.array([[1.0, 0.0]])
+    F = law.implicit_attraction(100.0, np.array([1.2]), np.array([d]), cp, tangent)
+    np.testing.assert_allclose(F[0], [1.2, 2.0 * 100.0 * d])  # -K grad f^2 = 2 K f n_in
+    assert np.sign(F[0, 1]) == side
+
+
+def test_implicit_law_on_the_curve_uses_the_tangent_and_follows_travel_direction():
+    tangent = np.array([[0.0, 1.0]])
+    F = law.implicit_attraction(100.0, np.array([1.0]), np.array([0.0]), np.zeros((1, 2)), tangent)
+    np.testing.assert_allclose(F, [[0.0, 1.0]])
+    # a clockwise curve: the rotated gradient points against travel, omega changes sign
+    F = law.implicit_attraction(100.0, np.array([1.0]), np.array([0.1]), np.array([[0.0, 0.1]]),
+                                np.array([[-1.0, 0.0]]))
+    assert F[0, 0] == pytest.approx(-1.0)
+
+
+def neighbours(*rel, k: int = 6) -> np.ndarray:
+    nb = np.zeros((1, k, 8))
+    nb[..., 5:7] = -1.0
+    for i, (x, y) in enumerate(rel):
+        nb[0, i, :3] = (1.0, x, y)
+        nb[0, i, 5] = 10 + i
+    return nb
+
+
+def test_repulsion_inside_the_safety_distance_only():
+    f = law.repulsion(500.0, 0.1, neighbours((0.08, 0.0), (0.0, 0.3)))
+    np.testing.assert_allclose(f, [[-500.0 * 0.02, 0.0]])
+    assert np.all(law.repulsion(500.0, 0.1, neighbours()) == 0.0)
+
+
+def test_spacing_force_along_the_tangent():
+    t = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
+    gaps = np.array([[0.2, 1.0], [1.0, 0.15], [0.2, 1.0]])
+    f = law.spacing_force(50.0, np.full(3, 0.25), gaps, t, np.array([True, True, False]))
+    np.testing.assert_allclose(f, [[-2.5, 0.0], [5.0, 0.0], [0.0, 0.0]])
+
+
+def test_standoff_attraction_stops_short_of_the_curve():
+    # robot 0.3 m outside; curve to the left; standoff 0.15 m -> move 0.15 m to the left
+    F = law.standoff_attraction(1.0, np.array([0.3]), np.array([[0.0, 0.3]]),
+                                np.array([[1.0, 0.0]]), 0.15)
+    np.testing.assert_allclose(F, [[0.0, 0.15]], atol=1e-12)
+    # inside by 0.05 m, curve to the right: back off 0.1 m further inside
+    F = law.standoff_attraction(1.0, np.array([-0.05]), np.array([[0.0, -0.05]]),
+                                np.array([[1.0, 0.0]]), 0.15)
+    np.testing.assert_allclose(F, [[0.0, 0.1]], atol=1e-12)
+
+
+def test_unicycle_feedback_linearization():
+    cmd = law.unicycle_command(np.array([[0.05, 0.0], [0.0, 0.01]]), 0.02, None, None, ROBOT)
+    np.testing.assert_allclose(cmd[0], [0.05 / ROBOT.max_speed, 0.0])
+    np.testing.assert_allclose(cmd[1], [0.0, 0.5 / ROBOT.max_omega])  # omega = V_y / l
+    # beyond the wheel limit: scaled into it with v : omega kept
+    big = law.unicycle_command(np.array([[1.0, 0.05]]), 0.02, None, None, ROBOT)
+    v, w = big[0, 0] * ROBOT.max_speed, big[0, 1] * ROBOT.max_omega
+    assert abs(v) + abs(w) * ROBOT.axle_length / 2 == pytest.approx(ROBOT.max_speed)
+    assert w / v == pytest.approx(0.05 / 0.02 / 1.0)
+    # on a curve of curvature 4 /m, the feed-forward turn rate is kappa * v
+    ff = law.unicycle_command(np.array([[0.08, 0.0]]), 0.02, np.array([4.0]),
+                              np.array([[1.0, 0.0]]), ROBOT)
+    assert ff[0, 1] * ROBOT.max_omega == pytest.approx(4.0 * 0.08)
+
+
+def test_holonomic_command_clips_the_norm():
+    cmd = law.holonomic_command(np.array([[3.0, 4.0], [0.2, 0.0]]), ROBOT)
+    np.testing.assert_allclose(cmd, [[0.6, 0.8], [0.1, 0.0]])
+
+
+# ---------------------------------------------------------------------- presets
+def test_presets():
+    assert (PAPER.K, PAPER.K_u, PAPER.K_r, PAPER.b, PAPER.omega, PAPER.omega_unit) == (
+        100.0, 500.0, 500.0, 15.0, 5.0, "points")
+    assert PAPER.dynamics == "acceleration" and EPUCK.dynamics == "velocity"
+    assert get("epuck") is EPUCK and get(PAPER) is PAPER
+    assert get("epuck", K=60.0).K == 60.0
+    with pytest.raises(ValueError, match="unknown preset"):
+        get("fast")
+    with pytest.raises(ValueError, match="law"):
+        Preset(law="spline")
+    with pytest.raises(ValueError, match="Preset.b"):
+        Preset(b=0.0)
+    with pytest.raises(ValueError, match="Preset.K"):
+        Preset(K=float("nan"))
+
+
+# ---------------------------------------------------------------------- protocol
+U_D = 0.25
+
+
+def view(uid=0, admitted=True, gaps=(0.25, 0.25), ring=(1, 2), distance=0.0, nb=(), inbox=(),
+         obs_target=0, curves=None) -> View:
+    """A robot on curve 0 (if admitted) with neighbour slots nb = [(uid, x, y, curve, admitted)]."""
+    slots = np.zeros((6, 8))
+    slots[:, 5:7] = -1.0
+    for i, (u, x, y, c, a) in enumerate(nb):
+        slots[i] = (1.0, x, y, 0.0, 0.0, u, c, a)
+    box = np.zeros((4, 7))
+    for i, (kind, sender, k, j, b0, b1) in enumerate(inbox):
+        box[i] = (1.0, int(kind), sender, k, j, b0, b1)
+    if curves is None:
+        curves = np.array([[1.0, distance, 0.0, 1.0, 0.0], [1.0, 0.5, 0.0, -1.0, 0.0]])
+    return View(uid=uid, admitted=admitted, assigned=0 if admitted else -1, obs_target=obs_target,
+                distance=distance, spacing=U_D, ring_gap=np.asarray(gaps, dtype=float),
+                ring_uid=np.asarray(ring), neighbours=slots, curves=np.asarray(curves), inbox=box)
+
+
+def proto(preset=EPUCK, n_curves=2) -> RobotProtocol:
+    return RobotProtocol(preset, n_curves, claim_tolerance=0.05, control_dt=0.05)
+
+
+def msg(d):
+    m = d.message
+    return (m.type, m.to, m.uid_k, m.uid_j, m.b0, m.b1)
+
+
+def test_algorithm_1_grants_when_both_gaps_are_free_and_reserves():
+    p = proto(PAPER)
+    d = p.step(view(uid=5, gaps=(0.4, 0.4), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert d.mode == TRACK
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+    # the reservation counts u_d against the gaps: a second request goes round the ring
+    d = p.step(view(uid=5, gaps=(0.4, 0.4), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), 0.05)
+    assert msg(d) == (MsgType.RING, 1, 8, 5, False, False)
+
+
+def test_algorithm_1_forwards_along_the_ring_and_answers_when_it_returns():
+    p = proto(PAPER)
+    d = p.step(view(uid=5, gaps=(0.6, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.RING, 1, 9, 5, False, False)
+    d = p.step(view(uid=5, inbox=[(MsgType.RING, 2, 9, 5, 1, 0)]), 0.5)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+    d = p.step(view(uid=5, inbox=[(MsgType.RING, 2, 7, 5, 0, 0)]), 0.6)
+    assert msg(d) == (MsgType.REPLY, 7, 7, 5, True, False)
+
+
+def test_short_protocol_grants_on_either_free_gap():
+    d = proto(EPUCK).step(view(uid=5, gaps=(0.6, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
+                          0.0)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+
+
+def test_algorithm_1_alone_and_not_on_the_curve():
+    # alone on a curve with N = 1: its gap L = u_d is not free, nobody to ask -> refuse
+    d = proto(PAPER).step(view(uid=5, gaps=(U_D, U_D), ring=(-1, -1),
+                               inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)
+    d = proto().step(view(uid=5, distance=0.1, gaps=(1.0, 1.0),
+                          inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, False)
+
+
+def test_algorithm_2():
+    p = proto(PAPER)
+    # gap ahead not free: pass on with m = 0
+    d = p.step(view(uid=3, gaps=(0.25, 0.25), ring=(4, 2), inbox=[(MsgType.RING, 2, 9, 5, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.RING, 4, 9, 5, False, False)
+    # the same message again (the ring changed under it): dropped
+    d = p.step(view(uid=3, gaps=(0.25, 0.25), ring=(4, 2), inbox=[(MsgType.RING, 2, 9, 5, 0, 0)]), 0.1)
+    assert d.message.type == MsgType.NONE
+    # m = 1 goes back to the robot behind
+    d = p.step(view(uid=3, ring=(4, 2), inbox=[(MsgType.RING, 4, 8, 5, 1, 0)]), 0.2)
+    assert msg(d) == (MsgType.RING, 2, 8, 5, True, False)
+    # free gap ahead: turn back with m = 1
+    q = proto(PAPER)
+    d = q.step(view(uid=3, gaps=(0.6, 0.25), ring=(4, 2), inbox=[(MsgType.RING, 2, 9, 5, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.RING, 2, 9, 5, True, False)
+    assert len(q.reservations) == 1
+
+
+def test_short_protocol_returns_straight_to_j_in_sight():
+    p = proto(EPUCK)
+    d = p.step(view(uid=3, gaps=(0.6, 0.25), ring=(4, 2), nb=[(5, 0.2, 0.0, 0, 1)],
+                    inbox=[(MsgType.RING, 2, 9, 5, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.RING, 5, 9, 5, True, False)
+
+
+def test_one_message_per_step_the_rest_queued():
+    p = proto(PAPER)
+    inbox = [(MsgType.REQUEST, 9, 9, -1, 0, 0), (MsgType.REQUEST, 8, 8, -1, 0, 0)]
+    d1 = p.step(view(uid=5, gaps=(0.25, 0.25), inbox=inbox), 0.0)
+    d2 = p.step(view(uid=5, gaps=(0.25, 0.25)), 0.05)
+    d3 = p.step(view(uid=5, gaps=(0.25, 0.25)), 0.1)
+    assert [msg(d)[:3] for d in (d1, d2)] == [(MsgType.RING, 1, 9), (MsgType.RING, 1, 8)]
+    assert d3.message.type == MsgType.NONE
+
+
+def test_requester_claims_an_empty_curve():
+    p = proto()
+    d = p.step(view(uid=7, admitted=False, distance=0.01, ring=(-1, -1)), 0.0)
+    assert (d.target, d.message.type, d.mode) == (0, MsgType.CLAIM, APPROACH)
+    far = proto().step(view(uid=7, admitted=False, distance=0.3, ring=(-1, -1)), 0.0)
+    assert (far.message.type, far.mode) == (MsgType.NONE, APPROACH)
+
+
+def test_requester_requests_waits_and_tries_the_next_curve_when_refused():
+    p = proto()
+    nb = [(4, 0.3, 0.1, 0, 1)]
+    d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), 0.0)
+    assert msg(d) == (MsgType.REQUEST, 4, 7, -1, False, False) and d.mode == HOLD
+    d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), 0.05)
+    assert d.message.type == MsgType.NONE and d.mode == HOLD  # waiting for the reply
+    d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb,
+                    inbox=[(MsgType.REPLY, 4, 7, 4, 1, 0)]), 0.1)
+    assert d.target == 1 and p.refused == {0: 0.1}
+    # refused by the second curve too: move clear of all curves, then stop; retry later
+    p.refused[1] = 0.2
+    d = p.step(view(uid=7, admitted=False, obs_target=1), 0.3)
+    assert (d.target, d.mode) == (-1, CLEAR)
+    clear = np.array([[1.0, 0.3, 0.0, 1.0, 1.0], [1.0, -0.4, 1.0, 0.0, 1.0]])
+    d = p.step(view(uid=7, admitted=False, obs_target=1, curves=clear), 0.4)
+    assert d.mode == STOP
+    d = p.step(view(uid=7, admitted=False, obs_target=0, distance=0.3, curves=clear),
+               0.3 + EPUCK.retry_after)
+    assert d.target == 0
+
+
+def test_requester_asks_again_after_a_timeout():
+    p = proto()
+    nb = [(4, 0.3, 0.1, 0, 1)]
+    p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), 0.0)
+    d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), EPUCK.reply_timeout + 0.1)
+    assert msg(d)[:2] == (MsgType.REQUEST, 4)
+
+
+def test_reservation_released_when_the_newcomer_is_a_ring_neighbour():
+    p = proto(PAPER)
+    p.step(view(uid=5, gaps=(0.6, 0.6), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert len(p.reservations) == 1
+    p.step(view(uid=5, gaps=(0.6, 0.3), ring=(1, 9)), 0.5)
+    assert p.reservations == []
+
+
+# ---------------------------------------------------------------------- policy
+def episode(preset="epuck", steps=80, **cfg):
+    env = CurveTrackingEnv(**{"curves": "circle", "n_robots": 4, "max_cycles": steps, **cfg})
+    policy = ReferencePolicy(env, preset)
+    obs, _ = env.reset(seed=3)
+    policy.reset()
+    actions = []
+    while env.agents:
+        act = policy(obs)
+        actions.append(np.stack([act[a] for a in sorted(act)]))
+        obs, *_ = env.step(act)
+    return env, actions
+
+
+def test_policy_is_deterministic_and_in_bounds():
+    _, a = episode()
+    _, b = episode()
+    assert len(a) == len(b) == 80
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+        assert x.dtype == np.float32 and np.all(np.abs(x) <= 1.0) and np.all(np.isfinite(x))
+
+
+def test_batched_act_matches_the_dict_call():
+    env = CurveTrackingEnv(curves="circle", n_robots=4, max_cycles=20)
+    p1, p2 = ReferencePolicy(env), ReferencePolicy(env)
+    obs, _ = env.reset(seed=1)
+    for _ in range(10):
+        names = sorted(obs)
+        arr = np.stack([obs[a] for a in names])
+        uids = np.array([env.possible_agents.index(a) for a in names])
+        batched = p2.act(arr, uids)
+        act = p1(obs)
+        np.testing.assert_array_equal(np.stack([act[a] for a in names]), batched)
+        obs, *_ = env.step(act)
+
+
+def test_holonomic_robot_frame_is_the_world_frame():
+    env, _ = episode(preset="paper", steps=10, actuation="holonomic")
+    assert np.all(env.record.heading == 0.0)
+    env2 = CurveTrackingEnv(curves="circle", n_robots=3, actuation="holonomic", max_cycles=5)
+    obs, _ = env2.reset(seed=0)
+    policy = ReferencePolicy(env2, "paper")
+    obs, *_ = env2.step(policy(obs))
+    vel = np.stack([obs[a][env2.layout["velocity"]] for a in env2.agents])
+    np.testing.assert_allclose(vel, env2.record.velocity, atol=1e-6)
+
+
+def test_policy_skips_leavers_and_handles_joiners():
+    env = CurveTrackingEnv(curves="circle", n_robots=3, max_cycles=60,
+                           schedule=[{"t": 1.0, "add": 1}, {"t": 2.0, "remove": 1}])
+    policy = ReferencePolicy(env)
+    obs, _ = env.reset(seed=2)
+    while env.agents:
+        act = policy(obs)
+        assert set(act) == set(env.agents)
+        obs, *_ = env.step(act)
+    assert len(policy._protocols) <= 4

@@ -103,12 +103,13 @@ gains need a control period of 0.02 s or less (env `control_dt`): sampled at 20 
 mode of stiffness 4 K_u has K dt^2 = 5 > 2 (2 - b dt), unstable (the paper is continuous-time)."""
 
 EPUCK = Preset(
-    name="epuck", law="parametric", dynamics="velocity", K=90.0, K_u=45.0, K_r=300.0, b=15.0,
+    name="epuck", law="parametric", dynamics="velocity", K=90.0, K_u=90.0, K_r=300.0, b=15.0,
     omega=1.0, omega_unit="speed", d_s=0.11, lookahead=0.015,
 )
 """Tuned for velocity-commanded e-pucks (0.129 m/s): approach rate K / b = 6 /s, so the
 look-ahead is ds = desired * b / K (13 mm at 0.08 m/s; the chord cuts a 82 mm bend by 1 mm);
-spacing rate K_u / b = 3 /s; repulsion rate K_r / b = 20 /s inside d_s = 0.11 m."""
+spacing rate K_u / b = 6 /s (a full ring of 19 evens out to 0.97 u_d within 30 s); repulsion
+rate K_r / b = 20 /s inside d_s = 0.11 m."""
 
 PRESETS = {"paper": PAPER, "epuck": EPUCK}
 

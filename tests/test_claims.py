@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from baselines import ReferencePolicy
-from baselines.presets import PAPER
+from baselines.presets import PAPER, get
 from curve_env.env import CurveTrackingEnv
 from curve_env.metrics import EpisodeRecorder, compute
 
@@ -104,6 +104,19 @@ def test_tracking_spacing_full_curve(curve):
     n = capacity(curve)
     m = run({"curves": curve, "n_robots": n}, seconds=60.0, seed=7)
     report(f"{curve} n={n}", m)
+    assert m["admitted"][curve] == n
+    check_tracking(m)
+    check_messages(m)
+
+
+@pytest.mark.parametrize("curve", ["peanut", "warehouse_loop"])
+def test_implicit_law(curve):
+    """The implicit-curve law (eqs. 2-6, f = signed distance) on the implicit curve and on the
+    non-convex loop, e-puck preset otherwise, n = N."""
+    n = capacity(curve)
+    m = run({"curves": curve, "n_robots": n}, seconds=60.0, seed=8,
+            preset=get("epuck", law="implicit", name="epuck-implicit"))
+    report(f"implicit law {curve} n={n}", m)
     assert m["admitted"][curve] == n
     check_tracking(m)
     check_messages(m)

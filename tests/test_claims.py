@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines import ReferencePolicy
+from baselines import EPUCK, ReferencePolicy
 from baselines.presets import PAPER, get
 from curve_env.env import CurveTrackingEnv
 from curve_env.metrics import EpisodeRecorder, compute
@@ -207,3 +207,38 @@ def test_admission_two_curves():
     assert m["load_max"] == [5, 4]
     check_messages(m)
     check_tracking(m)
+
+
+def test_refused_robots_wait_clear_and_a_leaver_frees_a_slot():
+    """Refused robots wait clear of both (full) curves, stopped; when an admitted robot of the
+    preferred curve leaves at 40 s, a waiting robot takes its place (it retries every 20 s)."""
+    env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, max_cycles=round(75.0 / 0.05))
+    policy = ReferencePolicy(env)
+    obs, _ = env.reset(seed=1)
+    policy.reset()
+    removed, closest, refill = None, np.inf, None
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+        rec = env.record
+        counts = np.bincount(rec.assigned[rec.assigned >= 0], minlength=2)
+        assert np.all(counts <= env.capacities)
+        if removed is None and rec.time >= 40.0:
+            removed = min(a for a, c in env.assigned.items() if c == 0)
+            env.remove_robots([removed])
+        if removed is not None and refill is None and counts[0] == 5 and rec.time > 40.1:
+            refill = rec.time
+        waiting = rec.assigned < 0
+        if rec.time >= 15.0 and waiting.any():
+            d = np.stack([np.abs(c.project(rec.position[waiting]).distance) for c in env.curves])
+            closest = min(closest, float(d.min()))
+    rec = env.record
+    waiting = rec.assigned < 0
+    speed = np.hypot(*rec.velocity[waiting].T)
+    print(f"\n[leaver] refused robots never closer than {1e3 * closest:.0f} mm to a curve after 15 s; "
+          f"{removed} left at 40 s, curve refilled at {refill:.1f} s; final waiting speeds "
+          f"{np.round(speed, 3).tolist()} m/s")
+    assert closest >= 0.1
+    assert refill is not None and refill < 40.0 + EPUCK.retry_after + 10.0
+    assert np.bincount(rec.assigned[rec.assigned >= 0], minlength=2).tolist() == [5, 4]
+    assert waiting.sum() == 2
+    env.close()

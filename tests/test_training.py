@@ -36,7 +36,10 @@ def test_compose_actions_motion_residual_and_full():
     res = compose_actions(AdapterOptions(residual=True, residual_scale=0.5), learned, base)
     np.testing.assert_allclose(res[0, :2], base[0, :2] + 0.5 * learned[0])
     full = np.full((2, 9), 0.25)
-    np.testing.assert_allclose(compose_actions(AdapterOptions(learn_comms=True), full, None), full)
+    opts = AdapterOptions(learn_comms=True, obs_mode="full")
+    np.testing.assert_allclose(compose_actions(opts, full, None), full)
+    with pytest.raises(ValueError, match="obs_mode='full'"):
+        AdapterOptions(learn_comms=True).validate()
 
 
 @pytest.mark.parametrize("comms", ["reference", "none"])

@@ -210,6 +210,9 @@ class AdapterOptions:
             raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
         if self.comms not in COMMS_SOURCES:
             raise ValueError(f"comms must be one of {COMMS_SOURCES}, got {self.comms!r}")
+        if self.learn_comms and self.obs_mode != "full":
+            raise ValueError("learn_comms needs obs_mode='full': the 'motion' view drops the "
+                             "inbox and the UIDs the admission protocol is made of")
         if not (np.isfinite(self.residual_scale) and self.residual_scale > 0):
             raise ValueError(f"residual_scale must be > 0, got {self.residual_scale!r}")
 

@@ -2,9 +2,12 @@
 
     from baselines import ReferencePolicy
     policy = ReferencePolicy(env, preset="epuck")   # "paper" for holonomic point masses
+
+For the paper's own setting (holonomic, 400-point curves, 50 Hz, its implied speed) build the
+env with `CurveTrackingEnv(**paper_env_config(curves=..., n_robots=...))`.
 """
 
-from baselines.presets import EPUCK, PAPER, PRESETS, Preset
+from baselines.presets import EPUCK, PAPER, PRESETS, Preset, paper_env_config
 from baselines.policy import ReferencePolicy
 
-__all__ = ["EPUCK", "PAPER", "PRESETS", "Preset", "ReferencePolicy"]
+__all__ = ["EPUCK", "PAPER", "PRESETS", "Preset", "ReferencePolicy", "paper_env_config"]

@@ -123,3 +123,23 @@ def get(preset: str | Preset, **overrides) -> Preset:
     else:
         raise ValueError(f"unknown preset {preset!r}; available: {sorted(PRESETS)} or a Preset")
     return replace(p, **overrides) if overrides else p
+
+
+def paper_env_config(**config) -> dict:
+    """Env config reproducing the paper's setting (Section V) for the PAPER preset.
+
+    Starts from `config` (env keys) and sets: holonomic point masses, curves of 400 points,
+    50 Hz control (the paper's gains are unstable sampled at 20 Hz), and the desired speed the
+    paper's omega = 5 points implies on the first (preferred) curve, K * 5 * h / b with
+    h = L / 400, with a robot config fast enough for it. Keys given in `config` win.
+    """
+    from curve_env.env import CurveTrackingEnv
+
+    base = {"actuation": "holonomic", "curve_resolution": 400, "control_dt": 0.02, "substeps": 8}
+    cfg = {**base, **config}
+    curve = CurveTrackingEnv(**{k: v for k, v in cfg.items() if k != "desired_speed"}).curves[0]
+    speed = PAPER.K * PAPER.omega * (curve.length / len(curve.vertices)) / PAPER.b
+    wheel = 0.0205  # e-puck wheel radius [m]: the wheel speed that allows 1.5 x this speed
+    robot = {"max_wheel_speed": 1.5 * speed / wheel, "max_accel": 20.0,
+             "holonomic_max_speed": max(0.5, 1.5 * speed)}
+    return {**base, "desired_speed": speed, "robot": robot, **config}

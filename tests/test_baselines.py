@@ -9,7 +9,7 @@ import pytest
 from baselines import EPUCK, PAPER, Preset, ReferencePolicy
 from baselines import controller as law
 from baselines.admission import APPROACH, CLEAR, HOLD, STOP, TRACK, RobotProtocol, View
-from baselines.presets import get
+from baselines.presets import get, paper_env_config
 from curve_env.env import CurveTrackingEnv
 from curve_env.robot import RobotParams
 from curve_env.spaces import MsgType
@@ -158,6 +158,17 @@ def test_presets():
         Preset(b=0.0)
     with pytest.raises(ValueError, match="Preset.K"):
         Preset(K=float("nan"))
+
+
+def test_paper_env_config():
+    cfg = paper_env_config(curves="circle", n_robots=5)
+    env = CurveTrackingEnv(**cfg)
+    h = env.curves[0].length / 400
+    assert len(env.curves[0].vertices) == 400
+    assert cfg["desired_speed"] == pytest.approx(100.0 * 5 * h / 15.0)  # 0.26 m/s
+    assert env.cfg.actuation == "holonomic" and env.cfg.control_dt == 0.02
+    assert env.cfg.robot.max_speed >= cfg["desired_speed"]
+    assert paper_env_config(curves="circle", control_dt=0.01)["control_dt"] == 0.01
 
 
 # ---------------------------------------------------------------------- protocol

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from baselines import EPUCK, ReferencePolicy
-from baselines.presets import PAPER, get
+from baselines.presets import get, paper_env_config
 from curve_env.env import CurveTrackingEnv
 from curve_env.metrics import EpisodeRecorder, compute
 
@@ -95,7 +95,7 @@ def check_messages(m: dict) -> None:
 
 
 def capacity(curve, **config) -> int:
-    return int(CurveTrackingEnv(curves=curve, **config).capacities[0])
+    return int(CurveTrackingEnv(**{**config, "curves": curve}).capacities[0])
 
 
 @pytest.mark.parametrize("curve", KINDS)
@@ -138,20 +138,16 @@ def test_holonomic_paper_preset():
     """The paper's preset on point masses (holonomic), 400-point curves, as in Section V.
 
     The paper's omega = 5 points gives the speed K * 5 * h / b (h = L / 400): 0.26 m/s on the
-    circle, 0.39 m/s on the warehouse loop; the env's desired speed is set to it (which needs a
-    faster robot config). Control at 50 Hz: sampled at the default 20 Hz, K_u = K_r = 500 with
+    circle, 0.39 m/s on the warehouse loop; `paper_env_config` sets the env's desired speed to it
+    (with a faster robot config). Control at 50 Hz: sampled at the default 20 Hz, K_u = K_r = 500 with
     b = 15 is unstable (a ring mode of stiffness 4 K_u has k dt^2 = 5 > 2 (2 - b dt)); the paper
     integrates its law in continuous time.
     """
     for curve, seed in (("circle", 11), ("warehouse_loop", 12)):
-        cfg = {"curves": curve, "actuation": "holonomic", "curve_resolution": 400,
-               "control_dt": 0.02, "substeps": 8}
-        env = CurveTrackingEnv(**cfg)
-        h = env.curves[0].length / len(env.curves[0].vertices)
-        n = int(env.capacities[0])
-        speed = PAPER.K * PAPER.omega * h / PAPER.b
-        cfg.update(n_robots=n, desired_speed=speed,
-                   robot={"max_wheel_speed": 30.0, "max_accel": 20.0})
+        cfg = paper_env_config(curves=curve)
+        n = capacity(curve, **cfg)
+        speed = cfg["desired_speed"]
+        cfg["n_robots"] = n
         m = run(cfg, seconds=40.0, seed=seed, preset="paper", settle=20.0)
         report(f"holonomic paper {curve} n={n} v={speed:.3f} m/s", m)
         assert m["admitted"][curve] == n

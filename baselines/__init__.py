@@ -7,7 +7,7 @@ For the paper's own setting (holonomic, 400-point curves, 50 Hz, its implied spe
 env with `CurveTrackingEnv(**paper_env_config(curves=..., n_robots=...))`.
 """
 
-from baselines.presets import EPUCK, PAPER, PRESETS, Preset, paper_env_config
 from baselines.policy import ReferencePolicy
+from baselines.presets import EPUCK, PAPER, PRESETS, Preset, paper_env_config
 
 __all__ = ["EPUCK", "PAPER", "PRESETS", "Preset", "ReferencePolicy", "paper_env_config"]

@@ -135,8 +135,8 @@ class RobotProtocol:
         for row in v.inbox:
             if row[0] < 0.5:
                 continue
-            kind = MsgType(int(round(row[1])))
-            sender, k, j = (int(round(x)) for x in row[2:5])
+            kind = MsgType(int(np.rint(row[1])))
+            sender, k, j = (int(np.rint(x)) for x in row[2:5])
             b0, b1 = bool(row[5] > 0.5), bool(row[6] > 0.5)
             if kind == MsgType.REQUEST:
                 self._on_request(v, now, k)
@@ -155,7 +155,7 @@ class RobotProtocol:
         return self.outbox.popleft() if self.outbox else Message()
 
     def _expire(self, v: View, now: float) -> None:
-        ring = set(int(x) for x in v.ring_uid)
+        ring = {int(x) for x in v.ring_uid}
         keep = []
         for r in self.reservations:
             gap = float(v.ring_gap[0]) if r.ahead else float(np.min(v.ring_gap))

@@ -21,8 +21,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines import controller as law
-from baselines.admission import APPROACH, CLEAR, HOLD, STOP, TRACK, RobotProtocol, View
+from baselines.admission import APPROACH, CLEAR, HOLD, TRACK, RobotProtocol, View
 from baselines.presets import Preset, get
+from curve_env.spaces import (
+    ACTION_DIM,
+    MOTION,
+    MSG_B0,
+    MSG_B1,
+    MSG_J,
+    MSG_K,
+    MSG_TO,
+    MSG_TYPE,
+    TARGET,
+    MsgType,
+)
 
 
 class ReferencePolicy:
@@ -85,8 +97,8 @@ class ReferencePolicy:
                 proto = RobotProtocol(self.preset, self.n_curves, self.claim_tolerance, self.dt)
                 self._protocols[uid] = proto
             view = View(
-                uid=uid, admitted=bool(status[r, 0] > 0.5), assigned=int(round(status[r, 3])),
-                obs_target=int(round(status[r, 2])), distance=float(obs[r, L["curve_distance"]][0]),
+                uid=uid, admitted=bool(status[r, 0] > 0.5), assigned=int(np.rint(status[r, 3])),
+                obs_target=int(np.rint(status[r, 2])), distance=float(obs[r, L["curve_distance"]][0]),
                 spacing=float(obs[r, L["spacing"]][0]), ring_gap=obs[r, L["ring_gap"]],
                 ring_uid=np.rint(obs[r, L["ring_uid"]]).astype(np.int64), neighbours=nbs[r],
                 curves=curves[r], inbox=inbox[r],
@@ -95,10 +107,24 @@ class ReferencePolicy:
         modes = np.array([d.mode for d in decisions])
         targets = np.array([d.target for d in decisions], dtype=np.int64)
         motion = self.motion(obs, modes, targets)
-        out = np.empty((obs.shape[0], 9), dtype=np.float32)
-        for r, d in enumerate(decisions):
-            out[r] = self.codec.encode(motion[r], d.target, d.message)
-        return out
+        return self._encode(motion, decisions)
+
+    def _encode(self, motion: NDArray, decisions: list) -> NDArray[np.float32]:
+        """Batched `ActionCodec.encode` (same bins: the centre of bin b of n is -1 + (2b + 1) / n)."""
+        def centre(value: NDArray, n_bins: int) -> NDArray:
+            return -1.0 + (2.0 * value + 1.0) / n_bins
+
+        n_uid = self.codec.max_robots + 1
+        msgs = [d.message for d in decisions]
+        out = np.empty((motion.shape[0], ACTION_DIM), dtype=np.float64)
+        out[:, MOTION] = np.clip(motion, -1.0, 1.0)
+        out[:, TARGET] = centre(np.array([d.target for d in decisions]) + 1.0, self.codec.n_curves + 1)
+        out[:, MSG_TYPE] = centre(np.array([int(m.type) for m in msgs], dtype=np.float64), len(MsgType))
+        for col, attr in ((MSG_TO, "to"), (MSG_K, "uid_k"), (MSG_J, "uid_j")):
+            out[:, col] = centre(np.array([getattr(m, attr) for m in msgs]) + 1.0, n_uid)
+        out[:, MSG_B0] = np.where([m.b0 for m in msgs], 1.0, -1.0)
+        out[:, MSG_B1] = np.where([m.b1 for m in msgs], 1.0, -1.0)
+        return out.astype(np.float32)
 
     def motion(self, obs: NDArray, modes: NDArray, targets: NDArray) -> NDArray:
         """Normalised motion commands (n, 2) for each row's mode (admission.TRACK, ...)."""

@@ -355,6 +355,20 @@ def test_batched_act_matches_the_dict_call():
         obs, *_ = env.step(act)
 
 
+def test_batched_encoding_matches_the_codec():
+    from baselines.admission import Decision
+    from curve_env.spaces import Message
+
+    env = CurveTrackingEnv(curves=["circle", "peanut"], n_robots=5)
+    policy = ReferencePolicy(env)
+    decisions = [Decision(-1, Message(), STOP), Decision(1, Message(MsgType.CLAIM), APPROACH),
+                 Decision(0, Message(MsgType.RING, to=4, uid_k=2, uid_j=3, b0=True), TRACK),
+                 Decision(0, Message(MsgType.REPLY, to=0, uid_k=0, uid_j=3, b0=True, b1=True), TRACK)]
+    motion = np.array([[0.1, -0.2], [1.5, 0.0], [-1.0, 1.0], [0.0, 0.3]])
+    ref = np.stack([env.codec.encode(m, d.target, d.message) for m, d in zip(motion, decisions)])
+    np.testing.assert_array_equal(policy._encode(motion, decisions), ref)
+
+
 def test_holonomic_robot_frame_is_the_world_frame():
     env, _ = episode(preset="paper", steps=10, actuation="holonomic")
     assert np.all(env.record.heading == 0.0)

@@ -175,9 +175,10 @@ class EnvConfig:
             )
         free = self.arena[0] * self.arena[1]
         disc = math.pi * (self.robot.radius + SPAWN_PAD) ** 2
-        if total * disc > MAX_FILL * free:
+        peak = self.peak_robots()
+        if peak * disc > MAX_FILL * free:
             raise ValueError(
-                f"{total} robots of radius {self.robot.radius} m do not fit in the "
+                f"{peak} robots of radius {self.robot.radius} m do not fit in the "
                 f"{self.arena[0]} x {self.arena[1]} m arena"
             )
         last = -math.inf
@@ -185,6 +186,16 @@ class EnvConfig:
             if e.t < last:
                 raise ValueError(f"schedule[{i}].t={e.t} s is earlier than the event before it")
             last = e.t
+
+
+    def peak_robots(self) -> int:
+        """Most robots alive at once over the schedule (joins counted before leaves)."""
+        alive = peak = self.n_robots
+        for e in self.schedule:
+            alive += e.add
+            peak = max(peak, alive)
+            alive -= min(alive, len(e.remove) if isinstance(e.remove, tuple) else e.remove)
+        return peak
 
 
 def _is_real(x: Any) -> bool:

@@ -71,7 +71,7 @@ def report(label: str, m: dict) -> None:
         f"\n[{label}] admitted={m['admitted']} N={m['capacities']} refused={m['refused']} "
         f"dist mean={1e3 * m['curve_distance_mean']:.2f} mm max={1e3 * m['curve_distance_max']:.2f} mm "
         f"speed mean={m['speed_mean']:.4f} m/s cv={m['speed_cv']:.4f} err={100 * m['speed_error']:.2f}% "
-        f"gap/u_d min={m['spacing_min_ratio']} contacts={m['contacts']} "
+        f"gap/u_d min={m['spacing_min_ratio']:.3f} contacts={m['contacts']} "
         f"min sep={1e3 * m['min_separation']:.1f} mm messages={m['messages_total']} "
         f"max per admission={m['messages_per_admission_max']} (max msgs/2n={worst:.2f}) "
         f"referee rejected={m['referee_rejected']}"

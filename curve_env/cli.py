@@ -112,8 +112,6 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from curve_env.metrics import EpisodeRecorder, compute
 
     _check_outputs(args, parser)
-    control_dt = EnvConfig.control_dt
-    steps = max(1, math.ceil(args.seconds / control_dt - 1e-9))
     settle = 0.5 * args.seconds if args.settle is None else args.settle
     if settle > args.seconds:
         parser.error(f"--settle {settle} s is longer than the episode (--seconds {args.seconds})")
@@ -121,7 +119,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         _check_curve(curve)
     actuation = args.actuation or ("holonomic" if args.preset == "paper" else "unicycle")
     config = {"curves": tuple(args.curve or ["circle"]), "n_robots": args.robots,
-              "max_cycles": steps, "actuation": actuation, "schedule": _schedule(args.schedule)}
+              "actuation": actuation, "schedule": _schedule(args.schedule)}
     if args.spacing is not None:
         config["spacing"] = args.spacing
     if args.speed is not None:
@@ -130,7 +128,13 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         config["render_mode"] = "human"
     elif args.video:
         config["render_mode"] = "rgb_array"
-    env = CurveTrackingEnv(**config)
+    if args.preset == "paper":
+        from baselines.presets import paper_env_config
+
+        config = paper_env_config(**config)  # the paper's rate, resolution and speed
+    control_dt = config.get("control_dt", EnvConfig.control_dt)
+    steps = max(1, math.ceil(args.seconds / control_dt - 1e-9))
+    env = CurveTrackingEnv(**config, max_cycles=steps)
     try:
         policy = _policy(args.policy, env, args.preset)
         recorder = EpisodeRecorder()

@@ -58,7 +58,15 @@ from curve_env.config import EnvConfig
 from curve_env.curves import Curve, load
 from curve_env.physics import World
 from curve_env.robot import wheel_limit
-from curve_env.spaces import ACTION_DIM, ActionCodec, DecodedActions, Message, MsgType, ObsLayout, action_space
+from curve_env.spaces import (
+    ACTION_DIM,
+    ActionCodec,
+    DecodedActions,
+    Message,
+    MsgType,
+    ObsLayout,
+    action_space,
+)
 
 SPAWN_CLEARANCE = 0.02
 """free space between spawned robots and any other robot [m]"""
@@ -199,7 +207,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             obs[name] = self._last_obs[s].copy()
             rew[name] = 0.0
             infos[name] = {"left": True}
-        gone = set(leavers) | set(int(s) for s in scheduled_leavers)
+        gone = set(leavers) | {int(s) for s in scheduled_leavers}
         if scheduled_leavers.size:
             self._world.remove(scheduled_leavers)
             self._bus.leave(scheduled_leavers)

@@ -22,7 +22,7 @@ SCHEDULE = [{"t": 1.0, "add": 2}, {"t": 2.0, "remove": 1}, {"t": 3.0, "add": 1, 
 
 
 def make(**kw):
-    cfg = dict(curves="circle", n_robots=4, max_cycles=200)
+    cfg = {"curves": "circle", "n_robots": 4, "max_cycles": 200}
     cfg.update(kw)
     return curve_env.parallel_env(**cfg)
 
@@ -96,13 +96,12 @@ def test_full_episode_determinism_in_process():
 
 def test_determinism_across_processes_2000_steps():
     code = textwrap.dedent(
-        """
+        f"""
         import sys
-        sys.path.insert(0, %r)
+        sys.path.insert(0, {os.getcwd()!r})
         from tests.test_env import _episode_digest
         print(_episode_digest(11, 2000))
         """
-        % os.getcwd()
     )
     digests = set()
     for hashseed in ("1", "12345"):
@@ -185,7 +184,7 @@ def test_joiners_get_fresh_names_and_leavers_terminate_once():
     obs, rew, term, trunc, info = env.step({a: zero for a in env.agents})
     assert term["robot_0"] is True and "robot_0" not in env.agents
     assert set(obs) == {"robot_0", "robot_1", "robot_2", "robot_3", "robot_4"}
-    obs, rew, term, trunc, info = env.step({a: zero for a in env.agents})
+    obs, _rew, term, _trunc, _info = env.step({a: zero for a in env.agents})
     assert "robot_0" not in obs
     assert env.add_robots(1).keys() == {"robot_5"}
     with pytest.raises(ValueError, match="max_robots"):
@@ -236,6 +235,6 @@ def test_bad_config_names_the_parameter(kw, name):
 
 
 def test_package_functions_survive_importing_the_env_module():
-    import curve_env.env  # noqa: F401  (the submodule must not shadow the AEC constructor)
+    import curve_env.env
 
     assert callable(curve_env.env) and callable(curve_env.parallel_env)

@@ -80,19 +80,18 @@ def test_bad_config_raises_value_error_naming_it(overrides, word):
 def test_bad_configs_under_python_O_in_a_subprocess():
     """Validation never relies on assert: the same table raises under -O, and nothing aborts."""
     code = textwrap.dedent(
-        """
+        f"""
         import json, sys
-        sys.path.insert(0, %r)
+        sys.path.insert(0, {os.getcwd()!r})
         import curve_env
         cases = json.loads(sys.stdin.read())
         for over, word in cases:
             try:
-                curve_env.parallel_env(**{"curves": "circle", **over})
+                curve_env.parallel_env(**{{"curves": "circle", **over}})
                 print("NO ERROR", word)
             except ValueError as e:
                 print("OK" if word.lower() in str(e).lower() else "WRONG", word)
         """
-        % os.getcwd()
     )
     cases = json.dumps(BAD_CONFIGS, allow_nan=True)
     out = subprocess.run([sys.executable, "-O", "-c", code], input=cases, capture_output=True,
@@ -114,7 +113,7 @@ def test_random_messages_never_overfill_a_curve():
     rng = np.random.default_rng(2)
     while env.agents:
         acts = {a: rng.uniform(-1, 1, 9).astype(np.float32) for a in env.agents}
-        obs, *_ = env.step(acts)
+        _obs, *_ = env.step(acts)
         counts = np.bincount([c for c in env.assigned.values() if c >= 0], minlength=2)
         assert np.all(counts <= env.capacities), (counts, env.capacities)
     c = env.message_counters

@@ -44,6 +44,8 @@ class Preset:
     """unit of `omega`: 'points', 'm' or 'speed'"""
     d_s: float = 0.11
     """safety distance d_s of the repulsion f_r between robot centres [m]"""
+    yield_distance: float = 0.06
+    """robots not admitted keep d_s + this from admitted robots, so they give way [m]"""
     lookahead: float = 0.015
     """unicycle only: distance l of the feedback-linearized point P ahead of the axle [m]"""
     turn_feedforward: bool = True
@@ -86,7 +88,7 @@ class Preset:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
-            if v < 0 or (v == 0 and f.name not in ("gap_margin", "K_u", "K_r")):
+            if v < 0 or (v == 0 and f.name not in ("gap_margin", "K_u", "K_r", "yield_distance")):
                 raise ValueError(f"Preset.{f.name} must be > 0, got {v!r}")
 
 
@@ -101,12 +103,13 @@ gains need a control period of 0.02 s or less (env `control_dt`): sampled at 20 
 mode of stiffness 4 K_u has K dt^2 = 5 > 2 (2 - b dt), unstable (the paper is continuous-time)."""
 
 EPUCK = Preset(
-    name="epuck", law="parametric", dynamics="velocity", K=90.0, K_u=45.0, K_r=300.0, b=15.0,
+    name="epuck", law="parametric", dynamics="velocity", K=90.0, K_u=90.0, K_r=300.0, b=15.0,
     omega=1.0, omega_unit="speed", d_s=0.11, lookahead=0.015,
 )
 """Tuned for velocity-commanded e-pucks (0.129 m/s): approach rate K / b = 6 /s, so the
 look-ahead is ds = desired * b / K (13 mm at 0.08 m/s; the chord cuts a 82 mm bend by 1 mm);
-spacing rate K_u / b = 3 /s; repulsion rate K_r / b = 20 /s inside d_s = 0.11 m."""
+spacing rate K_u / b = 6 /s (a full ring of 19 evens out to 0.97 u_d within 30 s); repulsion
+rate K_r / b = 20 /s inside d_s = 0.11 m."""
 
 PRESETS = {"paper": PAPER, "epuck": EPUCK}
 
@@ -120,3 +123,23 @@ def get(preset: str | Preset, **overrides) -> Preset:
     else:
         raise ValueError(f"unknown preset {preset!r}; available: {sorted(PRESETS)} or a Preset")
     return replace(p, **overrides) if overrides else p
+
+
+def paper_env_config(**config) -> dict:
+    """Env config reproducing the paper's setting (Section V) for the PAPER preset.
+
+    Starts from `config` (env keys) and sets: holonomic point masses, curves of 400 points,
+    50 Hz control (the paper's gains are unstable sampled at 20 Hz), and the desired speed the
+    paper's omega = 5 points implies on the first (preferred) curve, K * 5 * h / b with
+    h = L / 400, with a robot config fast enough for it. Keys given in `config` win.
+    """
+    from curve_env.env import CurveTrackingEnv
+
+    base = {"actuation": "holonomic", "curve_resolution": 400, "control_dt": 0.02, "substeps": 8}
+    cfg = {**base, **config}
+    curve = CurveTrackingEnv(**{k: v for k, v in cfg.items() if k != "desired_speed"}).curves[0]
+    speed = PAPER.K * PAPER.omega * (curve.length / len(curve.vertices)) / PAPER.b
+    wheel = 0.0205  # e-puck wheel radius [m]: the wheel speed that allows 1.5 x this speed
+    robot = {"max_wheel_speed": 1.5 * speed / wheel, "max_accel": 20.0,
+             "holonomic_max_speed": max(0.5, 1.5 * speed)}
+    return {**base, "desired_speed": speed, "robot": robot, **config}

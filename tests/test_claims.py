@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines import ReferencePolicy
-from baselines.presets import PAPER
+from baselines import EPUCK, ReferencePolicy
+from baselines.presets import get, paper_env_config
 from curve_env.env import CurveTrackingEnv
 from curve_env.metrics import EpisodeRecorder, compute
 
@@ -60,6 +60,7 @@ def run(config: dict, seconds: float, seed: int, preset="epuck", settle: float =
     m["load_max"] = load_max.tolist()
     m["capacities"] = env.capacities.tolist()
     m["referee_rejected"] = env.message_counters.referee_rejected
+    m["rows"] = recorder.rows()
     env.close()
     return m
 
@@ -70,7 +71,7 @@ def report(label: str, m: dict) -> None:
         f"\n[{label}] admitted={m['admitted']} N={m['capacities']} refused={m['refused']} "
         f"dist mean={1e3 * m['curve_distance_mean']:.2f} mm max={1e3 * m['curve_distance_max']:.2f} mm "
         f"speed mean={m['speed_mean']:.4f} m/s cv={m['speed_cv']:.4f} err={100 * m['speed_error']:.2f}% "
-        f"gap/u_d min={m['spacing_min_ratio']} contacts={m['contacts']} "
+        f"gap/u_d min={m['spacing_min_ratio']:.3f} contacts={m['contacts']} "
         f"min sep={1e3 * m['min_separation']:.1f} mm messages={m['messages_total']} "
         f"max per admission={m['messages_per_admission_max']} (max msgs/2n={worst:.2f}) "
         f"referee rejected={m['referee_rejected']}"
@@ -94,7 +95,7 @@ def check_messages(m: dict) -> None:
 
 
 def capacity(curve, **config) -> int:
-    return int(CurveTrackingEnv(curves=curve, **config).capacities[0])
+    return int(CurveTrackingEnv(**{**config, "curves": curve}).capacities[0])
 
 
 @pytest.mark.parametrize("curve", KINDS)
@@ -103,6 +104,19 @@ def test_tracking_spacing_full_curve(curve):
     n = capacity(curve)
     m = run({"curves": curve, "n_robots": n}, seconds=60.0, seed=7)
     report(f"{curve} n={n}", m)
+    assert m["admitted"][curve] == n
+    check_tracking(m)
+    check_messages(m)
+
+
+@pytest.mark.parametrize("curve", ["peanut", "warehouse_loop"])
+def test_implicit_law(curve):
+    """The implicit-curve law (eqs. 2-6, f = signed distance) on the implicit curve and on the
+    non-convex loop, e-puck preset otherwise, n = N."""
+    n = capacity(curve)
+    m = run({"curves": curve, "n_robots": n}, seconds=60.0, seed=8,
+            preset=get("epuck", law="implicit", name="epuck-implicit"))
+    report(f"implicit law {curve} n={n}", m)
     assert m["admitted"][curve] == n
     check_tracking(m)
     check_messages(m)
@@ -124,20 +138,16 @@ def test_holonomic_paper_preset():
     """The paper's preset on point masses (holonomic), 400-point curves, as in Section V.
 
     The paper's omega = 5 points gives the speed K * 5 * h / b (h = L / 400): 0.26 m/s on the
-    circle, 0.39 m/s on the warehouse loop; the env's desired speed is set to it (which needs a
-    faster robot config). Control at 50 Hz: sampled at the default 20 Hz, K_u = K_r = 500 with
+    circle, 0.39 m/s on the warehouse loop; `paper_env_config` sets the env's desired speed to it
+    (with a faster robot config). Control at 50 Hz: sampled at the default 20 Hz, K_u = K_r = 500 with
     b = 15 is unstable (a ring mode of stiffness 4 K_u has k dt^2 = 5 > 2 (2 - b dt)); the paper
     integrates its law in continuous time.
     """
     for curve, seed in (("circle", 11), ("warehouse_loop", 12)):
-        cfg = {"curves": curve, "actuation": "holonomic", "curve_resolution": 400,
-               "control_dt": 0.02, "substeps": 8}
-        env = CurveTrackingEnv(**cfg)
-        h = env.curves[0].length / len(env.curves[0].vertices)
-        n = int(env.capacities[0])
-        speed = PAPER.K * PAPER.omega * h / PAPER.b
-        cfg.update(n_robots=n, desired_speed=speed,
-                   robot={"max_wheel_speed": 30.0, "max_accel": 20.0})
+        cfg = paper_env_config(curves=curve)
+        n = capacity(curve, **cfg)
+        speed = cfg["desired_speed"]
+        cfg["n_robots"] = n
         m = run(cfg, seconds=40.0, seed=seed, preset="paper", settle=20.0)
         report(f"holonomic paper {curve} n={n} v={speed:.3f} m/s", m)
         assert m["admitted"][curve] == n
@@ -146,12 +156,27 @@ def test_holonomic_paper_preset():
 
 
 def test_join_and_leave():
-    """A robot added at t = 30 s is admitted and settles; after a removal at 40 s the others keep
-    tracking (measured from 55 s on, the joiner included)."""
-    cfg = {"curves": "circle", "n_robots": 8, "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]}
+    """12 robots on the circle (N = 13); one joins at t = 30 s and fills it, one leaves at 40 s.
+
+    The joiner is admitted through the ring and settles (within 10 mm from 15 s after its
+    admission); all robots keep tracking with the same guarantees from 55 s on."""
+    n = capacity("circle") - 1
+    cfg = {"curves": "circle", "n_robots": n,
+           "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]}
     m = run(cfg, seconds=75.0, seed=5, settle=55.0)
-    report("join/leave circle 8+1-1", m)
-    assert m["admitted"]["circle"] == 8
+    rows = m["rows"]
+    t = rows.time[rows.step]
+    mine = rows.slots == n  # the joiner is robot_<n>
+    admitted_at = t[mine & (rows.assigned >= 0)].min()
+    late = mine & (t >= admitted_at + 15.0)
+    joiner_max = np.abs(rows.distance[late]).max()
+    report(f"join/leave circle {n}+1-1", m)
+    print(f"  joiner admitted {admitted_at - 30.0:.2f} s after joining, "
+          f"max |distance| from 15 s later {1e3 * joiner_max:.2f} mm, alive to {t[mine].max():.1f} s")
+    assert t[mine].max() == pytest.approx(75.0), "the random leaver was the joiner: pick another seed"
+    assert admitted_at < 45.0
+    assert joiner_max < 0.010
+    assert m["admitted"]["circle"] == n
     assert m["refused"] == 0
     check_tracking(m)
     check_messages(m)
@@ -178,3 +203,38 @@ def test_admission_two_curves():
     assert m["load_max"] == [5, 4]
     check_messages(m)
     check_tracking(m)
+
+
+def test_refused_robots_wait_clear_and_a_leaver_frees_a_slot():
+    """Refused robots wait clear of both (full) curves, stopped; when an admitted robot of the
+    preferred curve leaves at 40 s, a waiting robot takes its place (it retries every 20 s)."""
+    env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, max_cycles=round(75.0 / 0.05))
+    policy = ReferencePolicy(env)
+    obs, _ = env.reset(seed=1)
+    policy.reset()
+    removed, closest, refill = None, np.inf, None
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+        rec = env.record
+        counts = np.bincount(rec.assigned[rec.assigned >= 0], minlength=2)
+        assert np.all(counts <= env.capacities)
+        if removed is None and rec.time >= 40.0:
+            removed = min(a for a, c in env.assigned.items() if c == 0)
+            env.remove_robots([removed])
+        if removed is not None and refill is None and counts[0] == 5 and rec.time > 40.1:
+            refill = rec.time
+        waiting = rec.assigned < 0
+        if rec.time >= 15.0 and waiting.any():
+            d = np.stack([np.abs(c.project(rec.position[waiting]).distance) for c in env.curves])
+            closest = min(closest, float(d.min()))
+    rec = env.record
+    waiting = rec.assigned < 0
+    speed = np.hypot(*rec.velocity[waiting].T)
+    print(f"\n[leaver] refused robots never closer than {1e3 * closest:.0f} mm to a curve after 15 s; "
+          f"{removed} left at 40 s, curve refilled at {refill:.1f} s; final waiting speeds "
+          f"{np.round(speed, 3).tolist()} m/s")
+    assert closest >= 0.1
+    assert refill is not None and refill < 40.0 + EPUCK.retry_after + 10.0
+    assert np.bincount(rec.assigned[rec.assigned >= 0], minlength=2).tolist() == [5, 4]
+    assert waiting.sum() == 2
+    env.close()

@@ -306,6 +306,7 @@ def plot_learning_curve(run_dir: Path, path: Path) -> bool:
             ax.axhline(ref[0], color="k", ls="--", lw=0.8, label="reference")
             ax.legend(fontsize=7)
         ax.set_title(label, fontsize=8)
+    axes[1].set_yscale("log")
     for ax in axes:
         ax.set_xlabel("timesteps (robot steps)", fontsize=7)
         ax.tick_params(labelsize=7)

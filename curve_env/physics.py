@@ -58,6 +58,7 @@ order, so the same inputs give bitwise-identical results.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numba
@@ -127,6 +128,30 @@ if (_READ_STRIDE, _STATE_STRIDE, _WRITE_STRIDE) != (4, 6, 3) or [
 _GET_BODIES = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
 _SET_BODIES = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
 _GET_ARBITERS = _ffi.addressof(_lib, "pmSpaceArbiterIteratorFuncBatched")
+
+
+def _numpy_buffer(values: NDArray[np.float64]) -> batch.Buffer:
+    """A `pymunk.batch.Buffer` reading or writing `values` (flat float64) in place.
+
+    pymunk 7.4's `Buffer()` allocates two C arrays and never frees them (about 0.7 KB each time,
+    so a leak on every reset and every add/remove here). They are freed at once and replaced by
+    structs that cffi owns and frees with the Buffer.
+    """
+    buf = batch.Buffer()
+    _lib.pmFloatArrayFree(buf._float_arr)
+    _lib.pmIntArrayFree(buf._int_arr)
+    buf._float_arr = _ffi.new("pmFloatArray *")
+    buf._int_arr = _ffi.new("pmIntArray *")
+    buf.set_float_buf(values)
+    return buf
+
+
+def _free_pymunk_arrays(buffers: tuple[batch.Buffer, ...]) -> None:
+    """Free the C arrays of Buffers whose data pymunk owns and grows (see `_numpy_buffer`)."""
+    for buf in buffers:
+        _lib.pmFloatArrayFree(buf._float_arr)
+        _lib.pmIntArrayFree(buf._int_arr)
+        buf._float_arr = buf._int_arr = _ffi.NULL
 
 
 class _BatchCall:
@@ -308,8 +333,10 @@ class World:
         self._robots: list[_Robot | None] = [None] * self.n_slots
 
         self._read = batch.Buffer()
+        arbiters = batch.Buffer()
         self._get_arbiters = _BatchCall(space, _lib.cpSpaceEachCachedArbiter, _GET_ARBITERS,
-                                        _ARBITER_FIELDS, batch.Buffer())
+                                        _ARBITER_FIELDS, arbiters)
+        self._free_arrays = weakref.finalize(self, _free_pymunk_arrays, (self._read, arbiters))
         self._robot_contacts = np.zeros(self.n_slots, dtype=np.int64)
         self._wall_contacts = np.zeros(self.n_slots, dtype=np.int64)
         self._rebuild_rows()
@@ -355,21 +382,18 @@ class World:
         self._node_ids = node_ids[order]
         self._node_vals = node_vals[order]
         self._write_arr = np.zeros((self._n_rows, _WRITE_STRIDE), dtype=np.float64)
-        write = batch.Buffer()
-        write.set_float_buf(self._write_arr.reshape(-1))
+        write = _numpy_buffer(self._write_arr.reshape(-1))
         self._set_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, _SET_BODIES,
                                       _WRITE_FIELDS, write)
         # pymunk appends the substep reads into this array in place: it reallocates a buffer
         # only once it is (nearly) full, so the array has one spare record it never reaches.
         self._read_arr = np.zeros((self._n_rows + 1, _READ_STRIDE), dtype=np.float64)
-        read = batch.Buffer()
-        read.set_float_buf(self._read_arr.reshape(-1))
+        read = _numpy_buffer(self._read_arr.reshape(-1))
         self._get_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, _GET_BODIES,
                                       _READ_FIELDS, read)
         self._rec = self._read_arr[: self._n_rows]
         self._state_arr = np.zeros((self._n_rows + 1, _STATE_STRIDE), dtype=np.float64)
-        state = batch.Buffer()
-        state.set_float_buf(self._state_arr.reshape(-1))
+        state = _numpy_buffer(self._state_arr.reshape(-1))
         self._get_state = _BatchCall(self._space, _lib.cpSpaceEachBody, _GET_BODIES,
                                      _STATE_FIELDS, state)
         self._rows_i = (self._robot_rows.astype(np.intp), self._control_rows.astype(np.intp))
@@ -596,6 +620,7 @@ class World:
     def close(self) -> None:
         """Release the pymunk space; idempotent. Afterwards `state()` reports no robots."""
         self._space = None
+        self._free_arrays()
         self._robots = [None] * self.n_slots
         self._slots = np.zeros(0, dtype=np.int64)
         self._robot_contacts[:] = 0

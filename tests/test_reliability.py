@@ -157,3 +157,34 @@ def test_close_twice_and_step_after_close():
     env.close()
     with pytest.raises(ValueError, match="reset"):
         env.step({})
+
+
+def test_worlds_do_not_leak_c_memory():
+    """pymunk 7.4's batch Buffers never free their C arrays; World frees them (was ~1.5 KB a world)."""
+    import gc
+
+    from curve_env.physics import World
+    from curve_env.robot import RobotParams
+
+    def rss_kib() -> int:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+    def cycle(close: bool) -> None:
+        w = World(RobotParams(), n_slots=6)
+        w.add(np.arange(4), np.c_[np.linspace(0.3, 1.7, 4), np.full(4, 0.75)], np.zeros(4))
+        w.step(np.zeros((6, 2)))
+        w.add(np.arange(4, 6), np.c_[np.linspace(0.5, 1.5, 2), np.full(2, 0.3)], np.zeros(2))
+        w.remove(np.arange(2))
+        if close:
+            w.close()
+
+    for close in (True, False):
+        for _ in range(100):
+            cycle(close)
+        gc.collect()
+        before = rss_kib()
+        for _ in range(3000):
+            cycle(close)
+        gc.collect()
+        assert rss_kib() - before < 1024, f"RSS grew {rss_kib() - before} KiB over 3000 worlds"

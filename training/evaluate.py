@@ -320,8 +320,8 @@ def write_videos(policies: list, names: list[str], base_env: dict, grid: list, s
                  out_dir: Path) -> None:
     """One video per policy of the grid's first episode (needs pygame-ce and imageio).
 
-    One env (and renderer) serves every policy, reset with the same seed: creating a second
-    pygame renderer after closing the first crashed the process here.
+    One env (and renderer) serves every policy, reset with the same seed, so every video shows
+    the same episode start.
     """
     from curve_env.video import write_video
 

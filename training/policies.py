@@ -14,6 +14,7 @@ actions = pol(obs)               # obs: agent -> observation; returns agent -> B
 | `random` | uniform in [-1, 1]^2, seeded per episode | the reference's (`comms`) |
 | `zero` | (0, 0): stand still | the reference's (`comms`) |
 | a `.zip` path | the trained model (deterministic) | as in its training run |
+| an RLlib checkpoint folder | `training.rllib_env.RLlibPolicy` (in the rllib venv) | as in its training run |
 
 `random` and `zero` keep the reference's messages so that they face the same admission protocol
 as a motion-only learner; pass `comms="none"` to silence them.
@@ -147,6 +148,10 @@ def load_policy(spec: str, comms: str = "reference", preset: str = "epuck"):
         return CommsPolicy("reference", "reference", "reference", preset)
     if spec in ("random", "zero"):
         return CommsPolicy(spec, spec, comms, preset)
+    if (Path(spec) / "rllib_checkpoint.json").is_file():
+        from training.rllib_env import RLlibPolicy  # needs the rllib extra (its own venv)
+
+        return RLlibPolicy(spec)
     if spec.endswith(".zip") or Path(spec).is_file():
         return ModelPolicy(spec)
-    raise ValueError(f"policy must be one of {BUILTIN} or a path to a model .zip, got {spec!r}")
+    raise ValueError(f"policy must be one of {BUILTIN}, a model .zip or an RLlib checkpoint folder, got {spec!r}")

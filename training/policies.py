@@ -154,4 +154,5 @@ def load_policy(spec: str, comms: str = "reference", preset: str = "epuck"):
         return RLlibPolicy(spec)
     if spec.endswith(".zip") or Path(spec).is_file():
         return ModelPolicy(spec)
-    raise ValueError(f"policy must be one of {BUILTIN}, a model .zip or an RLlib checkpoint folder, got {spec!r}")
+    raise ValueError(f"policy must be one of {BUILTIN}, a model .zip or an RLlib checkpoint "
+                     f"folder, got {spec!r}")

@@ -285,9 +285,10 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             return Snapshot(time=0.0, position=np.zeros((0, 2)), heading=np.zeros(0),
                             assigned=np.zeros(0, dtype=np.int64), slots=np.zeros(0, dtype=np.int64),
                             links=np.zeros((0, 3), dtype=np.int64))
+        refused = self._bus.refused[rec.slots].any(axis=1) & (rec.assigned < 0)
         return Snapshot(time=rec.time, position=rec.position.copy(), heading=rec.heading.copy(),
                         assigned=rec.assigned.copy(), slots=rec.slots.copy(),
-                        links=rec.links.copy())
+                        links=rec.links.copy(), refused=refused)
 
     @property
     def message_counters(self):

@@ -48,6 +48,7 @@ _BACKGROUND = (250, 250, 247)
 _OUTSIDE = (215, 215, 210)
 _WALL = (60, 60, 60)
 _UNASSIGNED = (150, 150, 150)
+_REFUSED = (120, 40, 40)
 _OUTLINE = (30, 30, 30)
 _TEXT = (20, 20, 20)
 # tab10: distinguishable and colour-blind tolerable
@@ -98,9 +99,13 @@ class Snapshot:
     links: NDArray[np.int64]
     """(m, 3) messages delivered this step: sender row, receiver row, type
     (1 request, 2 reply, 3 ring, 4 claim)"""
+    refused: NDArray[np.bool_] | None = None
+    """(n,) robots refused by a curve and admitted to none (drawn in their own colour), or None"""
 
     def __post_init__(self) -> None:
         n = len(self.position)
+        if self.refused is not None and np.shape(self.refused) != (n,):
+            raise ValueError(f"refused must be ({n},) like position, got {np.shape(self.refused)}")
         if np.shape(self.position) != (n, 2):
             raise ValueError(f"position must be (n, 2), got shape {np.shape(self.position)}")
         for name in ("heading", "assigned", "slots"):
@@ -212,7 +217,9 @@ class Renderer:
         canvas.blit(self._background, (0, 0))
 
         centres = self._to_px(np.asarray(snap.position, dtype=np.float64))
-        colours = [self._fill(int(a)) for a in snap.assigned]
+        refused = np.zeros(len(snap.assigned), bool) if snap.refused is None else snap.refused
+        colours = [_REFUSED if r and a < 0 else self._fill(int(a))
+                   for a, r in zip(snap.assigned.tolist(), refused.tolist())]
         self._update_trails(snap, centres)
         self._draw_trails(snap, colours)
         self._draw_links(snap, centres)

@@ -166,3 +166,17 @@ def test_memory_flat_over_many_frames(renderer):
     for s in snaps:
         renderer.draw(s)
     assert rss_mb() - before < 20.0
+
+
+def test_refused_robots_have_their_own_fill(renderer):
+    robots = [(0.3, 0.3), (1.7, 0.3)]
+    snap = snapshot(0.0, robots)
+    refused = Snapshot(time=0.0, position=snap.position, heading=snap.heading,
+                       assigned=snap.assigned, slots=snap.slots, links=snap.links,
+                       refused=np.array([False, True]))
+    frame = renderer.draw(refused)
+    fills = [frame[px(renderer, (x, y - 0.5 * RADIUS))] for x, y in robots]
+    assert not np.array_equal(fills[0], fills[1])
+    with pytest.raises(ValueError, match="refused"):
+        Snapshot(time=0.0, position=snap.position, heading=snap.heading, assigned=snap.assigned,
+                 slots=snap.slots, links=snap.links, refused=np.array([True]))

@@ -172,8 +172,9 @@ def test_supersuit_path_trains_ppo():
 
 def _train(tmp_path, algo: str, steps: int, *extra: str):
     run = tmp_path / algo
+    bar = [] if algo == "sac" else ["--no-progress-bar"]  # SAC runs the default progress bar
     train.main(["--algo", algo, "--total-timesteps", str(steps), "--seed", "0", "--run-dir", str(run),
-                "--robots", "3", "--max-cycles", "100", "--no-progress-bar", "--checkpoint-steps",
+                "--robots", "3", "--max-cycles", "100", *bar, "--checkpoint-steps",
                 str(steps // 2), *extra])
     return run
 

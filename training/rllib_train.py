@@ -56,6 +56,7 @@ from pathlib import Path
 from typing import Any
 
 from training.cli import parse_given
+from training.train import EnvArgs
 
 SHARED = "shared"
 """id of the one RLModule every robot maps to"""
@@ -73,7 +74,7 @@ SB3_ONLY = ("log_std_init", "normalize_advantage", "target_kl", "use_sde", "sde_
 
 
 @dataclass
-class Args:
+class Args(EnvArgs):
     config: str | None = None
     """YAML config (training/configs/<scenario>.yaml): env, adapter, ppo, rllib sections"""
     scenario: str | None = None
@@ -90,30 +91,6 @@ class Args:
     """save checkpoints/iter_<k>/ every this many iterations (0: only the final checkpoint/)"""
     address: str | None = None
     """Ray cluster to join: 'auto' (started with `ray start` on this node) or 'ray://host:10001'"""
-    curves: list[str] | None = None
-    """curves to train on (repeatable)"""
-    robots: int | None = None
-    """robots at reset (n_robots)"""
-    max_robots: int | None = None
-    """robot slots (default: n_robots plus the schedule's joins)"""
-    actuation: str | None = None
-    """'unicycle' or 'holonomic'"""
-    schedule: str | None = None
-    """joins/leaves as JSON, e.g. '[{"t": 10, "add": 2}, {"t": 20, "remove": 1}]'"""
-    max_cycles: int | None = None
-    """control steps per training episode"""
-    reward: list[str] | None = None
-    """reward weight override NAME=VALUE (repeatable; names in curve_env.config.RewardWeights)"""
-    learn_comms: bool | None = None
-    """the policy also drives the communication part (full Box(9) action)"""
-    residual: bool | None = None
-    """policy motion output is added to the reference controller's command"""
-    residual_scale: float | None = None
-    """scale of the residual motion output"""
-    obs_mode: str | None = None
-    """'motion' (scaled subset for motion) or 'full' (the env observation as is)"""
-    comms: str | None = None
-    """source of messages when not learned: 'reference' or 'none'"""
     hp: list[str] | None = None
     """hyperparameter override NAME=VALUE (repeatable; SB3 names are translated, others passed on)"""
 

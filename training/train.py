@@ -49,21 +49,9 @@ ALGOS = {"ppo": PPO, "sac": SAC}
 
 
 @dataclass
-class Args:
-    config: str | None = None
-    """YAML config keyed by scenario (training/configs/<scenario>.yaml); flags override it"""
-    scenario: str | None = None
-    """scenario name for the run name (default: the config's, else the first curve)"""
-    algo: str = "ppo"
-    """'ppo' or 'sac'"""
-    total_timesteps: int = 100_000
-    """robot-steps to train for (one per slot per control step)"""
-    seed: int = 0
-    """seed of the env copies (seed + copy at the first reset), torch and numpy"""
-    run_dir: str | None = None
-    """output directory (default runs/<scenario>__<algo>__<seed>__<unix time>)"""
-    n_envs: int = 1
-    """env copies; SB3 sees n_envs x max_robots envs"""
+class EnvArgs:
+    """Env and adapter flags shared by the SB3 and RLlib training scripts."""
+
     curves: list[str] | None = None
     """curves to train on (repeatable)"""
     robots: int | None = None
@@ -88,6 +76,24 @@ class Args:
     """'motion' (scaled subset for motion) or 'full' (the env observation as is)"""
     comms: str | None = None
     """source of messages when not learned: 'reference' or 'none'"""
+
+
+@dataclass
+class Args(EnvArgs):
+    config: str | None = None
+    """YAML config keyed by scenario (training/configs/<scenario>.yaml); flags override it"""
+    scenario: str | None = None
+    """scenario name for the run name (default: the config's, else the first curve)"""
+    algo: str = "ppo"
+    """'ppo' or 'sac'"""
+    total_timesteps: int = 100_000
+    """robot-steps to train for (one per slot per control step)"""
+    seed: int = 0
+    """seed of the env copies (seed + copy at the first reset), torch and numpy"""
+    run_dir: str | None = None
+    """output directory (default runs/<scenario>__<algo>__<seed>__<unix time>)"""
+    n_envs: int = 1
+    """env copies; SB3 sees n_envs x max_robots envs"""
     hp: list[str] | None = None
     """algorithm hyperparameter override NAME=VALUE (repeatable, YAML-parsed value)"""
     max_minutes: float = 0.0

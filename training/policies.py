@@ -87,17 +87,8 @@ class ModelPolicy:
         self._comms = None
 
     def reset(self, env, seed: int | None = None) -> None:
-        self._transform = ObsTransform.for_env(env, self.options.obs_mode)
-        expected = self.model.observation_space.shape
-        if (self._transform.size,) != expected:
-            raise ValueError(
-                f"model {self.name!r} expects observations of shape {expected}, but this env "
-                f"gives {(self._transform.size,)} (different neighbours/preview/curve slots?)"
-            )
-        self._comms = None
-        if self.options.needs_base:
-            self._comms = make_comms(env, self.options.comms, self.options.reference_preset)
-            self._comms.reset()
+        self._transform, self._comms = prepare_episode(
+            env, self.options, self.model.observation_space.shape, f"model {self.name!r}")
 
     def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
         if not obs:
@@ -105,12 +96,35 @@ class ModelPolicy:
         names = list(obs)
         x = self._transform(np.stack([obs[a] for a in names]))
         learned, _ = self.model.predict(x, deterministic=True)
-        base = None
-        if self._comms is not None:
-            ref = self._comms(obs)
-            base = np.stack([np.asarray(ref[a], dtype=np.float64) for a in names])
+        base = reference_actions(self._comms, obs, names)
         full = compose_actions(self.options, learned, base).astype(np.float32)
         return {a: full[r] for r, a in enumerate(names)}
+
+
+def prepare_episode(env, options: AdapterOptions | None, expected: tuple, what: str):
+    """(observation transform, reset comms source or None) for a learned policy on `env`.
+
+    Raises ValueError when the env's observations do not have the `expected` shape of `what`.
+    """
+    transform = ObsTransform.for_env(env, "full" if options is None else options.obs_mode)
+    if (transform.size,) != tuple(expected):
+        raise ValueError(
+            f"{what} expects observations of shape {expected}, but this env "
+            f"gives {(transform.size,)} (different neighbours/preview/curve slots?)"
+        )
+    comms = None
+    if options is not None and options.needs_base:
+        comms = make_comms(env, options.comms, options.reference_preset)
+        comms.reset()
+    return transform, comms
+
+
+def reference_actions(comms, obs: dict[str, NDArray], names: list[str]) -> NDArray | None:
+    """(n, 9) actions of the comms source for `names`, or None without one."""
+    if comms is None:
+        return None
+    ref = comms(obs)
+    return np.stack([np.asarray(ref[a], dtype=np.float64) for a in names])
 
 
 def load_model(path: str | Path, algo: str):

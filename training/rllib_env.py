@@ -39,6 +39,7 @@ except ImportError as err:  # pragma: no cover - depends on the optional extra
     ) from err
 
 import curve_env
+from training.policies import prepare_episode, reference_actions
 from training.vec_env import AdapterOptions, ObsTransform, compose_actions, make_comms
 
 ENV_NAME = "curve_env_rllib"
@@ -194,18 +195,8 @@ class RLlibPolicy:
 
     def reset(self, env, seed: int | None = None) -> None:
         """Rebuild the observation transform and comms source for `env`; check the shapes."""
-        mode = "full" if self.options is None else self.options.obs_mode
-        self._transform = ObsTransform.for_env(env, mode)
-        expected = self.module.observation_space.shape
-        if (self._transform.size,) != expected:
-            raise ValueError(
-                f"checkpoint {self.name!r} expects observations of shape {expected}, but this env "
-                f"gives {(self._transform.size,)} (different neighbours/preview/curve slots?)"
-            )
-        self._comms = None
-        if self.options is not None and self.options.needs_base:
-            self._comms = make_comms(env, self.options.comms, self.options.reference_preset)
-            self._comms.reset()
+        self._transform, self._comms = prepare_episode(
+            env, self.options, self.module.observation_space.shape, f"checkpoint {self.name!r}")
 
     def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
         """agent -> Box(9) env action for every agent in `obs`."""
@@ -220,10 +211,6 @@ class RLlibPolicy:
         if self.options is None:
             full = learned
         else:
-            base = None
-            if self._comms is not None:
-                ref = self._comms(obs)
-                base = np.stack([np.asarray(ref[a], dtype=np.float64) for a in names])
-            full = compose_actions(self.options, learned, base)
+            full = compose_actions(self.options, learned, reference_actions(self._comms, obs, names))
         full = full.astype(np.float32)
         return {a: full[r] for r, a in enumerate(names)}

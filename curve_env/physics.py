@@ -57,6 +57,7 @@ order, so the same inputs give bitwise-identical results.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import weakref
 from dataclasses import dataclass
@@ -130,6 +131,24 @@ _SET_BODIES = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
 _GET_ARBITERS = _ffi.addressof(_lib, "pmSpaceArbiterIteratorFuncBatched")
 
 
+def _address(cdata) -> int:
+    return int(_ffi.cast("uintptr_t", cdata))
+
+
+def _c_function(name: str, *argtypes):
+    """A ctypes handle on one of pymunk's C functions, callable from numba kernels (pointers
+    are passed as uint64 addresses: same calling convention as `void *` on 64-bit targets)."""
+    return ctypes.CFUNCTYPE(None, *argtypes)(_address(_ffi.addressof(_lib, name)))
+
+
+_C_SPACE_STEP = _c_function("cpSpaceStep", ctypes.c_uint64, ctypes.c_double)
+_C_EACH_BODY = _c_function("cpSpaceEachBody", ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64)
+_C_EACH_ARBITER = _c_function("cpSpaceEachCachedArbiter", ctypes.c_uint64, ctypes.c_uint64,
+                              ctypes.c_uint64)
+_CALLBACKS = np.array([_address(_GET_BODIES), _address(_SET_BODIES), _address(_GET_ARBITERS)],
+                      dtype=np.uint64)
+
+
 def _numpy_buffer(values: NDArray[np.float64]) -> batch.Buffer:
     """A `pymunk.batch.Buffer` reading or writing `values` (flat float64) in place.
 
@@ -144,6 +163,12 @@ def _numpy_buffer(values: NDArray[np.float64]) -> batch.Buffer:
     buf._int_arr = _ffi.new("pmIntArray *")
     buf.set_float_buf(values)
     return buf
+
+
+def _header(array, dtype) -> NDArray:
+    """A numpy view of a batch array's C header (int num, int max, pointer arr): int32 (num,
+    max, ...) or uint64 (num | max << 32, arr); the cffi struct owning it outlives the view's use."""
+    return np.frombuffer(_ffi.buffer(array, _ffi.sizeof(array[0])), dtype=dtype)
 
 
 def _free_pymunk_arrays(buffers: tuple[batch.Buffer, ...]) -> None:
@@ -219,6 +244,62 @@ def _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax):  # pragm
         write[c, 0] = x
         write[c, 1] = y
         write[c, 2] = 0.0
+
+
+_LIBC = ctypes.CDLL(None)
+_C_MEMCPY = ctypes.CFUNCTYPE(ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64)(
+    ctypes.cast(_LIBC.memcpy, ctypes.c_void_p).value)
+
+
+@numba.njit(cache=True)
+def _run_substeps(space_step, each_body, each_arbiter, memcpy, ptrs, callbacks,  # pragma: no cover
+                  read_hdr, write_hdr, arb_hdr, read_rec, write, robot_rows, control_rows,
+                  unicycle, v, omega, dv, vmax, dt, first, substeps, n_read, n_written,
+                  keys, n_keys, node_ids, node_vals, n_nodes):
+    """Substeps `first`..`substeps`-1 of a control step, all in one compiled call.
+
+    Each substep: read every body (`pymunk.batch` get iterator into `read_rec`), set the control
+    bodies' velocities (`_unicycle_substep` / `_holonomic_substep` into `write`), write them (set
+    iterator), `cpSpaceStep(dt)`, then read the cached arbiters' body ids and append one key
+    lo * n_nodes + hi per pair to `keys` (nodes: robot slots, then walls). The same C calls in the
+    same order as the Python loop they replace, so results are bitwise identical.
+
+    ptrs: (space, get data, set data, arbiter data) addresses; *_hdr: int32 (num, max) views of
+    the batch arrays' headers (arb_hdr as uint64: num|max, data address). Returns (keys,
+    n_keys), keys grown as needed, or n_keys = -1 if pymunk returned an unexpected body count.
+    """
+    space, get_data, set_data, arb_data = ptrs[0], ptrs[1], ptrs[2], ptrs[3]
+    for _ in range(first, substeps):
+        read_hdr[0] = 0
+        each_body(space, callbacks[0], get_data)
+        if read_hdr[0] != n_read:
+            return keys, -1
+        if unicycle:
+            _unicycle_substep(read_rec, write, robot_rows, control_rows, v, omega, dt)
+        else:
+            _holonomic_substep(read_rec, write, robot_rows, control_rows, dv, vmax)
+        write_hdr[0] = 0  # the set iterator reads records from the start
+        each_body(space, callbacks[1], set_data)
+        write_hdr[0] = n_written
+        space_step(space, dt)
+        arb_hdr[0] = arb_hdr[0] & np.uint64(0xFFFFFFFF00000000)  # num = 0, keep max
+        each_arbiter(space, callbacks[2], arb_data)
+        n_ids = np.int64(arb_hdr[0] & np.uint64(0xFFFFFFFF))
+        if n_ids == 0:
+            continue
+        ids = np.empty(n_ids, dtype=np.uint64)
+        memcpy(ids.ctypes.data, arb_hdr[1], n_ids * 8)
+        need = n_keys + n_ids // 2
+        if need > keys.shape[0]:
+            grown = np.empty(max(need, 2 * keys.shape[0]), dtype=np.int64)
+            grown[:n_keys] = keys[:n_keys]
+            keys = grown
+        for k in range(n_ids // 2):
+            a = node_vals[min(np.searchsorted(node_ids, ids[2 * k]), node_ids.shape[0] - 1)]
+            b = node_vals[min(np.searchsorted(node_ids, ids[2 * k + 1]), node_ids.shape[0] - 1)]
+            keys[n_keys] = min(a, b) * n_nodes + max(a, b)
+            n_keys += 1
+    return keys, n_keys
 
 
 @numba.njit(cache=True)
@@ -397,6 +478,18 @@ class World:
         self._get_state = _BatchCall(self._space, _lib.cpSpaceEachBody, _GET_BODIES,
                                      _STATE_FIELDS, state)
         self._rows_i = (self._robot_rows.astype(np.intp), self._control_rows.astype(np.intp))
+        # what the compiled substep loop needs: C addresses and views of the batch headers
+        self._ptrs = np.array([_address(self._space._space), _address(self._get_bodies._data),
+                               _address(self._set_bodies._data),
+                               _address(self._get_arbiters._data)], dtype=np.uint64)
+        self._read_hdr = _header(self._get_bodies.floats, np.int32)
+        self._write_hdr = _header(self._set_bodies.floats, np.int32)
+        self._arb_hdr = _header(self._get_arbiters.ints, np.uint64)
+        self._n_written = int(self._set_bodies.floats.num)
+        self._no_command = np.zeros(self._slots.size)
+        self._no_accel = np.zeros((self._slots.size, 2))
+        self._keys = np.empty(64 + 8 * self._slots.size, dtype=np.int64)
+        self._dirty = True  # the next step's first substep goes through Space.step
 
     def _check_open(self) -> pymunk.Space:
         if self._space is None:
@@ -519,7 +612,7 @@ class World:
         anything moves. pymunk moves bodies before it solves velocities, so during the first
         substep a robot still moves with the previous command.
         """
-        space = self._check_open()
+        self._check_open()
         live = self._check_commands(commands)
         dt = self.dt
         write = self._write_arr
@@ -535,39 +628,61 @@ class World:
             vmax = self.robot.holonomic_max_speed
 
         robot_rows, control_rows = self._rows_i
-        (each_body, get_args), (_, set_args) = self._get_bodies.args, self._set_bodies.args
-        each_arbiter, arbiter_args = self._get_arbiters.args
+        if not unicycle:
+            v = omega = self._no_command
+        else:
+            dv, vmax = self._no_accel, 0.0
+        keys, n_keys = self._keys, 0
+        first = 0
+        if self._dirty:  # Space.step's bookkeeping after add/remove, then the compiled loop
+            keys, n_keys = self._python_substep(robot_rows, control_rows, unicycle, v, omega,
+                                                dv, vmax, keys)
+            self._dirty = False
+            first = 1
+        keys, n_keys = _run_substeps(
+            _C_SPACE_STEP, _C_EACH_BODY, _C_EACH_ARBITER, _C_MEMCPY, self._ptrs, _CALLBACKS,
+            self._read_hdr, self._write_hdr, self._arb_hdr, self._rec, write, robot_rows,
+            control_rows, unicycle, v, omega, dv, vmax, dt, first, self.substeps,
+            self._n_rows * _READ_STRIDE, self._n_written, keys, n_keys, self._node_ids,
+            self._node_vals, self.n_slots + len(self._walls))
+        if n_keys < 0:
+            raise RuntimeError(f"pymunk returned an unexpected body count, expected {self._n_rows}")
+        self._keys = keys
+        self._count_contacts(keys[:n_keys])
+
+    def _python_substep(self, robot_rows, control_rows, unicycle, v, omega, dv, vmax, keys):
+        """One substep through Python and `Space.step` (its checks of newly added bodies and
+        deferred removals); returns (keys, n_keys) of the arbiters after it."""
         read, written = self._get_bodies.floats, self._set_bodies.floats
+        read.num = 0
+        self._get_bodies()
+        if read.num != self._n_rows * _READ_STRIDE:
+            raise RuntimeError(f"pymunk returned {read.num // _READ_STRIDE} bodies, "
+                               f"expected {self._n_rows}")
+        if unicycle:
+            _unicycle_substep(self._rec, self._write_arr, robot_rows, control_rows, v, omega,
+                              self.dt)
+        else:
+            _holonomic_substep(self._rec, self._write_arr, robot_rows, control_rows, dv, vmax)
+        written.num = 0
+        self._set_bodies()
+        written.num = self._n_written
+        self._space.step(self.dt)
         ab = self._get_arbiters.ints
-        n_read, n_written = self._n_rows * _READ_STRIDE, written.num
-        rec = self._rec
-        # Space.step's bookkeeping (checks of newly added bodies, deferred removals, post-step
-        # callbacks) has work only after add/remove; later substeps call the C step directly.
-        space_step, space_ptr = _lib.cpSpaceStep, space._space
-        pairs = []
-        for sub in range(self.substeps):
-            read.num = 0
-            each_body(*get_args)
-            if read.num != n_read:
-                raise RuntimeError(f"pymunk returned {read.num // _READ_STRIDE} bodies, "
-                                   f"expected {self._n_rows}")
-            if unicycle:
-                _unicycle_substep(rec, write, robot_rows, control_rows, v, omega, dt)
-            else:
-                _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax)
-            written.num = 0  # the set iterator reads records from the start
-            each_body(*set_args)
-            written.num = n_written
-            if sub == 0:
-                space.step(dt)
-            else:
-                space_step(space_ptr, dt)
-            ab.num = 0
-            each_arbiter(*arbiter_args)
-            if ab.num:
-                pairs.append(np.frombuffer(_ffi.buffer(ab.arr, ab.num * _ffi.sizeof("uintptr_t")),
-                                           dtype=np.uintp).astype(np.uint64))
-        self._count_contacts(pairs)
+        ab.num = 0
+        self._get_arbiters()
+        if not ab.num:
+            return keys, 0
+        ids = np.frombuffer(_ffi.buffer(ab.arr, ab.num * _ffi.sizeof("uintptr_t")),
+                            dtype=np.uintp).astype(np.uint64).reshape(-1, 2)
+        idx = np.minimum(np.searchsorted(self._node_ids, ids), len(self._node_ids) - 1)
+        nodes = self._node_vals[idx]
+        m = self.n_slots + len(self._walls)
+        found = nodes.min(axis=1) * m + nodes.max(axis=1)
+        if found.size > keys.size:
+            keys = np.empty(2 * found.size, dtype=np.int64)
+        keys[: found.size] = found
+        return keys, found.size
 
     def _read_state(self) -> NDArray[np.float64]:
         """(rows, 6) records (angle, x, y, vx, vy, w) of every body, in native order."""
@@ -579,17 +694,14 @@ class World:
                                f"expected {self._n_rows}")
         return self._state_arr[: self._n_rows]
 
-    def _count_contacts(self, pairs: list[NDArray[np.uint64]]) -> None:
+    def _count_contacts(self, keys: NDArray[np.int64]) -> None:
+        """Per-robot counts of distinct robots and walls touched, from pair keys lo * m + hi."""
         self._robot_contacts[:] = 0
         self._wall_contacts[:] = 0
-        if not pairs:
+        if not keys.size:
             return
-        ids = np.concatenate(pairs).reshape(-1, 2)
-        idx = np.searchsorted(self._node_ids, ids)
-        nodes = self._node_vals[np.minimum(idx, len(self._node_ids) - 1)]
-        lo, hi = nodes.min(axis=1), nodes.max(axis=1)
         m = self.n_slots + len(self._walls)
-        key = np.unique(lo * m + hi)
+        key = np.unique(keys)
         lo, hi = key // m, key % m
         rr = hi < self.n_slots
         n = self.n_slots

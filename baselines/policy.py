@@ -13,6 +13,11 @@ configuration (robot limits, control period, preview distances, claim tolerance,
 curves and their point spacing for omega given in points) and its own protocol memory
 (`baselines.admission.RobotProtocol`). Nothing is random: the same observations give the same
 actions.
+
+`fast=True` (the default) decides with array masks which robots' protocol steps have nothing to
+do and computes the motion and the encoding in compiled kernels (`baselines.fastpath`);
+`fast=False` runs every robot through `RobotProtocol.step` and the numpy laws of
+`baselines.controller`. Both give the same actions.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines import controller as law
+from baselines import fastpath
 from baselines.admission import APPROACH, CLEAR, HOLD, TRACK, RobotProtocol, View
 from baselines.presets import Preset, get
 from curve_env.spaces import (
@@ -40,8 +46,11 @@ from curve_env.spaces import (
 class ReferencePolicy:
     """The reference controller for all robots of `env` (a `CurveTrackingEnv`)."""
 
-    def __init__(self, env, preset: str | Preset = "epuck") -> None:
+    def __init__(self, env, preset: str | Preset = "epuck", fast: bool = True) -> None:
         self.env = env
+        self.fast = bool(fast)
+        """compiled fast path (True) or every robot through `RobotProtocol.step` (False); set it
+        before `reset`"""
         self.preset = get(preset)
         cfg = env.cfg
         self.robot = cfg.robot
@@ -57,11 +66,13 @@ class ReferencePolicy:
         self.top_speed = self.robot.holonomic_max_speed if holonomic else self.robot.max_speed
         # mean point spacing h = L / M of each curve [m] (the paper's omega counts points)
         self.point_spacing = np.array([c.length / len(c.vertices) for c in env.curves])
+        self._offsets = fastpath.offsets(self.layout)
         self.reset()
 
     def reset(self) -> None:
         """Forget all protocol memory (call after `env.reset`)."""
         self._protocols: dict[int, RobotProtocol] = {}
+        self._table = fastpath.ProtocolTable(self.codec.max_robots)
         self._step = 0
 
     def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
@@ -71,39 +82,88 @@ class ReferencePolicy:
         if not names:
             self._step += 1
             return {}
-        arr = np.stack([np.asarray(obs[a], dtype=np.float32) for a in names])
+        arr = np.stack([obs[a] for a in names])
+        if arr.dtype != np.float32:
+            arr = arr.astype(np.float32)
         uids = arr[:, self.layout["status"]][:, 1].round().astype(np.int64)
-        acts = self.act(arr, uids)
-        return {a: acts[i] for i, a in enumerate(names)}
+        return dict(zip(names, self.act(arr, uids)))
 
     # ------------------------------------------------------------------ batched
     def act(self, obs: NDArray, uids: NDArray) -> NDArray[np.float32]:
         """(n, 9) actions for observations (n, D) of the robots with uids (n,); one call per step."""
-        obs = np.asarray(obs, dtype=np.float64)
         uids = np.asarray(uids, dtype=np.int64)
         now = self._step * self.dt
         self._step += 1
-        for u in [u for u in self._protocols if u not in set(uids.tolist())]:
+        if not self.fast:
+            return self._act_per_robot(np.asarray(obs, dtype=np.float64), uids, now)
+        obs = np.asarray(obs)
+        if obs.dtype != np.float32 and obs.dtype != np.float64:
+            obs = obs.astype(np.float64)
+        table = self._table
+        if uids.size:
+            table.grow(int(uids.max()) + 1)
+        present = np.zeros(table.size, dtype=np.bool_)
+        present[uids] = True
+        for u in np.flatnonzero(table.known & ~present).tolist():
             del self._protocols[u]
+            table.forget(u)
+        p, L = self.preset, self.layout
+        modes, targets = fastpath.classify(
+            obs, uids, now, self._offsets, L.n_neighbours, self.n_curves, L.n_inbox,
+            table.known, table.busy, table.target, table.refused, table.waiting,
+            table.waiting_since, table.retry, table.retry_at, table.last_claim, table.last_reply,
+            table.memory_oldest, table.off_curve_oldest, table.n_res, table.res_uid,
+            table.res_gap0, table.res_ahead, table.res_until, p.reply_timeout, p.claim_retry,
+            p.request_range, p.clear_distance, self.claim_tolerance)
+        msg = np.zeros((obs.shape[0], 6), dtype=np.int64)
+        msg[:, 1:4] = -1
+        slow = np.flatnonzero(modes == fastpath.SLOW)
+        if slow.size:
+            sub = obs[slow].astype(np.float64)
+            for i, r in enumerate(slow.tolist()):
+                uid = int(uids[r])
+                d = self._protocol(uid).step(self._view(sub, i, uid), now)
+                modes[r] = _MODE_CODE[d.mode]
+                targets[r] = d.target
+                m = d.message
+                msg[r] = (int(m.type), m.to, m.uid_k, m.uid_j, m.b0, m.b1)
+                table.refresh(uid, self._protocols[uid])
+        robot = self.robot
+        return fastpath.motion_actions(
+            obs, modes, targets, msg, self._offsets, L.n_neighbours, L.n_preview, self.n_curves,
+            self.codec.n_curves, self.codec.max_robots + 1, self.point_spacing, self.preview_arc,
+            _LAWS[p.law], _DYNAMICS[p.dynamics], self.actuation == "holonomic",
+            bool(p.turn_feedforward), _UNITS[p.omega_unit], p.K, p.K_u, p.K_r, p.b, p.omega,
+            p.d_s, p.yield_distance, p.standoff, p.clear_distance, p.lookahead,
+            self.nominal_speed, self.top_speed, self.dt, robot.max_speed, robot.max_omega,
+            0.5 * robot.axle_length, robot.max_accel)
+
+    def _protocol(self, uid: int) -> RobotProtocol:
+        proto = self._protocols.get(uid)
+        if proto is None:
+            proto = RobotProtocol(self.preset, self.n_curves, self.claim_tolerance, self.dt)
+            self._protocols[uid] = proto
+        return proto
+
+    def _view(self, obs: NDArray, r: int, uid: int) -> View:
+        """The protocol's view of row r of float64 observations (n, D)."""
         L = self.layout
-        status = obs[:, L["status"]]
-        nbs = L.neighbours(obs)
-        curves = L.curves(obs)
-        inbox = L.inbox(obs)
-        decisions = []
-        for r, uid in enumerate(uids.tolist()):
-            proto = self._protocols.get(uid)
-            if proto is None:
-                proto = RobotProtocol(self.preset, self.n_curves, self.claim_tolerance, self.dt)
-                self._protocols[uid] = proto
-            view = View(
-                uid=uid, admitted=bool(status[r, 0] > 0.5), assigned=int(np.rint(status[r, 3])),
-                obs_target=int(np.rint(status[r, 2])), distance=float(obs[r, L["curve_distance"]][0]),
-                spacing=float(obs[r, L["spacing"]][0]), ring_gap=obs[r, L["ring_gap"]],
-                ring_uid=np.rint(obs[r, L["ring_uid"]]).astype(np.int64), neighbours=nbs[r],
-                curves=curves[r], inbox=inbox[r],
-            )
-            decisions.append(proto.step(view, now))
+        status = obs[r, L["status"]]
+        return View(
+            uid=uid, admitted=bool(status[0] > 0.5), assigned=int(np.rint(status[3])),
+            obs_target=int(np.rint(status[2])), distance=float(obs[r, L["curve_distance"]][0]),
+            spacing=float(obs[r, L["spacing"]][0]), ring_gap=obs[r, L["ring_gap"]],
+            ring_uid=np.rint(obs[r, L["ring_uid"]]).astype(np.int64),
+            neighbours=L.neighbours(obs[r]), curves=L.curves(obs[r]), inbox=L.inbox(obs[r]),
+        )
+
+    def _act_per_robot(self, obs: NDArray, uids: NDArray, now: float) -> NDArray[np.float32]:
+        """`act` with every robot through `RobotProtocol.step` and the numpy laws."""
+        present = set(uids.tolist())
+        for u in [u for u in self._protocols if u not in present]:
+            del self._protocols[u]
+        decisions = [self._protocol(uid).step(self._view(obs, r, uid), now)
+                     for r, uid in enumerate(uids.tolist())]
         modes = np.array([d.mode for d in decisions])
         targets = np.array([d.target for d in decisions], dtype=np.int64)
         motion = self.motion(obs, modes, targets)
@@ -182,3 +242,9 @@ class ReferencePolicy:
         on_curve = (modes == TRACK) | (modes == APPROACH)
         kap = np.where(on_curve, kappa, 0.0) if ff else None
         return law.unicycle_command(V, p.lookahead, kap, tan if ff else None, self.robot)
+
+
+_MODE_CODE = {name: code for code, name in enumerate(fastpath.MODES)}
+_LAWS = {"parametric": 0, "implicit": 1}
+_DYNAMICS = {"velocity": 0, "acceleration": 1}
+_UNITS = {"points": 0, "m": 1, "speed": 2}

@@ -1,0 +1,824 @@
+"""Batched closed-curve tracking for training: B arenas x n robots stepped by numba kernels.
+
+Description
+-----------
+`BatchedSim` holds B independent arenas (default 2.0 m x 1.5 m, walled at [0, W] x [0, H]),
+each with one closed curve and n e-puck robots, and steps all of them with one compiled call.
+It is the simulator behind `training.batched_vec_env.BatchedCurveVecEnv`; `CurveTrackingEnv`
+(pymunk, admission protocol, joins and leaves) stays the reference the policies are evaluated
+in. What differs from `CurveTrackingEnv`:
+
+* every robot is admitted to its arena's curve from the start (no admission protocol, no
+  messages, no refusals, no joins or leaves): n must be <= the curve's capacity N = L / u_d;
+* its own rigid-disc physics (below) instead of pymunk;
+* unicycle actuation only; no rendering, no schedule.
+
+Physics (per substep, dt = control_dt / substeps; the order of `curve_env.physics`' pymunk step)
+------------------------------------------------------------------------------------------------
+1. Integrate: x += v dt, theta += w dt with the velocity of the previous substep (pymunk moves
+   bodies before it solves velocities, so the first substep of a step moves with the previous
+   command, here too).
+2. Contacts: pairs closer than 2r + `BROAD_MARGIN` are collected; a pair closer than
+   2r + `CONTACT_TOLERANCE`, or a robot that close to a wall, counts as a contact.
+   `POSITION_ITERATIONS` Gauss-Seidel passes (pairs in index order, then the walls) move each
+   overlapping pair apart by half the overlap each along their centre line and clamp robots
+   into [r, W - r] x [r, H - r]; positions only, like pymunk's split impulse.
+3. Drive: the unicycle command (v, omega), scaled into the wheel limits (`wheel_limit`), gives
+   the target velocity v (cos phi, sin phi), phi = theta + omega dt / 2 (the middle of the next
+   integration interval, as the pymunk world does), and turn rate omega. The robot's velocity
+   moves towards it by at most `DRIVE_ACCEL` dt (norm) and its turn rate by at most
+   `TURN_ACCEL` dt: the force limits of the pymunk world's pivot and gear joints.
+4. Velocity contacts: `VELOCITY_ITERATIONS` passes over the collected pairs (then the walls)
+   remove approaching normal velocity beyond gap / dt (speculative contacts, equal masses,
+   inelastic, frictionless), so a robot pushing another shares its speed and a robot driven
+   into a wall slides along it.
+
+Without contacts this is the pymunk world's motion to rounding (tests/test_batched.py measures
+the positions against `curve_env.physics.World`). Contacts differ in detail: frictionless (pymunk:
+0.1), no contact-induced rotation, and contacts counted by distance instead of pymunk arbiters.
+Measured (tests/test_batched.py): robots driven at full speed into each other and into the
+corners, overlap and wall penetration < 1.5 mm. Loops run in a fixed order with fixed iteration
+counts, so the same seed and actions give bitwise-identical arrays.
+
+Observations and rewards
+------------------------
+Per step and robot the kernel computes what `CurveTrackingEnv._observe` feeds into
+`curve_env.observations.build` and `curve_env.rewards.compute`, and then calls those two very
+functions on all B x n rows at once: so `obs` has the env's layout (`ObsLayout`, the fields of
+an admitted robot with an empty inbox: target = assigned = curve 0, refused flags 0, inbox
+zeros, uid = the robot's index in its arena) and the rewards are the env's terms (no
+messages, so the message term is 0). Projection onto the curve's polyline is warm-started from
+the last arc length with the window search of `Curve.project(hint=...)`, falling back to a
+global search where the window loses the minimum (and at resets). Ring gaps are those of
+`neighbours.ring` among the arena's (all admitted) robots, neighbours those of
+`neighbours.nearest` (k nearest within the sensing radius, nearest first, ties by index).
+Speed profiles given as knots are interpolated as `Curve.speed_scale`; a callable profile is
+tabulated at the curve's vertices first.
+
+Episode End
+-----------
+Every arena truncates after `max_cycles` control steps and resets itself at once (`step`
+returns the final observations separately). Spawns are those of `CurveTrackingEnv._spawn`:
+uniform in the arena, at least 2r + 2 cm from each other, uniform headings, drawn from the
+arena's own `numpy.random.Generator` (seeded `seed + arena index`; the same seed gives the
+poses `CurveTrackingEnv.reset(seed)` spawns).
+
+Limits
+------
+n <= `MAX_ROBOTS_PER_ARENA` (contacts and neighbours are all pairs within an arena; a grid would
+be needed beyond) and n <= every arena's curve capacity; both raise ValueError.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from curve_env import observations, rewards
+from curve_env.config import EnvConfig
+from curve_env.curves import Curve, load
+from curve_env.curves.base import _WINDOW, _WINDOW_ROUNDS
+from curve_env.spaces import ObsLayout
+
+MAX_ROBOTS_PER_ARENA = 32
+"""robots per arena the all-pairs kernels accept (contact bit masks are 32 bits wide)"""
+DRIVE_ACCEL = 60.0
+"""largest change of a robot's velocity per second [m/s^2]: curve_env.physics.DRIVE_ACCEL"""
+TURN_ACCEL = 4000.0
+"""largest change of a robot's turn rate per second [rad/s^2]: curve_env.physics.TURN_ACCEL"""
+SPAWN_CLEARANCE = 0.02
+"""free space between spawned robots [m]: curve_env.env.SPAWN_CLEARANCE"""
+SPAWN_MARGIN = 0.01
+"""spawned centres keep r + this from the walls [m], as CurveTrackingEnv._spawn"""
+BROAD_MARGIN = 0.005
+"""pairs closer than 2r + this are checked for contact within a substep [m]"""
+CONTACT_TOLERANCE = 1e-5
+"""a gap below this counts as a contact [m]"""
+POSITION_ITERATIONS = 8
+"""Gauss-Seidel passes of the overlap projection per substep"""
+VELOCITY_ITERATIONS = 8
+"""passes of the velocity contact solve per substep"""
+_WALLS = 4  # bottom, right, top, left: the order of the pymunk world's walls
+
+
+@dataclass
+class BatchedStep:
+    """What one `BatchedSim.step` produced; rows are arena-major (row = arena * n + robot)."""
+
+    obs: NDArray[np.float32]
+    """(B n, D) observations in `ObsLayout` order; first observations of the next episode for
+    arenas that truncated in this step"""
+    reward: NDArray[np.float64]
+    """(B n,) total reward of the step"""
+    terms: dict[str, NDArray[np.float64]]
+    """reward terms {name: (B n,)} in `rewards.TERMS` order"""
+    truncated: NDArray[np.bool_]
+    """(B,) arenas whose episode ended with this step (and that were reset)"""
+    final_obs: NDArray[np.float32] | None
+    """(B n, D) observations at the end of this step before any reset, None if none ended"""
+
+
+class BatchedSim:
+    """B arenas x n robots tracking one closed curve each; see the module docstring.
+
+    Arguments:
+        n_arenas: B >= 1.
+        env_config: `curve_env.config.EnvConfig` keys (as `CurveTrackingEnv(**env_config)`);
+            `n_robots` is n per arena, `curves` must name one curve unless `arena_curves` is
+            given. `schedule`, holonomic actuation and rendering are not supported (ValueError);
+            comms settings are unused.
+        seed: arena b's generator is seeded `seed + b` (None: fresh entropy).
+        arena_curves: optional curve specs; arena b tracks `arena_curves[b % len]`.
+    """
+
+    def __init__(self, n_arenas: int, env_config: dict[str, Any] | None = None, *,
+                 seed: int | None = 0, arena_curves: Sequence[Any] | None = None) -> None:
+        if isinstance(n_arenas, bool) or not isinstance(n_arenas, (int, np.integer)) \
+                or n_arenas < 1:
+            raise ValueError(f"n_arenas must be an integer >= 1, got {n_arenas!r}")
+        config = dict(env_config or {})
+        if not isinstance(env_config, (dict, type(None))):
+            raise ValueError(f"env_config must be a dict of EnvConfig keys, got {env_config!r}")
+        cfg = EnvConfig.from_kwargs(**config)
+        if cfg.schedule:
+            raise ValueError("schedule is not supported by the batched form (fixed robot set)")
+        if cfg.actuation != "unicycle":
+            raise ValueError(f"actuation must be 'unicycle' in the batched form, got {cfg.actuation!r}")
+        if cfg.render_mode is not None:
+            raise ValueError(f"render_mode must be None in the batched form, got {cfg.render_mode!r}")
+        if cfg.max_robots != cfg.n_robots:
+            raise ValueError(f"max_robots must equal n_robots ({cfg.n_robots}) in the batched "
+                             f"form, got {cfg.max_robots}")
+        n = cfg.n_robots
+        if not 1 <= n <= MAX_ROBOTS_PER_ARENA:
+            raise ValueError(f"n_robots must be in [1, {MAX_ROBOTS_PER_ARENA}] per arena, got {n}")
+        if arena_curves is None:
+            if len(cfg.curves) != 1:
+                raise ValueError(f"curves must name one curve per arena, got {len(cfg.curves)}; "
+                                 "pass arena_curves=[...] for different curves per arena")
+            specs = [cfg.curves[0]]
+        else:
+            specs = list(arena_curves)
+            if not specs:
+                raise ValueError("arena_curves must hold at least one curve")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                                 or seed < 0):
+            raise ValueError(f"seed must be an integer >= 0 or None, got {seed!r}")
+        self.cfg = cfg
+        self.n_arenas = int(n_arenas)
+        self.n_robots = n
+        self.n_rows = self.n_arenas * n
+        self.max_cycles = cfg.max_cycles
+        self.curves: tuple[Curve, ...] = tuple(self._load_curve(s) for s in specs)
+        self.lengths = np.array([c.length for c in self.curves])
+        requested = np.array([c.spacing or cfg.spacing for c in self.curves])
+        self.capacities = np.maximum(1, np.floor(self.lengths / requested + 1e-9)).astype(np.int64)
+        self.spacings = self.lengths / self.capacities
+        for c, cap in zip(self.curves, self.capacities):
+            if n > cap:
+                raise ValueError(f"n_robots={n} exceeds the capacity N={cap} of curve {c.name!r} "
+                                 "(every robot is admitted in the batched form)")
+        self.arena_curve = np.arange(self.n_arenas, dtype=np.int64) % len(self.curves)
+        self.layout = ObsLayout(n_neighbours=cfg.n_neighbours, n_preview=len(cfg.preview_distances),
+                                n_curves=cfg.max_curves, n_inbox=cfg.n_inbox,
+                                max_robots=max(cfg.max_robots, 1))
+        self._pack_curves()
+        self._allocate()
+        self._rngs = [np.random.default_rng(None if seed is None else seed + b)
+                      for b in range(self.n_arenas)]
+        self._ready = False
+
+    # ------------------------------------------------------------------ construction
+    def _load_curve(self, spec) -> Curve:
+        curve = load(spec, arena=self.cfg.arena, robot_radius=self.cfg.robot.radius)
+        if self.cfg.curve_resolution:
+            curve = curve.resample(self.cfg.curve_resolution)
+        return curve
+
+    def _pack_curves(self) -> None:
+        """Concatenate every curve's polyline arrays; curve c owns rows voff[c]:voff[c + 1]
+        (and arc rows voff[c] + c : voff[c + 1] + c + 1)."""
+        cs = self.curves
+        m = np.array([len(c.vertices) for c in cs], dtype=np.int64)
+        self._voff = np.concatenate([[0], np.cumsum(m)]).astype(np.int64)
+        cat = np.concatenate
+        self._vx = cat([c._vx for c in cs])
+        self._vy = cat([c._vy for c in cs])
+        self._sx = cat([c._sx for c in cs])
+        self._sy = cat([c._sy for c in cs])
+        self._seglen = cat([c._seglen for c in cs])
+        self._inv_len2 = cat([c._inv_len2 for c in cs])
+        self._vtan = np.ascontiguousarray(cat([c._vtan for c in cs]))
+        self._dir = np.ascontiguousarray(cat([c._dir for c in cs]))
+        self._vcurv = cat([c._vcurv for c in cs])
+        self._arc = cat([np.asarray(c.arc) for c in cs])
+        self._orient = np.array([float(c.orientation) for c in cs])
+        # speed profiles as numpy's periodic np.interp extends them: (xp[-1] - L, xp, xp[0] + L)
+        xps, fps, poff = [], [], [0]
+        for c in cs:
+            if c._profile_fn is not None:
+                u = np.asarray(c.arc[:-1])
+                xp, fp = u, c.speed_scale(u)
+            elif c._profile_u is not None:
+                xp, fp = c._profile_u, c._profile_s
+            else:
+                xp = fp = np.zeros(0)
+            if xp.size:
+                xp = np.asarray(xp, dtype=np.float64) % c.length
+                order = np.argsort(xp)
+                xp, fp = xp[order], np.asarray(fp, dtype=np.float64)[order]
+                xp = np.concatenate((xp[-1:] - c.length, xp, xp[0:1] + c.length))
+                fp = np.concatenate((fp[-1:], fp, fp[0:1]))
+            xps.append(xp)
+            fps.append(fp)
+            poff.append(poff[-1] + xp.size)
+        self._pxp = cat(xps).astype(np.float64)
+        self._pfp = cat(fps).astype(np.float64)
+        self._poff = np.asarray(poff, dtype=np.int64)
+
+    def _allocate(self) -> None:
+        B, n, N = self.n_arenas, self.n_robots, self.n_rows
+        K, P, lay = self.cfg.n_neighbours, len(self.cfg.preview_distances), self.layout
+        self.position = np.zeros((B, n, 2))
+        self.angle = np.zeros((B, n))  # unwrapped body angle [rad], as pymunk keeps it
+        self.velocity = np.zeros((B, n, 2))
+        self.angular_velocity = np.zeros((B, n))
+        self.cycle = np.zeros(B, dtype=np.int64)
+        self._hint = np.zeros((B, n))
+        self._hinted = np.zeros(B, dtype=np.bool_)
+        self._cand = np.zeros((n * (n - 1) // 2 + 1, 2), dtype=np.int64)
+        self.robot_contacts = np.zeros(N, dtype=np.int64)
+        self.wall_contacts = np.zeros(N, dtype=np.int64)
+        self.heading = np.zeros(N)
+        self.u = np.zeros(N)
+        self.curve_distance = np.zeros((N, 1))
+        self.curve_point = np.zeros((N, 1, 2))
+        self.tangent = np.zeros((N, 2))
+        self.curvature = np.zeros(N)
+        self.preview = np.zeros((N, P, 2))
+        self.desired_speed = np.zeros(N)
+        self.ring_gap = np.zeros((N, 2))
+        self.ring_uid = np.zeros((N, 2), dtype=np.int64)
+        self.has_ring = np.zeros(N, dtype=np.bool_)
+        self.neighbour_rows = np.zeros((N, K), dtype=np.int64)
+        self.along_speed = np.zeros(N)
+        self.contacts = np.zeros(N)
+        self._ds = np.asarray(self.cfg.preview_distances, dtype=np.float64)
+        self._uid = np.tile(np.arange(n, dtype=np.int64), B)
+        self._zero_i = np.zeros(N, dtype=np.int64)
+        self._spacing = self.spacings[np.repeat(self.arena_curve, n)]
+        self._refused = np.zeros((N, 1), dtype=np.bool_)
+        self._inbox = np.zeros((N, lay.n_inbox, 7), dtype=np.float32)
+        self._admitted = np.ones(N, dtype=np.bool_)
+        self._sent = np.zeros(N)
+        self._commands = np.zeros((B, n, 2))
+        self._all = np.ones(B, dtype=np.bool_)
+        robot = self.cfg.robot
+        self._robot = np.array([robot.radius, robot.max_speed, robot.max_omega,
+                                0.5 * robot.axle_length])
+        dt = self.cfg.control_dt / self.cfg.substeps
+        self.dt = dt
+        self._physics = np.array([self.cfg.arena[0], self.cfg.arena[1], dt,
+                                  DRIVE_ACCEL * dt, TURN_ACCEL * dt, self.cfg.sensing_radius])
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, seeds: int | Sequence[int | None] | None = None) -> NDArray[np.float32]:
+        """Start a new episode in every arena; returns the first observations (B n, D).
+
+        `seeds`: None (each arena continues its generator), an int s (arena b reseeded s + b),
+        or one int-or-None per arena.
+        """
+        if seeds is None:
+            per = [None] * self.n_arenas
+        elif isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+            per = [int(seeds) + b for b in range(self.n_arenas)]
+        else:
+            per = list(seeds)
+            if len(per) != self.n_arenas:
+                raise ValueError(f"seeds must hold {self.n_arenas} entries, got {len(per)}")
+        for b, s in enumerate(per):
+            if s is not None:
+                if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0:
+                    raise ValueError(f"seeds[{b}] must be an integer >= 0 or None, got {s!r}")
+                self._rngs[b] = np.random.default_rng(int(s))
+        self._reset_arenas(np.arange(self.n_arenas))
+        self._ready = True
+        return self.observations()
+
+    def _reset_arenas(self, arenas: NDArray[np.int64]) -> None:
+        """Spawn fresh robots in `arenas` and measure them (velocities and contacts zero)."""
+        n, r = self.n_robots, self.cfg.robot.radius
+        w, h = self.cfg.arena
+        lo = (r + SPAWN_MARGIN, r + SPAWN_MARGIN)
+        hi = (w - r - SPAWN_MARGIN, h - r - SPAWN_MARGIN)
+        min_d = 2 * r + SPAWN_CLEARANCE
+        mask = np.zeros(self.n_arenas, dtype=np.bool_)
+        for b in arenas:
+            rng = self._rngs[b]
+            placed = np.zeros((n, 2))
+            count = 0
+            for _ in range(200):  # CurveTrackingEnv._spawn, draw for draw
+                count = _accept(rng.uniform(lo, hi, size=(64, 2)), placed, count, min_d)
+                if count == n:
+                    break
+            if count < n:
+                raise ValueError(f"could not place {n} robots clear of the others in the arena")
+            self.position[b] = placed
+            self.angle[b] = rng.uniform(-np.pi, np.pi, size=n)
+            mask[b] = True
+        self._clear(mask)
+        self._run(mask, False)
+
+    def _clear(self, mask: NDArray[np.bool_]) -> None:
+        self.velocity[mask] = 0.0
+        self.angular_velocity[mask] = 0.0
+        self.cycle[mask] = 0
+        self._hinted[mask] = False
+        rows = np.repeat(mask, self.n_robots)
+        self.robot_contacts[rows] = 0
+        self.wall_contacts[rows] = 0
+
+    def set_poses(self, arena: int, positions: ArrayLike, headings: ArrayLike) -> None:
+        """Put arena `arena`'s robots at rest at `positions` (n, 2) [m], `headings` (n,) [rad]
+        (its step count is kept); observations are measured anew."""
+        if isinstance(arena, bool) or not isinstance(arena, (int, np.integer)) \
+                or not 0 <= arena < self.n_arenas:
+            raise ValueError(f"arena must be an index in [0, {self.n_arenas}), got {arena!r}")
+        n, r = self.n_robots, self.cfg.robot.radius
+        pos = np.asarray(positions, dtype=np.float64)
+        head = np.asarray(headings, dtype=np.float64)
+        if pos.shape != (n, 2) or head.shape != (n,):
+            raise ValueError(f"positions must have shape ({n}, 2) and headings ({n},), "
+                             f"got {pos.shape} and {head.shape}")
+        if not (np.isfinite(pos).all() and np.isfinite(head).all()):
+            raise ValueError("positions and headings must be finite")
+        w, h = self.cfg.arena
+        if (pos < r).any() or (pos[:, 0] > w - r).any() or (pos[:, 1] > h - r).any():
+            raise ValueError("every robot must lie inside the arena")
+        d = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+        if n > 1 and d[np.triu_indices(n, 1)].min() < 2 * r:
+            raise ValueError("robots overlap")
+        self.position[arena] = pos
+        self.angle[arena] = head
+        mask = np.zeros(self.n_arenas, dtype=np.bool_)
+        mask[arena] = True
+        cycle = self.cycle[arena]
+        self._clear(mask)
+        self.cycle[arena] = cycle
+        self._run(mask, False)
+
+    # ------------------------------------------------------------------ stepping
+    def _check_actions(self, actions: ArrayLike) -> NDArray[np.float64]:
+        B, n = self.n_arenas, self.n_robots
+        try:
+            a = np.asarray(actions)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"actions are not an array of numbers: {err}") from None
+        if a.shape not in ((B * n, 2), (B, n, 2)):
+            raise ValueError(f"actions must have shape ({B * n}, 2) or ({B}, {n}, 2), "
+                             f"got {a.shape}")
+        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+            raise ValueError(f"actions must be real numbers, got dtype {a.dtype}")
+        a = a.reshape(B, n, 2).astype(np.float64)
+        if not np.isfinite(a).all():
+            b, i = np.argwhere(~np.isfinite(a).all(axis=2))[0]
+            raise ValueError(f"arena {b}, robot {i}: non-finite action {a[b, i].tolist()}")
+        return a
+
+    def step(self, actions: ArrayLike) -> BatchedStep:
+        """Advance every arena one control step with motion `actions` (B n, 2) or (B, n, 2) in
+        [-1, 1] (v / v_max, omega / omega_max; clipped); arenas at `max_cycles` reset."""
+        if not self._ready:
+            raise ValueError("call reset() before step()")
+        self._commands[...] = self._check_actions(actions)
+        self._run(self._all, True)
+        self.cycle += 1
+        obs = self.observations()
+        total, terms = self.rewards()
+        truncated = self.cycle >= self.max_cycles
+        final = None
+        if truncated.any():
+            final = obs
+            self._reset_arenas(np.flatnonzero(truncated))
+            obs = self.observations()
+        return BatchedStep(obs=obs, reward=total, terms=terms, truncated=truncated,
+                           final_obs=final)
+
+    def _run(self, mask: NDArray[np.bool_], physics: bool) -> None:
+        _advance(mask, physics, self.cfg.substeps, self._robot, self._physics,
+                 self.position, self.angle, self.velocity, self.angular_velocity,
+                 self._commands, self._cand, self.robot_contacts, self.wall_contacts,
+                 self.arena_curve, self._voff, self._arc, self._vx, self._vy, self._sx, self._sy,
+                 self._seglen, self._inv_len2, self._vtan, self._dir, self._vcurv, self.lengths,
+                 self._orient, self._poff, self._pxp, self._pfp, self._ds, self.cfg.desired_speed,
+                 self._hint, self._hinted, self.heading, self.u, self.curve_distance,
+                 self.curve_point, self.tangent, self.curvature, self.preview,
+                 self.desired_speed, self.ring_gap, self.ring_uid, self.has_ring,
+                 self.neighbour_rows, self.along_speed, self.contacts)
+
+    # ------------------------------------------------------------------ reading
+    def observations(self) -> NDArray[np.float32]:
+        """(B n, D) observations of the current state, `curve_env.observations.build`."""
+        N = self.n_rows
+        inp = observations.ObsInputs(
+            uid=self._uid, position=self.position.reshape(N, 2), heading=self.heading,
+            velocity=self.velocity.reshape(N, 2),
+            angular_velocity=self.angular_velocity.reshape(N), target=self._zero_i,
+            assigned=self._zero_i, distance=self.curve_distance.reshape(N),
+            point=self.curve_point.reshape(N, 2), tangent=self.tangent,
+            curvature=self.curvature, desired_speed=self.desired_speed, spacing=self._spacing,
+            ring_gap=self.ring_gap, ring_uid=self.ring_uid, preview=self.preview,
+            neighbour_rows=self.neighbour_rows, curve_distance=self.curve_distance,
+            curve_point=self.curve_point, refused=self._refused, inbox=self._inbox,
+        )
+        return observations.build(inp, self.layout)
+
+    def rewards(self) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
+        """Total (B n,) and terms of the last step, `curve_env.rewards.compute`."""
+        return rewards.compute(self.cfg.reward, self._admitted,
+                               self.curve_distance.reshape(self.n_rows), self._spacing,
+                               self.ring_gap, self.has_ring, self.along_speed,
+                               self.desired_speed, self.cfg.robot.max_speed, self.contacts,
+                               self._sent)
+
+
+# ---------------------------------------------------------------------- compiled kernels
+@numba.njit(cache=True)
+def _accept(cand, placed, count, min_d):  # pragma: no cover
+    """Greedily accept candidates (64, 2) at least `min_d` from every placed one (as
+    CurveTrackingEnv._spawn); returns the new count."""
+    k = placed.shape[0]
+    for c in range(cand.shape[0]):
+        px, py = cand[c, 0], cand[c, 1]
+        ok = True
+        if count > 0:
+            best = math.inf
+            for q in range(count):
+                best = min(best, math.hypot(placed[q, 0] - px, placed[q, 1] - py))
+            ok = best >= min_d
+        if ok:
+            placed[count, 0], placed[count, 1] = px, py
+            count += 1
+            if count == k:
+                break
+    return count
+
+
+@numba.njit(cache=True, inline="always")
+def _wheel_limit(v, w, max_speed, half_axle):  # pragma: no cover
+    fastest = abs(v) + abs(w) * half_axle
+    if fastest > max_speed:
+        s = max_speed / fastest
+        return v * s, w * s
+    return v, w
+
+
+@numba.njit(cache=True)
+def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand, rbits,
+                   wbits):  # pragma: no cover
+    """One control step of arena b (see the module docstring); contact bit masks per robot."""
+    n = pos.shape[1]
+    radius, max_speed, max_omega, half_axle = robot[0], robot[1], robot[2], robot[3]
+    width, height, dt, dv_max, dw_max = phys[0], phys[1], phys[2], phys[3], phys[4]
+    diam = 2.0 * radius
+    diam2 = diam * diam
+    broad2 = (diam + BROAD_MARGIN) ** 2
+    touch2 = (diam + CONTACT_TOLERANCE) ** 2
+    xhi, yhi = width - radius, height - radius
+    half = 0.5 * dt
+    v_cmd = np.empty(n)
+    w_cmd = np.empty(n)
+    for i in range(n):
+        # the env scales motion into the wheel limits, and the pymunk world once more
+        v = min(max(cmd[b, i, 0], -1.0), 1.0) * max_speed
+        w = min(max(cmd[b, i, 1], -1.0), 1.0) * max_omega
+        v, w = _wheel_limit(v, w, max_speed, half_axle)
+        v_cmd[i], w_cmd[i] = _wheel_limit(v, w, max_speed, half_axle)
+        rbits[i] = 0
+        wbits[i] = 0
+    for _sub in range(substeps):
+        for i in range(n):
+            pos[b, i, 0] = pos[b, i, 0] + vel[b, i, 0] * dt
+            pos[b, i, 1] = pos[b, i, 1] + vel[b, i, 1] * dt
+            ang[b, i] = ang[b, i] + angvel[b, i] * dt
+        nc = 0
+        for i in range(n):
+            xi, yi = pos[b, i, 0], pos[b, i, 1]
+            for j in range(i + 1, n):
+                dx, dy = pos[b, j, 0] - xi, pos[b, j, 1] - yi
+                d2 = dx * dx + dy * dy
+                if d2 < broad2:
+                    cand[nc, 0], cand[nc, 1] = i, j
+                    nc += 1
+                    if d2 < touch2:
+                        rbits[i] |= np.uint32(1) << np.uint32(j)
+                        rbits[j] |= np.uint32(1) << np.uint32(i)
+            if yi - radius < CONTACT_TOLERANCE:
+                wbits[i] |= np.uint32(1)
+            if xhi - xi < CONTACT_TOLERANCE:
+                wbits[i] |= np.uint32(2)
+            if yhi - yi < CONTACT_TOLERANCE:
+                wbits[i] |= np.uint32(4)
+            if xi - radius < CONTACT_TOLERANCE:
+                wbits[i] |= np.uint32(8)
+        # overlap projection: pairs in index order, then the walls
+        for _it in range(POSITION_ITERATIONS if nc else 1):
+            for c in range(nc):
+                i, j = cand[c, 0], cand[c, 1]
+                dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
+                d2 = dx * dx + dy * dy
+                if d2 < diam2:
+                    d = math.sqrt(d2)
+                    if d > 1e-12:
+                        nx, ny = dx / d, dy / d
+                    else:  # coincident centres: a fixed direction keeps it deterministic
+                        nx, ny = 1.0, 0.0
+                    corr = 0.5 * (diam - d)
+                    pos[b, i, 0] -= nx * corr
+                    pos[b, i, 1] -= ny * corr
+                    pos[b, j, 0] += nx * corr
+                    pos[b, j, 1] += ny * corr
+            for i in range(n):
+                pos[b, i, 0] = min(max(pos[b, i, 0], radius), xhi)
+                pos[b, i, 1] = min(max(pos[b, i, 1], radius), yhi)
+        # drive: velocity towards the command, limited like the pymunk world's joints
+        for i in range(n):
+            phi = ang[b, i] + w_cmd[i] * half
+            dvx = v_cmd[i] * math.cos(phi) - vel[b, i, 0]
+            dvy = v_cmd[i] * math.sin(phi) - vel[b, i, 1]
+            norm = math.sqrt(dvx * dvx + dvy * dvy)
+            if norm > dv_max:
+                f = dv_max / norm
+                dvx, dvy = dvx * f, dvy * f
+            vel[b, i, 0] += dvx
+            vel[b, i, 1] += dvy
+            dw = min(max(w_cmd[i] - angvel[b, i], -dw_max), dw_max)
+            angvel[b, i] += dw
+        # velocity contacts: no approach beyond the gap within the next substep
+        for _it in range(VELOCITY_ITERATIONS if nc else 1):
+            for c in range(nc):
+                i, j = cand[c, 0], cand[c, 1]
+                dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
+                d = math.sqrt(dx * dx + dy * dy)
+                if d > 1e-12:
+                    nx, ny = dx / d, dy / d
+                else:
+                    nx, ny = 1.0, 0.0
+                floor = -max(d - diam, 0.0) / dt
+                vn = (vel[b, j, 0] - vel[b, i, 0]) * nx + (vel[b, j, 1] - vel[b, i, 1]) * ny
+                if vn < floor:
+                    imp = 0.5 * (floor - vn)
+                    vel[b, i, 0] -= nx * imp
+                    vel[b, i, 1] -= ny * imp
+                    vel[b, j, 0] += nx * imp
+                    vel[b, j, 1] += ny * imp
+            for i in range(n):
+                x, y = pos[b, i, 0], pos[b, i, 1]
+                vel[b, i, 0] = min(max(vel[b, i, 0], -(x - radius) / dt), (xhi - x) / dt)
+                vel[b, i, 1] = min(max(vel[b, i, 1], -(y - radius) / dt), (yhi - y) / dt)
+
+
+@numba.njit(cache=True, inline="always")
+def _locate(u, arc, seglen, length):  # pragma: no cover
+    """`Curve._locate` for one arc length: segment and fraction (binary search, side right)."""
+    u = u % length
+    lo, hi = 0, arc.shape[0]
+    while lo < hi:  # first index with arc > u
+        mid = (lo + hi) >> 1
+        if arc[mid] > u:
+            hi = mid
+        else:
+            lo = mid + 1
+    i = min(max(lo - 1, 0), seglen.shape[0] - 1)
+    return i, (u - arc[i]) / seglen[i]
+
+
+@numba.njit(cache=True, inline="always")
+def _tangent(i, f, vtan):  # pragma: no cover
+    j = i + 1 if i + 1 < vtan.shape[0] else 0
+    tx = (1.0 - f) * vtan[i, 0] + f * vtan[j, 0]
+    ty = (1.0 - f) * vtan[i, 1] + f * vtan[j, 1]
+    norm = math.sqrt(tx * tx + ty * ty)
+    return tx / norm, ty / norm
+
+
+@numba.njit(cache=True, inline="always")
+def _segment(px, py, s, vx, vy, sx, sy, inv_len2):  # pragma: no cover
+    ax, ay, bx, by = vx[s], vy[s], sx[s], sy[s]
+    t = min(max(((px - ax) * bx + (py - ay) * by) * inv_len2[s], 0.0), 1.0)
+    dx, dy = px - ax - t * bx, py - ay - t * by
+    return t, dx * dx + dy * dy
+
+
+@numba.njit(cache=True)
+def _project_one(px, py, hint, hinted, arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
+                 length):  # pragma: no cover
+    """Segment and fraction of the closest point: `Curve.project`'s window search around the
+    hint, or (no hint, small curve, or window lost) a global scan, ties to the lowest segment."""
+    m = seglen.shape[0]
+    if hinted and m > 2 * _WINDOW + 1:
+        i, f = _locate(hint, arc, seglen, length)
+        tx, ty = _tangent(i, f, vtan)
+        qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
+        centre, _ = _locate(hint + ((px - qx) * tx + (py - qy) * ty), arc, seglen, length)
+        for _round in range(_WINDOW_ROUNDS):
+            best_k, best_d2, best_s, best_t = 0, 0.0, 0, 0.0
+            for k in range(2 * _WINDOW + 1):
+                s = centre + k - _WINDOW
+                if s < 0:
+                    s += m
+                elif s >= m:
+                    s -= m
+                t, d2 = _segment(px, py, s, vx, vy, sx, sy, inv_len2)
+                if k == 0 or d2 < best_d2:
+                    best_k, best_d2, best_s, best_t = k, d2, s, t
+            centre = best_s
+            if best_k != 0 and best_k != 2 * _WINDOW:
+                return best_s, best_t
+    best_d2, best_s, best_t = math.inf, 0, 0.0
+    for s in range(m):
+        t, d2 = _segment(px, py, s, vx, vy, sx, sy, inv_len2)
+        if d2 < best_d2:
+            best_d2, best_s, best_t = d2, s, t
+    return best_s, best_t
+
+
+@numba.njit(cache=True, inline="always")
+def _interp(x, xp, fp):  # pragma: no cover
+    """numpy's np.interp for one x inside [xp[0], xp[-1]] (xp ascending)."""
+    last = xp.shape[0] - 1
+    if x >= xp[last]:
+        return fp[last]
+    lo, hi = 0, last
+    while hi - lo > 1:  # xp[lo] <= x < xp[hi]
+        mid = (lo + hi) >> 1
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    slope = (fp[hi] - fp[lo]) / (xp[hi] - xp[lo])
+    res = slope * (x - xp[lo]) + fp[lo]
+    if math.isnan(res):
+        res = slope * (x - xp[hi]) + fp[hi]
+        if math.isnan(res) and fp[lo] == fp[hi]:
+            res = fp[lo]
+    return res
+
+
+@numba.njit(cache=True)
+def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits, robot_contacts,
+                   wall_contacts, arena_curve, voff, arc_all, vx_all, vy_all, sx_all, sy_all,
+                   seglen_all, inv_len2_all, vtan_all, dir_all, vcurv_all, lengths, orient,
+                   poff, pxp, pfp, ds, desired, sensing, hint, hinted, heading, u_out, dist_out,
+                   point_out, tangent_out, curv_out, preview_out, desired_out, ring_gap,
+                   ring_uid, has_ring, nb_rows, along, contacts):  # pragma: no cover
+    """Projection, curve fields, ring gaps, neighbours and contact counts of arena b's robots
+    (the quantities CurveTrackingEnv._observe computes for admitted robots)."""
+    n = pos.shape[1]
+    c = arena_curve[b]
+    o, e = voff[c], voff[c + 1]
+    m = e - o
+    arc = arc_all[o + c:e + c + 1]
+    vx, vy, sx, sy = vx_all[o:e], vy_all[o:e], sx_all[o:e], sy_all[o:e]
+    seglen, inv_len2 = seglen_all[o:e], inv_len2_all[o:e]
+    vtan, direc, vcurv = vtan_all[o:e], dir_all[o:e], vcurv_all[o:e]
+    length, orientation = lengths[c], orient[c]
+    xp, fp = pxp[poff[c]:poff[c + 1]], pfp[poff[c]:poff[c + 1]]
+    two_pi = 2.0 * math.pi
+    base = b * n
+    for i in range(n):
+        r = base + i
+        px, py = pos[b, i, 0], pos[b, i, 1]
+        wrapped = (ang[b, i] + math.pi) % two_pi - math.pi
+        heading[r] = wrapped - two_pi if wrapped >= math.pi else wrapped
+        rc = 0
+        bits = rbits[i]
+        while bits:
+            rc += 1
+            bits &= bits - np.uint32(1)
+        wc = 0
+        bits = wbits[i]
+        while bits:
+            wc += 1
+            bits &= bits - np.uint32(1)
+        robot_contacts[r], wall_contacts[r] = rc, wc
+        contacts[r] = float(rc + wc)
+        # Curve._projection (curves/base.py _closest), one point
+        s, t = _project_one(px, py, hint[b, i], hinted[b], arc, vx, vy, sx, sy, seglen,
+                            inv_len2, vtan, length)
+        qx, qy = vx[s] + t * sx[s], vy[s] + t * sy[s]
+        u = (arc[s] + t * seglen[s]) % length
+        dx, dy = px - qx, py - qy
+        d = math.hypot(dx, dy)
+        if t <= 0.0 or t >= 1.0:
+            v = (s + 1) % m if t >= 1.0 else s
+            side = vtan[v, 0] * dy - vtan[v, 1] * dx
+        else:
+            side = direc[s, 0] * dy - direc[s, 1] * dx
+        dist_out[r, 0] = (-1.0 if side > 0 else 1.0) * orientation * d
+        point_out[r, 0, 0], point_out[r, 0, 1] = qx, qy
+        tx, ty = _tangent(s, t, vtan)
+        tangent_out[r, 0], tangent_out[r, 1] = tx, ty
+        u_out[r] = u
+        hint[b, i] = u
+        # Curve.curvature_and_points and speed_scale
+        k, f = _locate(u, arc, seglen, length)
+        k1 = k + 1 if k + 1 < m else 0
+        curv_out[r] = (1.0 - f) * vcurv[k] + f * vcurv[k1]
+        for q in range(ds.shape[0]):
+            k, f = _locate(u + ds[q], arc, seglen, length)
+            preview_out[r, q, 0] = vx[k] + f * sx[k]
+            preview_out[r, q, 1] = vy[k] + f * sy[k]
+        scale = 1.0 if xp.shape[0] == 0 else _interp(u % length, xp, fp)
+        desired_out[r] = desired * scale
+        along[r] = vel[b, i, 0] * tx + vel[b, i, 1] * ty
+    hinted[b] = True
+    # neighbours.ring: every robot admitted; members sorted by u (stable insertion sort)
+    for i in range(n):
+        ui = u_out[base + i]
+        q = i
+        while q > 0 and ring_u[q - 1] > ui:
+            ring_u[q] = ring_u[q - 1]
+            ring_order[q] = ring_order[q - 1]
+            q -= 1
+        ring_u[q] = ui
+        ring_order[q] = i
+    for i in range(n):
+        r = base + i
+        if n == 1:
+            ring_gap[r, 0] = ring_gap[r, 1] = length
+            ring_uid[r, 0] = ring_uid[r, 1] = -1
+            has_ring[r] = False
+            continue
+        ui = u_out[r]
+        right, left = 0, 0
+        for q in range(n):  # searchsorted right / left
+            if ring_u[q] <= ui:
+                right += 1
+            if ring_u[q] < ui:
+                left += 1
+        a, bh = ring_order[right % n], ring_order[(left - 1) % n]
+        ring_uid[r, 0], ring_uid[r, 1] = a, bh
+        ring_gap[r, 0] = (u_out[base + a] - ui) % length
+        ring_gap[r, 1] = (ui - u_out[base + bh]) % length
+        has_ring[r] = True
+    # neighbours.nearest: k nearest strictly within the sensing radius, ties by index
+    kk = nb_rows.shape[1]
+    r2 = sensing * sensing
+    for i in range(n):
+        r = base + i
+        found = 0
+        for q in range(kk):
+            nb_rows[r, q] = -1
+        for j in range(n):
+            if j == i:
+                continue
+            dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
+            d2 = dx * dx + dy * dy
+            if not d2 < r2:
+                continue
+            q = min(found, kk)
+            while q > 0 and (best[q - 1] > d2 or (best[q - 1] == d2 and nb_rows[r, q - 1] > base + j)):
+                if q < kk:
+                    best[q] = best[q - 1]
+                    nb_rows[r, q] = nb_rows[r, q - 1]
+                q -= 1
+            if q < kk:
+                best[q] = d2
+                nb_rows[r, q] = base + j
+                found = min(found + 1, kk)
+
+
+@numba.njit(cache=True)
+def _advance(mask, physics, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand,
+             robot_contacts, wall_contacts, arena_curve, voff, arc, vx, vy, sx, sy, seglen,
+             inv_len2, vtan, direc, vcurv, lengths, orient, poff, pxp, pfp, ds, desired, hint,
+             hinted, heading, u_out, dist_out, point_out, tangent_out, curv_out, preview_out,
+             desired_out, ring_gap, ring_uid, has_ring, nb_rows, along, contacts):  # pragma: no cover
+    """For every arena in `mask`: one control step of physics (if `physics`), then measure."""
+    n = pos.shape[1]
+    rbits = np.zeros(n, dtype=np.uint32)
+    wbits = np.zeros(n, dtype=np.uint32)
+    ring_order = np.zeros(n, dtype=np.int64)
+    ring_u = np.zeros(n)
+    best = np.zeros(max(nb_rows.shape[1], 1))
+    for b in range(pos.shape[0]):
+        if not mask[b]:
+            continue
+        if physics:
+            _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand, rbits,
+                           wbits)
+        else:
+            rbits[:] = 0
+            wbits[:] = 0
+        _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits,
+                       robot_contacts, wall_contacts, arena_curve, voff, arc, vx, vy, sx, sy,
+                       seglen, inv_len2, vtan, direc, vcurv, lengths, orient, poff, pxp, pfp,
+                       ds, desired, phys[5], hint, hinted, heading, u_out, dist_out, point_out,
+                       tangent_out, curv_out, preview_out, desired_out, ring_gap, ring_uid,
+                       has_ring, nb_rows, along, contacts)

@@ -49,9 +49,11 @@ the target curve when no admitted robot of it is within the communication radius
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 
+import numba
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
@@ -110,6 +112,27 @@ def _bin_decode(x: NDArray, n_bins: int) -> NDArray[np.int64]:
     return np.clip(np.floor((x + 1.0) * 0.5 * n_bins), 0, n_bins - 1).astype(np.int64)
 
 
+@numba.njit(cache=True)
+def _decode(a, n_target, n_type, n_uid):  # pragma: no cover
+    """Clip (n, 9) actions to [-1, 1]; motion (n, 2), the five binned fields (5, n) as bin - 1
+    (bin for the message type) and the two bits (2, n): `_bin_decode` per field."""
+    n = a.shape[0]
+    motion = np.empty((n, 2))
+    bins = np.empty((5, n), dtype=np.int64)
+    bits = np.empty((2, n), dtype=np.bool_)
+    sizes = (n_target, n_type, n_uid, n_uid, n_uid)
+    for r in range(n):
+        for c in range(2):
+            motion[r, c] = min(max(a[r, c], -1.0), 1.0)
+        for f in range(5):
+            x = min(max(a[r, TARGET + f], -1.0), 1.0)
+            b = min(max(math.floor((x + 1.0) * 0.5 * sizes[f]), 0.0), sizes[f] - 1.0)
+            bins[f, r] = np.int64(b) - (0 if f == 1 else 1)
+        bits[0, r] = min(max(a[r, MSG_B0], -1.0), 1.0) > 0.0
+        bits[1, r] = min(max(a[r, MSG_B1], -1.0), 1.0) > 0.0
+    return motion, bins, bits
+
+
 @dataclass(frozen=True)
 class ActionCodec:
     """Encodes and decodes the flat action for a given number of curves and robot slots."""
@@ -119,23 +142,13 @@ class ActionCodec:
 
     def decode(self, actions: NDArray) -> DecodedActions:
         """Decode (n, 9) actions in [-1, 1] (values outside are clipped first)."""
-        a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
-        n_uid = self.max_robots + 1
-        # the five binned fields (TARGET .. MSG_J) at once, one row each: _bin_decode per column
-        n_bins = np.array([self.n_curves + 1, len(MsgType), n_uid, n_uid, n_uid], dtype=np.float64)
-        x = np.ascontiguousarray(a[:, TARGET:MSG_J + 1].T)
-        bins = np.clip(np.floor((x + 1.0) * 0.5 * n_bins[:, None]), 0, n_bins[:, None] - 1)
-        bins = bins.astype(np.int64) - np.array([1, 0, 1, 1, 1])[:, None]
-        return DecodedActions(
-            motion=a[:, MOTION],
-            target=bins[0],
-            msg_type=bins[1],
-            to=bins[2],
-            uid_k=bins[3],
-            uid_j=bins[4],
-            b0=a[:, MSG_B0] > 0.0,
-            b1=a[:, MSG_B1] > 0.0,
-        )
+        a = np.asarray(actions, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != ACTION_DIM:
+            raise ValueError(f"actions must have shape (n, {ACTION_DIM}), got {a.shape}")
+        motion, bins, bits = _decode(a, float(self.n_curves + 1), float(len(MsgType)),
+                                     float(self.max_robots + 1))
+        return DecodedActions(motion=motion, target=bins[0], msg_type=bins[1], to=bins[2],
+                              uid_k=bins[3], uid_j=bins[4], b0=bits[0], b1=bits[1])
 
     def encode(
         self, motion: NDArray | tuple[float, float], target: int = -1, message: Message | None = None

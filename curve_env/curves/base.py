@@ -406,7 +406,14 @@ def _tangent_one(i, f, vtan):  # pragma: no cover
 @numba.njit(cache=True)
 def _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length):  # pragma: no cover
     """Segment and fraction (n,) of the closest point in a window around each hint; `lost` (n,)
-    marks points whose minimum stayed on the window's edge for all rounds."""
+    marks points whose minimum stayed on the window's edge for all rounds.
+
+    The window is centred by a Newton step from the hint: the point's tangential offset t from
+    the hinted curve point, divided by 1 - kappa * n (kappa: mean signed curvature over
+    u* +- |t|, n: the point's offset along the left normal), the arc-length change of the closest
+    point to first order; the divisor is kept >= 0.2 near the centre of curvature. Without the
+    curvature factor a robot 0.5 m outside a 0.5 m circle lands |t| * 0.55 off, tens of
+    segments on a 40,000-point curve."""
     n, m = p.shape[0], seglen.shape[0]
     seg = np.empty(n, dtype=np.intp)
     frac = np.empty(n)
@@ -416,7 +423,17 @@ def _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length):
         i, f = _locate_one(hint[r], arc, seglen, length)
         tx, ty = _tangent_one(i, f, vtan)
         qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
-        centre, _ = _locate_one(hint[r] + ((px - qx) * tx + (py - qy) * ty), arc, seglen, length)
+        along = (px - qx) * tx + (py - qy) * ty
+        normal_offset = (py - qy) * tx - (px - qx) * ty
+        # mean curvature over +-|along| (fine polylines lump their turn into few vertices)
+        half = max(abs(along), seglen[i])
+        ia, fa = _locate_one(hint[r] - half, arc, seglen, length)
+        ib, fb = _locate_one(hint[r] + half, arc, seglen, length)
+        ax_, ay_ = _tangent_one(ia, fa, vtan)
+        bx_, by_ = _tangent_one(ib, fb, vtan)
+        kappa = math.atan2(ax_ * by_ - ay_ * bx_, ax_ * bx_ + ay_ * by_) / (2.0 * half)
+        step = along / max(1.0 - kappa * normal_offset, 0.2)
+        centre, _ = _locate_one(hint[r] + step, arc, seglen, length)
         edge = True
         for _round in range(_WINDOW_ROUNDS):
             best_k, best_d2, best_s, best_t = 0, 0.0, 0, 0.0

@@ -625,7 +625,17 @@ def _project_one(px, py, hint, hinted, arc, vx, vy, sx, sy, seglen, inv_len2, vt
         i, f = _locate(hint, arc, seglen, length)
         tx, ty = _tangent(i, f, vtan)
         qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
-        centre, _ = _locate(hint + ((px - qx) * tx + (py - qy) * ty), arc, seglen, length)
+        # the curvature-corrected Newton step of curves/base.py _local_search
+        along = (px - qx) * tx + (py - qy) * ty
+        normal_offset = (py - qy) * tx - (px - qx) * ty
+        half = max(abs(along), seglen[i])
+        ia, fa = _locate(hint - half, arc, seglen, length)
+        ib, fb = _locate(hint + half, arc, seglen, length)
+        ax, ay = _tangent(ia, fa, vtan)
+        bx, by = _tangent(ib, fb, vtan)
+        kappa = math.atan2(ax * by - ay * bx, ax * bx + ay * by) / (2.0 * half)
+        step = along / max(1.0 - kappa * normal_offset, 0.2)
+        centre, _ = _locate(hint + step, arc, seglen, length)
         for _round in range(_WINDOW_ROUNDS):
             best_k, best_d2, best_s, best_t = 0, 0.0, 0, 0.0
             for k in range(2 * _WINDOW + 1):

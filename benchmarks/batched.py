@@ -1,0 +1,71 @@
+"""Batched-form throughput: robot-steps/s of `BatchedSim.step` and `BatchedCurveVecEnv.step`.
+
+    python -m benchmarks.batched            # B = 1, 64, 1024 arenas x 10 robots
+    python -m benchmarks.batched --quick    # fewer steps and repeats
+
+One thread (numba kernels are serial; torch is not involved), the default circle and config,
+uniform random motion actions drawn before timing. `BatchedSim.step` is physics, projection,
+neighbours, observations and rewards; the VecEnv step adds the motion-mode observation
+transform, dones and infos. Figures are medians over repeats; the first step of each size
+(compilation, caches) is not timed. Benchmarks print; tests never assert timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from curve_env.batched import BatchedSim  # noqa: E402
+from training.batched_vec_env import BatchedCurveVecEnv  # noqa: E402
+
+ROBOTS = 10
+ARENAS = (1, 64, 1024)
+CONFIG = {"curves": ["circle"], "n_robots": ROBOTS}
+
+
+def _rates(step, actions: list[np.ndarray], rows: int, steps: int, repeats: int) -> float:
+    """Median robot-steps/s of `steps` calls of `step(actions[k])` over `repeats` runs."""
+    step(actions[0])
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for k in range(steps):
+            step(actions[k % len(actions)])
+        rates.append(rows * steps / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def _budget(arenas: int, quick: bool) -> tuple[int, int]:
+    """(steps, repeats) for about the same robot-steps per size."""
+    steps = max(20, int((2e5 if quick else 1e6) / (arenas * ROBOTS)))
+    return min(steps, 2000), (3 if quick else 5)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps and repeats")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(0)
+    print(f"robot-steps/s, {ROBOTS} robots per arena, circle, one thread (medians)")
+    print(f"{'arenas':>7} {'BatchedSim.step':>16} {'VecEnv.step':>12}")
+    for b in ARENAS:
+        steps, repeats = _budget(b, args.quick)
+        rows = b * ROBOTS
+        actions = [rng.uniform(-1, 1, (rows, 2)).astype(np.float32) for _ in range(8)]
+        sim = BatchedSim(b, CONFIG, seed=0)
+        sim.reset()
+        sim_rate = _rates(sim.step, actions, rows, steps, repeats)
+        vec = BatchedCurveVecEnv(CONFIG, n_arenas=b, seed=0)
+        vec.reset()
+        vec_rate = _rates(vec.step, actions, rows, steps, repeats)
+        print(f"{b:>7} {sim_rate:>16,.0f} {vec_rate:>12,.0f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -122,21 +122,23 @@ class RobotProtocol:
         """uid of the nearest admitted robot of `curve` in the neighbour slots within radius,
         other than those in `skip`."""
         nb = v.neighbours
-        d = np.hypot(nb[:, 1], nb[:, 2])
-        ok = (nb[:, 0] > 0.5) & (nb[:, 7] > 0.5) & (np.rint(nb[:, 6]) == curve) & (d <= radius)
-        ok &= ~np.isin(np.rint(nb[:, 5]), list(skip))
-        if not ok.any():
-            return -1
-        return int(np.rint(nb[np.flatnonzero(ok)[np.argmin(d[ok])], 5]))
+        nearest, nearest_d = -1, np.inf  # the first of equally near ones
+        # a loop over the K slots: numpy calls on (K,) arrays cost more than this per step
+        for row, d in zip(nb.tolist(), np.hypot(nb[:, 1], nb[:, 2]).tolist()):
+            if row[0] > 0.5 and row[7] > 0.5 and round(row[6]) == curve and d <= radius:
+                uid = round(row[5])
+                if uid not in skip and (nearest < 0 or d < nearest_d):
+                    nearest, nearest_d = uid, d
+        return nearest
 
     # ------------------------------------------------------------------ step
     def step(self, v: View, now: float) -> Decision:
         """Read the inbox, update the memory, and decide this step's target, message and mode."""
-        for row in v.inbox:
+        for row in v.inbox.tolist():
             if row[0] < 0.5:
                 continue
-            kind = MsgType(int(np.rint(row[1])))
-            sender, k, j = (int(np.rint(x)) for x in row[2:5])
+            kind = MsgType(round(row[1]))
+            sender, k, j = (round(x) for x in row[2:5])
             b0, b1 = bool(row[5] > 0.5), bool(row[6] > 0.5)
             if kind == MsgType.REQUEST:
                 self._on_request(v, now, k)
@@ -155,7 +157,7 @@ class RobotProtocol:
         return self.outbox.popleft() if self.outbox else Message()
 
     def _expire(self, v: View, now: float) -> None:
-        ring = {int(x) for x in v.ring_uid}
+        ring = set(v.ring_uid.tolist())
         keep = []
         for r in self.reservations:
             gap = float(v.ring_gap[0]) if r.ahead else float(np.min(v.ring_gap))
@@ -163,11 +165,15 @@ class RobotProtocol:
             if now < r.until and r.uid_k not in ring and not shrunk and v.admitted:
                 keep.append(r)
         self.reservations = keep
+        self.expire_memory(now)
+        if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
+            self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
+
+    def expire_memory(self, now: float) -> None:
+        """Forget ring passes started or passed on `reply_timeout` or longer ago."""
         horizon = self.preset.reply_timeout
         self.originated = {k: t for k, t in self.originated.items() if now - t < horizon}
         self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
-        if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
-            self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
 
     # ------------------------------------------------------------------ admitted robots
     def _reserve(self, now: float, k: int, gap: float, ahead: bool) -> None:
@@ -222,10 +228,9 @@ class RobotProtocol:
         slots within `request_range` (protocol 'short'), else the ring neighbour behind."""
         if self.preset.protocol == "short":
             nb = v.neighbours
-            d = np.hypot(nb[:, 1], nb[:, 2])
-            near = (nb[:, 0] > 0.5) & (np.rint(nb[:, 5]) == j) & (d <= self.preset.request_range)
-            if near.any():
-                return j
+            for row, d in zip(nb.tolist(), np.hypot(nb[:, 1], nb[:, 2]).tolist()):
+                if row[0] > 0.5 and round(row[5]) == j and d <= self.preset.request_range:
+                    return j
         return behind
 
     # ------------------------------------------------------------------ requesters
@@ -254,14 +259,13 @@ class RobotProtocol:
             return Decision(c, self._pop(), HOLD)
         msg = self._pop()
         self.off_curve = {u: t for u, t in self.off_curve.items() if now - t < self.preset.reply_timeout}
-        j = self._admitted_near(v, c, self.preset.request_range, skip=self.off_curve)
-        seen = self._admitted_near(v, c, np.inf)
         if self.waiting_since is not None:
             return Decision(c, msg, HOLD)
+        j = self._admitted_near(v, c, self.preset.request_range, skip=self.off_curve)
         if j >= 0 and msg.type == MsgType.NONE and now - self.last_reply >= self.preset.claim_retry:
             self.waiting_since, self.waiting_for, self.waiting_curve = now, j, c
             return Decision(c, Message(MsgType.REQUEST, to=j, uid_k=v.uid), HOLD)
-        if seen >= 0:
+        if self._admitted_near(v, c, np.inf) >= 0:  # an admitted robot of c in sight
             return Decision(c, msg, HOLD)
         if (abs(v.distance) < 0.8 * self.claim_tolerance and msg.type == MsgType.NONE
                 and now - self.last_claim >= self.preset.claim_retry):

@@ -4,11 +4,12 @@ Two numba kernels over the batch of observations (n, D):
 
 `classify`
     decides, from the observation and an array mirror of each robot's protocol memory
-    (`ProtocolTable`), which robots have nothing to do this step: their
-    `RobotProtocol.step` would change no memory and send no message (empty inbox and outbox,
-    nothing expiring, no request or claim due). For those it gives the target curve and motion
-    mode `RobotProtocol.step` would return; the rest go through `RobotProtocol.step` as before.
-    The test is conservative: a robot that might act goes the slow way.
+    (`ProtocolTable`), the protocol step of every robot with an empty inbox whose step is one
+    of the common ones: nothing to do, send the outbox's next message, send a request or a
+    claim, drop expired ring memory. It returns the target curve, mode and message
+    `RobotProtocol.step` would return and the memory change (`effect`) for the caller to apply;
+    every other robot (messages to read, timeouts, retries, reservations to drop) goes through
+    `RobotProtocol.step` as before. The test is conservative: in doubt, the slow way.
 `motion_actions`
     `ReferencePolicy.motion` and `_encode` fused, row by row: the control law of
     `baselines.controller` (same operations in the same order, float64) and the action encoding
@@ -35,69 +36,67 @@ MAX_RESERVATIONS = 4
 """reservations mirrored per robot; a robot holding more always takes the slow path"""
 
 
+# columns of ProtocolTable.ints
+(KNOWN, OUT_N, TARGET, REFUSED, WAITING, RETRY, N_RES, H_TYPE, H_TO, H_K, H_J, H_B0,
+ H_B1) = range(13)
+# columns of ProtocolTable.times [s]
+WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, MEMORY_OLDEST, OFF_CURVE_OLDEST = range(6)
+# effects returned by `classify`, applied to the robot's RobotProtocol by the caller
+POP, REQUEST, CLAIM, EXPIRE_MEMORY = 1, 2, 4, 8
+
+
 class ProtocolTable:
     """Array mirror, indexed by uid, of the memory of each robot's `RobotProtocol` that
-    `classify` reads. Refreshed from the object after each of its steps; a robot on the fast
-    path changes no memory, so the mirror stays exact."""
+    `classify` reads. Refreshed from the object whenever its memory changes (its step, or an
+    effect of `classify`); a robot that `classify` decides changes no memory but for the
+    effects, so the mirror stays exact.
+
+    ints (U, 13): known, outbox length, target curve (the first that has not refused it), any
+    refused, waiting for a reply, retry pending, number of reservations, the outbox's first
+    message (type, to, uid_k, uid_j, b0, b1). times (U, 6) [s]: waiting since, retry at, last
+    claim, last reply, oldest originated / passed entry, oldest off_curve entry (inf if none).
+    res (U, MAX_RESERVATIONS, 4): uid_k, gap0 [m], ahead (0/1), until [s].
+    """
 
     def __init__(self, size: int) -> None:
-        self.known = np.zeros(size, dtype=np.bool_)
-        self.busy = np.zeros(size, dtype=np.bool_)  # outbox not empty or too many reservations
-        self.target = np.full(size, -1, dtype=np.int64)  # first curve that has not refused it
-        self.refused = np.zeros(size, dtype=np.bool_)  # any curve refused it
-        self.waiting = np.zeros(size, dtype=np.bool_)
-        self.waiting_since = np.zeros(size)  # [s]
-        self.retry = np.zeros(size, dtype=np.bool_)
-        self.retry_at = np.zeros(size)  # [s]
-        self.last_claim = np.zeros(size)  # [s]
-        self.last_reply = np.zeros(size)  # [s]
-        self.memory_oldest = np.full(size, np.inf)  # oldest originated / passed entry [s]
-        self.off_curve_oldest = np.full(size, np.inf)  # oldest off_curve entry [s]
-        self.n_res = np.zeros(size, dtype=np.int64)
-        self.res_uid = np.zeros((size, MAX_RESERVATIONS), dtype=np.int64)
-        self.res_gap0 = np.zeros((size, MAX_RESERVATIONS))  # [m]
-        self.res_ahead = np.zeros((size, MAX_RESERVATIONS), dtype=np.bool_)
-        self.res_until = np.zeros((size, MAX_RESERVATIONS))  # [s]
+        self.ints = np.zeros((size, 13), dtype=np.int64)
+        self.times = np.zeros((size, 6))
+        self.res = np.zeros((size, MAX_RESERVATIONS, 4))
 
     @property
     def size(self) -> int:
-        return int(self.known.shape[0])
+        return int(self.ints.shape[0])
 
     def grow(self, size: int) -> None:
-        """Room for uids below `size` (new entries unknown)."""
+        """Room for uids below `size` (new rows unknown)."""
         old = self.size
-        if size <= old:
-            return
-        fresh = ProtocolTable(max(size, 2 * old))
-        for name, value in vars(self).items():
-            getattr(fresh, name)[:old] = value
-        self.__dict__.update(vars(fresh))
+        if size > old:
+            size = max(size, 2 * old)
+            self.ints = np.concatenate((self.ints, np.zeros((size - old, 13), dtype=np.int64)))
+            self.times = np.concatenate((self.times, np.zeros((size - old, 6))))
+            self.res = np.concatenate((self.res, np.zeros((size - old, MAX_RESERVATIONS, 4))))
 
     def forget(self, uid: int) -> None:
-        self.known[uid] = False
+        self.ints[uid, KNOWN] = 0
 
     def refresh(self, uid: int, proto) -> None:
         """Copy the memory of `proto` (a `RobotProtocol`) into row `uid`."""
-        self.known[uid] = True
         res = proto.reservations
-        self.busy[uid] = bool(proto.outbox) or len(res) > MAX_RESERVATIONS
-        self.target[uid] = proto.target_curve()
-        self.refused[uid] = bool(proto.refused)
-        self.waiting[uid] = proto.waiting_since is not None
-        self.waiting_since[uid] = proto.waiting_since if proto.waiting_since is not None else 0.0
-        self.retry[uid] = proto.retry_at is not None
-        self.retry_at[uid] = proto.retry_at if proto.retry_at is not None else 0.0
-        self.last_claim[uid] = proto.last_claim
-        self.last_reply[uid] = proto.last_reply
-        self.memory_oldest[uid] = min(min(proto.originated.values(), default=np.inf),
-                                      min(proto.passed.values(), default=np.inf))
-        self.off_curve_oldest[uid] = min(proto.off_curve.values(), default=np.inf)
-        self.n_res[uid] = len(res)
+        out = proto.outbox
+        head = out[0] if out else None
+        ws, ra = proto.waiting_since, proto.retry_at
+        self.ints[uid] = (
+            1, len(out), proto.target_curve(), bool(proto.refused), ws is not None,
+            ra is not None, len(res),
+            int(head.type) if head else 0, head.to if head else -1, head.uid_k if head else -1,
+            head.uid_j if head else -1, bool(head.b0) if head else 0, bool(head.b1) if head else 0)
+        memory = min(min(proto.originated.values(), default=np.inf),
+                     min(proto.passed.values(), default=np.inf))
+        self.times[uid] = (ws if ws is not None else 0.0, ra if ra is not None else 0.0,
+                           proto.last_claim, proto.last_reply, memory,
+                           min(proto.off_curve.values(), default=np.inf))
         for i, r in enumerate(res[:MAX_RESERVATIONS]):
-            self.res_uid[uid, i] = r.uid_k
-            self.res_gap0[uid, i] = r.gap0
-            self.res_ahead[uid, i] = r.ahead
-            self.res_until[uid, i] = r.until
+            self.res[uid, i] = (r.uid_k, r.gap0, r.ahead, r.until)
 
 
 def offsets(layout) -> NDArray[np.int64]:
@@ -113,20 +112,23 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
 
 
 @numba.njit(cache=True)
-def classify(obs, uids, now, off, n_nb, n_curves, n_inbox, t_known, t_busy, t_target, t_refused,
-             t_waiting, t_waiting_since, t_retry, t_retry_at, t_last_claim, t_last_reply,
-             t_memory_oldest, t_off_curve_oldest, t_n_res, t_res_uid, t_res_gap0, t_res_ahead,
-             t_res_until, reply_timeout, claim_retry, request_range, clear_distance,
-             claim_tolerance):
-    """Mode (n,) (TRACK .. STOP, or SLOW) and target curve (n,) of each robot whose protocol step
-    has nothing to do; see `RobotProtocol.step` for the rules mirrored here."""
+def classify(obs, uids, now, off, n_nb, n_curves, n_inbox, t_ints, t_times, t_res,
+             reply_timeout, claim_retry, request_range, clear_distance, claim_tolerance):
+    """Mode (n,) (TRACK .. STOP, or SLOW), target curve (n,), message (n, 6) (type, to, uid_k,
+    uid_j, b0, b1) and effects (n,) (POP | REQUEST | CLAIM | EXPIRE_MEMORY) of each robot with an
+    empty inbox whose protocol step `classify` can decide; see `RobotProtocol.step` for the
+    rules mirrored here. SLOW rows must go through `RobotProtocol.step`."""
     n = obs.shape[0]
     mode = np.full(n, SLOW, dtype=np.int64)
     target = np.full(n, -1, dtype=np.int64)
+    msg = np.zeros((n, 6), dtype=np.int64)
+    msg[:, 1:4] = -1
+    effect = np.zeros(n, dtype=np.int64)
     for r in range(n):
         o = obs[r]
         u = uids[r]
-        if not t_known[u] or t_busy[u]:
+        t = t_ints[u]
+        if t[KNOWN] == 0 or t[N_RES] > MAX_RESERVATIONS:
             continue
         quiet = True
         for b in range(n_inbox):
@@ -135,82 +137,102 @@ def classify(obs, uids, now, off, n_nb, n_curves, n_inbox, t_known, t_busy, t_ta
                 break
         if not quiet:
             continue
-        # _expire: every originated / passed entry stays
-        if not (now - t_memory_oldest[u] < reply_timeout):
-            continue
+        # _expire
+        expire = 0 if now - t_times[u, MEMORY_OLDEST] < reply_timeout else EXPIRE_MEMORY
         admitted = np.float64(o[off[_STATUS]]) > 0.5
         spacing = np.float64(o[off[_SPACING]])
         gap_a = np.float64(o[off[_GAP]])
         gap_b = np.float64(o[off[_GAP] + 1])
         ring_a = np.int64(np.rint(np.float64(o[off[_RING]])))
         ring_b = np.int64(np.rint(np.float64(o[off[_RING] + 1])))
-        if t_n_res[u] > 0:
+        if t[N_RES] > 0:
             if not admitted:
                 continue
             keep = True
-            for i in range(t_n_res[u]):
-                gap = gap_a if t_res_ahead[u, i] else min(gap_a, gap_b)
-                shrunk = gap < t_res_gap0[u, i] - 0.5 * spacing
-                k = t_res_uid[u, i]
-                if not (now < t_res_until[u, i]) or k == ring_a or k == ring_b or shrunk:
+            for i in range(t[N_RES]):
+                gap = gap_a if t_res[u, i, 2] != 0.0 else min(gap_a, gap_b)
+                shrunk = gap < t_res[u, i, 1] - 0.5 * spacing
+                k = np.int64(t_res[u, i, 0])
+                if not (now < t_res[u, i, 3]) or k == ring_a or k == ring_b or shrunk:
                     keep = False
                     break
             if not keep:
                 continue
-        if t_waiting[u] and now - t_waiting_since[u] > reply_timeout:
+        waiting = t[WAITING] != 0
+        if waiting and now - t_times[u, WAITING_SINCE] > reply_timeout:
             continue
+        pop = t[OUT_N] > 0  # the message this step is the outbox's first, else none
+        if pop:
+            for c in range(6):
+                msg[r, c] = t[H_TYPE + c]
         if admitted:
-            if t_refused[u] or t_waiting[u] or t_retry[u]:
+            if t[REFUSED] != 0 or waiting or t[RETRY] != 0:
                 continue
             mode[r] = TRACK
             target[r] = np.int64(np.rint(np.float64(o[off[_STATUS] + 3])))
+            effect[r] = expire | (POP if pop else 0)
             continue
         # _seek
-        if t_retry[u] and now >= t_retry_at[u]:
+        if t[RETRY] != 0 and now >= t_times[u, RETRY_AT]:
             continue
-        c = t_target[u]
+        c = t[TARGET]
         if c < 0:
-            if not t_retry[u]:
+            if t[RETRY] == 0:
                 continue
             clear = True
             for ci in range(n_curves):
                 if not (abs(np.float64(o[off[_CURVES] + 5 * ci + 1])) >= clear_distance):
                     clear = False
             mode[r] = STOP if clear else CLEAR
+            effect[r] = expire | (POP if pop else 0)
             continue
-        target[r] = c
         if np.int64(np.rint(np.float64(o[off[_STATUS] + 2]))) != c:
             mode[r] = HOLD
+            target[r] = c
+            effect[r] = expire | (POP if pop else 0)
             continue
-        if not (now - t_off_curve_oldest[u] < reply_timeout):
-            target[r] = -1
-            continue
-        if t_waiting[u]:
-            mode[r] = HOLD
-            continue
-        near = False  # an admitted robot of c within request_range (ignoring off_curve)
-        seen = False  # one at any distance
+        off_curve = t_times[u, OFF_CURVE_OLDEST] < np.inf
+        if off_curve and not (now - t_times[u, OFF_CURVE_OLDEST] < reply_timeout):
+            continue  # off_curve entries expire
+        j = -1  # the nearest admitted robot of c within request_range, first of equals
+        dj = np.inf
+        seen = False  # an admitted robot of c at any distance
         for s in range(n_nb):
             q = off[_NB] + 8 * s
             if (np.float64(o[q]) > 0.5 and np.float64(o[q + 7]) > 0.5
                     and np.rint(np.float64(o[q + 6])) == c):
                 d = math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2]))
-                if d <= request_range:
-                    near = True
+                if d <= request_range and (j < 0 or d < dj):
+                    j = np.int64(np.rint(np.float64(o[q + 5])))
+                    dj = d
                 if d <= np.inf:
                     seen = True
-        if near and now - t_last_reply[u] >= claim_retry:
-            target[r] = -1
+        target[r] = c
+        effect[r] = expire | (POP if pop else 0)
+        if waiting:
+            mode[r] = HOLD
+            continue
+        if j >= 0 and not pop and now - t_times[u, LAST_REPLY] >= claim_retry:
+            if off_curve:  # j must skip robots that replied "not on the curve"
+                mode[r] = SLOW
+                continue
+            mode[r] = HOLD
+            msg[r, 0] = 1  # MsgType.REQUEST
+            msg[r, 1] = j
+            msg[r, 2] = u
+            effect[r] |= REQUEST
             continue
         if seen:
             mode[r] = HOLD
             continue
-        if (abs(np.float64(o[off[_DIST]])) < 0.8 * claim_tolerance
-                and now - t_last_claim[u] >= claim_retry):
-            target[r] = -1
+        if (abs(np.float64(o[off[_DIST]])) < 0.8 * claim_tolerance and not pop
+                and now - t_times[u, LAST_CLAIM] >= claim_retry):
+            mode[r] = APPROACH
+            msg[r, 0] = 4  # MsgType.CLAIM
+            effect[r] |= CLAIM
             continue
         mode[r] = APPROACH
-    return mode, target
+    return mode, target, msg, effect
 
 
 @numba.njit(cache=True)

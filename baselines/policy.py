@@ -82,7 +82,8 @@ class ReferencePolicy:
         if not names:
             self._step += 1
             return {}
-        arr = np.stack([obs[a] for a in names])
+        # one concatenate is cheaper than np.stack's per-row views
+        arr = np.concatenate([obs[a] for a in names]).reshape(len(names), self.layout.size)
         if arr.dtype != np.float32:
             arr = arr.astype(np.float32)
         uids = arr[:, self.layout["status"]][:, 1].round().astype(np.int64)
@@ -102,32 +103,44 @@ class ReferencePolicy:
         table = self._table
         if uids.size:
             table.grow(int(uids.max()) + 1)
+        known = table.ints[:, fastpath.KNOWN] != 0
         present = np.zeros(table.size, dtype=np.bool_)
         present[uids] = True
-        for u in np.flatnonzero(table.known & ~present).tolist():
+        for u in np.flatnonzero(known & ~present).tolist():
             del self._protocols[u]
             table.forget(u)
+        for u in uids[~known[uids]].tolist():
+            table.refresh(u, self._protocol(u))
         p, L = self.preset, self.layout
-        modes, targets = fastpath.classify(
-            obs, uids, now, self._offsets, L.n_neighbours, self.n_curves, L.n_inbox,
-            table.known, table.busy, table.target, table.refused, table.waiting,
-            table.waiting_since, table.retry, table.retry_at, table.last_claim, table.last_reply,
-            table.memory_oldest, table.off_curve_oldest, table.n_res, table.res_uid,
-            table.res_gap0, table.res_ahead, table.res_until, p.reply_timeout, p.claim_retry,
-            p.request_range, p.clear_distance, self.claim_tolerance)
-        msg = np.zeros((obs.shape[0], 6), dtype=np.int64)
-        msg[:, 1:4] = -1
+        modes, targets, msg, effects = fastpath.classify(
+            obs, uids, now, self._offsets, L.n_neighbours, self.n_curves, L.n_inbox, table.ints,
+            table.times, table.res, p.reply_timeout, p.claim_retry, p.request_range,
+            p.clear_distance, self.claim_tolerance)
+        for r in np.flatnonzero(effects).tolist():
+            uid = int(uids[r])
+            proto = self._protocols[uid]
+            e = int(effects[r])
+            if e & fastpath.EXPIRE_MEMORY:
+                proto.expire_memory(now)
+            if e & fastpath.POP:
+                proto.outbox.popleft()
+            if e & fastpath.REQUEST:
+                proto.waiting_since, proto.waiting_for, proto.waiting_curve = now, int(msg[r, 1]), int(targets[r])
+            if e & fastpath.CLAIM:
+                proto.last_claim = now
+            table.refresh(uid, proto)
         slow = np.flatnonzero(modes == fastpath.SLOW)
         if slow.size:
-            sub = obs[slow].astype(np.float64)
-            for i, r in enumerate(slow.tolist()):
-                uid = int(uids[r])
-                d = self._protocol(uid).step(self._view(sub, i, uid), now)
+            views = self._views(obs[slow].astype(np.float64), uids[slow])
+            for r, view in zip(slow.tolist(), views):
+                uid = view.uid
+                proto = self._protocols[uid]
+                d = proto.step(view, now)
                 modes[r] = _MODE_CODE[d.mode]
                 targets[r] = d.target
                 m = d.message
                 msg[r] = (int(m.type), m.to, m.uid_k, m.uid_j, m.b0, m.b1)
-                table.refresh(uid, self._protocols[uid])
+                table.refresh(uid, proto)
         robot = self.robot
         return fastpath.motion_actions(
             obs, modes, targets, msg, self._offsets, L.n_neighbours, L.n_preview, self.n_curves,
@@ -145,25 +158,28 @@ class ReferencePolicy:
             self._protocols[uid] = proto
         return proto
 
-    def _view(self, obs: NDArray, r: int, uid: int) -> View:
-        """The protocol's view of row r of float64 observations (n, D)."""
+    def _views(self, obs: NDArray, uids: NDArray) -> list[View]:
+        """The protocol's view of each row of float64 observations (n, D)."""
         L = self.layout
-        status = obs[r, L["status"]]
-        return View(
-            uid=uid, admitted=bool(status[0] > 0.5), assigned=int(np.rint(status[3])),
-            obs_target=int(np.rint(status[2])), distance=float(obs[r, L["curve_distance"]][0]),
-            spacing=float(obs[r, L["spacing"]][0]), ring_gap=obs[r, L["ring_gap"]],
-            ring_uid=np.rint(obs[r, L["ring_uid"]]).astype(np.int64),
-            neighbours=L.neighbours(obs[r]), curves=L.curves(obs[r]), inbox=L.inbox(obs[r]),
-        )
+        status = obs[:, L["status"]].tolist()
+        distance = obs[:, L["curve_distance"].start].tolist()
+        spacing = obs[:, L["spacing"].start].tolist()
+        ring_gap = obs[:, L["ring_gap"]]
+        ring_uid = np.rint(obs[:, L["ring_uid"]]).astype(np.int64)
+        nbs, curves, inbox = L.neighbours(obs), L.curves(obs), L.inbox(obs)
+        return [
+            View(uid=uid, admitted=s[0] > 0.5, assigned=round(s[3]), obs_target=round(s[2]),
+                 distance=distance[r], spacing=spacing[r], ring_gap=ring_gap[r],
+                 ring_uid=ring_uid[r], neighbours=nbs[r], curves=curves[r], inbox=inbox[r])
+            for r, (uid, s) in enumerate(zip(uids.tolist(), status))
+        ]
 
     def _act_per_robot(self, obs: NDArray, uids: NDArray, now: float) -> NDArray[np.float32]:
         """`act` with every robot through `RobotProtocol.step` and the numpy laws."""
         present = set(uids.tolist())
         for u in [u for u in self._protocols if u not in present]:
             del self._protocols[u]
-        decisions = [self._protocol(uid).step(self._view(obs, r, uid), now)
-                     for r, uid in enumerate(uids.tolist())]
+        decisions = [self._protocol(v.uid).step(v, now) for v in self._views(obs, uids)]
         modes = np.array([d.mode for d in decisions])
         targets = np.array([d.target for d in decisions], dtype=np.int64)
         motion = self.motion(obs, modes, targets)

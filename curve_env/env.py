@@ -52,7 +52,7 @@ from gymnasium.utils import EzPickle, seeding
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from curve_env import neighbours, observations, rewards
+from curve_env import neighbours, observations, rewards, targets
 from curve_env.comms import MessageBus
 from curve_env.config import EnvConfig
 from curve_env.curves import Curve, load
@@ -137,6 +137,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             -4.0, 4.0, shape=(max(cfg.max_robots, 1) * STATE_FIELDS,), dtype=np.float32
         )
         self._preview = np.asarray(cfg.preview_distances, dtype=np.float64)
+        self._obs_low = self.layout.low.astype(np.float64)
+        self._obs_high = self.layout.high.astype(np.float64)
+        self._weights = rewards.weight_array(cfg.reward)
         self.agents: list[str] = []
         self._world: World | None = None
         self._renderer = None
@@ -432,8 +435,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             groups = ((hinted, True), (~hinted, False))
         for ci, curve in enumerate(self.curves):
             for rows, hint in groups:
-                p = curve.project(pos[rows], hint=self._hint[slots[rows], ci] if hint else None)
-                u[rows, ci], d[rows, ci], pt[rows, ci], tg[rows, ci] = p.u, p.distance, p.point, p.tangent
+                if hint:
+                    res = curve.track(pos[rows], self._hint[slots[rows], ci])
+                else:
+                    p = curve.project(pos[rows])
+                    res = p.u, p.distance, p.point, p.tangent
+                u[rows, ci], d[rows, ci], pt[rows, ci], tg[rows, ci] = res
         self._hint[slots] = u
         self._hinted[slots] = True
         return u, d, pt, tg
@@ -441,10 +448,10 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
     def _observe(self, acted, joined: NDArray[np.int64], leaving: NDArray[np.int64], only=None):
         """Observe every alive robot; `acted` = (slots, DecodedActions) of this step's actors."""
         cfg = self.cfg
-        st = self._world.state()
-        slots = np.flatnonzero(st.alive).astype(np.int64)
+        st = self._world.live()
+        slots = st.slots
         n = slots.size
-        pos, head, vel = st.position[slots], st.heading[slots], st.velocity[slots]
+        pos, head, vel = st.position, st.heading, st.velocity
         u_all, d_all, pt_all, tg_all = self._project_all(slots, pos)
         rows = np.arange(n)
         if acted is not None and np.array_equal(acted[0], slots):
@@ -458,17 +465,14 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             dec = _scatter_decoded(dec, ar[keep], acted[1], keep)
         else:
             dec = _default_decoded(n)
-        chosen = np.where((dec.target >= 0) & (dec.target < len(self.curves)), dec.target, -1)
-        nearest_curve = np.argmin(np.abs(d_all), axis=1) if n else np.zeros(0, dtype=np.int64)
-        pre = np.where(self._bus.assigned[slots] >= 0, self._bus.assigned[slots],
-                       np.where(chosen >= 0, chosen, np.where(self._target[slots] >= 0,
-                                                              self._target[slots], nearest_curve)))
+        assigned_before = self._bus.assigned[slots]
+        pre = targets.choose(dec.target, len(self.curves), assigned_before, self._target[slots],
+                             d_all)
         comm = self._bus.step(self._cycle, slots, pos, dec, pre, d_all[rows, pre])
-        assigned = self._bus.assigned[slots].copy()
+        assigned = self._bus.assigned[slots]
         target = np.where(assigned >= 0, assigned, pre)
         self._target[slots] = target
-        u, dist = u_all[rows, target], d_all[rows, target]
-        point, tangent = pt_all[rows, target], tg_all[rows, target]
+        u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
         curvature = np.zeros(n)
         speed_scale = np.ones(n)
         preview = np.zeros((n, self._preview.size, 2))
@@ -481,40 +485,40 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             curvature[m], preview[m] = curve.curvature_and_points(u[m], self._preview)
             speed_scale[m] = curve.speed_scale(u[m])
         admitted = assigned >= 0
-        ring = neighbours.ring(target, u, admitted, self.lengths)
-        ring_uid = np.stack((np.where(ring.ahead >= 0, slots[ring.ahead], -1),
-                             np.where(ring.behind >= 0, slots[ring.behind], -1)), axis=1)
-        ring_gap = np.stack((ring.gap_ahead, ring.gap_behind), axis=1)
+        ring_uid, ring_gap = neighbours.ring_rows(target, u, admitted, self.lengths, slots)
         nb_rows, _ = neighbours.nearest(pos, cfg.n_neighbours, cfg.sensing_radius)
         desired = cfg.desired_speed * speed_scale
+        spacing = self.spacings[target]
         inp = observations.ObsInputs(
             uid=slots, position=pos, heading=head, velocity=vel,
-            angular_velocity=st.angular_velocity[slots], target=target, assigned=assigned,
+            angular_velocity=st.angular_velocity, target=target, assigned=assigned,
             distance=dist, point=point, tangent=tangent, curvature=curvature,
-            desired_speed=desired, spacing=self.spacings[target], ring_gap=ring_gap,
+            desired_speed=desired, spacing=spacing, ring_gap=ring_gap,
             ring_uid=ring_uid, preview=preview, neighbour_rows=nb_rows, curve_distance=d_all,
             curve_point=pt_all, refused=self._bus.refused[slots], inbox=comm.inbox,
         )
-        obs = observations.build(inp, self.layout)
+        obs = observations.build_rows(inp, self.layout, self._obs_low, self._obs_high)
         self._last_obs[slots] = obs
         along = np.einsum("ij,ij->i", vel, tangent)
-        contacts = st.robot_contacts[slots] + st.wall_contacts[slots]
-        has_ring = ring.ahead >= 0
-        total, terms = rewards.compute(cfg.reward, admitted & (target == assigned), dist,
-                                       self.spacings[target], ring_gap, has_ring, along, desired,
-                                       cfg.robot.max_speed, contacts, comm.sent)
+        contacts = st.robot_contacts + st.wall_contacts
+        has_ring = ring_uid[:, 0] >= 0
+        total, term_arr = rewards.compute_rows(
+            self._weights, admitted & (target == assigned), dist, spacing, ring_gap, has_ring,
+            along, desired, cfg.robot.max_speed, contacts.astype(np.float64),
+            comm.sent.astype(np.float64))
+        terms = dict(zip(rewards.TERMS, term_arr))
         self.record = StepRecord(
             time=self._cycle * cfg.control_dt, slots=slots, position=pos, heading=head,
             velocity=vel, target=target, assigned=assigned, u=u, distance=dist,
             along_speed=along, desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
-            robot_contacts=st.robot_contacts[slots], wall_contacts=st.wall_contacts[slots],
+            robot_contacts=st.robot_contacts, wall_contacts=st.wall_contacts,
             reward=total, terms=terms, links=comm.links,
         )
         keep = rows if only is None else rows[np.isin(slots, only)]
         names = [self.possible_agents[s] for s in slots[keep].tolist()]
         obs_d = dict(zip(names, obs[keep]))
         rew_d = dict(zip(names, total[keep].tolist()))
-        term_rows = np.stack([terms[k][keep] for k in rewards.TERMS], axis=1).tolist()
+        term_rows = term_arr[:, keep].T.tolist()
         info_d = {
             a: {
                 "reward_terms": dict(zip(rewards.TERMS, tr)),
@@ -530,7 +534,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             for a, tr, ur, dr, sr, tg, asg, rc, wc, ms in zip(
                 names, term_rows, u[keep].tolist(), dist[keep].tolist(), along[keep].tolist(),
                 target[keep].tolist(), assigned[keep].tolist(),
-                st.robot_contacts[slots[keep]].tolist(), st.wall_contacts[slots[keep]].tolist(),
+                st.robot_contacts[keep].tolist(), st.wall_contacts[keep].tolist(),
                 comm.sent[keep].tolist(),
             )
         }

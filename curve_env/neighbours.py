@@ -115,6 +115,27 @@ def ring(
     return Ring(ahead=ahead, behind=behind, gap_ahead=gap_a, gap_behind=gap_b)
 
 
+def ring_rows(target: NDArray[np.int64], u: NDArray[np.float64], admitted: NDArray[np.bool_],
+              lengths: NDArray[np.float64], uid: NDArray[np.int64]
+              ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """`ring` for the env's own arrays (targets known valid): (uid of the robot ahead and
+    behind (n, 2), -1 none; gaps (n, 2) [m], L if none), `uid` (n,) naming each row."""
+    return _ring_uid(target, u, admitted, lengths, uid)
+
+
+@numba.njit(cache=True)
+def _ring_uid(target, u, admitted, lengths, uid):  # pragma: no cover
+    ahead, behind, gap_a, gap_b = _ring(target, u, admitted, lengths)
+    n = target.shape[0]
+    ring_uid = np.empty((n, 2), dtype=np.int64)
+    ring_gap = np.empty((n, 2))
+    for r in range(n):
+        ring_uid[r, 0] = uid[ahead[r]] if ahead[r] >= 0 else -1
+        ring_uid[r, 1] = uid[behind[r]] if behind[r] >= 0 else -1
+        ring_gap[r, 0], ring_gap[r, 1] = gap_a[r], gap_b[r]
+    return ring_uid, ring_gap
+
+
 @numba.njit(cache=True)
 def _ring(target, u, admitted, lengths):  # pragma: no cover
     """Per curve: its admitted robots sorted by u (stable), each robot with that target finds

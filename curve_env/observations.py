@@ -76,6 +76,17 @@ def build(inp: ObsInputs, layout: ObsLayout) -> NDArray[np.float32]:
     )
 
 
+def build_rows(inp: ObsInputs, layout: ObsLayout, low: NDArray[np.float64],
+               high: NDArray[np.float64]) -> NDArray[np.float32]:
+    """`build` for inputs the env made itself (arrays already of the right dtypes and shapes,
+    at least one row) with the layout's bounds as float64 `low`, `high`: no conversions."""
+    return _build(inp.uid, inp.position, inp.heading, inp.velocity, inp.angular_velocity,
+                  inp.target, inp.assigned, inp.distance, inp.point, inp.tangent, inp.curvature,
+                  inp.desired_speed, inp.spacing, inp.ring_gap, inp.ring_uid, inp.preview,
+                  inp.neighbour_rows, inp.curve_distance, inp.curve_point, inp.refused,
+                  inp.inbox, layout.n_curves, low, high)
+
+
 @numba.njit(cache=True)
 def _build(uid, position, heading, velocity, angular_velocity, target, assigned, distance, point,
            tangent, curvature, desired_speed, spacing, ring_gap, ring_uid, preview,

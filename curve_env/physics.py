@@ -12,7 +12,11 @@ would discard contact impulses and let robots tunnel through walls and each othe
 
 Every physics substep the control bodies' velocities are set from the robots' current state
 (read and written for all bodies at once with `pymunk.batch`'s C iterators, the velocities
-computed by a numba kernel; no per-body Python loops):
+computed by a numba kernel; no per-body Python loops). The whole substep loop (read bodies,
+set control velocities, write them, `cpSpaceStep`, read the contact arbiters) is one compiled
+call that drives pymunk's C functions through ctypes handles: the C calls and their order are
+those of `pymunk.batch` and `Space.step`, so results are bitwise the same (tests/test_physics.py
+checks against the public API), minus ~6 us of Python per substep:
 
 * unicycle (v [m/s], omega [rad/s]): control velocity v * (cos phi, sin phi) and angular
   velocity omega. pymunk integrates positions at the start of a step with the velocity solved
@@ -321,6 +325,46 @@ def _state_arrays(rec, robot_rows, slots, n):  # pragma: no cover
         velocity[s, 0], velocity[s, 1] = rec[r, 3], rec[r, 4]
         angular_velocity[s] = rec[r, 5]
     return alive, position, heading, velocity, angular_velocity
+
+
+@numba.njit(cache=True)
+def _alive_rows(rec, robot_rows):  # pragma: no cover
+    """Like `_state_arrays` for the live robots only, in slot order: position (n, 2), heading
+    wrapped to [-pi, pi) (n,), velocity (n, 2), angular velocity (n,)."""
+    n = robot_rows.shape[0]
+    position = np.empty((n, 2))
+    heading = np.empty(n)
+    velocity = np.empty((n, 2))
+    angular_velocity = np.empty(n)
+    two_pi = 2.0 * math.pi
+    for j in range(n):
+        r = robot_rows[j]
+        position[j, 0], position[j, 1] = rec[r, 1], rec[r, 2]
+        wrapped = (rec[r, 0] + math.pi) % two_pi - math.pi
+        heading[j] = wrapped - two_pi if wrapped >= math.pi else wrapped
+        velocity[j, 0], velocity[j, 1] = rec[r, 3], rec[r, 4]
+        angular_velocity[j] = rec[r, 5]
+    return position, heading, velocity, angular_velocity
+
+
+@dataclass(frozen=True)
+class LiveState:
+    """The live robots only, one row each in ascending slot order. Arrays are fresh copies."""
+
+    slots: NDArray[np.int64]
+    """(n,) slot of each row"""
+    position: NDArray[np.float64]
+    """(n, 2) centre [m]"""
+    heading: NDArray[np.float64]
+    """(n,) body angle, wrapped to [-pi, pi) [rad]"""
+    velocity: NDArray[np.float64]
+    """(n, 2) world-frame velocity [m/s]"""
+    angular_velocity: NDArray[np.float64]
+    """(n,) [rad/s]"""
+    robot_contacts: NDArray[np.int64]
+    """(n,) distinct robots touched during the last control step"""
+    wall_contacts: NDArray[np.int64]
+    """(n,) distinct walls touched during the last control step"""
 
 
 @dataclass
@@ -728,6 +772,18 @@ class World:
             robot_contacts=self._robot_contacts.copy(),
             wall_contacts=self._wall_contacts.copy(),
         )
+
+    def live(self) -> LiveState:
+        """The live robots' state, rows in slot order (see `LiveState`); cheaper than `state()`."""
+        slots = self._slots.copy()
+        if self._space is not None and slots.size:
+            pos, head, vel, angvel = _alive_rows(self._read_state(), self._robot_rows)
+        else:
+            pos, head, vel, angvel = np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0)
+            slots = slots[:0]
+        return LiveState(slots=slots, position=pos, heading=head, velocity=vel,
+                         angular_velocity=angvel, robot_contacts=self._robot_contacts[slots],
+                         wall_contacts=self._wall_contacts[slots])
 
     def close(self) -> None:
         """Release the pymunk space; idempotent. Afterwards `state()` reports no robots."""

@@ -35,7 +35,7 @@ def compute(
     robot on that curve; along_speed (n,) velocity along the tangent [m/s]; desired_speed (n,)
     [m/s]; contacts (n,) contacts this step; sent (n,) messages sent this step.
     """
-    weights_arr = np.array([getattr(weights, name) for name in TERMS], dtype=np.float64)
+    weights_arr = weight_array(weights)
     gap = np.asarray(ring_gap, dtype=np.float64)
     total, rows = _compute(
         weights_arr, np.asarray(admitted, dtype=np.bool_), np.asarray(distance, dtype=np.float64),
@@ -45,6 +45,21 @@ def compute(
         np.asarray(contacts, dtype=np.float64), np.asarray(sent, dtype=np.float64),
     )
     return total, dict(zip(TERMS, rows))
+
+
+def compute_rows(weights: NDArray[np.float64], admitted: NDArray[np.bool_], distance: NDArray,
+                 spacing: NDArray, ring_gap: NDArray, has_ring: NDArray[np.bool_],
+                 along_speed: NDArray, desired_speed: NDArray, max_speed: float,
+                 contacts: NDArray, sent: NDArray) -> tuple[NDArray, NDArray]:
+    """`compute` for the env's own float64 arrays, `weights` (len(TERMS),) in TERMS order:
+    total (n,) and terms (len(TERMS), n)."""
+    return _compute(weights, admitted, distance, spacing, ring_gap[:, 0], ring_gap[:, 1],
+                    has_ring, along_speed, desired_speed, max_speed, contacts, sent)
+
+
+def weight_array(weights: RewardWeights) -> NDArray[np.float64]:
+    """The weights in TERMS order."""
+    return np.array([getattr(weights, name) for name in TERMS], dtype=np.float64)
 
 
 @numba.njit(cache=True)

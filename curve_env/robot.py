@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -70,7 +71,22 @@ def wheel_limit(
     """
     v = np.asarray(v, dtype=np.float64)
     omega = np.asarray(omega, dtype=np.float64)
+    if v.ndim == 1 and v.shape == omega.shape:  # the env's case: one compiled pass
+        return _wheel_limit(v, omega, params.max_speed, 0.5 * params.axle_length)
     fastest_wheel = np.abs(v) + np.abs(omega) * (0.5 * params.axle_length)
     over = fastest_wheel > params.max_speed
     scale = np.where(over, params.max_speed / np.where(over, fastest_wheel, 1.0), 1.0)
     return v * scale, omega * scale
+
+
+@numba.njit(cache=True)
+def _wheel_limit(v, omega, max_speed, half_axle):  # pragma: no cover
+    """`wheel_limit` for 1-d arrays, operation by operation as in its numpy form."""
+    v_out = np.empty_like(v)
+    omega_out = np.empty_like(omega)
+    for i in range(v.shape[0]):
+        fastest_wheel = abs(v[i]) + abs(omega[i]) * half_axle
+        scale = max_speed / fastest_wheel if fastest_wheel > max_speed else 1.0
+        v_out[i] = v[i] * scale
+        omega_out[i] = omega[i] * scale
+    return v_out, omega_out

@@ -255,6 +255,22 @@ class Curve:
             seg, t = self._project_local(p, h)
         return self._projection(p, seg, t)
 
+    def track(self, points: NDArray[np.float64], hint: NDArray[np.float64]
+              ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """`project(points, hint)` as arrays (u (n,), distance (n,), point (n, 2), tangent
+        (n, 2)) in one compiled pass: for callers whose `points` (n, 2) [m] and `hint` (n,) [m]
+        are already finite float64 arrays of matching shapes (the env's hot path)."""
+        if self._m <= 2 * _WINDOW + 1:
+            p = self.project(points, hint)
+            return p.u, p.distance, p.point, p.tangent
+        u, q, dist, tangent, lost = _track(
+            points, hint, self.arc, self._vx, self._vy, self._sx, self._sy, self._seglen,
+            self._inv_len2, self._dir, self._vtan, self.length, float(self.orientation))
+        if lost.any():
+            p = self.project(points[lost])
+            u[lost], dist[lost], q[lost], tangent[lost] = p.u, p.distance, p.point, p.tangent
+        return u, dist, q, tangent
+
     def _segment_distance(
         self, p: NDArray[np.float64], seg: NDArray[np.intp]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -501,3 +517,13 @@ def _curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length):  # pra
             pts[r, q, 0] = vx[i] + f * sx[i]
             pts[r, q, 1] = vy[i] + f * sy[i]
     return curv, pts
+
+
+@numba.njit(cache=True)
+def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length,
+           orientation):  # pragma: no cover
+    """`_local_search` then `_closest`: (u, point, distance, tangent, lost)."""
+    seg, frac, lost = _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length)
+    u, q, dist, tangent = _closest(p, seg, frac, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
+                                   orientation)
+    return u, q, dist, tangent, lost

@@ -70,6 +70,8 @@ from curve_env.spaces import (
 
 SPAWN_CLEARANCE = 0.02
 """free space between spawned robots and any other robot [m]"""
+_NO_SLOTS = np.zeros(0, dtype=np.int64)
+_NO_SLOTS.setflags(write=False)
 STATE_FIELDS = 8
 """per slot in `state()`: alive, x, y, cos heading, sin heading, vx, vy, assigned curve"""
 
@@ -200,9 +202,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if leavers:
             self._world.remove(np.asarray(leavers, dtype=np.int64))
             self._bus.leave(np.asarray(leavers, dtype=np.int64))
-        slots = np.asarray([self._slot_of[a] for a in acting], dtype=np.int64)
+        slots = self._world.slots  # == the acting robots' slots, ascending
         dec = self.codec.decode(act)
-        self._world.step(self._commands(slots, dec.motion))
+        self._world.step_live(self._commands(dec.motion))
         self._cycle += 1
         now = self._cycle * self.cfg.control_dt
         joined, scheduled_leavers = self._apply_schedule(now)
@@ -212,7 +214,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             obs[name] = self._last_obs[s].copy()
             rew[name] = 0.0
             infos[name] = {"left": True}
-        gone = set(leavers) | {int(s) for s in scheduled_leavers}
+        gone = (set(leavers) | {int(s) for s in scheduled_leavers}
+                if leavers or scheduled_leavers.size else None)
         if scheduled_leavers.size:
             self._world.remove(scheduled_leavers)
             self._bus.leave(scheduled_leavers)
@@ -352,19 +355,17 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             out[r] = a
         return out
 
-    def _commands(self, slots: NDArray[np.int64], motion: NDArray) -> NDArray:
+    def _commands(self, motion: NDArray) -> NDArray:
+        """World commands (n, 2) of the acting robots from their motion actions (n, 2)."""
         robot = self.cfg.robot
-        cmd = np.zeros((max(self.cfg.max_robots, 1), 2))
         if self.cfg.actuation == "unicycle":
             v, w = wheel_limit(motion[:, 0] * robot.max_speed, motion[:, 1] * robot.max_omega, robot)
-            cmd[slots, 0], cmd[slots, 1] = v, w
-        else:
-            acc = motion * robot.max_accel
-            norm = np.hypot(acc[:, 0], acc[:, 1])
-            over = norm > robot.max_accel
-            acc[over] *= (robot.max_accel / norm[over])[:, None]
-            cmd[slots] = acc
-        return cmd
+            return np.stack((v, w), axis=1)
+        acc = motion * robot.max_accel
+        norm = np.hypot(acc[:, 0], acc[:, 1])
+        over = norm > robot.max_accel
+        acc[over] *= (robot.max_accel / norm[over])[:, None]
+        return acc
 
     def _spawn(self, k: int) -> NDArray[np.int64]:
         if self._next_slot + k > self.cfg.max_robots:
@@ -404,6 +405,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return slots
 
     def _apply_schedule(self, now: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        if not self._events or self._events[0].t > now + 1e-9:
+            return _NO_SLOTS, _NO_SLOTS
         joined, leaving = [], []
         while self._events and self._events[0].t <= now + 1e-9:
             ev = self._events.pop(0)
@@ -424,11 +427,15 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
     def _project_all(self, slots: NDArray[np.int64], pos: NDArray):
         """Projection of every robot onto every curve, warm-started from the last step."""
         n, c = slots.size, len(self.curves)
+        hinted = self._hinted[slots]
+        if c == 1 and n and hinted.all():  # the usual step: one curve, every robot hinted
+            u1, d1, pt1, tg1 = self.curves[0].track(pos, self._hint[slots, 0])
+            self._hint[slots, 0] = u1
+            return u1[:, None], d1[:, None], pt1[:, None], tg1[:, None]
         u = np.zeros((n, c))
         d = np.zeros((n, c))
         pt = np.zeros((n, c, 2))
         tg = np.zeros((n, c, 2))
-        hinted = self._hinted[slots]
         if hinted.all() or not hinted.any():  # one group (every step but a join): no masks
             groups = ((slice(None), bool(hinted.all())),)
         else:
@@ -499,7 +506,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         )
         obs = observations.build_rows(inp, self.layout, self._obs_low, self._obs_high)
         self._last_obs[slots] = obs
-        along = np.einsum("ij,ij->i", vel, tangent)
+        along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
         contacts = st.robot_contacts + st.wall_contacts
         has_ring = ring_uid[:, 0] >= 0
         total, term_arr = rewards.compute_rows(

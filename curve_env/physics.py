@@ -657,7 +657,20 @@ class World:
         substep a robot still moves with the previous command.
         """
         self._check_open()
-        live = self._check_commands(commands)
+        self.step_live(self._check_commands(commands))
+
+    @property
+    def slots(self) -> NDArray[np.int64]:
+        """(n,) the occupied slots, ascending (a copy)."""
+        return self._slots.copy()
+
+    def step_live(self, live: NDArray[np.float64]) -> None:
+        """`step` with commands (n, 2) float64 for the occupied slots only, in `slots` order;
+        the rows must be finite (checked by `step`; the env checks its actions itself)."""
+        self._check_open()
+        if live.shape != (self._slots.size, 2):
+            raise ValueError(f"live commands must have shape ({self._slots.size}, 2), "
+                             f"got {live.shape}")
         dt = self.dt
         write = self._write_arr
         unicycle = self.actuation == "unicycle"

@@ -19,10 +19,10 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from curve_env.batched import BatchedSim  # noqa: E402
-from training.batched_vec_env import BatchedCurveVecEnv  # noqa: E402
+from curve_env.batched import BatchedSim
+from training.batched_vec_env import BatchedCurveVecEnv
 
 ROBOTS = 10
 ARENAS = (1, 64, 1024)

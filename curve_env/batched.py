@@ -72,8 +72,9 @@ be needed beyond) and n <= every arena's curve capacity; both raise ValueError.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numba
 import numpy as np
@@ -97,13 +98,16 @@ SPAWN_MARGIN = 0.01
 """spawned centres keep r + this from the walls [m], as CurveTrackingEnv._spawn"""
 BROAD_MARGIN = 0.005
 """pairs closer than 2r + this are checked for contact within a substep [m]"""
+VERLET_SKIN = 0.025
+"""pairs closer than 2r + this are listed once per control step (rebuilt if robots move far)"""
 CONTACT_TOLERANCE = 1e-5
 """a gap below this counts as a contact [m]"""
 POSITION_ITERATIONS = 8
 """Gauss-Seidel passes of the overlap projection per substep"""
 VELOCITY_ITERATIONS = 8
 """passes of the velocity contact solve per substep"""
-_WALLS = 4  # bottom, right, top, left: the order of the pymunk world's walls
+_LOCATE_WALK = 8
+"""steps from the guessed segment before `_locate` bisects"""
 
 
 @dataclass
@@ -148,9 +152,11 @@ class BatchedSim:
         if cfg.schedule:
             raise ValueError("schedule is not supported by the batched form (fixed robot set)")
         if cfg.actuation != "unicycle":
-            raise ValueError(f"actuation must be 'unicycle' in the batched form, got {cfg.actuation!r}")
+            raise ValueError(f"actuation must be 'unicycle' in the batched form, "
+                             f"got {cfg.actuation!r}")
         if cfg.render_mode is not None:
-            raise ValueError(f"render_mode must be None in the batched form, got {cfg.render_mode!r}")
+            raise ValueError(f"render_mode must be None in the batched form, "
+                             f"got {cfg.render_mode!r}")
         if cfg.max_robots != cfg.n_robots:
             raise ValueError(f"max_robots must equal n_robots ({cfg.n_robots}) in the batched "
                              f"form, got {cfg.max_robots}")
@@ -251,7 +257,6 @@ class BatchedSim:
         self.cycle = np.zeros(B, dtype=np.int64)
         self._hint = np.zeros((B, n))
         self._hinted = np.zeros(B, dtype=np.bool_)
-        self._cand = np.zeros((n * (n - 1) // 2 + 1, 2), dtype=np.int64)
         self.robot_contacts = np.zeros(N, dtype=np.int64)
         self.wall_contacts = np.zeros(N, dtype=np.int64)
         self.heading = np.zeros(N)
@@ -412,7 +417,7 @@ class BatchedSim:
     def _run(self, mask: NDArray[np.bool_], physics: bool) -> None:
         _advance(mask, physics, self.cfg.substeps, self._robot, self._physics,
                  self.position, self.angle, self.velocity, self.angular_velocity,
-                 self._commands, self._cand, self.robot_contacts, self.wall_contacts,
+                 self._commands, self.robot_contacts, self.wall_contacts,
                  self.arena_curve, self._voff, self._arc, self._vx, self._vy, self._sx, self._sy,
                  self._seglen, self._inv_len2, self._vtan, self._dir, self._vcurv, self.lengths,
                  self._orient, self._poff, self._pxp, self._pfp, self._ds, self.cfg.desired_speed,
@@ -479,9 +484,14 @@ def _wheel_limit(v, w, max_speed, half_axle):  # pragma: no cover
 
 
 @numba.njit(cache=True)
-def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand, rbits,
-                   wbits):  # pragma: no cover
-    """One control step of arena b (see the module docstring); contact bit masks per robot."""
+def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, near, cand, ref,
+                   rbits, wbits):  # pragma: no cover
+    """One control step of arena b (see the module docstring); contact bit masks per robot.
+
+    `near` is a Verlet list: the pairs closer than 2r + `VERLET_SKIN` when it was built at
+    positions `ref`; it holds every pair closer than 2r + `BROAD_MARGIN` until some robot has
+    moved (VERLET_SKIN - BROAD_MARGIN) / 2 from `ref`, when it is rebuilt. `cand` gets the
+    pairs closer than 2r + BROAD_MARGIN in each substep, in index order."""
     n = pos.shape[1]
     radius, max_speed, max_omega, half_axle = robot[0], robot[1], robot[2], robot[3]
     width, height, dt, dv_max, dw_max = phys[0], phys[1], phys[2], phys[3], phys[4]
@@ -491,6 +501,12 @@ def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand, r
     touch2 = (diam + CONTACT_TOLERANCE) ** 2
     xhi, yhi = width - radius, height - radius
     half = 0.5 * dt
+    inv_dt = 1.0 / dt
+    skin2 = (diam + VERLET_SKIN) ** 2
+    stale2 = (0.5 * (VERLET_SKIN - BROAD_MARGIN)) ** 2
+    nn = 0
+    for i in range(n):  # a fresh Verlet list at every control step keeps arenas independent
+        ref[i, 0], ref[i, 1] = math.inf, math.inf
     v_cmd = np.empty(n)
     w_cmd = np.empty(n)
     for i in range(n):
@@ -506,18 +522,33 @@ def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand, r
             pos[b, i, 0] = pos[b, i, 0] + vel[b, i, 0] * dt
             pos[b, i, 1] = pos[b, i, 1] + vel[b, i, 1] * dt
             ang[b, i] = ang[b, i] + angvel[b, i] * dt
+        moved2 = 0.0
+        for i in range(n):
+            dx, dy = pos[b, i, 0] - ref[i, 0], pos[b, i, 1] - ref[i, 1]
+            moved2 = max(moved2, dx * dx + dy * dy)
+        if moved2 > stale2:
+            nn = 0
+            for i in range(n):
+                ref[i, 0], ref[i, 1] = pos[b, i, 0], pos[b, i, 1]
+            for i in range(n):
+                for j in range(i + 1, n):
+                    dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
+                    if dx * dx + dy * dy < skin2:
+                        near[nn, 0], near[nn, 1] = i, j
+                        nn += 1
         nc = 0
+        for q in range(nn):
+            i, j = near[q, 0], near[q, 1]
+            dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < broad2:
+                cand[nc, 0], cand[nc, 1] = i, j
+                nc += 1
+                if d2 < touch2:
+                    rbits[i] |= np.uint32(1) << np.uint32(j)
+                    rbits[j] |= np.uint32(1) << np.uint32(i)
         for i in range(n):
             xi, yi = pos[b, i, 0], pos[b, i, 1]
-            for j in range(i + 1, n):
-                dx, dy = pos[b, j, 0] - xi, pos[b, j, 1] - yi
-                d2 = dx * dx + dy * dy
-                if d2 < broad2:
-                    cand[nc, 0], cand[nc, 1] = i, j
-                    nc += 1
-                    if d2 < touch2:
-                        rbits[i] |= np.uint32(1) << np.uint32(j)
-                        rbits[j] |= np.uint32(1) << np.uint32(i)
             if yi - radius < CONTACT_TOLERANCE:
                 wbits[i] |= np.uint32(1)
             if xhi - xi < CONTACT_TOLERANCE:
@@ -569,7 +600,7 @@ def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand, r
                     nx, ny = dx / d, dy / d
                 else:
                     nx, ny = 1.0, 0.0
-                floor = -max(d - diam, 0.0) / dt
+                floor = -max(d - diam, 0.0) * inv_dt
                 vn = (vel[b, j, 0] - vel[b, i, 0]) * nx + (vel[b, j, 1] - vel[b, i, 1]) * ny
                 if vn < floor:
                     imp = 0.5 * (floor - vn)
@@ -579,22 +610,38 @@ def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand, r
                     vel[b, j, 1] += ny * imp
             for i in range(n):
                 x, y = pos[b, i, 0], pos[b, i, 1]
-                vel[b, i, 0] = min(max(vel[b, i, 0], -(x - radius) / dt), (xhi - x) / dt)
-                vel[b, i, 1] = min(max(vel[b, i, 1], -(y - radius) / dt), (yhi - y) / dt)
+                vel[b, i, 0] = min(max(vel[b, i, 0], (radius - x) * inv_dt), (xhi - x) * inv_dt)
+                vel[b, i, 1] = min(max(vel[b, i, 1], (radius - y) * inv_dt), (yhi - y) * inv_dt)
 
 
 @numba.njit(cache=True, inline="always")
 def _locate(u, arc, seglen, length):  # pragma: no cover
-    """`Curve._locate` for one arc length: segment and fraction (binary search, side right)."""
+    """`Curve._locate` for one arc length: segment and fraction (searchsorted side right).
+
+    The index is guessed from u / L (exact for arc-length-uniform curves) and walked to; a guess
+    more than `_LOCATE_WALK` segments off falls back to bisection: the same index either way."""
     u = u % length
-    lo, hi = 0, arc.shape[0]
-    while lo < hi:  # first index with arc > u
-        mid = (lo + hi) >> 1
-        if arc[mid] > u:
-            hi = mid
+    m = seglen.shape[0]
+    i = min(max(int(u * (m / length)), 0), m)
+    found = False
+    for _ in range(_LOCATE_WALK):
+        if arc[i] > u:
+            i -= 1
+        elif i < m and arc[i + 1] <= u:
+            i += 1
         else:
-            lo = mid + 1
-    i = min(max(lo - 1, 0), seglen.shape[0] - 1)
+            found = True
+            break
+    if not found:  # last index with arc <= u, by bisection
+        lo, hi = 0, arc.shape[0]
+        while lo < hi:  # first index with arc > u
+            mid = (lo + hi) >> 1
+            if arc[mid] > u:
+                hi = mid
+            else:
+                lo = mid + 1
+        i = lo - 1
+    i = min(max(i, 0), m - 1)
     return i, (u - arc[i]) / seglen[i]
 
 
@@ -793,7 +840,8 @@ def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits, rob
             if not d2 < r2:
                 continue
             q = min(found, kk)
-            while q > 0 and (best[q - 1] > d2 or (best[q - 1] == d2 and nb_rows[r, q - 1] > base + j)):
+            while q > 0 and (best[q - 1] > d2
+                             or (best[q - 1] == d2 and nb_rows[r, q - 1] > base + j)):
                 if q < kk:
                     best[q] = best[q - 1]
                     nb_rows[r, q] = nb_rows[r, q - 1]
@@ -805,13 +853,17 @@ def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits, rob
 
 
 @numba.njit(cache=True)
-def _advance(mask, physics, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand,
-             robot_contacts, wall_contacts, arena_curve, voff, arc, vx, vy, sx, sy, seglen,
-             inv_len2, vtan, direc, vcurv, lengths, orient, poff, pxp, pfp, ds, desired, hint,
-             hinted, heading, u_out, dist_out, point_out, tangent_out, curv_out, preview_out,
-             desired_out, ring_gap, ring_uid, has_ring, nb_rows, along, contacts):  # pragma: no cover
+def _advance(mask, physics, substeps, robot, phys, pos, ang, vel, angvel, cmd, robot_contacts,
+             wall_contacts, arena_curve, voff, arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
+             direc, vcurv, lengths, orient, poff, pxp, pfp, ds, desired, hint, hinted, heading,
+             u_out, dist_out, point_out, tangent_out, curv_out, preview_out, desired_out,
+             ring_gap, ring_uid, has_ring, nb_rows, along, contacts):  # pragma: no cover
     """For every arena in `mask`: one control step of physics (if `physics`), then measure."""
     n = pos.shape[1]
+    pairs = n * (n - 1) // 2 + 1
+    near = np.zeros((pairs, 2), dtype=np.int64)
+    cand = np.zeros((pairs, 2), dtype=np.int64)
+    ref = np.zeros((n, 2))
     rbits = np.zeros(n, dtype=np.uint32)
     wbits = np.zeros(n, dtype=np.uint32)
     ring_order = np.zeros(n, dtype=np.int64)
@@ -821,8 +873,8 @@ def _advance(mask, physics, substeps, robot, phys, pos, ang, vel, angvel, cmd, c
         if not mask[b]:
             continue
         if physics:
-            _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, cand, rbits,
-                           wbits)
+            _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, near, cand, ref,
+                           rbits, wbits)
         else:
             rbits[:] = 0
             wbits[:] = 0

@@ -28,7 +28,8 @@ afterwards it continues its own generator.
 from __future__ import annotations
 
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -124,7 +125,8 @@ class BatchedCurveVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
         setattr(self.sim, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+    def env_method(self, method_name: str, *method_args, indices=None,
+                   **method_kwargs) -> list[Any]:
         result = getattr(self.sim, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
 

@@ -1,22 +1,20 @@
-"""Compiled fast path of `ReferencePolicy`: the same decisions and actions, fewer Python steps.
+"""Compiled path of `ReferencePolicy`: the same decisions and actions without per-robot Python.
 
-Two numba kernels over the batch of observations (n, D):
+Numba kernels over the batch of observations (n, D), one call per step (`policy_step`):
 
-`classify`
-    decides, from the observation and an array mirror of each robot's protocol memory
-    (`ProtocolTable`), the protocol step of every robot with an empty inbox whose step is one
-    of the common ones: nothing to do, send the outbox's next message, send a request or a
-    claim, drop expired ring memory. It returns the target curve, mode and message
-    `RobotProtocol.step` would return and the memory change (`effect`) for the caller to apply;
-    every other robot (messages to read, timeouts, retries, reservations to drop) goes through
-    `RobotProtocol.step` as before. The test is conservative: in doubt, the slow way.
+`protocol_step`
+    `baselines.admission.RobotProtocol.step` (Algorithms 1 and 2, requests, claims, timeouts,
+    reservations) for every robot, its memory held in the arrays of `ProtocolState` instead of
+    one Python object per robot; the same rules in the same order.
 `motion_actions`
-    `ReferencePolicy.motion` and `_encode` fused, row by row: the control law of
-    `baselines.controller` (same operations in the same order, float64) and the action encoding
-    of `curve_env.spaces.ActionCodec`, written out as (n, 9) float32.
+    `ReferencePolicy.motion` and `_encode` fused, row by row: the control laws of
+    `baselines.controller` (the same float64 operations in the same order) and the action
+    encoding of `curve_env.spaces.ActionCodec`, written out as (n, 9) float32.
 
-`ReferencePolicy(env, fast=False)` keeps the original per-robot path; `tests/test_reference_fastpath.py`
-checks that both give the same actions.
+`ReferencePolicy(env, fast=False)` keeps the per-robot path (`RobotProtocol` objects and the
+numpy laws), the reference these kernels mirror: `tests/test_reference_fastpath.py` checks that
+both give the same actions. A rule changed in `admission.py` or `controller.py` must be changed
+here too.
 """
 
 from __future__ import annotations
@@ -27,76 +25,63 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-MODES = ("track", "approach", "hold", "clear", "stop")
-"""mode codes 0..4 of `classify` and `motion_actions` (the names of `baselines.admission`)"""
 TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
-SLOW = -1
-"""`classify` mode of a robot that must go through `RobotProtocol.step`"""
-MAX_RESERVATIONS = 4
-"""reservations mirrored per robot; a robot holding more always takes the slow path"""
+"""motion mode codes (`baselines.admission.TRACK` ...)"""
 
 
-# columns of ProtocolTable.ints
-(KNOWN, OUT_N, TARGET, REFUSED, WAITING, RETRY, N_RES, H_TYPE, H_TO, H_K, H_J, H_B0,
- H_B1) = range(13)
-# columns of ProtocolTable.times [s]
-WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, MEMORY_OLDEST, OFF_CURVE_OLDEST = range(6)
-# effects returned by `classify`, applied to the robot's RobotProtocol by the caller
-POP, REQUEST, CLAIM, EXPIRE_MEMORY = 1, 2, 4, 8
+# columns of ProtocolState.ints
+KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES = range(9)
+# columns of ProtocolState.times [s]
+WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY = range(4)
+# message types (curve_env.spaces.MsgType)
+MSG_NONE, MSG_REQUEST, MSG_REPLY, MSG_RING, MSG_CLAIM = range(5)
 
 
-class ProtocolTable:
-    """Array mirror, indexed by uid, of the memory of each robot's `RobotProtocol` that
-    `classify` reads. Refreshed from the object whenever its memory changes (its step, or an
-    effect of `classify`); a robot that `classify` decides changes no memory but for the
-    effects, so the mirror stays exact.
+class ProtocolState:
+    """The memory of every robot's admission protocol (`baselines.admission.RobotProtocol`) as
+    arrays indexed by uid, for `protocol_step`.
 
-    ints (U, 13): known, outbox length, target curve (the first that has not refused it), any
-    refused, waiting for a reply, retry pending, number of reservations, the outbox's first
-    message (type, to, uid_k, uid_j, b0, b1). times (U, 6) [s]: waiting since, retry at, last
-    claim, last reply, oldest originated / passed entry, oldest off_curve entry (inf if none).
-    res (U, MAX_RESERVATIONS, 4): uid_k, gap0 [m], ahead (0/1), until [s].
+    ints (U, 9): known, waiting for a reply, its j, its curve, retry pending, outbox length,
+    passed entries, off_curve entries, reservations. times (U, 4) [s]: waiting since, retry at,
+    last claim, last reply. refused (U, C): curve c refused the robot. outbox (U, Q, 6): queued
+    messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
+    passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0. off (U, F) with off_t (U, F) [s]:
+    robots that replied "not on the curve". res (U, R, 4): reservations (uid_k, gap0 [m], ahead,
+    until [s]). `RobotProtocol.originated` is not kept: it is written and expired, never read.
+    The capacities Q, P, F, R grow when a robot could overflow one this step.
     """
 
-    def __init__(self, size: int) -> None:
-        self.ints = np.zeros((size, 13), dtype=np.int64)
-        self.times = np.zeros((size, 6))
-        self.res = np.zeros((size, MAX_RESERVATIONS, 4))
+    def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
+        self.ints = np.zeros((size, 9), dtype=np.int64)
+        self.times = np.zeros((size, 4))
+        self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.bool_)
+        self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
+        self.passed = np.zeros((size, capacity, 2), dtype=np.int64)
+        self.passed_t = np.zeros((size, capacity))
+        self.off = np.zeros((size, capacity), dtype=np.int64)
+        self.off_t = np.zeros((size, capacity))
+        self.res = np.zeros((size, capacity, 4))
 
     @property
     def size(self) -> int:
         return int(self.ints.shape[0])
 
-    def grow(self, size: int) -> None:
-        """Room for uids below `size` (new rows unknown)."""
-        old = self.size
-        if size > old:
-            size = max(size, 2 * old)
-            self.ints = np.concatenate((self.ints, np.zeros((size - old, 13), dtype=np.int64)))
-            self.times = np.concatenate((self.times, np.zeros((size - old, 6))))
-            self.res = np.concatenate((self.res, np.zeros((size - old, MAX_RESERVATIONS, 4))))
+    def grow(self, size: int = 0, capacity: int = 0) -> None:
+        """Room for uids below `size` and `capacity` entries per list (new entries zero)."""
+        rows = max(size - self.size, 0)
+        for name, value in vars(self).items():
+            pad = [(0, rows)] + [(0, 0)] * (value.ndim - 1)
+            if name not in ("ints", "times", "refused") and capacity > value.shape[1]:
+                pad[1] = (0, capacity - value.shape[1])
+            setattr(self, name, np.pad(value, pad))
 
-    def forget(self, uid: int) -> None:
-        self.ints[uid, KNOWN] = 0
+    @property
+    def capacity(self) -> int:
+        return int(self.outbox.shape[1])
 
-    def refresh(self, uid: int, proto) -> None:
-        """Copy the memory of `proto` (a `RobotProtocol`) into row `uid`."""
-        res = proto.reservations
-        out = proto.outbox
-        head = out[0] if out else None
-        ws, ra = proto.waiting_since, proto.retry_at
-        self.ints[uid] = (
-            1, len(out), proto.target_curve(), bool(proto.refused), ws is not None,
-            ra is not None, len(res),
-            int(head.type) if head else 0, head.to if head else -1, head.uid_k if head else -1,
-            head.uid_j if head else -1, bool(head.b0) if head else 0, bool(head.b1) if head else 0)
-        memory = min(min(proto.originated.values(), default=np.inf),
-                     min(proto.passed.values(), default=np.inf))
-        self.times[uid] = (ws if ws is not None else 0.0, ra if ra is not None else 0.0,
-                           proto.last_claim, proto.last_reply, memory,
-                           min(proto.off_curve.values(), default=np.inf))
-        for i, r in enumerate(res[:MAX_RESERVATIONS]):
-            self.res[uid, i] = (r.uid_k, r.gap0, r.ahead, r.until)
+    def uids(self) -> NDArray[np.int64]:
+        """uids of the robots with protocol memory."""
+        return np.flatnonzero(self.ints[:, KNOWN])
 
 
 def offsets(layout) -> NDArray[np.int64]:
@@ -109,141 +94,355 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
            "status", "inbox")
 (_VEL, _DIST, _CP, _TAN, _KAPPA, _DESIRED, _SPACING, _GAP, _RING, _PREVIEW, _NB, _CURVES,
  _STATUS, _INBOX) = range(len(_FIELDS))
+# icfg: integer configuration of the kernels
+(C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX, C_LAW, C_DYNAMICS, C_UNIT,
+ C_HOLONOMIC, C_FEEDFORWARD, C_SHORT) = range(12)
+# fcfg: gains, limits and protocol settings (SI units)
+(F_K, F_K_U, F_K_R, F_B, F_OMEGA, F_D_S, F_YIELD, F_STANDOFF, F_CLEAR_DISTANCE, F_LOOKAHEAD,
+ F_NOMINAL_SPEED, F_TOP_SPEED, F_DT, F_MAX_SPEED, F_MAX_OMEGA, F_HALF_AXLE, F_MAX_ACCEL,
+ F_CLAIM_TOLERANCE, F_GAP_MARGIN, F_REPLY_TIMEOUT, F_RESERVE_TIMEOUT, F_CLAIM_RETRY,
+ F_REQUEST_RANGE, F_RETRY_AFTER) = range(24)
+
+
+def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """(icfg, fcfg) of the kernels for a `ReferencePolicy` (its preset, robot, layout, codec)."""
+    p, L, robot = policy.preset, policy.layout, policy.robot
+    icfg = np.zeros(12, dtype=np.int64)
+    icfg[[C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX]] = (
+        L.n_neighbours, L.n_preview, policy.n_curves, policy.codec.n_curves,
+        policy.codec.max_robots + 1, L.n_inbox)
+    icfg[C_LAW] = ("parametric", "implicit").index(p.law)
+    icfg[C_DYNAMICS] = ("velocity", "acceleration").index(p.dynamics)
+    icfg[C_UNIT] = ("points", "m", "speed").index(p.omega_unit)
+    icfg[C_HOLONOMIC] = policy.actuation == "holonomic"
+    icfg[C_FEEDFORWARD] = bool(p.turn_feedforward)
+    icfg[C_SHORT] = p.protocol == "short"
+    fcfg = np.array([
+        p.K, p.K_u, p.K_r, p.b, p.omega, p.d_s, p.yield_distance, p.standoff, p.clear_distance,
+        p.lookahead, policy.nominal_speed, policy.top_speed, policy.dt, robot.max_speed,
+        robot.max_omega, 0.5 * robot.axle_length, robot.max_accel, policy.claim_tolerance,
+        p.gap_margin, p.reply_timeout, p.reserve_timeout, p.claim_retry, p.request_range,
+        p.retry_after], dtype=np.float64)
+    return icfg, fcfg
 
 
 @numba.njit(cache=True)
-def classify(obs, uids, now, off, n_nb, n_curves, n_inbox, t_ints, t_times, t_res,
-             reply_timeout, claim_retry, request_range, clear_distance, claim_tolerance):
-    """Mode (n,) (TRACK .. STOP, or SLOW), target curve (n,), message (n, 6) (type, to, uid_k,
-    uid_j, b0, b1) and effects (n,) (POP | REQUEST | CLAIM | EXPIRE_MEMORY) of each robot with an
-    empty inbox whose protocol step `classify` can decide; see `RobotProtocol.step` for the
-    rules mirrored here. SLOW rows must go through `RobotProtocol.step`."""
+def _send(outbox, ints, u, kind, to, k, j, b0, b1):
+    i = ints[u, OUT_N]
+    outbox[u, i, 0] = kind
+    outbox[u, i, 1] = to
+    outbox[u, i, 2] = k
+    outbox[u, i, 3] = j
+    outbox[u, i, 4] = b0
+    outbox[u, i, 5] = b1
+    ints[u, OUT_N] = i + 1
+
+
+@numba.njit(cache=True)
+def _pop(outbox, ints, u, msg, r):
+    """RobotProtocol._pop into msg[r] (none if the outbox is empty)."""
+    n = ints[u, OUT_N]
+    if n == 0:
+        msg[r, 0] = MSG_NONE
+        msg[r, 1] = -1
+        msg[r, 2] = -1
+        msg[r, 3] = -1
+        msg[r, 4] = 0
+        msg[r, 5] = 0
+        return
+    for c in range(6):
+        msg[r, c] = outbox[u, 0, c]
+    for i in range(n - 1):
+        for c in range(6):
+            outbox[u, i, c] = outbox[u, i + 1, c]
+    ints[u, OUT_N] = n - 1
+
+
+@numba.njit(cache=True)
+def _free(gap, u_d, n_res, margin):
+    return gap - u_d * n_res > u_d * (1.0 + margin)
+
+
+@numba.njit(cache=True)
+def _reserve(res, ints, u, k, gap, ahead, until):
+    i = ints[u, N_RES]
+    res[u, i, 0] = k
+    res[u, i, 1] = gap
+    res[u, i, 2] = 1.0 if ahead else 0.0
+    res[u, i, 3] = until
+    ints[u, N_RES] = i + 1
+
+
+@numba.njit(cache=True)
+def _admitted_near(o, off, n_nb, curve, radius, skip, n_skip):
+    """RobotProtocol._admitted_near: uid of the nearest admitted robot of `curve` within
+    radius, not among skip[:n_skip], -1 if none."""
+    nearest, nearest_d = -1, np.inf
+    for s in range(n_nb):
+        q = off[_NB] + 8 * s
+        if (np.float64(o[q]) > 0.5 and np.float64(o[q + 7]) > 0.5
+                and np.rint(np.float64(o[q + 6])) == curve):
+            d = math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2]))
+            if d <= radius:
+                uid = np.int64(np.rint(np.float64(o[q + 5])))
+                skipped = False
+                for i in range(n_skip):
+                    if skip[i] == uid:
+                        skipped = True
+                if not skipped and (nearest < 0 or d < nearest_d):
+                    nearest, nearest_d = uid, d
+    return nearest
+
+
+@numba.njit(cache=True)
+def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox, passed,
+                  passed_t, offc, offc_t, res, mode, target, msg):
+    """`RobotProtocol.step` for rows start.. of obs (n, D), writing mode (n,), target (n,) and
+    msg (n, 6); the memory is the `ProtocolState` arrays. Returns -1 when done, or the row
+    whose step could overflow a capacity (nothing of that row changed: grow and call again
+    from it)."""
     n = obs.shape[0]
-    mode = np.full(n, SLOW, dtype=np.int64)
-    target = np.full(n, -1, dtype=np.int64)
-    msg = np.zeros((n, 6), dtype=np.int64)
-    msg[:, 1:4] = -1
-    effect = np.zeros(n, dtype=np.int64)
-    for r in range(n):
+    n_nb, n_curves, n_inbox = icfg[C_NB], icfg[C_CURVES], icfg[C_INBOX]
+    cap = outbox.shape[1]
+    claim_tol = fcfg[F_CLAIM_TOLERANCE]
+    margin = fcfg[F_GAP_MARGIN]
+    reply_timeout = fcfg[F_REPLY_TIMEOUT]
+    request_range = fcfg[F_REQUEST_RANGE]
+    claim_retry = fcfg[F_CLAIM_RETRY]
+    short = icfg[C_SHORT] != 0
+    if start == 0:  # robots gone since the last step: forget them
+        present = np.zeros(ints.shape[0], dtype=np.bool_)
+        for r in range(n):
+            present[uids[r]] = True
+        for u in range(ints.shape[0]):
+            if not present[u]:
+                ints[u, KNOWN] = 0
+    for r in range(start, n):
         o = obs[r]
         u = uids[r]
-        t = t_ints[u]
-        if t[KNOWN] == 0 or t[N_RES] > MAX_RESERVATIONS:
-            continue
-        quiet = True
-        for b in range(n_inbox):
-            if not (np.float64(o[off[_INBOX] + 7 * b]) < 0.5):
-                quiet = False
-                break
-        if not quiet:
-            continue
-        # _expire
-        expire = 0 if now - t_times[u, MEMORY_OLDEST] < reply_timeout else EXPIRE_MEMORY
+        t = ints[u]
+        if t[KNOWN] == 0:  # a fresh RobotProtocol
+            t[:] = 0
+            t[KNOWN] = 1
+            t[WAITING_FOR] = -1
+            t[WAITING_CURVE] = -1
+            times[u, 0] = 0.0
+            times[u, 1] = 0.0
+            times[u, LAST_CLAIM] = -1e9
+            times[u, LAST_REPLY] = -1e9
+            refused[u, :] = False
+        # each inbox message adds at most one entry to one list
+        if (t[OUT_N] + n_inbox > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
+                or t[N_RES] + n_inbox > cap):
+            return r
+        me = u
         admitted = np.float64(o[off[_STATUS]]) > 0.5
+        assigned = np.int64(np.rint(np.float64(o[off[_STATUS] + 3])))
+        obs_target = np.int64(np.rint(np.float64(o[off[_STATUS] + 2])))
+        distance = np.float64(o[off[_DIST]])
         spacing = np.float64(o[off[_SPACING]])
         gap_a = np.float64(o[off[_GAP]])
         gap_b = np.float64(o[off[_GAP] + 1])
-        ring_a = np.int64(np.rint(np.float64(o[off[_RING]])))
-        ring_b = np.int64(np.rint(np.float64(o[off[_RING] + 1])))
-        if t[N_RES] > 0:
-            if not admitted:
+        ahead = np.int64(np.rint(np.float64(o[off[_RING]])))
+        behind = np.int64(np.rint(np.float64(o[off[_RING] + 1])))
+        for b in range(n_inbox):
+            q = off[_INBOX] + 7 * b
+            if np.float64(o[q]) < 0.5:
                 continue
-            keep = True
-            for i in range(t[N_RES]):
-                gap = gap_a if t_res[u, i, 2] != 0.0 else min(gap_a, gap_b)
-                shrunk = gap < t_res[u, i, 1] - 0.5 * spacing
-                k = np.int64(t_res[u, i, 0])
-                if not (now < t_res[u, i, 3]) or k == ring_a or k == ring_b or shrunk:
-                    keep = False
-                    break
-            if not keep:
-                continue
-        waiting = t[WAITING] != 0
-        if waiting and now - t_times[u, WAITING_SINCE] > reply_timeout:
-            continue
-        pop = t[OUT_N] > 0  # the message this step is the outbox's first, else none
-        if pop:
-            for c in range(6):
-                msg[r, c] = t[H_TYPE + c]
+            kind = np.int64(np.rint(np.float64(o[q + 1])))
+            sender = np.int64(np.rint(np.float64(o[q + 2])))
+            k = np.int64(np.rint(np.float64(o[q + 3])))
+            j = np.int64(np.rint(np.float64(o[q + 4])))
+            b0 = np.float64(o[q + 5]) > 0.5
+            b1 = np.float64(o[q + 6]) > 0.5
+            if kind == MSG_REQUEST:  # Algorithm 1
+                if not admitted or abs(distance) > claim_tol:
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
+                    continue
+                free_a = _free(gap_a, spacing, t[N_RES], margin)
+                free_b = _free(gap_b, spacing, t[N_RES], margin)
+                if (free_a and free_b) or (short and (free_a or free_b)):
+                    _reserve(res, ints, u, k, min(gap_a, gap_b), False,
+                             now + fcfg[F_RESERVE_TIMEOUT])
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 1, 1)
+                    continue
+                if ahead < 0 or ahead == me:
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 1, 0)
+                    continue
+                _send(outbox, ints, u, MSG_RING, ahead, k, me, 0, 0)
+            elif kind == MSG_RING:  # Algorithm 2
+                if not admitted:
+                    continue
+                if j == me:
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 1, 1 if b0 else 0)
+                    continue
+                back = behind  # RobotProtocol._back_to
+                if short:
+                    for s in range(n_nb):
+                        qq = off[_NB] + 8 * s
+                        if (np.float64(o[qq]) > 0.5 and np.rint(np.float64(o[qq + 5])) == j
+                                and math.hypot(np.float64(o[qq + 1]), np.float64(o[qq + 2]))
+                                <= request_range):
+                            back = j
+                            break
+                if b0:
+                    if back >= 0:
+                        _send(outbox, ints, u, MSG_RING, back, k, j, 1, 0)
+                    continue
+                known = False
+                for i in range(t[N_PASSED]):
+                    if passed[u, i, 0] == k and passed[u, i, 1] == j:
+                        known = True
+                if known:
+                    continue
+                if _free(gap_a, spacing, t[N_RES], margin) and back >= 0:
+                    _reserve(res, ints, u, k, gap_a, True, now + fcfg[F_RESERVE_TIMEOUT])
+                    _send(outbox, ints, u, MSG_RING, back, k, j, 1, 0)
+                    continue
+                if ahead >= 0:
+                    i = t[N_PASSED]
+                    passed[u, i, 0] = k
+                    passed[u, i, 1] = j
+                    passed_t[u, i] = now
+                    t[N_PASSED] = i + 1
+                    _send(outbox, ints, u, MSG_RING, ahead, k, j, 0, 0)
+            elif kind == MSG_REPLY:
+                if t[WAITING_FOR] != -1 and t[WAITING_FOR] != sender:
+                    continue
+                c = t[WAITING_CURVE]
+                if c < 0:
+                    c = -1
+                    for ci in range(n_curves):
+                        if not refused[u, ci]:
+                            c = ci
+                            break
+                t[WAITING] = 0
+                t[WAITING_FOR] = -1
+                t[WAITING_CURVE] = -1
+                times[u, LAST_REPLY] = now
+                if b0 and not b1 and c >= 0:
+                    refused[u, c] = True
+                if not b0:
+                    found = False
+                    for i in range(t[N_OFF]):
+                        if offc[u, i] == sender:
+                            offc_t[u, i] = now
+                            found = True
+                    if not found:
+                        i = t[N_OFF]
+                        offc[u, i] = sender
+                        offc_t[u, i] = now
+                        t[N_OFF] = i + 1
+        # _expire
+        kept = 0
+        for i in range(t[N_RES]):
+            gap = gap_a if res[u, i, 2] != 0.0 else min(gap_a, gap_b)
+            shrunk = gap < res[u, i, 1] - 0.5 * spacing
+            kk = np.int64(res[u, i, 0])
+            if now < res[u, i, 3] and kk != ahead and kk != behind and not shrunk and admitted:
+                for c in range(4):
+                    res[u, kept, c] = res[u, i, c]
+                kept += 1
+        t[N_RES] = kept
+        kept = 0
+        for i in range(t[N_PASSED]):
+            if now - passed_t[u, i] < reply_timeout:
+                passed[u, kept, 0] = passed[u, i, 0]
+                passed[u, kept, 1] = passed[u, i, 1]
+                passed_t[u, kept] = passed_t[u, i]
+                kept += 1
+        t[N_PASSED] = kept
+        if t[WAITING] != 0 and now - times[u, WAITING_SINCE] > reply_timeout:
+            t[WAITING] = 0
+            t[WAITING_FOR] = -1
+            t[WAITING_CURVE] = -1
         if admitted:
-            if t[REFUSED] != 0 or waiting or t[RETRY] != 0:
-                continue
+            refused[u, :] = False
+            t[WAITING] = 0
+            t[RETRY] = 0
+            target[r] = assigned
             mode[r] = TRACK
-            target[r] = np.int64(np.rint(np.float64(o[off[_STATUS] + 3])))
-            effect[r] = expire | (POP if pop else 0)
+            _pop(outbox, ints, u, msg, r)
             continue
         # _seek
-        if t[RETRY] != 0 and now >= t_times[u, RETRY_AT]:
-            continue
-        c = t[TARGET]
+        if t[RETRY] != 0 and now >= times[u, RETRY_AT]:
+            refused[u, :] = False
+            t[RETRY] = 0
+        c = -1
+        for ci in range(n_curves):
+            if not refused[u, ci]:
+                c = ci
+                break
         if c < 0:
             if t[RETRY] == 0:
-                continue
+                t[RETRY] = 1
+                times[u, RETRY_AT] = now + fcfg[F_RETRY_AFTER]
             clear = True
             for ci in range(n_curves):
-                if not (abs(np.float64(o[off[_CURVES] + 5 * ci + 1])) >= clear_distance):
+                if not (abs(np.float64(o[off[_CURVES] + 5 * ci + 1])) >= fcfg[F_CLEAR_DISTANCE]):
                     clear = False
+            target[r] = -1
             mode[r] = STOP if clear else CLEAR
-            effect[r] = expire | (POP if pop else 0)
+            _pop(outbox, ints, u, msg, r)
             continue
-        if np.int64(np.rint(np.float64(o[off[_STATUS] + 2]))) != c:
-            mode[r] = HOLD
-            target[r] = c
-            effect[r] = expire | (POP if pop else 0)
-            continue
-        off_curve = t_times[u, OFF_CURVE_OLDEST] < np.inf
-        if off_curve and not (now - t_times[u, OFF_CURVE_OLDEST] < reply_timeout):
-            continue  # off_curve entries expire
-        j = -1  # the nearest admitted robot of c within request_range, first of equals
-        dj = np.inf
-        seen = False  # an admitted robot of c at any distance
-        for s in range(n_nb):
-            q = off[_NB] + 8 * s
-            if (np.float64(o[q]) > 0.5 and np.float64(o[q + 7]) > 0.5
-                    and np.rint(np.float64(o[q + 6])) == c):
-                d = math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2]))
-                if d <= request_range and (j < 0 or d < dj):
-                    j = np.int64(np.rint(np.float64(o[q + 5])))
-                    dj = d
-                if d <= np.inf:
-                    seen = True
         target[r] = c
-        effect[r] = expire | (POP if pop else 0)
-        if waiting:
+        if obs_target != c:
+            mode[r] = HOLD
+            _pop(outbox, ints, u, msg, r)
+            continue
+        _pop(outbox, ints, u, msg, r)
+        kept = 0
+        for i in range(t[N_OFF]):
+            if now - offc_t[u, i] < reply_timeout:
+                offc[u, kept] = offc[u, i]
+                offc_t[u, kept] = offc_t[u, i]
+                kept += 1
+        t[N_OFF] = kept
+        if t[WAITING] != 0:
             mode[r] = HOLD
             continue
-        if j >= 0 and not pop and now - t_times[u, LAST_REPLY] >= claim_retry:
-            if off_curve:  # j must skip robots that replied "not on the curve"
-                mode[r] = SLOW
-                continue
+        none = msg[r, 0] == MSG_NONE
+        j = _admitted_near(o, off, n_nb, c, request_range, offc[u], t[N_OFF])
+        if j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry:
+            t[WAITING] = 1
+            times[u, WAITING_SINCE] = now
+            t[WAITING_FOR] = j
+            t[WAITING_CURVE] = c
             mode[r] = HOLD
-            msg[r, 0] = 1  # MsgType.REQUEST
+            msg[r, 0] = MSG_REQUEST
             msg[r, 1] = j
-            msg[r, 2] = u
-            effect[r] |= REQUEST
+            msg[r, 2] = me
             continue
-        if seen:
+        if _admitted_near(o, off, n_nb, c, np.inf, offc[u], 0) >= 0:
             mode[r] = HOLD
             continue
-        if (abs(np.float64(o[off[_DIST]])) < 0.8 * claim_tolerance and not pop
-                and now - t_times[u, LAST_CLAIM] >= claim_retry):
+        if (abs(distance) < 0.8 * claim_tol and none
+                and now - times[u, LAST_CLAIM] >= claim_retry):
+            times[u, LAST_CLAIM] = now
             mode[r] = APPROACH
-            msg[r, 0] = 4  # MsgType.CLAIM
-            effect[r] |= CLAIM
+            msg[r, 0] = MSG_CLAIM
             continue
         mode[r] = APPROACH
-    return mode, target, msg, effect
+    return -1
 
 
 @numba.njit(cache=True)
-def motion_actions(obs, mode, target, msg, off, n_nb, n_preview, n_curves, n_curve_slots, n_uid,
-                   point_spacing, preview_arc, law, dynamics, holonomic, feedforward, unit, K,
-                   K_u, K_r, b, omega, d_s, yield_distance, standoff, clear_distance, lookahead,
-                   nominal_speed, top_speed, dt, max_speed, max_omega, half_axle, max_accel):
+def motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing, preview_arc):
     """(n, 9) float32 actions: `ReferencePolicy.motion` and `_encode` for each row.
 
-    msg (n, 6) int64: message type, to, uid_k, uid_j, b0, b1. law 0 parametric / 1 implicit;
-    dynamics 0 velocity / 1 acceleration; unit 0 points / 1 m / 2 speed."""
+    msg (n, 6) int64: message type, to, uid_k, uid_j, b0, b1. icfg, fcfg: `config` (law 0
+    parametric / 1 implicit; dynamics 0 velocity / 1 acceleration; unit 0 points / 1 m /
+    2 speed)."""
+    n_nb, n_preview, n_curves = icfg[C_NB], icfg[C_PREVIEW], icfg[C_CURVES]
+    n_curve_slots, n_uid = icfg[C_CURVE_SLOTS], icfg[C_UID]
+    law, dynamics, unit = icfg[C_LAW], icfg[C_DYNAMICS], icfg[C_UNIT]
+    holonomic, feedforward = icfg[C_HOLONOMIC] != 0, icfg[C_FEEDFORWARD] != 0
+    K, K_u, K_r, b, omega = fcfg[F_K], fcfg[F_K_U], fcfg[F_K_R], fcfg[F_B], fcfg[F_OMEGA]
+    d_s, yield_distance, standoff = fcfg[F_D_S], fcfg[F_YIELD], fcfg[F_STANDOFF]
+    clear_distance, lookahead = fcfg[F_CLEAR_DISTANCE], fcfg[F_LOOKAHEAD]
+    nominal_speed, top_speed, dt = fcfg[F_NOMINAL_SPEED], fcfg[F_TOP_SPEED], fcfg[F_DT]
+    max_speed, max_omega = fcfg[F_MAX_SPEED], fcfg[F_MAX_OMEGA]
+    half_axle, max_accel = fcfg[F_HALF_AXLE], fcfg[F_MAX_ACCEL]
     n = obs.shape[0]
     out = np.empty((n, 9), dtype=np.float32)
     for r in range(n):
@@ -388,3 +587,16 @@ def motion_actions(obs, mode, target, msg, off, n_nb, n_preview, n_curves, n_cur
         out[r, 7] = 1.0 if msg[r, 4] else -1.0
         out[r, 8] = 1.0 if msg[r, 5] else -1.0
     return out
+
+
+@numba.njit(cache=True)
+def policy_step(obs, uids, now, start, off, icfg, fcfg, point_spacing, preview_arc, ints, times,
+                refused, outbox, passed, passed_t, offc, offc_t, res, mode, target, msg):
+    """`protocol_step` then, when it is done, `motion_actions`: (row, actions (n, 9) float32);
+    row >= 0 asks for more capacity (actions empty), see `protocol_step`."""
+    row = protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox,
+                        passed, passed_t, offc, offc_t, res, mode, target, msg)
+    if row >= 0:
+        return row, np.empty((0, 9), dtype=np.float32)
+    return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing,
+                               preview_arc)

@@ -14,10 +14,10 @@ curves and their point spacing for omega given in points) and its own protocol m
 (`baselines.admission.RobotProtocol`). Nothing is random: the same observations give the same
 actions.
 
-`fast=True` (the default) decides with array masks which robots' protocol steps have nothing to
-do and computes the motion and the encoding in compiled kernels (`baselines.fastpath`);
-`fast=False` runs every robot through `RobotProtocol.step` and the numpy laws of
-`baselines.controller`. Both give the same actions.
+`fast=True` (the default) runs the protocol, the laws and the action encoding of all robots in
+one compiled call per step (`baselines.fastpath`, the protocol memory in arrays); `fast=False`
+runs every robot through its `RobotProtocol` object and the numpy laws of `baselines.controller`.
+Both give the same actions (`tests/test_reference_fastpath.py`).
 """
 
 from __future__ import annotations
@@ -48,9 +48,9 @@ class ReferencePolicy:
 
     def __init__(self, env, preset: str | Preset = "epuck", fast: bool = True) -> None:
         self.env = env
+        # compiled path (True) or RobotProtocol objects and numpy (False); change it only
+        # before `reset`: the two keep their protocol memory apart
         self.fast = bool(fast)
-        """compiled fast path (True) or every robot through `RobotProtocol.step` (False); set it
-        before `reset`"""
         self.preset = get(preset)
         cfg = env.cfg
         self.robot = cfg.robot
@@ -67,13 +67,20 @@ class ReferencePolicy:
         # mean point spacing h = L / M of each curve [m] (the paper's omega counts points)
         self.point_spacing = np.array([c.length / len(c.vertices) for c in env.curves])
         self._offsets = fastpath.offsets(self.layout)
+        self._icfg, self._fcfg = fastpath.config(self)
         self.reset()
 
     def reset(self) -> None:
         """Forget all protocol memory (call after `env.reset`)."""
-        self._protocols: dict[int, RobotProtocol] = {}
-        self._table = fastpath.ProtocolTable(self.codec.max_robots)
+        self._protocols: dict[int, RobotProtocol] = {}  # fast=False
+        self._state = fastpath.ProtocolState(self.codec.max_robots, self.n_curves)  # fast=True
         self._step = 0
+
+    def protocol_uids(self) -> list[int]:
+        """uids of the robots whose protocol memory the policy holds (the robots of the last call)."""
+        if self.fast:
+            return self._state.uids().tolist()
+        return sorted(self._protocols)
 
     def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
         """Actions {agent: (9,) float32} for the alive agents among `obs` (leavers are skipped)."""
@@ -100,56 +107,23 @@ class ReferencePolicy:
         obs = np.asarray(obs)
         if obs.dtype != np.float32 and obs.dtype != np.float64:
             obs = obs.astype(np.float64)
-        table = self._table
-        if uids.size:
-            table.grow(int(uids.max()) + 1)
-        known = table.ints[:, fastpath.KNOWN] != 0
-        present = np.zeros(table.size, dtype=np.bool_)
-        present[uids] = True
-        for u in np.flatnonzero(known & ~present).tolist():
-            del self._protocols[u]
-            table.forget(u)
-        for u in uids[~known[uids]].tolist():
-            table.refresh(u, self._protocol(u))
-        p, L = self.preset, self.layout
-        modes, targets, msg, effects = fastpath.classify(
-            obs, uids, now, self._offsets, L.n_neighbours, self.n_curves, L.n_inbox, table.ints,
-            table.times, table.res, p.reply_timeout, p.claim_retry, p.request_range,
-            p.clear_distance, self.claim_tolerance)
-        for r in np.flatnonzero(effects).tolist():
-            uid = int(uids[r])
-            proto = self._protocols[uid]
-            e = int(effects[r])
-            if e & fastpath.EXPIRE_MEMORY:
-                proto.expire_memory(now)
-            if e & fastpath.POP:
-                proto.outbox.popleft()
-            if e & fastpath.REQUEST:
-                proto.waiting_since, proto.waiting_for, proto.waiting_curve = now, int(msg[r, 1]), int(targets[r])
-            if e & fastpath.CLAIM:
-                proto.last_claim = now
-            table.refresh(uid, proto)
-        slow = np.flatnonzero(modes == fastpath.SLOW)
-        if slow.size:
-            views = self._views(obs[slow].astype(np.float64), uids[slow])
-            for r, view in zip(slow.tolist(), views):
-                uid = view.uid
-                proto = self._protocols[uid]
-                d = proto.step(view, now)
-                modes[r] = _MODE_CODE[d.mode]
-                targets[r] = d.target
-                m = d.message
-                msg[r] = (int(m.type), m.to, m.uid_k, m.uid_j, m.b0, m.b1)
-                table.refresh(uid, proto)
-        robot = self.robot
-        return fastpath.motion_actions(
-            obs, modes, targets, msg, self._offsets, L.n_neighbours, L.n_preview, self.n_curves,
-            self.codec.n_curves, self.codec.max_robots + 1, self.point_spacing, self.preview_arc,
-            _LAWS[p.law], _DYNAMICS[p.dynamics], self.actuation == "holonomic",
-            bool(p.turn_feedforward), _UNITS[p.omega_unit], p.K, p.K_u, p.K_r, p.b, p.omega,
-            p.d_s, p.yield_distance, p.standoff, p.clear_distance, p.lookahead,
-            self.nominal_speed, self.top_speed, self.dt, robot.max_speed, robot.max_omega,
-            0.5 * robot.axle_length, robot.max_accel)
+        state = self._state
+        if uids.size and int(uids.max()) >= state.size:
+            state.grow(size=int(uids.max()) + 1)
+        n = obs.shape[0]
+        modes = np.empty(n, dtype=np.int64)
+        targets = np.empty(n, dtype=np.int64)
+        msg = np.empty((n, 6), dtype=np.int64)
+        row = 0
+        while True:
+            row, actions = fastpath.policy_step(
+                obs, uids, now, row, self._offsets, self._icfg, self._fcfg, self.point_spacing,
+                self.preview_arc, state.ints, state.times, state.refused, state.outbox,
+                state.passed, state.passed_t, state.off, state.off_t, state.res, modes, targets,
+                msg)
+            if row < 0:
+                return actions
+            state.grow(capacity=2 * state.capacity)
 
     def _protocol(self, uid: int) -> RobotProtocol:
         proto = self._protocols.get(uid)
@@ -259,8 +233,3 @@ class ReferencePolicy:
         kap = np.where(on_curve, kappa, 0.0) if ff else None
         return law.unicycle_command(V, p.lookahead, kap, tan if ff else None, self.robot)
 
-
-_MODE_CODE = {name: code for code, name in enumerate(fastpath.MODES)}
-_LAWS = {"parametric": 0, "implicit": 1}
-_DYNAMICS = {"velocity": 0, "acceleration": 1}
-_UNITS = {"points": 0, "m": 1, "speed": 2}

@@ -380,13 +380,14 @@ def test_holonomic_robot_frame_is_the_world_frame():
     np.testing.assert_allclose(vel, env2.record.velocity, atol=1e-6)
 
 
-def test_policy_skips_leavers_and_handles_joiners():
+@pytest.mark.parametrize("fast", [True, False])
+def test_policy_skips_leavers_and_handles_joiners(fast):
     env = CurveTrackingEnv(curves="circle", n_robots=3, max_cycles=60,
                            schedule=[{"t": 1.0, "add": 1}, {"t": 2.0, "remove": 1}])
-    policy = ReferencePolicy(env)
+    policy = ReferencePolicy(env, fast=fast)
     obs, _ = env.reset(seed=2)
     while env.agents:
         act = policy(obs)
         assert set(act) == set(env.agents)
         obs, *_ = env.step(act)
-    assert len(policy._protocols) <= 4
+    assert len(policy.protocol_uids()) == 3  # the joiner's, not the leaver's

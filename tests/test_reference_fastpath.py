@@ -1,6 +1,7 @@
-"""The reference policy's compiled fast path (`baselines.fastpath`) against its per-robot path:
-the same observations must give the same actions, step by step, through admission traffic,
-refusals, joins and leaves, both presets, both laws and both actuations."""
+"""The reference policy's compiled path (`baselines.fastpath`) against its per-robot path
+(`RobotProtocol` objects and the numpy laws, `fast=False`): the same observations must give the
+same actions, step by step, through admission traffic, refusals, joins and leaves, both presets,
+both laws, both actuations and growing protocol lists."""
 
 from __future__ import annotations
 
@@ -8,9 +9,10 @@ import numpy as np
 import pytest
 
 from baselines import ReferencePolicy
-from baselines.admission import RobotProtocol
+from baselines.fastpath import ProtocolState
 from baselines.presets import get, paper_env_config
 from curve_env.env import CurveTrackingEnv
+from curve_env.spaces import MsgType
 
 TWO_CURVES = [
     {"type": "builtin", "name": "circle", "params": {"center": [0.5, 0.75], "radius": 0.35},
@@ -39,34 +41,26 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_fast_path_gives_the_per_robot_actions(case, monkeypatch):
+def test_fast_path_gives_the_per_robot_actions(case):
     config, preset, seed, steps = CASES[case]
     env = CurveTrackingEnv(**{**config, "max_cycles": steps})
     fast, slow = ReferencePolicy(env, preset), ReferencePolicy(env, preset, fast=False)
     assert fast.fast and not slow.fast
-    protocol_steps = {"fast": 0}
-    step = RobotProtocol.step
-
-    def counting(self, view, now):
-        if fast._protocols.get(view.uid) is self:
-            protocol_steps["fast"] += 1
-        return step(self, view, now)
-
-    monkeypatch.setattr(RobotProtocol, "step", counting)
     obs, _ = env.reset(seed=seed)
     fast.reset()
     slow.reset()
-    robot_steps = messages = 0
+    if case == "crowded circle":  # lists start as short as the inbox: they grow mid-episode
+        fast._state = ProtocolState(4, fast.n_curves, capacity=env.layout.n_inbox)
+    kinds = set()
     while env.agents:
         a, b = fast(obs), slow(obs)
         assert list(a) == list(b)
         for name in a:
             np.testing.assert_array_equal(a[name], b[name], err_msg=f"{name} at step {env._cycle}")
-        robot_steps += len(a)
-        messages += sum(int(x[3] > -0.6) for x in a.values())
+            kinds.add(env.decode_action(a[name])[2].type)
+        assert fast.protocol_uids() == slow.protocol_uids()
         obs, *_ = env.step(a)
     env.close()
-    assert set(fast._protocols) == set(slow._protocols)
-    # both paths of the fast policy were taken, and messages went out
-    assert 0 < protocol_steps["fast"] < robot_steps
-    assert messages > 0
+    assert {MsgType.REQUEST, MsgType.REPLY} <= kinds
+    if case == "crowded circle":
+        assert fast._state.capacity > env.layout.n_inbox and fast._state.size > 4

@@ -18,8 +18,12 @@ Physics (per substep, dt = control_dt / substeps; the order of `curve_env.physic
 1. Integrate: x += v dt, theta += w dt with the velocity of the previous substep (pymunk moves
    bodies before it solves velocities, so the first substep of a step moves with the previous
    command, here too).
-2. Contacts: pairs closer than 2r + `BROAD_MARGIN` are collected; a pair closer than
-   2r + `CONTACT_TOLERANCE`, or a robot that close to a wall, counts as a contact.
+2. Contacts: pairs closer than 2r + `BROAD_MARGIN` are collected (from a Verlet list of the
+   pairs within 2r + `VERLET_SKIN`, built at the first substep of every control step and rebuilt
+   once a robot has moved far enough to make it incomplete); a pair closer than
+   2r + `CONTACT_TOLERANCE`, or a robot that close to a wall, counts as a contact (distinct
+   robots and distinct walls per robot and control step, like `WorldState.robot_contacts` and
+   `wall_contacts`).
    `POSITION_ITERATIONS` Gauss-Seidel passes (pairs in index order, then the walls) move each
    overlapping pair apart by half the overlap each along their centre line and clamp robots
    into [r, W - r] x [r, H - r]; positions only, like pymunk's split impulse.
@@ -33,17 +37,19 @@ Physics (per substep, dt = control_dt / substeps; the order of `curve_env.physic
    inelastic, frictionless), so a robot pushing another shares its speed and a robot driven
    into a wall slides along it.
 
-Without contacts this is the pymunk world's motion to rounding (tests/test_batched.py measures
-the positions against `curve_env.physics.World`). Contacts differ in detail: frictionless (pymunk:
-0.1), no contact-induced rotation, and contacts counted by distance instead of pymunk arbiters.
-Measured (tests/test_batched.py): robots driven at full speed into each other and into the
-corners, overlap and wall penetration < 1.5 mm. Loops run in a fixed order with fixed iteration
-counts, so the same seed and actions give bitwise-identical arrays.
+Without contacts this is the pymunk world's motion operation for operation: tests/test_batched.py
+drives robots with full-speed reversals for 150 steps in both and finds positions, velocities,
+observations and reward terms bitwise equal (it allows 1e-9 m). Contacts differ in detail:
+frictionless (pymunk: 0.1), no contact-induced rotation, contacts counted by distance instead
+of pymunk arbiters. Measured (tests/test_batched.py, 4 x 10 robots driven at full speed into
+each other, the centre and the corners for 3000 steps): overlap at most 0.17 mm, no wall
+penetration (the test allows 1.5 mm). Loops run in a fixed order with fixed iteration counts,
+so the same seed and actions give bitwise-identical arrays.
 
 Observations and rewards
 ------------------------
-Per step and robot the kernel computes what `CurveTrackingEnv._observe` feeds into
-`curve_env.observations.build` and `curve_env.rewards.compute`, and then calls those two very
+Per step and robot one compiled call computes what `CurveTrackingEnv._observe` feeds into
+`curve_env.observations.build` and `curve_env.rewards.compute`, and `step` then calls those two
 functions on all B x n rows at once: so `obs` has the env's layout (`ObsLayout`, the fields of
 an admitted robot with an empty inbox: target = assigned = curve 0, refused flags 0, inbox
 zeros, uid = the robot's index in its arena) and the rewards are the env's terms (no
@@ -66,7 +72,11 @@ poses `CurveTrackingEnv.reset(seed)` spawns).
 Limits
 ------
 n <= `MAX_ROBOTS_PER_ARENA` (contacts and neighbours are all pairs within an arena; a grid would
-be needed beyond) and n <= every arena's curve capacity; both raise ValueError.
+be needed beyond) and n <= every arena's curve capacity; both raise ValueError. The projection
+at a reset scans every segment of the curve (about 16 us per robot on the 4,968-point circle:
+0.2 s for a reset of 1,024 arenas x 10 robots).
+Throughput (`python -m benchmarks.batched`, one core): about 650,000 robot-steps/s through the
+VecEnv at 1,024 arenas x 10 robots.
 """
 
 from __future__ import annotations

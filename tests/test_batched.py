@@ -195,6 +195,19 @@ def test_projection_ring_and_neighbours_match_the_modules(curve):
         np.testing.assert_array_equal(sim.neighbour_rows[rows], np.where(idx >= 0, idx + b * 8, -1))
 
 
+def test_arena_curves_assign_one_curve_per_arena():
+    sim = BatchedSim(3, {"n_robots": 5}, seed=0, arena_curves=["circle", "peanut"])
+    sim.reset()
+    sim.step(np.zeros((15, 2)))
+    assert [c.name for c in sim.curves] == ["circle", "peanut"]
+    for b, c in enumerate((sim.curves[0], sim.curves[1], sim.curves[0])):
+        rows = slice(b * 5, (b + 1) * 5)
+        proj = c.project(sim.position[b])
+        np.testing.assert_allclose(sim.curve_distance[rows, 0], proj.distance, atol=1e-12)
+        assert sim.observations()[rows, sim.layout["spacing"]].ravel() == pytest.approx(
+            sim.spacings[b % 2], rel=1e-6)
+
+
 def test_spawn_is_the_envs():
     cfg = {"curves": ["circle"], "n_robots": 10}
     env = curve_env.parallel_env(**cfg)

@@ -32,12 +32,13 @@ from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
 from curve_env.batched import BatchedSim
-from training.vec_env import ObsTransform
+from training.vec_env import FINE_DISTANCE, ObsTransform
 
 
 class BatchedCurveVecEnv(VecEnv):
@@ -58,6 +59,9 @@ class BatchedCurveVecEnv(VecEnv):
         self.n_robots = self.sim.n_robots
         robot = self.sim.cfg.robot
         self.transform = ObsTransform(self.sim.layout, "motion", robot.max_speed, robot.max_omega)
+        self._idx = np.asarray(self.transform._idx, dtype=np.int64)
+        self._scale = np.asarray(self.transform._scale, dtype=np.float32)
+        self._d = self.sim.layout["curve_distance"].start
         act_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         super().__init__(self.sim.n_rows, self.transform.space(), act_space)
         self._base_seed = seed
@@ -80,20 +84,20 @@ class BatchedCurveVecEnv(VecEnv):
         self._reset_options()
         self._ep_return[:] = 0.0
         self._ep_length[:] = 0
-        return self.transform(obs)
+        return self._motion(obs)
 
     def step_async(self, actions: NDArray) -> None:
         a = np.asarray(actions)
-        if a.shape not in ((self.num_envs, 2), (self.num_envs * 2,)):
+        if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
-        self._actions = a.reshape(self.num_envs, 2)
+        self._actions = a
 
     def step_wait(self):
         if self._actions is None:
             raise ValueError("step_async() must come before step_wait()")
         res = self.sim.step(self._actions)
         self._actions = None
-        obs = self.transform(res.obs)
+        obs = self._motion(res.obs)
         rewards = res.reward.astype(np.float32)
         self._ep_return += res.reward
         self._ep_length += 1
@@ -136,7 +140,22 @@ class BatchedCurveVecEnv(VecEnv):
     def get_images(self):
         raise NotImplementedError("BatchedCurveVecEnv does not render; use CurveVecEnv")
 
+    def _motion(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """`self.transform(obs)` (the same float32 operations) without numpy's temporaries."""
+        out = np.empty((obs.shape[0], self.transform.size), dtype=np.float32)
+        _gather_scaled(obs, self._idx, self._scale, out)
+        out[:, -1] = np.tanh(obs[:, self._d] / FINE_DISTANCE)
+        return out
+
     @property
     def active(self) -> NDArray[np.bool_]:
         """(num_envs,) every index always holds a robot."""
         return np.ones(self.num_envs, dtype=bool)
+
+
+@numba.njit(cache=True)
+def _gather_scaled(obs, idx, scale, out):  # pragma: no cover
+    """out[:, k] = obs[:, idx[k]] * scale[k] in float32, as ObsTransform's fancy indexing."""
+    for r in range(obs.shape[0]):
+        for k in range(idx.shape[0]):
+            out[r, k] = obs[r, idx[k]] * scale[k]

@@ -104,8 +104,9 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
  F_REQUEST_RANGE, F_RETRY_AFTER) = range(24)
 
 
-def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """(icfg, fcfg) of the kernels for a `ReferencePolicy` (its preset, robot, layout, codec)."""
+def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """(icfg, fcfg, bins) of the kernels for a `ReferencePolicy` (its preset, robot, layout,
+    codec); bins: the encoded target curve -1.. and uid -1.. (`ActionCodec` bin centres)."""
     p, L, robot = policy.preset, policy.layout, policy.robot
     icfg = np.zeros(12, dtype=np.int64)
     icfg[[C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX]] = (
@@ -123,7 +124,10 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         robot.max_omega, 0.5 * robot.axle_length, robot.max_accel, policy.claim_tolerance,
         p.gap_margin, p.reply_timeout, p.reserve_timeout, p.claim_retry, p.request_range,
         p.retry_after], dtype=np.float64)
-    return icfg, fcfg
+    n_target, n_uid = policy.codec.n_curves + 1, policy.codec.max_robots + 1
+    bins = np.concatenate((-1.0 + (2.0 * np.arange(n_target, dtype=np.float64) + 1.0) / n_target,
+                           -1.0 + (2.0 * np.arange(n_uid, dtype=np.float64) + 1.0) / n_uid))
+    return icfg, fcfg, bins
 
 
 @numba.njit(cache=True)
@@ -174,12 +178,12 @@ def _reserve(res, ints, u, k, gap, ahead, until):
 
 
 @numba.njit(cache=True)
-def _admitted_near(o, off, n_nb, curve, radius, skip, n_skip):
+def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip):
     """RobotProtocol._admitted_near: uid of the nearest admitted robot of `curve` within
     radius, not among skip[:n_skip], -1 if none."""
     nearest, nearest_d = -1, np.inf
     for s in range(n_nb):
-        q = off[_NB] + 8 * s
+        q = o_nb + 8 * s
         if (np.float64(o[q]) > 0.5 and np.float64(o[q + 7]) > 0.5
                 and np.rint(np.float64(o[q + 6])) == curve):
             d = math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2]))
@@ -201,6 +205,15 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
     msg (n, 6); the memory is the `ProtocolState` arrays. Returns -1 when done, or the row
     whose step could overflow a capacity (nothing of that row changed: grow and call again
     from it)."""
+    # field offsets as locals: loads from `off` inside the loops are not hoisted
+    o_dist = off[_DIST]
+    o_spacing = off[_SPACING]
+    o_gap = off[_GAP]
+    o_ring = off[_RING]
+    o_nb = off[_NB]
+    o_curves = off[_CURVES]
+    o_status = off[_STATUS]
+    o_inbox = off[_INBOX]
     n = obs.shape[0]
     n_nb, n_curves, n_inbox = icfg[C_NB], icfg[C_CURVES], icfg[C_INBOX]
     cap = outbox.shape[1]
@@ -236,17 +249,17 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
                 or t[N_RES] + n_inbox > cap):
             return r
         me = u
-        admitted = np.float64(o[off[_STATUS]]) > 0.5
-        assigned = np.int64(np.rint(np.float64(o[off[_STATUS] + 3])))
-        obs_target = np.int64(np.rint(np.float64(o[off[_STATUS] + 2])))
-        distance = np.float64(o[off[_DIST]])
-        spacing = np.float64(o[off[_SPACING]])
-        gap_a = np.float64(o[off[_GAP]])
-        gap_b = np.float64(o[off[_GAP] + 1])
-        ahead = np.int64(np.rint(np.float64(o[off[_RING]])))
-        behind = np.int64(np.rint(np.float64(o[off[_RING] + 1])))
+        admitted = np.float64(o[o_status]) > 0.5
+        assigned = np.int64(np.rint(np.float64(o[o_status + 3])))
+        obs_target = np.int64(np.rint(np.float64(o[o_status + 2])))
+        distance = np.float64(o[o_dist])
+        spacing = np.float64(o[o_spacing])
+        gap_a = np.float64(o[o_gap])
+        gap_b = np.float64(o[o_gap + 1])
+        ahead = np.int64(np.rint(np.float64(o[o_ring])))
+        behind = np.int64(np.rint(np.float64(o[o_ring + 1])))
         for b in range(n_inbox):
-            q = off[_INBOX] + 7 * b
+            q = o_inbox + 7 * b
             if np.float64(o[q]) < 0.5:
                 continue
             kind = np.int64(np.rint(np.float64(o[q + 1])))
@@ -279,7 +292,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
                 back = behind  # RobotProtocol._back_to
                 if short:
                     for s in range(n_nb):
-                        qq = off[_NB] + 8 * s
+                        qq = o_nb + 8 * s
                         if (np.float64(o[qq]) > 0.5 and np.rint(np.float64(o[qq + 5])) == j
                                 and math.hypot(np.float64(o[qq + 1]), np.float64(o[qq + 2]))
                                 <= request_range):
@@ -379,7 +392,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
                 times[u, RETRY_AT] = now + fcfg[F_RETRY_AFTER]
             clear = True
             for ci in range(n_curves):
-                if not (abs(np.float64(o[off[_CURVES] + 5 * ci + 1])) >= fcfg[F_CLEAR_DISTANCE]):
+                if not (abs(np.float64(o[o_curves + 5 * ci + 1])) >= fcfg[F_CLEAR_DISTANCE]):
                     clear = False
             target[r] = -1
             mode[r] = STOP if clear else CLEAR
@@ -402,7 +415,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             mode[r] = HOLD
             continue
         none = msg[r, 0] == MSG_NONE
-        j = _admitted_near(o, off, n_nb, c, request_range, offc[u], t[N_OFF])
+        j = _admitted_near(o, o_nb, n_nb, c, request_range, offc[u], t[N_OFF])
         if j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry:
             t[WAITING] = 1
             times[u, WAITING_SINCE] = now
@@ -413,7 +426,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             msg[r, 1] = j
             msg[r, 2] = me
             continue
-        if _admitted_near(o, off, n_nb, c, np.inf, offc[u], 0) >= 0:
+        if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0) >= 0:
             mode[r] = HOLD
             continue
         if (abs(distance) < 0.8 * claim_tol and none
@@ -427,10 +440,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
 
 
 @numba.njit(cache=True)
-def motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing, preview_arc):
+def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing, preview_arc):
     """(n, 9) float32 actions: `ReferencePolicy.motion` and `_encode` for each row.
 
-    msg (n, 6) int64: message type, to, uid_k, uid_j, b0, b1. icfg, fcfg: `config` (law 0
+    msg (n, 6) int64: message type, to, uid_k, uid_j, b0, b1. icfg, fcfg, bins: `config` (law 0
     parametric / 1 implicit; dynamics 0 velocity / 1 acceleration; unit 0 points / 1 m /
     2 speed)."""
     n_nb, n_preview, n_curves = icfg[C_NB], icfg[C_PREVIEW], icfg[C_CURVES]
@@ -443,21 +456,34 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing, previ
     nominal_speed, top_speed, dt = fcfg[F_NOMINAL_SPEED], fcfg[F_TOP_SPEED], fcfg[F_DT]
     max_speed, max_omega = fcfg[F_MAX_SPEED], fcfg[F_MAX_OMEGA]
     half_axle, max_accel = fcfg[F_HALF_AXLE], fcfg[F_MAX_ACCEL]
+    # field offsets as locals: loads from `off` inside the loops are not hoisted
+    o_vel = off[_VEL]
+    o_dist = off[_DIST]
+    o_cp = off[_CP]
+    o_tan = off[_TAN]
+    o_kappa = off[_KAPPA]
+    o_desired = off[_DESIRED]
+    o_spacing = off[_SPACING]
+    o_gap = off[_GAP]
+    o_preview = off[_PREVIEW]
+    o_nb = off[_NB]
+    o_curves = off[_CURVES]
+    o_status = off[_STATUS]
     n = obs.shape[0]
     out = np.empty((n, 9), dtype=np.float32)
     for r in range(n):
         o = obs[r]
         m = mode[r]
-        vx, vy = np.float64(o[off[_VEL]]), np.float64(o[off[_VEL] + 1])
-        dist = np.float64(o[off[_DIST]])
-        cpx, cpy = np.float64(o[off[_CP]]), np.float64(o[off[_CP] + 1])
-        tx, ty = np.float64(o[off[_TAN]]), np.float64(o[off[_TAN] + 1])
-        kappa = np.float64(o[off[_KAPPA]])
-        desired = np.float64(o[off[_DESIRED]])
-        u_d = np.float64(o[off[_SPACING]])
-        gap_a, gap_b = np.float64(o[off[_GAP]]), np.float64(o[off[_GAP] + 1])
-        obs_target = np.int64(np.rint(np.float64(o[off[_STATUS] + 2])))
-        admitted = np.float64(o[off[_STATUS]]) > 0.5
+        vx, vy = np.float64(o[o_vel]), np.float64(o[o_vel + 1])
+        dist = np.float64(o[o_dist])
+        cpx, cpy = np.float64(o[o_cp]), np.float64(o[o_cp + 1])
+        tx, ty = np.float64(o[o_tan]), np.float64(o[o_tan + 1])
+        kappa = np.float64(o[o_kappa])
+        desired = np.float64(o[o_desired])
+        u_d = np.float64(o[o_spacing])
+        gap_a, gap_b = np.float64(o[o_gap]), np.float64(o[o_gap + 1])
+        obs_target = np.int64(np.rint(np.float64(o[o_status + 2])))
+        admitted = np.float64(o[o_status]) > 0.5
         # lookahead_arc
         if unit == 0:
             h = point_spacing[min(max(obs_target, 0), n_curves - 1)]
@@ -481,10 +507,10 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing, previ
             if i == 0:
                 p0x, p0y = cpx, cpy
             else:
-                p0x = np.float64(o[off[_PREVIEW] + 2 * (i - 1)])
-                p0y = np.float64(o[off[_PREVIEW] + 2 * (i - 1) + 1])
-            p1x = np.float64(o[off[_PREVIEW] + 2 * i])
-            p1y = np.float64(o[off[_PREVIEW] + 2 * i + 1])
+                p0x = np.float64(o[o_preview + 2 * (i - 1)])
+                p0y = np.float64(o[o_preview + 2 * (i - 1) + 1])
+            p1x = np.float64(o[o_preview + 2 * i])
+            p1y = np.float64(o[o_preview + 2 * i + 1])
             frac = (dsc - a0) / (a1 - a0)
             ax = K * (p0x + frac * (p1x - p0x))
             ay = K * (p0y + frac * (p1y - p0y))
@@ -506,16 +532,19 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing, previ
         # repulsion, robots not admitted keeping d_s + yield_distance from admitted ones
         frx, fry = 0.0, 0.0
         for s in range(n_nb):
-            q = off[_NB] + 8 * s
+            q = o_nb + 8 * s
+            if not np.float64(o[q]) > 0.5:
+                continue  # an empty slot adds (+-)0
             yields = (not admitted) and np.float64(o[q + 7]) > 0.5
             dsp = d_s + yield_distance * (1.0 if yields else 0.0)
             rx_, ry_ = np.float64(o[q + 1]), np.float64(o[q + 2])
+            if not (abs(rx_) < dsp and abs(ry_) < dsp):
+                continue  # hypot >= max(|x|, |y|) >= d_s: outside (and hypot is slow)
             d = math.hypot(rx_, ry_)
-            mag = 0.0
-            if np.float64(o[q]) > 0.5 and d < dsp:
+            if d < dsp:
                 mag = K_r * (dsp - d) / max(d, 1e-9)
-            frx += mag * rx_
-            fry += mag * ry_
+                frx += mag * rx_
+                fry += mag * ry_
         frx, fry = -frx, -fry
         # spacing_force
         fqx, fqy = 0.0, 0.0
@@ -529,7 +558,7 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing, previ
         elif m == HOLD:
             t = target[r]
             if t >= 0 and t != obs_target:
-                q = off[_CURVES] + 5 * min(max(t, 0), n_curves - 1)
+                q = o_curves + 5 * min(max(t, 0), n_curves - 1)
                 w = abs(np.float64(o[q + 1])) - standoff
                 gx_ = K * np.float64(o[q + 2]) * w
                 gy_ = K * np.float64(o[q + 3]) * w
@@ -546,7 +575,7 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing, previ
         elif m == CLEAR:
             sx, sy = 0.0, 0.0
             for ci in range(n_curves):
-                q = off[_CURVES] + 5 * ci
+                q = o_curves + 5 * ci
                 near = max(clear_distance + 0.05 - abs(np.float64(o[q + 1])), 0.0)
                 sx += np.float64(o[q + 2]) * near
                 sy += np.float64(o[q + 3]) * near
@@ -580,17 +609,26 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing, previ
         # encode (ActionCodec bins: the centre of bin b of n is -1 + (2b + 1) / n)
         out[r, 0] = min(max(c0, -1.0), 1.0)
         out[r, 1] = min(max(c1, -1.0), 1.0)
-        out[r, 2] = -1.0 + (2.0 * (target[r] + 1.0) + 1.0) / (n_curve_slots + 1)
+        # bin centres from the table `config` made with these formulas (divisions are slow)
+        t = target[r] + 1
+        if 0 <= t <= n_curve_slots:
+            out[r, 2] = bins[t]
+        else:
+            out[r, 2] = -1.0 + (2.0 * (target[r] + 1.0) + 1.0) / (n_curve_slots + 1)
         out[r, 3] = -1.0 + (2.0 * np.float64(msg[r, 0]) + 1.0) / 5
         for c in range(3):
-            out[r, 4 + c] = -1.0 + (2.0 * (msg[r, 1 + c] + 1.0) + 1.0) / n_uid
+            t = msg[r, 1 + c] + 1
+            if 0 <= t < n_uid:
+                out[r, 4 + c] = bins[n_curve_slots + 1 + t]
+            else:
+                out[r, 4 + c] = -1.0 + (2.0 * (msg[r, 1 + c] + 1.0) + 1.0) / n_uid
         out[r, 7] = 1.0 if msg[r, 4] else -1.0
         out[r, 8] = 1.0 if msg[r, 5] else -1.0
     return out
 
 
 @numba.njit(cache=True)
-def policy_step(obs, uids, now, start, off, icfg, fcfg, point_spacing, preview_arc, ints, times,
+def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, point_spacing, preview_arc, ints, times,
                 refused, outbox, passed, passed_t, offc, offc_t, res, mode, target, msg):
     """`protocol_step` then, when it is done, `motion_actions`: (row, actions (n, 9) float32);
     row >= 0 asks for more capacity (actions empty), see `protocol_step`."""
@@ -598,5 +636,5 @@ def policy_step(obs, uids, now, start, off, icfg, fcfg, point_spacing, preview_a
                         passed, passed_t, offc, offc_t, res, mode, target, msg)
     if row >= 0:
         return row, np.empty((0, 9), dtype=np.float32)
-    return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, point_spacing,
+    return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
                                preview_arc)

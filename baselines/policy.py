@@ -67,7 +67,7 @@ class ReferencePolicy:
         # mean point spacing h = L / M of each curve [m] (the paper's omega counts points)
         self.point_spacing = np.array([c.length / len(c.vertices) for c in env.curves])
         self._offsets = fastpath.offsets(self.layout)
-        self._icfg, self._fcfg = fastpath.config(self)
+        self._icfg, self._fcfg, self._bins = fastpath.config(self)
         self.reset()
 
     def reset(self) -> None:
@@ -85,12 +85,17 @@ class ReferencePolicy:
     def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
         """Actions {agent: (9,) float32} for the alive agents among `obs` (leavers are skipped)."""
         alive = set(getattr(self.env, "agents", obs.keys()))
-        names = [a for a in obs if a in alive]
+        names = list(obs)
+        if alive.issuperset(names):
+            rows = list(obs.values())
+        else:
+            names = [a for a in names if a in alive]
+            rows = [obs[a] for a in names]
         if not names:
             self._step += 1
             return {}
         # one concatenate is cheaper than np.stack's per-row views
-        arr = np.concatenate([obs[a] for a in names]).reshape(len(names), self.layout.size)
+        arr = np.concatenate(rows).reshape(len(names), self.layout.size)
         if arr.dtype != np.float32:
             arr = arr.astype(np.float32)
         uids = arr[:, self.layout["status"]][:, 1].round().astype(np.int64)
@@ -117,8 +122,8 @@ class ReferencePolicy:
         row = 0
         while True:
             row, actions = fastpath.policy_step(
-                obs, uids, now, row, self._offsets, self._icfg, self._fcfg, self.point_spacing,
-                self.preview_arc, state.ints, state.times, state.refused, state.outbox,
+                obs, uids, now, row, self._offsets, self._icfg, self._fcfg, self._bins,
+                self.point_spacing, self.preview_arc, state.ints, state.times, state.refused, state.outbox,
                 state.passed, state.passed_t, state.off, state.off_t, state.res, modes, targets,
                 msg)
             if row < 0:

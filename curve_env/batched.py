@@ -108,6 +108,10 @@ SPAWN_MARGIN = 0.01
 """spawned centres keep r + this from the walls [m], as CurveTrackingEnv._spawn"""
 BROAD_MARGIN = 0.005
 """pairs closer than 2r + this are checked for contact within a substep [m]"""
+ROBOT_ROBOT_FRICTION = 0.1
+"""Coulomb friction coefficient between two robots: curve_env.physics.ROBOT_ROBOT_FRICTION"""
+ROBOT_WALL_FRICTION = 0.1
+"""Coulomb friction coefficient robot-wall: curve_env.physics.ROBOT_WALL_FRICTION"""
 VERLET_SKIN = 0.025
 """pairs closer than 2r + this are listed once per control step (rebuilt if robots move far)"""
 CONTACT_TOLERANCE = 1e-5
@@ -614,14 +618,38 @@ def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, near, c
                 vn = (vel[b, j, 0] - vel[b, i, 0]) * nx + (vel[b, j, 1] - vel[b, i, 1]) * ny
                 if vn < floor:
                     imp = 0.5 * (floor - vn)
-                    vel[b, i, 0] -= nx * imp
-                    vel[b, i, 1] -= ny * imp
-                    vel[b, j, 0] += nx * imp
-                    vel[b, j, 1] += ny * imp
+                    # Coulomb friction: the sliding speed drops by at most mu times the push
+                    vt = (vel[b, j, 1] - vel[b, i, 1]) * nx - (vel[b, j, 0] - vel[b, i, 0]) * ny
+                    ft = min(0.5 * abs(vt), ROBOT_ROBOT_FRICTION * imp)
+                    ft = ft if vt > 0.0 else -ft
+                    vel[b, i, 0] += -nx * imp - ny * ft
+                    vel[b, i, 1] += -ny * imp + nx * ft
+                    vel[b, j, 0] += nx * imp + ny * ft
+                    vel[b, j, 1] += ny * imp - nx * ft
             for i in range(n):
                 x, y = pos[b, i, 0], pos[b, i, 1]
-                vel[b, i, 0] = min(max(vel[b, i, 0], (radius - x) * inv_dt), (xhi - x) * inv_dt)
-                vel[b, i, 1] = min(max(vel[b, i, 1], (radius - y) * inv_dt), (yhi - y) * inv_dt)
+                vx, vy = vel[b, i, 0], vel[b, i, 1]
+                x_lo, x_hi = (radius - x) * inv_dt, (xhi - x) * inv_dt
+                y_lo, y_hi = (radius - y) * inv_dt, (yhi - y) * inv_dt
+                # friction along a wall: at most mu times the normal velocity it removes
+                push_x = vx - min(max(vx, x_lo), x_hi)
+                push_y = vy - min(max(vy, y_lo), y_hi)
+                if push_y != 0.0:
+                    vx = _towards_zero(vx, ROBOT_WALL_FRICTION * abs(push_y))
+                if push_x != 0.0:
+                    vy = _towards_zero(vy, ROBOT_WALL_FRICTION * abs(push_x))
+                vel[b, i, 0] = min(max(vx, x_lo), x_hi)
+                vel[b, i, 1] = min(max(vy, y_lo), y_hi)
+
+
+@numba.njit(cache=True, inline="always")
+def _towards_zero(v, dv):  # pragma: no cover
+    """v moved towards 0 by dv >= 0, not past it."""
+    if v > dv:
+        return v - dv
+    if v < -dv:
+        return v + dv
+    return 0.0
 
 
 @numba.njit(cache=True, inline="always")

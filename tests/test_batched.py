@@ -43,6 +43,8 @@ def test_constants_are_the_pymunk_worlds():
 
     assert batched.DRIVE_ACCEL == physics.DRIVE_ACCEL
     assert batched.TURN_ACCEL == physics.TURN_ACCEL
+    assert batched.ROBOT_ROBOT_FRICTION == physics.ROBOT_ROBOT_FRICTION
+    assert batched.ROBOT_WALL_FRICTION == physics.ROBOT_WALL_FRICTION
     assert batched.SPAWN_CLEARANCE == SPAWN_CLEARANCE
 
 
@@ -101,6 +103,39 @@ def test_corner_counts_two_walls_and_wall_slides():
 
 
 # ------------------------------------------------------------------- vs the pymunk env
+
+
+@pytest.mark.parametrize("poses, headings, motion", [
+    ([[0.8, 0.75], [0.9, 0.75]], [0.0, 0.0], [[1.0, 0.0], [0.0, 0.0]]),  # pushes another
+    ([[0.8, 0.75], [1.0, 0.77]], [0.0, 0.0], [[1.0, 0.0], [0.0, 0.0]]),  # glancing blow
+    ([[0.8, 0.75], [1.0, 0.81]], [0.0, 0.0], [[1.0, 0.0], [0.0, 0.0]]),
+    ([[1.0, 0.1], [0.3, 0.75]], [-np.pi / 4, 0.0], [[1.0, 0.0], [0.0, 0.0]]),  # wall slide
+    ([[0.2, 0.1], [0.3, 0.75]], [-2.5, 0.0], [[1.0, 0.3], [0.0, 0.0]]),  # into a corner
+])
+def test_contacts_stay_close_to_the_pymunk_world(poses, headings, motion):
+    """Not the same solver (pymunk: 0.5 mm slop, joints and contacts solved together, friction
+    torques), so a tolerance: measured at most 0.15 mm after 3 s of contact, 1.35 mm where a
+    robot drives almost straight into a wall while turning (pymunk's drive presses harder, so
+    its friction holds the robot longer)."""
+    p = RobotParams()
+    world = physics.World(p, n_slots=2)
+    world.add(np.arange(2), np.array(poses), np.array(headings))
+    sim = BatchedSim(1, {"n_robots": 2, "max_cycles": 10**6}, seed=0)
+    sim.reset()
+    sim.set_poses(0, poses, headings)
+    commands = np.array(motion) * [p.max_speed, p.max_omega]
+    touched = 0
+    for _ in range(60):
+        world.step(commands)
+        sim.step(motion)
+        touched += int(sim.robot_contacts.sum() + sim.wall_contacts.sum())
+    st = world.state()
+    assert touched > 0
+    np.testing.assert_allclose(sim.position[0], st.position, atol=2e-3)
+    np.testing.assert_allclose(sim.velocity[0], st.velocity, atol=2e-3)
+    assert sim.robot_contacts.tolist() == st.robot_contacts.tolist()
+    assert sim.wall_contacts.tolist() == st.wall_contacts.tolist()
+    world.close()
 
 
 def forced_admission_env(cfg: dict, seed: int, pos: np.ndarray, head: np.ndarray):
@@ -386,3 +421,8 @@ def test_ppo_learns_a_few_thousand_steps():
     assert len(model.ep_info_buffer) > 0 and model.ep_info_buffer[-1]["l"] == 40
     actions, _ = model.predict(vec.reset(), deterministic=True)
     assert actions.shape == (16, 2) and np.all(np.abs(actions) <= 1.0)
+    real = CurveVecEnv({"n_robots": 4, "max_cycles": 40}, n_envs=1, seed=0)  # pymunk, comms
+    obs = real.reset()
+    for _ in range(5):  # the batched policy drives the real env's robots as it is
+        obs, _, _, _ = real.step(model.predict(obs, deterministic=True)[0])
+    real.close()

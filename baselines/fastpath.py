@@ -202,9 +202,9 @@ def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip):
 def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox, passed,
                   passed_t, offc, offc_t, res, mode, target, msg):
     """`RobotProtocol.step` for rows start.. of obs (n, D), writing mode (n,), target (n,) and
-    msg (n, 6); the memory is the `ProtocolState` arrays. Returns -1 when done, or the row
-    whose step could overflow a capacity (nothing of that row changed: grow and call again
-    from it)."""
+    msg (n, 6); the memory is the `ProtocolState` arrays. Returns -1 when done, the row whose
+    step could overflow a capacity (nothing of that row changed: grow and call again from it),
+    or -2 if a uid is outside the arrays (nothing changed)."""
     # field offsets as locals: loads from `off` inside the loops are not hoisted
     o_dist = off[_DIST]
     o_spacing = off[_SPACING]
@@ -224,6 +224,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
     claim_retry = fcfg[F_CLAIM_RETRY]
     short = icfg[C_SHORT] != 0
     if start == 0:  # robots gone since the last step: forget them
+        for r in range(n):
+            if uids[r] < 0 or uids[r] >= ints.shape[0]:
+                return -2
         present = np.zeros(ints.shape[0], dtype=np.bool_)
         for r in range(n):
             present[uids[r]] = True
@@ -631,10 +634,10 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
 def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, point_spacing, preview_arc, ints, times,
                 refused, outbox, passed, passed_t, offc, offc_t, res, mode, target, msg):
     """`protocol_step` then, when it is done, `motion_actions`: (row, actions (n, 9) float32);
-    row >= 0 asks for more capacity (actions empty), see `protocol_step`."""
+    row != -1: more capacity or more uids needed (actions empty), see `protocol_step`."""
     row = protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox,
                         passed, passed_t, offc, offc_t, res, mode, target, msg)
-    if row >= 0:
+    if row != -1:
         return row, np.empty((0, 9), dtype=np.float32)
     return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
                                preview_arc)

@@ -74,6 +74,7 @@ class ReferencePolicy:
         """Forget all protocol memory (call after `env.reset`)."""
         self._protocols: dict[int, RobotProtocol] = {}  # fast=False
         self._state = fastpath.ProtocolState(self.codec.max_robots, self.n_curves)  # fast=True
+        self._scratch = _scratch(0)
         self._step = 0
 
     def protocol_uids(self) -> list[int]:
@@ -113,22 +114,26 @@ class ReferencePolicy:
         if obs.dtype != np.float32 and obs.dtype != np.float64:
             obs = obs.astype(np.float64)
         state = self._state
-        if uids.size and int(uids.max()) >= state.size:
-            state.grow(size=int(uids.max()) + 1)
         n = obs.shape[0]
-        modes = np.empty(n, dtype=np.int64)
-        targets = np.empty(n, dtype=np.int64)
-        msg = np.empty((n, 6), dtype=np.int64)
+        if self._scratch[0].shape[0] != n:
+            self._scratch = _scratch(n)
+        modes, targets, msg = self._scratch
         row = 0
         while True:
             row, actions = fastpath.policy_step(
                 obs, uids, now, row, self._offsets, self._icfg, self._fcfg, self._bins,
-                self.point_spacing, self.preview_arc, state.ints, state.times, state.refused, state.outbox,
-                state.passed, state.passed_t, state.off, state.off_t, state.res, modes, targets,
-                msg)
-            if row < 0:
+                self.point_spacing, self.preview_arc, state.ints, state.times, state.refused,
+                state.outbox, state.passed, state.passed_t, state.off, state.off_t, state.res,
+                modes, targets, msg)
+            if row == -1:
                 return actions
-            state.grow(capacity=2 * state.capacity)
+            if row >= 0:
+                state.grow(capacity=2 * state.capacity)
+            elif uids.min() < 0:
+                raise ValueError(f"uids must be >= 0, got {uids.min()}")
+            else:
+                state.grow(size=int(uids.max()) + 1)
+                row = 0
 
     def _protocol(self, uid: int) -> RobotProtocol:
         proto = self._protocols.get(uid)
@@ -238,3 +243,8 @@ class ReferencePolicy:
         kap = np.where(on_curve, kappa, 0.0) if ff else None
         return law.unicycle_command(V, p.lookahead, kap, tan if ff else None, self.robot)
 
+
+def _scratch(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Per-step outputs of the protocol kernel for n robots: modes, targets, messages (n, 6)."""
+    return (np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64),
+            np.empty((n, 6), dtype=np.int64))

@@ -34,17 +34,20 @@ Physics (per substep, dt = control_dt / substeps; the order of `curve_env.physic
    `TURN_ACCEL` dt: the force limits of the pymunk world's pivot and gear joints.
 4. Velocity contacts: `VELOCITY_ITERATIONS` passes over the collected pairs (then the walls)
    remove approaching normal velocity beyond gap / dt (speculative contacts, equal masses,
-   inelastic, frictionless), so a robot pushing another shares its speed and a robot driven
-   into a wall slides along it.
+   inelastic) and cut the sliding velocity by at most the friction coefficient (0.1, as the
+   pymunk world) times that normal change, so a robot pushing another shares its speed and a
+   robot driven into a wall slides along it.
 
 Without contacts this is the pymunk world's motion operation for operation: tests/test_batched.py
 drives robots with full-speed reversals for 150 steps in both and finds positions, velocities,
-observations and reward terms bitwise equal (it allows 1e-9 m). Contacts differ in detail:
-frictionless (pymunk: 0.1), no contact-induced rotation, contacts counted by distance instead
-of pymunk arbiters. Measured (tests/test_batched.py, 4 x 10 robots driven at full speed into
-each other, the centre and the corners for 3000 steps): overlap at most 0.17 mm, no wall
-penetration (the test allows 1.5 mm). Loops run in a fixed order with fixed iteration counts,
-so the same seed and actions give bitwise-identical arrays.
+observations and reward terms bitwise equal (it allows 1e-9 m). With contacts it is a different
+solver (pymunk solves drives and contacts together, has a 0.5 mm slop, friction torques and
+counts contacts by arbiters), yet close: pushing, glancing blows, wall slides and corners end
+within 0.25 mm of `physics.World` after 3 s (1.35 mm for a robot turning while driven almost
+straight into a wall), with the same contact counts. Measured (tests/test_batched.py, 4 x 10
+robots driven at full speed into each other, the centre and the corners for 3000 steps):
+overlap at most 0.23 mm, no wall penetration (the test allows 1.5 mm). Loops run in a fixed
+order with fixed iteration counts, so the same seed and actions give bitwise-identical arrays.
 
 Observations and rewards
 ------------------------

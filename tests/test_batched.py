@@ -110,11 +110,12 @@ def test_corner_counts_two_walls_and_wall_slides():
     ([[0.8, 0.75], [1.0, 0.77]], [0.0, 0.0], [[1.0, 0.0], [0.0, 0.0]]),  # glancing blow
     ([[0.8, 0.75], [1.0, 0.81]], [0.0, 0.0], [[1.0, 0.0], [0.0, 0.0]]),
     ([[1.0, 0.1], [0.3, 0.75]], [-np.pi / 4, 0.0], [[1.0, 0.0], [0.0, 0.0]]),  # wall slide
-    ([[0.2, 0.1], [0.3, 0.75]], [-2.5, 0.0], [[1.0, 0.3], [0.0, 0.0]]),  # into a corner
+    ([[0.2, 0.1], [0.3, 0.75]], [-2.5, 0.0], [[1.0, 0.3], [0.0, 0.0]]),  # turning at a wall
+    ([[0.2, 0.1], [0.3, 0.75]], [-3 * np.pi / 4, 0.0], [[1.0, 0.0], [0.0, 0.0]]),  # corner
 ])
 def test_contacts_stay_close_to_the_pymunk_world(poses, headings, motion):
     """Not the same solver (pymunk: 0.5 mm slop, joints and contacts solved together, friction
-    torques), so a tolerance: measured at most 0.15 mm after 3 s of contact, 1.35 mm where a
+    torques), so a tolerance: measured at most 0.25 mm after 3 s of contact, 1.35 mm where a
     robot drives almost straight into a wall while turning (pymunk's drive presses harder, so
     its friction holds the robot longer)."""
     p = RobotParams()

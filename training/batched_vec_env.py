@@ -10,7 +10,8 @@ omega / omega_max) (the env's action indices 0..1), and the same observation spa
 How it differs from `CurveVecEnv`
 ---------------------------------
 * physics: `BatchedSim`'s own numba rigid-disc simulator instead of pymunk (the same robot,
-  arena, substeps and drive limits; identical free motion, contacts frictionless);
+  arena, substeps, drive limits and friction; bitwise the same free motion, contacts
+  within about a millimetre of pymunk's);
 * no admission protocol and no messages: every robot is admitted to its arena's curve from the
   first step (so n <= the curve's capacity N), the message reward term is always 0 and there is
   no comms source; the policy sees what an admitted robot of `CurveVecEnv` sees;

@@ -78,8 +78,8 @@ n <= `MAX_ROBOTS_PER_ARENA` (contacts and neighbours are all pairs within an are
 be needed beyond) and n <= every arena's curve capacity; both raise ValueError. The projection
 at a reset scans every segment of the curve (about 16 us per robot on the 4,968-point circle:
 0.2 s for a reset of 1,024 arenas x 10 robots).
-Throughput (`python -m benchmarks.batched`, one core): about 650,000 robot-steps/s through the
-VecEnv at 1,024 arenas x 10 robots.
+Throughput (`python -m benchmarks.batched`, one core of a shared two-core machine): 600,000 to
+710,000 robot-steps/s through the VecEnv at 1,024 arenas x 10 robots.
 """
 
 from __future__ import annotations

@@ -37,6 +37,13 @@ CASES = {
     "paper preset, holonomic": ({**paper_env_config(curves=TWO_CURVES), "n_robots": 12},
                                 "paper", 3, 300),
     "crowded circle": ({"curves": "circle", "n_robots": 40}, "epuck", 0, 150),
+    "implicit acceleration law, omega in m, no feed-forward": (
+        {"curves": ["ellipse", "peanut"], "n_robots": 10},
+        get("paper", law="implicit", omega=0.004, omega_unit="m", turn_feedforward=False,
+            K=40.0, K_u=40.0, K_r=200.0), 4, 200),
+    "points look-ahead on a speed profile": (
+        {"curves": "station_loop", "n_robots": 6, "desired_speed": 0.06},
+        get("epuck", omega=2.0, omega_unit="points", K=60.0), 3, 200),
 }
 
 

@@ -47,6 +47,19 @@ def _budget(arenas: int, quick: bool) -> tuple[int, int]:
     return min(steps, 2000), (3 if quick else 5)
 
 
+def vec_env_rate(arenas: int, quick: bool, seed: int = 0) -> float:
+    """Median robot-steps/s of `BatchedCurveVecEnv.step` at `arenas` x ROBOTS robots."""
+    steps, repeats = _budget(arenas, quick)
+    rows = arenas * ROBOTS
+    rng = np.random.default_rng(seed)
+    actions = [rng.uniform(-1, 1, (rows, 2)).astype(np.float32) for _ in range(8)]
+    vec = BatchedCurveVecEnv(CONFIG, n_arenas=arenas, seed=seed)
+    vec.reset()
+    rate = _rates(vec.step, actions, rows, steps, repeats)
+    vec.close()
+    return rate
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps and repeats")

@@ -1,19 +1,36 @@
-"""Throughput benchmark: env steps/s at n = 1, 10, 100, 1000 robots, phase split, mpe2 ratio.
+"""Throughput benchmark of the env step, with the issue's targets.
 
-    python -m benchmarks.throughput            # full run (a few minutes)
-    python -m benchmarks.throughput --quick    # fewer steps and repeats
+    python -m benchmarks.throughput            # full run (about 5 minutes)
+    python -m benchmarks.throughput --quick    # fewer steps and repeats (about 1.5 minutes)
 
-Prints figures only (medians over repeats, one process, no rendering, 400-point curve,
-unicycle actuation, random in-bounds actions with no messages). Benchmarks print; tests never
-assert timings.
+Prints figures only: medians over repeats in one process, no rendering, a 400-point circle,
+unicycle actuation with the default 16 physics substeps, random in-bounds actions without
+messages. Sections:
+
+1. env steps/s and robot-steps/s at n = 1, 10, 100, 1000, without and with the reference
+   controller computing the actions (`baselines.ReferencePolicy`), and the controller's share;
+2. pymunk's own step at each n (16 x `cpSpaceStep` on the env's world, no Python): the
+   floor of any step through pymunk, and so the ceiling of its steps/s;
+3. the per-phase split of a step (perf_counter timers around each phase's function);
+4. cost exponents: in n (100 -> 1000) and in curve resolution M (400 -> 40,000 points);
+5. PettingZoo's `simple_spread_v3` (package `mpe2`) at n = 3, 10, 30, run alternately with
+   curve_env at the same n: the median of the per-repeat ratios;
+6. peak RSS of a fresh process that steps n = 1000;
+7. the batched form (`training.batched_vec_env.BatchedCurveVecEnv`, 1,024 arenas x 10 robots);
+8. the targets of the performance issue against these figures.
+
+The arena grows with n beyond 100 so the robot density stays that of n = 100 in 2.0 x 1.5 m.
+Benchmarks print; tests never assert timings.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import resource
+import os
 import statistics
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -21,9 +38,10 @@ import numpy as np
 import curve_env
 from curve_env import neighbours, observations, rewards
 
+SIZES = (1, 10, 100, 1000)
 PHASES = ("actions", "physics", "state", "projection", "comms", "neighbours", "ring",
           "observations", "rewards")
-"""timed phases of a step; the rest (decoding, glue, dict building) is reported as one"""
+"""timed phases of a step; the rest (decoding, target choice, preview points, dicts) is one"""
 
 
 def _arena_for(n: int) -> tuple[float, float]:
@@ -46,34 +64,114 @@ def _actions(env, rng) -> dict:
     return acts
 
 
-def steps_per_second(n: int, steps: int, repeats: int, resolution: int = 400,
-                     policy: str = "random") -> float:
-    """Median env steps/s over `repeats` runs of `steps` steps."""
-    env = make_env(n, resolution)
-    obs, _ = env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    ref = None
-    if policy == "reference":
-        from baselines import ReferencePolicy
+def _steps_for(n: int, base: int) -> int:
+    return max(20, base // max(1, n // 10))
 
-        ref = ReferencePolicy(env)
-        ref.reset()
-    rates = []
-    for _ in range(repeats):
-        acts = _actions(env, rng)
+
+class Runner:
+    """One env at size n, stepped in timed runs; optionally the reference computes actions."""
+
+    def __init__(self, n: int, resolution: int = 400, policy: str = "random") -> None:
+        self.env = make_env(n, resolution)
+        self.obs, _ = self.env.reset(seed=0)
+        self.acts = _actions(self.env, np.random.default_rng(0))
+        self.ref = None
+        if policy == "reference":
+            from baselines import ReferencePolicy
+
+            self.ref = ReferencePolicy(self.env)
+            self.ref.reset()
+        self.run(3)  # compile and warm caches outside the timed runs
+
+    def run(self, steps: int) -> float:
+        """steps/s of `steps` env steps (the reference's call included when it is on)."""
+        env, ref, acts, obs = self.env, self.ref, self.acts, self.obs
         t0 = time.perf_counter()
         for _ in range(steps):
             if ref is not None:
                 acts = ref(obs)
             obs, *_ = env.step(acts)
-        rates.append(steps / (time.perf_counter() - t0))
-    env.close()
+        rate = steps / (time.perf_counter() - t0)
+        self.obs = obs
+        return rate
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def steps_per_second(n: int, steps: int, repeats: int, resolution: int = 400,
+                     policy: str = "random") -> float:
+    """Median env steps/s over `repeats` runs of `steps` steps."""
+    runner = Runner(n, resolution, policy)
+    rates = [runner.run(steps) for _ in range(repeats)]
+    runner.close()
     return statistics.median(rates)
+
+
+def paired_rates(n: int, steps: int, repeats: int) -> tuple[float, float]:
+    """Median steps/s without and with the reference, runs alternating (noise hits both)."""
+    plain, ref = Runner(n), Runner(n, policy="reference")
+    a, b = [], []
+    for _ in range(repeats):
+        a.append(plain.run(steps))
+        b.append(ref.run(steps))
+    plain.close()
+    ref.close()
+    return statistics.median(a), statistics.median(b)
+
+
+def pymunk_floor(n: int, steps: int, repeats: int) -> float:
+    """Median time [s] of pymunk's own physics for one control step at size n: `substeps`
+    calls of the C `cpSpaceStep` on the env's world after a few random steps, no Python."""
+    from curve_env.physics import _lib
+
+    runner = Runner(n)
+    world = runner.env._world
+    space, dt, sub = world._space._space, world.dt, world.substeps
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps * sub):
+            _lib.cpSpaceStep(space, dt)
+        times.append((time.perf_counter() - t0) / steps)
+    runner.close()
+    return statistics.median(times)
+
+
+def dict_floor(n: int, repeats: int, full_infos: bool) -> float:
+    """Median time [s] to build one step's five PettingZoo dicts for n agents from ready
+    arrays (no env): obs row views, float rewards, termination and truncation flags, and infos
+    either empty or with the env's per-agent content (reward terms and eight scalars)."""
+    names = [f"robot_{i}" for i in range(n)]
+    obs = np.zeros((n, 100), dtype=np.float32)
+    rew = np.zeros(n)
+    terms = np.zeros((len(rewards.TERMS), n))
+    scalars = np.zeros((8, n))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(20):
+            obs_d = dict(zip(names, obs))
+            rew_d = dict(zip(names, rew.tolist()))
+            term_d, trunc_d = dict.fromkeys(names, False), dict.fromkeys(names, False)
+            if full_infos:
+                cols = [c.tolist() for c in scalars]
+                info_d = {a: {"reward_terms": dict(zip(rewards.TERMS, tr)), "u": c0, "distance": c1,
+                              "along_speed": c2, "target": c3, "assigned": c4,
+                              "robot_contacts": c5, "wall_contacts": c6, "messages_sent": c7}
+                          for a, tr, c0, c1, c2, c3, c4, c5, c6, c7 in zip(
+                              names, terms.T.tolist(), *cols)}
+            else:
+                info_d = {a: {} for a in names}
+        times.append((time.perf_counter() - t0) / 20)
+        del obs_d, rew_d, term_d, trunc_d, info_d
+    return statistics.median(times)
 
 
 def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
     """Mean step time [s] and its split per phase [s], from `perf_counter` timers wrapped
-    around each phase's function for this run (no profiler: the split adds up to the step)."""
+    around each phase's function for this run (no profiler: the split adds up to the step;
+    the timers themselves add about 1 us per phase)."""
     env = make_env(n)
     env.reset(seed=0)
     acts = _actions(env, np.random.default_rng(0))
@@ -89,12 +187,12 @@ def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
         return run
 
     env._action_array = timed("actions", env._action_array)
-    env._world.step = timed("physics", env._world.step)
-    env._world.state = timed("state", env._world.state)
+    env._world.step_live = timed("physics", env._world.step_live)
+    env._world.live = timed("state", env._world.live)
     env._project_all = timed("projection", env._project_all)
     env._bus.step = timed("comms", env._bus.step)
-    modules = {"neighbours": (neighbours, "nearest"), "ring": (neighbours, "ring"),
-               "observations": (observations, "build"), "rewards": (rewards, "compute")}
+    modules = {"neighbours": (neighbours, "nearest"), "ring": (neighbours, "ring_rows"),
+               "observations": (observations, "build_rows"), "rewards": (rewards, "compute_rows")}
     saved = {name: getattr(mod, fn) for name, (mod, fn) in modules.items()}
     for name, (mod, fn) in modules.items():
         setattr(mod, fn, timed(name, saved[name]))
@@ -111,78 +209,164 @@ def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
             setattr(mod, fn, saved[name])
         env.close()
     split = {k: v / steps for k, v in spent.items()}
-    split["decode, glue, dicts"] = max(0.0, total / steps - sum(split.values()))
+    split["glue, dicts"] = max(0.0, total / steps - sum(split.values()))
     return total / steps, split
 
 
-def mpe2_steps_per_second(n: int, steps: int, repeats: int) -> float | None:
-    """simple_spread_v3 from mpe2 at n agents, random actions; None if mpe2 is missing."""
-    try:
+class Mpe2:
+    """simple_spread_v3 from mpe2 at n agents with random continuous actions."""
+
+    def __init__(self, n: int) -> None:
         from mpe2 import simple_spread_v3
-    except ImportError:
-        return None
-    env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
-    env.reset(seed=0)
-    acts = {a: env.action_space(a).sample() for a in env.agents}
-    rates = []
-    for _ in range(repeats):
+
+        self.env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+        self.env.reset(seed=0)
+        self.acts = {a: self.env.action_space(a).sample() for a in self.env.agents}
+        self.run(3)
+
+    def run(self, steps: int) -> float:
         t0 = time.perf_counter()
         for _ in range(steps):
-            env.step(acts)
-        rates.append(steps / (time.perf_counter() - t0))
-    env.close()
-    return statistics.median(rates)
+            self.env.step(self.acts)
+        return steps / (time.perf_counter() - t0)
 
 
-def main() -> None:
+def mpe2_ratio(n: int, steps: int, repeats: int) -> tuple[float, float, float] | None:
+    """(mpe2 steps/s, curve_env steps/s, median of per-repeat ratios), runs alternating;
+    None if mpe2 is missing."""
+    try:
+        mpe = Mpe2(n)
+    except ImportError:
+        return None
+    ours = Runner(n)
+    m_rates, o_rates, ratios = [], [], []
+    for _ in range(repeats):
+        m = mpe.run(max(10, steps // 4))
+        o = ours.run(steps)
+        m_rates.append(m)
+        o_rates.append(o)
+        ratios.append(o / m)
+    ours.close()
+    mpe.env.close()
+    return statistics.median(m_rates), statistics.median(o_rates), statistics.median(ratios)
+
+
+_RSS_CODE = """
+import resource, sys
+import numpy as np
+sys.path.insert(0, {root!r})
+from benchmarks.throughput import make_env, _actions
+env = make_env(1000)
+env.reset(seed=0)
+acts = _actions(env, np.random.default_rng(0))
+for _ in range(50):
+    env.step(acts)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def peak_rss_mib() -> float:
+    """Peak RSS [MiB] of a fresh Python process that makes the n = 1000 env and steps it."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", _RSS_CODE.format(root=root)], check=True,
+                         capture_output=True, text=True).stdout.split()
+    return int(out[-1]) / 1024.0
+
+
+def batched_rate(quick: bool) -> float | None:
+    """Median robot-steps/s of `BatchedCurveVecEnv.step` at 1,024 arenas x 10 robots; None
+    without the training extra (stable-baselines3)."""
+    try:
+        from benchmarks import batched
+    except ImportError:
+        return None
+    return batched.vec_env_rate(1024, quick)
+
+
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer steps and repeats")
-    args = ap.parse_args()
-    reps = 3 if args.quick else 5
-    base = 100 if args.quick else 400
+    args = ap.parse_args(argv)
+    reps = 3 if args.quick else 7
+    base = 200 if args.quick else 800
+    results: dict[str, float] = {}
 
-    print("env steps/s (median of %d), random actions, 400-point circle, unicycle" % reps)
-    print(f"{'n':>6} {'steps/s':>10} {'robot-steps/s':>14} {'+reference':>11}")
+    print(f"1. env steps/s (median of {reps}), random actions, 400-point circle, unicycle, "
+          "16 substeps")
+    print(f"{'n':>6} {'steps/s':>9} {'robot-steps/s':>14} {'+reference':>11} {'ref share':>10}")
     rates = {}
-    for n in (1, 10, 100, 1000):
-        steps = max(20, base // max(1, n // 10))
-        rates[n] = steps_per_second(n, steps, reps)
-        try:
-            ref = steps_per_second(n, steps, reps, policy="reference") if n <= 100 else None
-        except ImportError:
-            ref = None
-        ref_s = f"{ref:11.0f}" if ref else f"{'-':>11}"
-        print(f"{n:6d} {rates[n]:10.0f} {rates[n] * n:14.0f} {ref_s}")
-    exp_n = math.log(rates[100] / rates[1000]) / math.log(10.0)
-    print(f"cost exponent in n (100 -> 1000): {exp_n:.2f}")
+    for n in SIZES:
+        steps = _steps_for(n, base)
+        rates[n], ref = paired_rates(n, steps, reps)
+        share = 1.0 / ref - 1.0 / rates[n]  # the reference's time per step [s]
+        results[f"ref_{n}"] = share * rates[n]
+        print(f"{n:6d} {rates[n]:9.0f} {rates[n] * n:14.0f} {ref:11.0f} "
+              f"{100 * share * rates[n]:9.0f}%")
 
-    print("\nper-phase split of a step [us] (explicit timers)")
+    print("\n2. pymunk's own physics per control step (16 x cpSpaceStep, C only)")
+    floors = {}
+    for n in SIZES:
+        floors[n] = pymunk_floor(n, _steps_for(n, base), reps)
+        print(f"  n={n:4d}: {floors[n] * 1e6:8.0f} us -> at most {1 / floors[n]:8.0f} steps/s "
+              f"through pymunk; the env step is {rates[n] * floors[n] * 100:3.0f}% pymunk")
+
+    print("   the five PettingZoo dicts alone, from ready arrays (infos empty / as the env's)")
+    for n in SIZES:
+        lean, full = dict_floor(n, reps, False), dict_floor(n, reps, True)
+        print(f"  n={n:4d}: {lean * 1e6:8.1f} us / {full * 1e6:8.1f} us")
+
+    print("\n3. per-phase split of a step [us] (explicit timers)")
     for n in (10, 100, 1000):
-        step, split = phase_split(n, max(20, base // max(1, n // 10)))
+        step, split = phase_split(n, _steps_for(n, base))
         print(f"  n={n:4d}: step {step * 1e6:.0f} us = "
               + ", ".join(f"{k} {v * 1e6:.0f}" for k, v in split.items()))
 
-    r400 = steps_per_second(10, base, reps, resolution=400)
-    r40k = steps_per_second(10, base, reps, resolution=40000)
-    print(f"\ncurve resolution 400 -> 40,000 points at n = 10: step cost x{r400 / r40k:.2f}")
+    exp_n = math.log(rates[100] / rates[1000]) / math.log(10.0)
+    print(f"\n4. cost exponent in n (100 -> 1000): {exp_n:.2f}")
+    res = {m: Runner(10, resolution=m) for m in (400, 40000)}
+    growth = []
+    for _ in range(reps):  # alternating runs
+        r400 = res[400].run(base)
+        growth.append(r400 / res[40000].run(base))
+    for r in res.values():
+        r.close()
+    results["resolution"] = statistics.median(growth)
+    print(f"   curve resolution 400 -> 40,000 points at n = 10: step cost x{results['resolution']:.2f}")
 
-    print("\nmpe2 simple_spread_v3 (same process, random actions)")
+    print("\n5. mpe2 simple_spread_v3 vs curve_env, alternating runs, median of ratios")
     for n in (3, 10, 30):
-        m = mpe2_steps_per_second(n, base, reps)
-        if m is None:
+        r = mpe2_ratio(n, base, reps)
+        if r is None:
             print("  mpe2 not installed (pip install 'curve_env[bench]')")
             break
-        ours = rates[10] if n == 10 else steps_per_second(n, base, reps)
-        print(f"  n={n:3d}: mpe2 {m:8.0f} steps/s, curve_env {ours:8.0f} steps/s, ratio {ours / m:.2f}")
+        print(f"  n={n:3d}: mpe2 {r[0]:8.0f} steps/s, curve_env {r[1]:8.0f} steps/s, "
+              f"ratio {r[2]:.2f}")
 
-    env = make_env(1000)
-    env.reset(seed=0)
-    acts = _actions(env, np.random.default_rng(0))
-    for _ in range(20):
-        env.step(acts)
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    print(f"\npeak RSS of this process after n = 1000 steps: {rss:.0f} MiB")
-    print("batched multi-arena VecEnv: not implemented yet")
+    rss = peak_rss_mib()
+    print(f"\n6. peak RSS of a fresh process stepping n = 1000: {rss:.0f} MiB")
+
+    vec = batched_rate(args.quick)
+    if vec is None:
+        print("\n7. batched VecEnv: needs the training extra (stable-baselines3)")
+    else:
+        print(f"\n7. batched VecEnv, 1,024 arenas x 10 robots: {vec:,.0f} robot-steps/s "
+              "(python -m benchmarks.batched for more sizes)")
+
+    print("\n8. targets of the performance issue (one core)")
+    rows = [
+        ("n = 10 steps/s >= 20,000", rates[10], rates[10] >= 20000),
+        ("n = 100 steps/s >= 5,000", rates[100], rates[100] >= 5000),
+        ("n = 1000 steps/s >= 400", rates[1000], rates[1000] >= 400),
+        ("cost exponent in n <= 1.1", exp_n, exp_n <= 1.1),
+        ("resolution 400 -> 40k growth < 1.2x", results["resolution"], results["resolution"] < 1.2),
+        ("reference adds <= 30% at n = 100", 100 * results["ref_100"], results["ref_100"] <= 0.3),
+    ]
+    if vec is not None:
+        rows.append(("batched >= 300,000 robot-steps/s", vec, vec >= 300000))
+    for name, value, ok in rows:
+        print(f"  {name:38s} {value:12,.2f}  {'met' if ok else 'NOT met'}")
+    print(f"  pymunk alone caps the step at {1 / floors[10]:,.0f} / {1 / floors[100]:,.0f} / "
+          f"{1 / floors[1000]:,.0f} steps/s at n = 10 / 100 / 1000")
 
 
 if __name__ == "__main__":

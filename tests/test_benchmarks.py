@@ -1,0 +1,35 @@
+"""The throughput benchmark's building blocks run and measure what they name (no timings asserted)."""
+
+import math
+
+import pytest
+
+from benchmarks import throughput
+
+
+def test_phase_split_covers_every_phase_of_the_step():
+    step, split = throughput.phase_split(10, 5)
+    assert set(split) == set(throughput.PHASES) | {"glue, dicts"}
+    # every wrapped phase ran (a renamed env function would leave its timer at 0 or raise)
+    assert all(split[p] > 0 for p in throughput.PHASES), split
+    assert step > 0
+
+
+def test_runner_rates_and_pymunk_floor_are_positive():
+    plain, ref = throughput.paired_rates(10, 3, 1)
+    assert plain > 0 and ref > 0
+    floor = throughput.pymunk_floor(10, 2, 1)
+    assert 0 < floor < 1.0
+
+
+def test_mpe2_ratio_runs_side_by_side():
+    pytest.importorskip("mpe2")
+    mpe, ours, ratio = throughput.mpe2_ratio(3, 5, 1)
+    assert mpe > 0 and ours > 0 and math.isclose(ratio, ours / mpe)
+
+
+def test_batched_rate_is_measured():
+    pytest.importorskip("stable_baselines3")
+    from benchmarks import batched
+
+    assert batched.vec_env_rate(2, quick=True) > 0

@@ -165,15 +165,11 @@ class RobotProtocol:
             if now < r.until and r.uid_k not in ring and not shrunk and v.admitted:
                 keep.append(r)
         self.reservations = keep
-        self.expire_memory(now)
-        if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
-            self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
-
-    def expire_memory(self, now: float) -> None:
-        """Forget ring passes started or passed on `reply_timeout` or longer ago."""
         horizon = self.preset.reply_timeout
         self.originated = {k: t for k, t in self.originated.items() if now - t < horizon}
         self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
+        if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
+            self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
 
     # ------------------------------------------------------------------ admitted robots
     def _reserve(self, now: float, k: int, gap: float, ahead: bool) -> None:

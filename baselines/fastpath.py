@@ -590,7 +590,9 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
             scale = top_speed / max(norm, top_speed)
             Vx = Vx * scale + (fqx + frx) / b
             Vy = Vy * scale + (fqy + fry) / b
-            accx, accy = (Vx - vx) / dt, (Vy - vy) / dt
+            accx, accy = 0.0, 0.0
+            if holonomic:  # only the holonomic command uses the acceleration
+                accx, accy = (Vx - vx) / dt, (Vy - vy) / dt
         else:
             accx = gx_ + fqx + frx - b * vx
             accy = gy_ + fqy + fry - b * vy

@@ -23,7 +23,7 @@ TWO_CURVES = [
 """capacities 5 and 4: 12 robots give requests, ring passes, refusals and waiting robots"""
 
 CASES = {
-    "two curves, refusals and a retry": ({"curves": TWO_CURVES, "n_robots": 12}, "epuck", 1, 500),
+    "two curves, refusals and retries": ({"curves": TWO_CURVES, "n_robots": 12}, "epuck", 1, 700),
     "two curves, paper protocol, leave and join": (
         {"curves": TWO_CURVES, "n_robots": 12,
          "schedule": [{"t": 8, "remove": 2}, {"t": 12, "add": 2}]},

@@ -636,7 +636,12 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
 def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, point_spacing, preview_arc, ints, times,
                 refused, outbox, passed, passed_t, offc, offc_t, res, mode, target, msg):
     """`protocol_step` then, when it is done, `motion_actions`: (row, actions (n, 9) float32);
-    row != -1: more capacity or more uids needed (actions empty), see `protocol_step`."""
+    row != -1: more capacity or more uids needed (actions empty), see `protocol_step`. An empty
+    `uids` means each robot's own, from the status field of its observation."""
+    if uids.shape[0] != obs.shape[0]:
+        uids = np.empty(obs.shape[0], dtype=np.int64)
+        for r in range(obs.shape[0]):
+            uids[r] = np.int64(np.rint(np.float64(obs[r, off[_STATUS] + 1])))
     row = protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox,
                         passed, passed_t, offc, offc_t, res, mode, target, msg)
     if row != -1:

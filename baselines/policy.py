@@ -75,6 +75,7 @@ class ReferencePolicy:
         self._protocols: dict[int, RobotProtocol] = {}  # fast=False
         self._state = fastpath.ProtocolState(self.codec.max_robots, self.n_curves)  # fast=True
         self._scratch = _scratch(0)
+        self._no_uids = np.empty(0, dtype=np.int64)
         self._step = 0
 
     def protocol_uids(self) -> list[int]:
@@ -99,20 +100,25 @@ class ReferencePolicy:
         arr = np.concatenate(rows).reshape(len(names), self.layout.size)
         if arr.dtype != np.float32:
             arr = arr.astype(np.float32)
-        uids = arr[:, self.layout["status"]][:, 1].round().astype(np.int64)
-        return dict(zip(names, self.act(arr, uids)))
+        return dict(zip(names, self.act(arr)))
 
     # ------------------------------------------------------------------ batched
-    def act(self, obs: NDArray, uids: NDArray) -> NDArray[np.float32]:
-        """(n, 9) actions for observations (n, D) of the robots with uids (n,); one call per step."""
-        uids = np.asarray(uids, dtype=np.int64)
+    def act(self, obs: NDArray, uids: NDArray | None = None) -> NDArray[np.float32]:
+        """(n, 9) actions for observations (n, D) of the robots with uids (n,) (by default the
+        uid in each observation's status field); one call per step."""
         now = self._step * self.dt
         self._step += 1
-        if not self.fast:
-            return self._act_per_robot(np.asarray(obs, dtype=np.float64), uids, now)
         obs = np.asarray(obs)
         if obs.dtype != np.float32 and obs.dtype != np.float64:
             obs = obs.astype(np.float64)
+        if uids is not None:
+            uids = np.asarray(uids, dtype=np.int64)
+        elif not self.fast:
+            uids = obs[:, self.layout["status"]][:, 1].round().astype(np.int64)
+        if not self.fast:
+            return self._act_per_robot(np.asarray(obs, dtype=np.float64), uids, now)
+        if uids is None:
+            uids = self._no_uids  # the kernel reads them from the observations
         state = self._state
         n = obs.shape[0]
         if self._scratch[0].shape[0] != n:
@@ -129,11 +135,13 @@ class ReferencePolicy:
                 return actions
             if row >= 0:
                 state.grow(capacity=2 * state.capacity)
-            elif uids.min() < 0:
+                continue
+            if uids.size == 0:
+                uids = obs[:, self.layout["status"]][:, 1].round().astype(np.int64)
+            if uids.min() < 0:
                 raise ValueError(f"uids must be >= 0, got {uids.min()}")
-            else:
-                state.grow(size=int(uids.max()) + 1)
-                row = 0
+            state.grow(size=int(uids.max()) + 1)
+            row = 0
 
     def _protocol(self, uid: int) -> RobotProtocol:
         proto = self._protocols.get(uid)

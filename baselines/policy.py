@@ -67,7 +67,7 @@ class ReferencePolicy:
         # mean point spacing h = L / M of each curve [m] (the paper's omega counts points)
         self.point_spacing = np.array([c.length / len(c.vertices) for c in env.curves])
         self._offsets = fastpath.offsets(self.layout)
-        self._icfg, self._fcfg, self._bins = fastpath.config(self)
+        self._configured = None  # the preset the kernels' configuration was packed from
         self.reset()
 
     def reset(self) -> None:
@@ -119,6 +119,9 @@ class ReferencePolicy:
             return self._act_per_robot(np.asarray(obs, dtype=np.float64), uids, now)
         if uids is None:
             uids = self._no_uids  # the kernel reads them from the observations
+        if self._configured is not self.preset:
+            self._icfg, self._fcfg, self._bins = fastpath.config(self)
+            self._configured = self.preset
         state = self._state
         n = obs.shape[0]
         if self._scratch[0].shape[0] != n:

@@ -265,3 +265,27 @@ def test_every_config_resolves_and_builds(path):
     obs, *_ = venv.step(np.zeros((venv.num_envs, venv.action_space.shape[0]), dtype=np.float32))
     assert obs.shape == (venv.num_envs,) + venv.observation_space.shape
     venv.close()
+
+
+def test_batched_training_logs_terms_and_its_model_drives_the_pymunk_env(tmp_path):
+    run = _train(tmp_path, "ppo", 1200, "--batched", "4", "--hp", "n_steps=32",
+                 "--hp", "batch_size=128", "--hp", "n_epochs=1")
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["train"]["batched"] == 4 and cfg["env_resolved"]["num_envs"] == 12
+    header = (run / "progress.csv").read_text().splitlines()[0]
+    assert "reward_terms/distance" in header and "tracking/abs_distance" not in header
+    venv = CurveVecEnv(cfg["env"], seed=11, options=AdapterOptions(**cfg["adapter"]))
+    obs = venv.reset()
+    policy = ModelPolicy(run / "model.zip")
+    assert policy.model.observation_space == venv.observation_space
+    for _ in range(5):
+        obs, rew, *_ = venv.step(policy.model.predict(obs, deterministic=True)[0])
+    assert np.isfinite(rew).all()
+    venv.close()
+
+
+@pytest.mark.parametrize("flag", [("--residual",), ("--obs-mode", "full"),
+                                  ("--learn-comms",)])
+def test_batched_training_refuses_adapters_it_cannot_serve(tmp_path, flag):
+    with pytest.raises(ValueError, match="batched training"):
+        _train(tmp_path, "ppo", 64, "--batched", "2", *flag)

@@ -94,6 +94,10 @@ class Args(EnvArgs):
     """output directory (default runs/<scenario>__<algo>__<seed>__<unix time>)"""
     n_envs: int = 1
     """env copies; SB3 sees n_envs x max_robots envs"""
+    batched: int = 0
+    """train on this many arenas of the batched numba form (training.batched_vec_env), not the
+    pymunk env (0: off); one curve, fixed robots, motion obs, no comms (evaluation stays in
+    the pymunk env)"""
     hp: list[str] | None = None
     """algorithm hyperparameter override NAME=VALUE (repeatable, YAML-parsed value)"""
     max_minutes: float = 0.0
@@ -175,13 +179,21 @@ class TrainingMetricsCallback(BaseCallback):
         self._n = 0
         self._dist = 0.0
         self._adm = 0
+        self._tracked = 0  # robot-steps with tracking facts in their infos
 
     def _on_step(self) -> bool:
+        batched = getattr(self.training_env, "last_terms", None)
+        if batched:  # the batched form keeps the step's terms as arrays, not in infos
+            self._n += len(next(iter(batched.values())))
+            for k, v in batched.items():
+                self._sums[k] = self._sums.get(k, 0.0) + float(v.sum())
+            return True
         for info in self.locals["infos"]:
             terms = info.get("reward_terms")
             if terms is None:
                 continue
             self._n += 1
+            self._tracked += 1
             for k, v in terms.items():
                 self._sums[k] = self._sums.get(k, 0.0) + v
             self._dist += abs(info.get("distance", 0.0))
@@ -193,9 +205,10 @@ class TrainingMetricsCallback(BaseCallback):
             return
         for k, v in self._sums.items():
             self.logger.record(f"reward_terms/{k}", v / self._n)
-        self.logger.record("tracking/abs_distance", self._dist / self._n)
-        self.logger.record("tracking/admitted_fraction", self._adm / self._n)
-        self._sums, self._n, self._dist, self._adm = {}, 0, 0.0, 0
+        if self._tracked:
+            self.logger.record("tracking/abs_distance", self._dist / self._tracked)
+            self.logger.record("tracking/admitted_fraction", self._adm / self._tracked)
+        self._sums, self._n, self._dist, self._adm, self._tracked = {}, 0, 0.0, 0, 0
 
 
 class CheckpointCallback(BaseCallback):
@@ -316,6 +329,24 @@ class _LivePolicy:
         return self._impl(obs)
 
 
+def make_vec_env(config: dict[str, Any], seed: int):
+    """The training VecEnv: `CurveVecEnv` over the pymunk env, or with `train.batched` > 0 the
+    batched form `BatchedCurveVecEnv` (same motion observation and action), which has no
+    admission protocol, so the adapter must be the plain motion one."""
+    train, opts = config["train"], AdapterOptions(**config["adapter"])
+    arenas = int(train.get("batched") or 0)
+    if arenas < 0:
+        raise ValueError(f"batched must be a number of arenas >= 0, got {arenas}")
+    if not arenas:
+        return CurveVecEnv(config["env"], n_envs=int(train["n_envs"]), seed=seed, options=opts)
+    if opts.learn_comms or opts.residual or opts.obs_mode != "motion":
+        raise ValueError("batched training takes the motion observation and action only "
+                         "(no learn_comms, no residual, obs_mode='motion')")
+    from training.batched_vec_env import BatchedCurveVecEnv
+
+    return BatchedCurveVecEnv(config["env"], n_arenas=arenas, seed=seed)
+
+
 def main(argv: list[str] | None = None) -> Path:
     given = parse_given(Args, argv, __doc__.split("\n\n")[0])
     config = resolve(given)
@@ -329,9 +360,8 @@ def main(argv: list[str] | None = None) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     train["run_dir"] = str(run_dir)
 
-    venv = CurveVecEnv(config["env"], n_envs=int(train["n_envs"]), seed=seed,
-                       options=AdapterOptions(**config["adapter"]))
-    config["env_resolved"] = {"max_robots": venv.n_slots, "num_envs": venv.num_envs,
+    venv = make_vec_env(config, seed)
+    config["env_resolved"] = {"max_robots": getattr(venv, "n_slots", None), "num_envs": venv.num_envs,
                               "observation_dim": int(venv.observation_space.shape[0]),
                               "action_dim": int(venv.action_space.shape[0])}
     config["argv"] = list(sys.argv[1:] if argv is None else argv)

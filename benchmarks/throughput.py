@@ -40,8 +40,8 @@ from curve_env import neighbours, observations, rewards
 
 SIZES = (1, 10, 100, 1000)
 PHASES = ("actions", "physics", "state", "projection", "comms", "neighbours", "ring",
-          "observations", "rewards")
-"""timed phases of a step; the rest (decoding, target choice, preview points, dicts) is one"""
+          "observations", "rewards", "dicts")
+"""timed phases of a step; the rest (decoding, target choice, preview points, records) is glue"""
 
 
 def _arena_for(n: int) -> tuple[float, float]:
@@ -191,6 +191,7 @@ def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
     env._world.live = timed("state", env._world.live)
     env._project_all = timed("projection", env._project_all)
     env._bus.step = timed("comms", env._bus.step)
+    env._agent_dicts = timed("dicts", env._agent_dicts)
     modules = {"neighbours": (neighbours, "nearest"), "ring": (neighbours, "ring_rows"),
                "observations": (observations, "build_rows"), "rewards": (rewards, "compute_rows")}
     saved = {name: getattr(mod, fn) for name, (mod, fn) in modules.items()}
@@ -209,7 +210,7 @@ def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
             setattr(mod, fn, saved[name])
         env.close()
     split = {k: v / steps for k, v in spent.items()}
-    split["glue, dicts"] = max(0.0, total / steps - sum(split.values()))
+    split["glue"] = max(0.0, total / steps - sum(split.values()))
     return total / steps, split
 
 
@@ -256,7 +257,7 @@ import resource, sys
 import numpy as np
 sys.path.insert(0, {root!r})
 from benchmarks.throughput import make_env, _actions
-env = make_env(1000)
+env = make_env({n})
 env.reset(seed=0)
 acts = _actions(env, np.random.default_rng(0))
 for _ in range(50):
@@ -265,10 +266,10 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 
-def peak_rss_mib() -> float:
-    """Peak RSS [MiB] of a fresh Python process that makes the n = 1000 env and steps it."""
+def peak_rss_mib(n: int = 1000) -> float:
+    """Peak RSS [MiB] of a fresh Python process that makes the env with n robots and steps it."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    out = subprocess.run([sys.executable, "-c", _RSS_CODE.format(root=root)], check=True,
+    out = subprocess.run([sys.executable, "-c", _RSS_CODE.format(root=root, n=n)], check=True,
                          capture_output=True, text=True).stdout.split()
     return int(out[-1]) / 1024.0
 
@@ -331,7 +332,8 @@ def main(argv: list[str] | None = None) -> None:
     for r in res.values():
         r.close()
     results["resolution"] = statistics.median(growth)
-    print(f"   curve resolution 400 -> 40,000 points at n = 10: step cost x{results['resolution']:.2f}")
+    print(f"   curve resolution 400 -> 40,000 points at n = 10: step cost x{results['resolution']:.2f}"
+          f" (exponent in M {math.log(results['resolution']) / math.log(100.0):.3f})")
 
     print("\n5. mpe2 simple_spread_v3 vs curve_env, alternating runs, median of ratios")
     for n in (3, 10, 30):
@@ -342,8 +344,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"  n={n:3d}: mpe2 {r[0]:8.0f} steps/s, curve_env {r[1]:8.0f} steps/s, "
               f"ratio {r[2]:.2f}")
 
-    rss = peak_rss_mib()
-    print(f"\n6. peak RSS of a fresh process stepping n = 1000: {rss:.0f} MiB")
+    rss, rss1 = peak_rss_mib(1000), peak_rss_mib(1)
+    print(f"\n6. peak RSS of a fresh process stepping n = 1000: {rss:.0f} MiB "
+          f"(n = 1: {rss1:.0f} MiB, imports and compiled kernels)")
 
     vec = batched_rate(args.quick)
     if vec is None:

@@ -522,10 +522,14 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             reward=total, terms=terms, links=comm.links,
         )
         keep = rows if only is None else rows[np.isin(slots, only)]
-        names = [self.possible_agents[s] for s in slots[keep].tolist()]
+        return self._agent_dicts(keep, obs, self.record, term_arr, comm.sent)
+
+    def _agent_dicts(self, keep: NDArray[np.int64], obs: NDArray[np.float32], rec: StepRecord,
+                     terms: NDArray[np.float64], sent: NDArray[np.int64]):
+        """The observation, reward and info dicts of rows `keep` of the step in `rec`."""
+        names = [self.possible_agents[s] for s in rec.slots[keep].tolist()]
         obs_d = dict(zip(names, obs[keep]))
-        rew_d = dict(zip(names, total[keep].tolist()))
-        term_rows = term_arr[:, keep].T.tolist()
+        rew_d = dict(zip(names, rec.reward[keep].tolist()))
         info_d = {
             a: {
                 "reward_terms": dict(zip(rewards.TERMS, tr)),
@@ -539,10 +543,11 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                 "messages_sent": ms,
             }
             for a, tr, ur, dr, sr, tg, asg, rc, wc, ms in zip(
-                names, term_rows, u[keep].tolist(), dist[keep].tolist(), along[keep].tolist(),
-                target[keep].tolist(), assigned[keep].tolist(),
-                st.robot_contacts[keep].tolist(), st.wall_contacts[keep].tolist(),
-                comm.sent[keep].tolist(),
+                names, terms[:, keep].T.tolist(), rec.u[keep].tolist(),
+                rec.distance[keep].tolist(), rec.along_speed[keep].tolist(),
+                rec.target[keep].tolist(), rec.assigned[keep].tolist(),
+                rec.robot_contacts[keep].tolist(), rec.wall_contacts[keep].tolist(),
+                sent[keep].tolist(),
             )
         }
         return obs_d, rew_d, info_d

@@ -9,7 +9,7 @@ from benchmarks import throughput
 
 def test_phase_split_covers_every_phase_of_the_step():
     step, split = throughput.phase_split(10, 5)
-    assert set(split) == set(throughput.PHASES) | {"glue, dicts"}
+    assert set(split) == set(throughput.PHASES) | {"glue"}
     # every wrapped phase ran (a renamed env function would leave its timer at 0 or raise)
     assert all(split[p] > 0 for p in throughput.PHASES), split
     assert step > 0

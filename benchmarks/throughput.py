@@ -253,7 +253,7 @@ def mpe2_ratio(n: int, steps: int, repeats: int) -> tuple[float, float, float] |
 
 
 _RSS_CODE = """
-import resource, sys
+import sys
 import numpy as np
 sys.path.insert(0, {root!r})
 from benchmarks.throughput import make_env, _actions
@@ -262,12 +262,14 @@ env.reset(seed=0)
 acts = _actions(env, np.random.default_rng(0))
 for _ in range(50):
     env.step(acts)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+status = dict(line.split(":", 1) for line in open("/proc/self/status"))
+print(int(status["VmHWM"].split()[0]))
 """
 
 
 def peak_rss_mib(n: int = 1000) -> float:
-    """Peak RSS [MiB] of a fresh Python process that makes the env with n robots and steps it."""
+    """Peak RSS [MiB] (VmHWM: since exec, unlike ru_maxrss, which counts the forked parent) of
+    a fresh Python process that makes the env with n robots and steps it 50 times (Linux)."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run([sys.executable, "-c", _RSS_CODE.format(root=root, n=n)], check=True,
                          capture_output=True, text=True).stdout.split()

@@ -120,20 +120,23 @@ def paired_rates(n: int, steps: int, repeats: int) -> tuple[float, float]:
     return statistics.median(a), statistics.median(b)
 
 
-def pymunk_floor(n: int, steps: int, repeats: int) -> float:
+def pymunk_floor(n: int, samples: int) -> float:
     """Median time [s] of pymunk's own physics for one control step at size n: `substeps`
-    calls of the C `cpSpaceStep` on the env's world after a few random steps, no Python."""
+    calls of the C `cpSpaceStep`, no Python in between, timed after each of `samples` env
+    steps with the benchmark's actions (so the world is in the states the env step sees)."""
     from curve_env.physics import _lib
 
     runner = Runner(n)
-    world = runner.env._world
+    env = runner.env
+    world = env._world
     space, dt, sub = world._space._space, world.dt, world.substeps
     times = []
-    for _ in range(repeats):
+    for _ in range(samples):
+        env.step(runner.acts)
         t0 = time.perf_counter()
-        for _ in range(steps * sub):
+        for _ in range(sub):
             _lib.cpSpaceStep(space, dt)
-        times.append((time.perf_counter() - t0) / steps)
+        times.append(time.perf_counter() - t0)
     runner.close()
     return statistics.median(times)
 
@@ -309,7 +312,7 @@ def main(argv: list[str] | None = None) -> None:
     print("\n2. pymunk's own physics per control step (16 x cpSpaceStep, C only)")
     floors = {}
     for n in SIZES:
-        floors[n] = pymunk_floor(n, _steps_for(n, base), reps)
+        floors[n] = pymunk_floor(n, max(50, _steps_for(n, base)))
         print(f"  n={n:4d}: {floors[n] * 1e6:8.0f} us -> at most {1 / floors[n]:8.0f} steps/s "
               f"through pymunk; the env step is {rates[n] * floors[n] * 100:3.0f}% pymunk")
 

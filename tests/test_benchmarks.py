@@ -18,7 +18,7 @@ def test_phase_split_covers_every_phase_of_the_step():
 def test_runner_rates_and_pymunk_floor_are_positive():
     plain, ref = throughput.paired_rates(10, 3, 1)
     assert plain > 0 and ref > 0
-    floor = throughput.pymunk_floor(10, 2, 1)
+    floor = throughput.pymunk_floor(10, 3)
     assert 0 < floor < 1.0
 
 

@@ -307,30 +307,9 @@ def _run_substeps(space_step, each_body, each_arbiter, memcpy, ptrs, callbacks, 
 
 
 @numba.njit(cache=True)
-def _state_arrays(rec, robot_rows, slots, n):  # pragma: no cover
-    """alive (n,), position (n, 2), heading wrapped to [-pi, pi) (n,), velocity (n, 2) and
-    angular velocity (n,) of every slot from records (angle, x, y, vx, vy, w); zeros if dead."""
-    alive = np.zeros(n, dtype=np.bool_)
-    position = np.zeros((n, 2))
-    heading = np.zeros(n)
-    velocity = np.zeros((n, 2))
-    angular_velocity = np.zeros(n)
-    two_pi = 2.0 * math.pi
-    for j in range(slots.shape[0]):
-        s, r = slots[j], robot_rows[j]
-        alive[s] = True
-        position[s, 0], position[s, 1] = rec[r, 1], rec[r, 2]
-        wrapped = (rec[r, 0] + math.pi) % two_pi - math.pi
-        heading[s] = wrapped - two_pi if wrapped >= math.pi else wrapped
-        velocity[s, 0], velocity[s, 1] = rec[r, 3], rec[r, 4]
-        angular_velocity[s] = rec[r, 5]
-    return alive, position, heading, velocity, angular_velocity
-
-
-@numba.njit(cache=True)
 def _alive_rows(rec, robot_rows):  # pragma: no cover
-    """Like `_state_arrays` for the live robots only, in slot order: position (n, 2), heading
-    wrapped to [-pi, pi) (n,), velocity (n, 2), angular velocity (n,)."""
+    """Rows of the live robots in slot order from records (angle, x, y, vx, vy, w): position
+    (n, 2), heading wrapped to [-pi, pi) (n,), velocity (n, 2), angular velocity (n,)."""
     n = robot_rows.shape[0]
     position = np.empty((n, 2))
     heading = np.empty(n)
@@ -348,43 +327,37 @@ def _alive_rows(rec, robot_rows):  # pragma: no cover
 
 
 @dataclass(frozen=True)
-class LiveState:
-    """The live robots only, one row each in ascending slot order. Arrays are fresh copies."""
+class _Bodies:
+    """Per-robot arrays, one row per robot (see the subclasses for which rows). Fresh copies."""
+
+    position: NDArray[np.float64]
+    """(rows, 2) centre [m]"""
+    heading: NDArray[np.float64]
+    """(rows,) body angle, wrapped to [-pi, pi) [rad]"""
+    velocity: NDArray[np.float64]
+    """(rows, 2) world-frame velocity [m/s]"""
+    angular_velocity: NDArray[np.float64]
+    """(rows,) [rad/s]"""
+    robot_contacts: NDArray[np.int64]
+    """(rows,) distinct robots touched during the last control step"""
+    wall_contacts: NDArray[np.int64]
+    """(rows,) distinct walls touched during the last control step"""
+
+
+@dataclass(frozen=True)
+class LiveState(_Bodies):
+    """The live robots only: row j is the robot in slot `slots[j]`, slots ascending."""
 
     slots: NDArray[np.int64]
     """(n,) slot of each row"""
-    position: NDArray[np.float64]
-    """(n, 2) centre [m]"""
-    heading: NDArray[np.float64]
-    """(n,) body angle, wrapped to [-pi, pi) [rad]"""
-    velocity: NDArray[np.float64]
-    """(n, 2) world-frame velocity [m/s]"""
-    angular_velocity: NDArray[np.float64]
-    """(n,) [rad/s]"""
-    robot_contacts: NDArray[np.int64]
-    """(n,) distinct robots touched during the last control step"""
-    wall_contacts: NDArray[np.int64]
-    """(n,) distinct walls touched during the last control step"""
 
 
-@dataclass
-class WorldState:
-    """Snapshot of every slot; dead slots hold zeros and `alive` False. Arrays are fresh copies."""
+@dataclass(frozen=True)
+class WorldState(_Bodies):
+    """Every slot: row s is slot s; dead slots hold zeros and `alive` False."""
 
     alive: NDArray[np.bool_]
     """(n_slots,) slot holds a robot"""
-    position: NDArray[np.float64]
-    """(n_slots, 2) centre [m]"""
-    heading: NDArray[np.float64]
-    """(n_slots,) body angle, wrapped to [-pi, pi) [rad]"""
-    velocity: NDArray[np.float64]
-    """(n_slots, 2) world-frame velocity [m/s]"""
-    angular_velocity: NDArray[np.float64]
-    """(n_slots,) [rad/s]"""
-    robot_contacts: NDArray[np.int64]
-    """(n_slots,) distinct robots touched during the last control step"""
-    wall_contacts: NDArray[np.int64]
-    """(n_slots,) distinct walls touched during the last control step"""
 
 
 @dataclass
@@ -770,21 +743,18 @@ class World:
 
     def state(self) -> WorldState:
         """Fresh arrays over all slots (see `WorldState`)."""
-        if self._space is not None and self._slots.size:
-            arrays = _state_arrays(self._read_state(), self._robot_rows, self._slots, self.n_slots)
-        else:
-            arrays = _state_arrays(np.zeros((0, _STATE_STRIDE)), np.zeros(0, dtype=np.int64),
-                                   np.zeros(0, dtype=np.int64), self.n_slots)
-        alive, position, heading, velocity, angular_velocity = arrays
-        return WorldState(
-            alive=alive,
-            position=position,
-            heading=heading,
-            velocity=velocity,
-            angular_velocity=angular_velocity,
-            robot_contacts=self._robot_contacts.copy(),
-            wall_contacts=self._wall_contacts.copy(),
-        )
+        live = self.live()
+        n, slots = self.n_slots, live.slots
+        alive = np.zeros(n, dtype=bool)
+        alive[slots] = True
+        position, velocity = np.zeros((n, 2)), np.zeros((n, 2))
+        heading, angular_velocity = np.zeros(n), np.zeros(n)
+        position[slots], velocity[slots] = live.position, live.velocity
+        heading[slots], angular_velocity[slots] = live.heading, live.angular_velocity
+        return WorldState(alive=alive, position=position, heading=heading, velocity=velocity,
+                          angular_velocity=angular_velocity,
+                          robot_contacts=self._robot_contacts.copy(),
+                          wall_contacts=self._wall_contacts.copy())
 
     def live(self) -> LiveState:
         """The live robots' state, rows in slot order (see `LiveState`); cheaper than `state()`."""

@@ -160,7 +160,9 @@ def test_close_twice_and_step_after_close():
 
 
 def test_worlds_do_not_leak_c_memory():
-    """pymunk 7.4's batch Buffers never free their C arrays; World frees them (was ~1.5 KB a world)."""
+    """pymunk 7.4's batch Buffers never free their C arrays; World frees them. Without the
+    frees RSS grows by about 4.9 MiB over these 3000 cycles (measured); the allocator's own
+    noise reaches about 1.5 MiB with numba's cache warm, so the bound is 3 MiB."""
     import gc
 
     from curve_env.physics import World
@@ -187,4 +189,4 @@ def test_worlds_do_not_leak_c_memory():
         for _ in range(3000):
             cycle(close)
         gc.collect()
-        assert rss_kib() - before < 1024, f"RSS grew {rss_kib() - before} KiB over 3000 worlds"
+        assert rss_kib() - before < 3072, f"RSS grew {rss_kib() - before} KiB over 3000 worlds"

@@ -96,7 +96,13 @@ from numpy.typing import ArrayLike, NDArray
 from curve_env import observations, rewards
 from curve_env.config import EnvConfig
 from curve_env.curves import Curve, load
-from curve_env.curves.base import _WINDOW, _WINDOW_ROUNDS
+from curve_env.curves.base import (
+    _WINDOW,
+    _closest_one,
+    _locate_one,
+    _segment_one,
+    _window_one,
+)
 from curve_env.spaces import ObsLayout
 
 MAX_ROBOTS_PER_ARENA = 32
@@ -123,8 +129,6 @@ POSITION_ITERATIONS = 8
 """Gauss-Seidel passes of the overlap projection per substep"""
 VELOCITY_ITERATIONS = 8
 """passes of the velocity contact solve per substep"""
-_LOCATE_WALK = 8
-"""steps from the guessed segment before `_locate` bisects"""
 
 
 @dataclass
@@ -655,54 +659,6 @@ def _towards_zero(v, dv):  # pragma: no cover
     return 0.0
 
 
-@numba.njit(cache=True, inline="always")
-def _locate(u, arc, seglen, length):  # pragma: no cover
-    """`Curve._locate` for one arc length: segment and fraction (searchsorted side right).
-
-    The index is guessed from u / L (exact for arc-length-uniform curves) and walked to; a guess
-    more than `_LOCATE_WALK` segments off falls back to bisection: the same index either way."""
-    u = u % length
-    m = seglen.shape[0]
-    i = min(max(int(u * (m / length)), 0), m)
-    found = False
-    for _ in range(_LOCATE_WALK):
-        if arc[i] > u:
-            i -= 1
-        elif i < m and arc[i + 1] <= u:
-            i += 1
-        else:
-            found = True
-            break
-    if not found:  # last index with arc <= u, by bisection
-        lo, hi = 0, arc.shape[0]
-        while lo < hi:  # first index with arc > u
-            mid = (lo + hi) >> 1
-            if arc[mid] > u:
-                hi = mid
-            else:
-                lo = mid + 1
-        i = lo - 1
-    i = min(max(i, 0), m - 1)
-    return i, (u - arc[i]) / seglen[i]
-
-
-@numba.njit(cache=True, inline="always")
-def _tangent(i, f, vtan):  # pragma: no cover
-    j = i + 1 if i + 1 < vtan.shape[0] else 0
-    tx = (1.0 - f) * vtan[i, 0] + f * vtan[j, 0]
-    ty = (1.0 - f) * vtan[i, 1] + f * vtan[j, 1]
-    norm = math.sqrt(tx * tx + ty * ty)
-    return tx / norm, ty / norm
-
-
-@numba.njit(cache=True, inline="always")
-def _segment(px, py, s, vx, vy, sx, sy, inv_len2):  # pragma: no cover
-    ax, ay, bx, by = vx[s], vy[s], sx[s], sy[s]
-    t = min(max(((px - ax) * bx + (py - ay) * by) * inv_len2[s], 0.0), 1.0)
-    dx, dy = px - ax - t * bx, py - ay - t * by
-    return t, dx * dx + dy * dy
-
-
 @numba.njit(cache=True)
 def _project_one(px, py, hint, hinted, arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
                  length):  # pragma: no cover
@@ -710,37 +666,12 @@ def _project_one(px, py, hint, hinted, arc, vx, vy, sx, sy, seglen, inv_len2, vt
     hint, or (no hint, small curve, or window lost) a global scan, ties to the lowest segment."""
     m = seglen.shape[0]
     if hinted and m > 2 * _WINDOW + 1:
-        i, f = _locate(hint, arc, seglen, length)
-        tx, ty = _tangent(i, f, vtan)
-        qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
-        # the curvature-corrected Newton step of curves/base.py _local_search
-        along = (px - qx) * tx + (py - qy) * ty
-        normal_offset = (py - qy) * tx - (px - qx) * ty
-        half = max(abs(along), seglen[i])
-        ia, fa = _locate(hint - half, arc, seglen, length)
-        ib, fb = _locate(hint + half, arc, seglen, length)
-        ax, ay = _tangent(ia, fa, vtan)
-        bx, by = _tangent(ib, fb, vtan)
-        kappa = math.atan2(ax * by - ay * bx, ax * bx + ay * by) / (2.0 * half)
-        step = along / max(1.0 - kappa * normal_offset, 0.2)
-        centre, _ = _locate(hint + step, arc, seglen, length)
-        for _round in range(_WINDOW_ROUNDS):
-            best_k, best_d2, best_s, best_t = 0, 0.0, 0, 0.0
-            for k in range(2 * _WINDOW + 1):
-                s = centre + k - _WINDOW
-                if s < 0:
-                    s += m
-                elif s >= m:
-                    s -= m
-                t, d2 = _segment(px, py, s, vx, vy, sx, sy, inv_len2)
-                if k == 0 or d2 < best_d2:
-                    best_k, best_d2, best_s, best_t = k, d2, s, t
-            centre = best_s
-            if best_k != 0 and best_k != 2 * _WINDOW:
-                return best_s, best_t
+        s, t, lost = _window_one(px, py, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length)
+        if not lost:
+            return s, t
     best_d2, best_s, best_t = math.inf, 0, 0.0
     for s in range(m):
-        t, d2 = _segment(px, py, s, vx, vy, sx, sy, inv_len2)
+        t, d2 = _segment_one(px, py, s, vx, vy, sx, sy, inv_len2)
         if d2 < best_d2:
             best_d2, best_s, best_t = d2, s, t
     return best_s, best_t
@@ -809,27 +740,18 @@ def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits, rob
         # Curve._projection (curves/base.py _closest), one point
         s, t = _project_one(px, py, hint[b, i], hinted[b], arc, vx, vy, sx, sy, seglen,
                             inv_len2, vtan, length)
-        qx, qy = vx[s] + t * sx[s], vy[s] + t * sy[s]
-        u = (arc[s] + t * seglen[s]) % length
-        dx, dy = px - qx, py - qy
-        d = math.hypot(dx, dy)
-        if t <= 0.0 or t >= 1.0:
-            v = (s + 1) % m if t >= 1.0 else s
-            side = vtan[v, 0] * dy - vtan[v, 1] * dx
-        else:
-            side = direc[s, 0] * dy - direc[s, 1] * dx
-        dist_out[r, 0] = (-1.0 if side > 0 else 1.0) * orientation * d
+        u, qx, qy, dist_out[r, 0], tx, ty = _closest_one(px, py, s, t, arc, vx, vy, sx, sy,
+                                                         seglen, direc, vtan, length, orientation)
         point_out[r, 0, 0], point_out[r, 0, 1] = qx, qy
-        tx, ty = _tangent(s, t, vtan)
         tangent_out[r, 0], tangent_out[r, 1] = tx, ty
         u_out[r] = u
         hint[b, i] = u
         # Curve.curvature_and_points and speed_scale
-        k, f = _locate(u, arc, seglen, length)
+        k, f = _locate_one(u, arc, seglen, length)
         k1 = k + 1 if k + 1 < m else 0
         curv_out[r] = (1.0 - f) * vcurv[k] + f * vcurv[k1]
         for q in range(ds.shape[0]):
-            k, f = _locate(u + ds[q], arc, seglen, length)
+            k, f = _locate_one(u + ds[q], arc, seglen, length)
             preview_out[r, q, 0] = vx[k] + f * sx[k]
             preview_out[r, q, 1] = vy[k] + f * sy[k]
         scale = 1.0 if xp.shape[0] == 0 else _interp(u % length, xp, fp)

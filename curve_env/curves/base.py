@@ -30,6 +30,8 @@ _WINDOW = 6
 """half-width of the hinted projection's segment window [segments]"""
 _WINDOW_ROUNDS = 3
 """re-centrings of the window before a hinted point falls back to the global search"""
+_LOCATE_WALK = 8
+"""segments walked from the u / L guess before bisecting (arc-length lookups)"""
 
 
 @dataclass(frozen=True)
@@ -405,8 +407,24 @@ def _check_scale(s: NDArray[np.float64], where: str) -> None:
 
 @numba.njit(cache=True, inline="always")
 def _locate_one(u, arc, seglen, length):  # pragma: no cover
+    """Segment and fraction of arc length u: the last vertex with arc <= u (searchsorted side
+    right), found by walking from the guess u / L * M (exact for arc-length-uniform curves) and
+    by bisection when that is more than `_LOCATE_WALK` segments off: the same index either way."""
     u = u % length
-    i = min(max(np.searchsorted(arc, u, side="right") - 1, 0), seglen.shape[0] - 1)
+    m = seglen.shape[0]
+    i = min(max(int(u * (m / length)), 0), m)
+    found = False
+    for _ in range(_LOCATE_WALK):
+        if arc[i] > u:
+            i -= 1
+        elif i < m and arc[i + 1] <= u:
+            i += 1
+        else:
+            found = True
+            break
+    if not found:
+        i = np.searchsorted(arc, u, side="right") - 1
+    i = min(max(i, 0), m - 1)
     return i, (u - arc[i]) / seglen[i]
 
 
@@ -430,48 +448,60 @@ def _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length):
     point to first order; the divisor is kept >= 0.2 near the centre of curvature. Without the
     curvature factor a robot 0.5 m outside a 0.5 m circle lands |t| * 0.55 off, tens of
     segments on a 40,000-point curve."""
-    n, m = p.shape[0], seglen.shape[0]
+    n = p.shape[0]
     seg = np.empty(n, dtype=np.intp)
     frac = np.empty(n)
     lost = np.zeros(n, dtype=np.bool_)
     for r in range(n):
-        px, py = p[r, 0], p[r, 1]
-        i, f = _locate_one(hint[r], arc, seglen, length)
-        tx, ty = _tangent_one(i, f, vtan)
-        qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
-        along = (px - qx) * tx + (py - qy) * ty
-        normal_offset = (py - qy) * tx - (px - qx) * ty
-        # mean curvature over +-|along| (fine polylines lump their turn into few vertices)
-        half = max(abs(along), seglen[i])
-        ia, fa = _locate_one(hint[r] - half, arc, seglen, length)
-        ib, fb = _locate_one(hint[r] + half, arc, seglen, length)
-        ax_, ay_ = _tangent_one(ia, fa, vtan)
-        bx_, by_ = _tangent_one(ib, fb, vtan)
-        kappa = math.atan2(ax_ * by_ - ay_ * bx_, ax_ * bx_ + ay_ * by_) / (2.0 * half)
-        step = along / max(1.0 - kappa * normal_offset, 0.2)
-        centre, _ = _locate_one(hint[r] + step, arc, seglen, length)
-        edge = True
-        for _round in range(_WINDOW_ROUNDS):
-            best_k, best_d2, best_s, best_t = 0, 0.0, 0, 0.0
-            for k in range(2 * _WINDOW + 1):
-                s = centre + k - _WINDOW
-                if s < 0:
-                    s += m
-                elif s >= m:
-                    s -= m
-                ax, ay, bx, by = vx[s], vy[s], sx[s], sy[s]
-                t = min(max(((px - ax) * bx + (py - ay) * by) * inv_len2[s], 0.0), 1.0)
-                dx, dy = px - ax - t * bx, py - ay - t * by
-                d2 = dx * dx + dy * dy
-                if k == 0 or d2 < best_d2:
-                    best_k, best_d2, best_s, best_t = k, d2, s, t
-            seg[r], frac[r] = best_s, best_t
-            centre = best_s
-            edge = best_k == 0 or best_k == 2 * _WINDOW
-            if not edge:
-                break
-        lost[r] = edge
+        seg[r], frac[r], lost[r] = _window_one(p[r, 0], p[r, 1], hint[r], arc, vx, vy, sx, sy,
+                                               seglen, inv_len2, vtan, length)
     return seg, frac, lost
+
+
+@numba.njit(cache=True, inline="always")
+def _segment_one(px, py, s, vx, vy, sx, sy, inv_len2):  # pragma: no cover
+    """Fraction t in [0, 1] of the closest point of segment s to (px, py), squared distance."""
+    ax, ay, bx, by = vx[s], vy[s], sx[s], sy[s]
+    t = min(max(((px - ax) * bx + (py - ay) * by) * inv_len2[s], 0.0), 1.0)
+    dx, dy = px - ax - t * bx, py - ay - t * by
+    return t, dx * dx + dy * dy
+
+
+@numba.njit(cache=True)
+def _window_one(px, py, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
+                length):  # pragma: no cover
+    """`_local_search` for one point: (segment, fraction, lost)."""
+    m = seglen.shape[0]
+    i, f = _locate_one(hint, arc, seglen, length)
+    tx, ty = _tangent_one(i, f, vtan)
+    qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
+    along = (px - qx) * tx + (py - qy) * ty
+    normal_offset = (py - qy) * tx - (px - qx) * ty
+    # mean curvature over +-|along| (fine polylines lump their turn into few vertices)
+    half = max(abs(along), seglen[i])
+    ia, fa = _locate_one(hint - half, arc, seglen, length)
+    ib, fb = _locate_one(hint + half, arc, seglen, length)
+    ax, ay = _tangent_one(ia, fa, vtan)
+    bx, by = _tangent_one(ib, fb, vtan)
+    kappa = math.atan2(ax * by - ay * bx, ax * bx + ay * by) / (2.0 * half)
+    step = along / max(1.0 - kappa * normal_offset, 0.2)
+    centre, _ = _locate_one(hint + step, arc, seglen, length)
+    best_s, best_t = 0, 0.0
+    for _round in range(_WINDOW_ROUNDS):
+        best_k, best_d2 = 0, 0.0
+        for k in range(2 * _WINDOW + 1):
+            s = centre + k - _WINDOW
+            if s < 0:
+                s += m
+            elif s >= m:
+                s -= m
+            t, d2 = _segment_one(px, py, s, vx, vy, sx, sy, inv_len2)
+            if k == 0 or d2 < best_d2:
+                best_k, best_d2, best_s, best_t = k, d2, s, t
+        centre = best_s
+        if best_k != 0 and best_k != 2 * _WINDOW:
+            return best_s, best_t, False
+    return best_s, best_t, True
 
 
 @numba.njit(cache=True)
@@ -479,27 +509,35 @@ def _closest(p, seg, frac, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
              orientation):  # pragma: no cover
     """Arc length u (n,), point (n, 2), signed distance (n,) and tangent (n, 2) of the points
     at fraction `frac` along segments `seg` (see `Curve._projection`)."""
-    n, m = p.shape[0], seglen.shape[0]
+    n = p.shape[0]
     u = np.empty(n)
     q = np.empty((n, 2))
     dist = np.empty(n)
     tangent = np.empty((n, 2))
     for r in range(n):
-        s, t = seg[r], frac[r]
-        qx, qy = vx[s] + t * sx[s], vy[s] + t * sy[s]
-        q[r, 0], q[r, 1] = qx, qy
-        u[r] = (arc[s] + t * seglen[s]) % length
-        dx, dy = p[r, 0] - qx, p[r, 1] - qy
-        d = math.hypot(dx, dy)
-        # side: the segment's left normal inside it; at a vertex the bisector pseudo-normal
-        if t <= 0.0 or t >= 1.0:
-            v = (s + 1) % m if t >= 1.0 else s
-            side = vtan[v, 0] * dy - vtan[v, 1] * dx
-        else:
-            side = direc[s, 0] * dy - direc[s, 1] * dx
-        dist[r] = (-1.0 if side > 0 else 1.0) * orientation * d
-        tangent[r, 0], tangent[r, 1] = _tangent_one(s, t, vtan)
+        u[r], q[r, 0], q[r, 1], dist[r], tangent[r, 0], tangent[r, 1] = _closest_one(
+            p[r, 0], p[r, 1], seg[r], frac[r], arc, vx, vy, sx, sy, seglen, direc, vtan, length,
+            orientation)
     return u, q, dist, tangent
+
+
+@numba.njit(cache=True, inline="always")
+def _closest_one(px, py, s, t, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
+                 orientation):  # pragma: no cover
+    """`_closest` for one point: (u, point x, point y, signed distance, tangent x, tangent y)."""
+    m = seglen.shape[0]
+    qx, qy = vx[s] + t * sx[s], vy[s] + t * sy[s]
+    u = (arc[s] + t * seglen[s]) % length
+    dx, dy = px - qx, py - qy
+    d = math.hypot(dx, dy)
+    # side: the segment's left normal inside it; at a vertex the bisector pseudo-normal
+    if t <= 0.0 or t >= 1.0:
+        v = (s + 1) % m if t >= 1.0 else s
+        side = vtan[v, 0] * dy - vtan[v, 1] * dx
+    else:
+        side = direc[s, 0] * dy - direc[s, 1] * dx
+    tx, ty = _tangent_one(s, t, vtan)
+    return u, qx, qy, (-1.0 if side > 0 else 1.0) * orientation * d, tx, ty
 
 
 @numba.njit(cache=True)

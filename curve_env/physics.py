@@ -250,9 +250,9 @@ def _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax):  # pragm
         write[c, 2] = 0.0
 
 
-_LIBC = ctypes.CDLL(None)
+# the C library's memmove, through ctypes' own handle on it (portable, no libc lookup)
 _C_MEMCPY = ctypes.CFUNCTYPE(ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64)(
-    ctypes.cast(_LIBC.memcpy, ctypes.c_void_p).value)
+    ctypes.cast(ctypes.memmove, ctypes.c_void_p).value)
 
 
 @numba.njit(cache=True)

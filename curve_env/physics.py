@@ -638,12 +638,17 @@ class World:
         return self._slots.copy()
 
     def step_live(self, live: NDArray[np.float64]) -> None:
-        """`step` with commands (n, 2) float64 for the occupied slots only, in `slots` order;
-        the rows must be finite (checked by `step`; the env checks its actions itself)."""
+        """`step` with commands (n, 2) for the occupied slots only, in `slots` order (same
+        units); a non-finite row raises `ValueError` naming its slot, before anything moves."""
         self._check_open()
+        live = np.asarray(live, dtype=np.float64)
         if live.shape != (self._slots.size, 2):
             raise ValueError(f"live commands must have shape ({self._slots.size}, 2), "
                              f"got {live.shape}")
+        if not np.isfinite(live).all():
+            row = int(np.flatnonzero(~np.isfinite(live).all(axis=1))[0])
+            raise ValueError(f"slot {int(self._slots[row])}: non-finite command "
+                             f"{live[row].tolist()}")
         dt = self.dt
         write = self._write_arr
         unicycle = self.actuation == "unicycle"

@@ -685,3 +685,16 @@ def test_fast_batch_path_matches_pymunk_batch_bitwise():
     ints = worlds[0]._get_arbiters.ints
     fast = bytes(physics._ffi.buffer(ints.arr, ints.num * physics._ffi.sizeof("uintptr_t")))
     assert fast == bytes(arbiters.int_buf())
+
+
+def test_step_live_rejects_bad_rows_before_anything_moves():
+    world = World(P, n_slots=4)
+    world.add(np.array([1, 3]), np.array([[0.5, 0.5], [1.5, 0.5]]), np.zeros(2))
+    before = world.state().position.copy()
+    with pytest.raises(ValueError, match="slot 3: non-finite"):
+        world.step_live(np.array([[0.1, 0.0], [np.nan, 0.0]]))
+    with pytest.raises(ValueError, match=r"shape \(2, 2\)"):
+        world.step_live(np.zeros((4, 2)))
+    np.testing.assert_array_equal(world.state().position, before)
+    world.step_live(np.array([[0.1, 0.0], [0.1, 0.0]]))
+    assert world.state().position[1, 0] > before[1, 0]

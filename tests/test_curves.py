@@ -481,3 +481,23 @@ def test_random_loops_projection_and_gaps(ctrl: NDArray, seed: int) -> None:
     g = c.arc_gap(ui, uj)
     assert np.allclose(g, -c.arc_gap(uj, ui)) and (np.abs(g) <= c.length / 2).all()
     assert np.allclose(c.arc_gap(ui, ui + c.length), 0.0, atol=1e-9)
+
+
+def test_track_matches_project_and_rejects_what_project_rejects():
+    curve = curves.make("circle")
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0.2, 1.8, (50, 2))
+    hint = curve.project(pts).u
+    moved = pts + rng.normal(0, 0.003, pts.shape)
+    u, d, q, t = curve.track(moved, hint)
+    ref = curve.project(moved, hint=hint)
+    np.testing.assert_array_equal(u, ref.u)
+    np.testing.assert_array_equal(d, ref.distance)
+    np.testing.assert_array_equal(q, ref.point)
+    np.testing.assert_array_equal(t, ref.tangent)
+    bad = moved.copy()
+    bad[4, 1] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        curve.track(bad, hint)
+    with pytest.raises(ValueError, match="hint"):
+        curve.track(moved, hint[:-1])

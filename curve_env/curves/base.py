@@ -260,8 +260,14 @@ class Curve:
     def track(self, points: NDArray[np.float64], hint: NDArray[np.float64]
               ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """`project(points, hint)` as arrays (u (n,), distance (n,), point (n, 2), tangent
-        (n, 2)) in one compiled pass: for callers whose `points` (n, 2) [m] and `hint` (n,) [m]
-        are already finite float64 arrays of matching shapes (the env's hot path)."""
+        (n, 2)) in one compiled pass, for `points` (n, 2) [m] and `hint` (n,) [m] float64
+        arrays (the env's hot path; other input raises `ValueError` as in `project`)."""
+        if not (isinstance(points, np.ndarray) and isinstance(hint, np.ndarray)
+                and points.dtype == np.float64 and hint.dtype == np.float64
+                and points.ndim == 2 and points.shape[1] == 2 and hint.shape == points.shape[:1]
+                and np.isfinite(points).all() and np.isfinite(hint).all()):
+            p = self.project(points, hint)  # its checks name the problem
+            return p.u, p.distance, p.point, p.tangent
         if self._m <= 2 * _WINDOW + 1:
             p = self.project(points, hint)
             return p.u, p.distance, p.point, p.tangent

@@ -95,7 +95,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from curve_env import observations, rewards
 from curve_env.config import EnvConfig
-from curve_env.curves import Curve, load
+from curve_env.curves import Curve
 from curve_env.curves.base import (
     _WINDOW,
     _closest_one,
@@ -103,7 +103,9 @@ from curve_env.curves.base import (
     _segment_one,
     _window_one,
 )
+from curve_env.neighbours import insert_nearest
 from curve_env.spaces import ObsLayout
+from curve_env.tasks import load_tasks
 
 MAX_ROBOTS_PER_ARENA = 32
 """robots per arena the all-pairs kernels accept (contact bit masks are 32 bits wide)"""
@@ -201,11 +203,9 @@ class BatchedSim:
         self.n_robots = n
         self.n_rows = self.n_arenas * n
         self.max_cycles = cfg.max_cycles
-        self.curves: tuple[Curve, ...] = tuple(self._load_curve(s) for s in specs)
-        self.lengths = np.array([c.length for c in self.curves])
-        requested = np.array([c.spacing or cfg.spacing for c in self.curves])
-        self.capacities = np.maximum(1, np.floor(self.lengths / requested + 1e-9)).astype(np.int64)
-        self.spacings = self.lengths / self.capacities
+        tasks = load_tasks(specs, cfg)
+        self.curves: tuple[Curve, ...] = tasks.curves
+        self.lengths, self.capacities, self.spacings = tasks.lengths, tasks.capacities, tasks.spacings
         for c, cap in zip(self.curves, self.capacities):
             if n > cap:
                 raise ValueError(f"n_robots={n} exceeds the capacity N={cap} of curve {c.name!r} "
@@ -221,12 +221,6 @@ class BatchedSim:
         self._ready = False
 
     # ------------------------------------------------------------------ construction
-    def _load_curve(self, spec) -> Curve:
-        curve = load(spec, arena=self.cfg.arena, robot_radius=self.cfg.robot.radius)
-        if self.cfg.curve_resolution:
-            curve = curve.resample(self.cfg.curve_resolution)
-        return curve
-
     def _pack_curves(self) -> None:
         """Concatenate every curve's polyline arrays; curve c owns rows voff[c]:voff[c + 1]
         (and arc rows voff[c] + c : voff[c + 1] + c + 1)."""
@@ -802,17 +796,7 @@ def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits, rob
             d2 = dx * dx + dy * dy
             if not d2 < r2:
                 continue
-            q = min(found, kk)
-            while q > 0 and (best[q - 1] > d2
-                             or (best[q - 1] == d2 and nb_rows[r, q - 1] > base + j)):
-                if q < kk:
-                    best[q] = best[q - 1]
-                    nb_rows[r, q] = nb_rows[r, q - 1]
-                q -= 1
-            if q < kk:
-                best[q] = d2
-                nb_rows[r, q] = base + j
-                found = min(found + 1, kk)
+            found = insert_nearest(best, nb_rows[r], found, d2, base + j)
 
 
 @numba.njit(cache=True)

@@ -55,7 +55,7 @@ from pettingzoo import ParallelEnv
 from curve_env import neighbours, observations, rewards, targets
 from curve_env.comms import MessageBus
 from curve_env.config import EnvConfig
-from curve_env.curves import Curve, load
+from curve_env.curves import Curve
 from curve_env.physics import World
 from curve_env.robot import wheel_limit
 from curve_env.spaces import (
@@ -67,6 +67,7 @@ from curve_env.spaces import (
     ObsLayout,
     action_space,
 )
+from curve_env.tasks import load_tasks
 
 SPAWN_CLEARANCE = 0.02
 """free space between spawned robots and any other robot [m]"""
@@ -116,11 +117,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self.cfg = cfg
         self.render_mode = cfg.render_mode
         self.max_cycles = cfg.max_cycles
-        self.curves: tuple[Curve, ...] = tuple(self._load_curve(c) for c in cfg.curves)
-        self.lengths = np.array([c.length for c in self.curves])
-        requested = np.array([c.spacing or cfg.spacing for c in self.curves])
-        self.capacities = np.maximum(1, np.floor(self.lengths / requested + 1e-9)).astype(np.int64)
-        self.spacings = self.lengths / self.capacities
+        tasks = load_tasks(cfg.curves, cfg)
+        self.curves: tuple[Curve, ...] = tasks.curves
+        self.lengths, self.capacities, self.spacings = tasks.lengths, tasks.capacities, tasks.spacings
         if cfg.comm_radius < self.spacings.max():
             raise ValueError(
                 f"comm_radius {cfg.comm_radius} m is below the spacing u_d "
@@ -320,12 +319,6 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             self._world = None
 
     # ------------------------------------------------------------ internals
-    def _load_curve(self, spec) -> Curve:
-        curve = load(spec, arena=self.cfg.arena, robot_radius=self.cfg.robot.radius)
-        if self.cfg.curve_resolution:
-            curve = curve.resample(self.cfg.curve_resolution)
-        return curve
-
     def _action_array(self, actions: dict, acting: list[str]) -> NDArray[np.float64]:
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")

@@ -28,6 +28,25 @@ _MAX_CELLS_PER_SIDE = 256
 """the grid's cells grow beyond `radius` where more would be needed along one side"""
 
 
+@numba.njit(cache=True, inline="always")
+def insert_nearest(best, row, found, d2, j):  # pragma: no cover
+    """Insert candidate j at squared distance d2 into the sorted (d2, index) list of the k best
+    so far (`best` (k,) squared distances, `row` (k,) indices, `found` entries used); returns
+    the new count. Equal distances go by index."""
+    k = row.shape[0]
+    q = min(found, k)
+    while q > 0 and (best[q - 1] > d2 or (best[q - 1] == d2 and row[q - 1] > j)):
+        if q < k:
+            best[q] = best[q - 1]
+            row[q] = row[q - 1]
+        q -= 1
+    if q < k:
+        best[q] = d2
+        row[q] = j
+        found = min(found + 1, k)
+    return found
+
+
 @numba.njit(cache=True)
 def _grid_nearest(p, k, radius):  # pragma: no cover
     n = p.shape[0]
@@ -69,17 +88,7 @@ def _grid_nearest(p, k, radius):  # pragma: no cover
                     d2 = dx * dx + dy * dy
                     if not d2 < r2:
                         continue
-                    # insertion into the sorted (d2, index) list of the k best so far
-                    q = min(found, k)
-                    while q > 0 and (best[q - 1] > d2 or (best[q - 1] == d2 and out_i[i, q - 1] > j)):
-                        if q < k:
-                            best[q] = best[q - 1]
-                            out_i[i, q] = out_i[i, q - 1]
-                        q -= 1
-                    if q < k:
-                        best[q] = d2
-                        out_i[i, q] = j
-                        found = min(found + 1, k)
+                    found = insert_nearest(best, out_i[i], found, d2, j)
         for q in range(found):
             out_d[i, q] = math.sqrt(best[q])
     return out_i, out_d

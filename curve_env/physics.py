@@ -258,9 +258,9 @@ _C_MEMCPY = ctypes.CFUNCTYPE(ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64, 
 @numba.njit(cache=True)
 def _run_substeps(space_step, each_body, each_arbiter, memcpy, ptrs, callbacks,  # pragma: no cover
                   read_hdr, write_hdr, arb_hdr, read_rec, write, robot_rows, control_rows,
-                  unicycle, v, omega, dv, vmax, dt, first, substeps, n_read, n_written,
-                  keys, n_keys, node_ids, node_vals, n_nodes):
-    """Substeps `first`..`substeps`-1 of a control step, all in one compiled call.
+                  unicycle, v, omega, dv, vmax, dt, substeps, n_read, n_written, keys,
+                  node_ids, node_vals, n_nodes):
+    """The `substeps` substeps of a control step, all in one compiled call.
 
     Each substep: read every body (`pymunk.batch` get iterator into `read_rec`), set the control
     bodies' velocities (`_unicycle_substep` / `_holonomic_substep` into `write`), write them (set
@@ -273,7 +273,8 @@ def _run_substeps(space_step, each_body, each_arbiter, memcpy, ptrs, callbacks, 
     n_keys), keys grown as needed, or n_keys = -1 if pymunk returned an unexpected body count.
     """
     space, get_data, set_data, arb_data = ptrs[0], ptrs[1], ptrs[2], ptrs[3]
-    for _ in range(first, substeps):
+    n_keys = 0
+    for _ in range(substeps):
         read_hdr[0] = 0
         each_body(space, callbacks[0], get_data)
         if read_hdr[0] != n_read:
@@ -506,7 +507,7 @@ class World:
         self._no_command = np.zeros(self._slots.size)
         self._no_accel = np.zeros((self._slots.size, 2))
         self._keys = np.empty(64 + 8 * self._slots.size, dtype=np.int64)
-        self._dirty = True  # the next step's first substep goes through Space.step
+        self._dirty = True  # Space.step's bookkeeping is due after the next step
 
     def _check_open(self) -> pymunk.Space:
         if self._space is None:
@@ -667,57 +668,23 @@ class World:
             v = omega = self._no_command
         else:
             dv, vmax = self._no_accel, 0.0
-        keys, n_keys = self._keys, 0
-        first = 0
-        if self._dirty:  # Space.step's bookkeeping after add/remove, then the compiled loop
-            keys, n_keys = self._python_substep(robot_rows, control_rows, unicycle, v, omega,
-                                                dv, vmax, keys)
-            self._dirty = False
-            first = 1
         keys, n_keys = _run_substeps(
             _C_SPACE_STEP, _C_EACH_BODY, _C_EACH_ARBITER, _C_MEMCPY, self._ptrs, _CALLBACKS,
             self._read_hdr, self._write_hdr, self._arb_hdr, self._rec, write, robot_rows,
-            control_rows, unicycle, v, omega, dv, vmax, dt, first, self.substeps,
-            self._n_rows * _READ_STRIDE, self._n_written, keys, n_keys, self._node_ids,
+            control_rows, unicycle, v, omega, dv, vmax, dt, self.substeps,
+            self._n_rows * _READ_STRIDE, self._n_written, self._keys, self._node_ids,
             self._node_vals, self.n_slots + len(self._walls))
         if n_keys < 0:
             raise RuntimeError(f"pymunk returned an unexpected body count, expected {self._n_rows}")
+        if self._dirty:
+            # What Space.step does besides cpSpaceStep, after the step as it does it: drop the
+            # mass checks of added bodies (ours are valid by construction) and release the
+            # shapes removed before the step. Nothing is ever queued to add/remove later.
+            self._space._bodies_to_check.clear()
+            self._space._removed_shapes.clear()
+            self._dirty = False
         self._keys = keys
         self._count_contacts(keys[:n_keys])
-
-    def _python_substep(self, robot_rows, control_rows, unicycle, v, omega, dv, vmax, keys):
-        """One substep through Python and `Space.step` (its checks of newly added bodies and
-        deferred removals); returns (keys, n_keys) of the arbiters after it."""
-        read, written = self._get_bodies.floats, self._set_bodies.floats
-        read.num = 0
-        self._get_bodies()
-        if read.num != self._n_rows * _READ_STRIDE:
-            raise RuntimeError(f"pymunk returned {read.num // _READ_STRIDE} bodies, "
-                               f"expected {self._n_rows}")
-        if unicycle:
-            _unicycle_substep(self._rec, self._write_arr, robot_rows, control_rows, v, omega,
-                              self.dt)
-        else:
-            _holonomic_substep(self._rec, self._write_arr, robot_rows, control_rows, dv, vmax)
-        written.num = 0
-        self._set_bodies()
-        written.num = self._n_written
-        self._space.step(self.dt)
-        ab = self._get_arbiters.ints
-        ab.num = 0
-        self._get_arbiters()
-        if not ab.num:
-            return keys, 0
-        ids = np.frombuffer(_ffi.buffer(ab.arr, ab.num * _ffi.sizeof("uintptr_t")),
-                            dtype=np.uintp).astype(np.uint64).reshape(-1, 2)
-        idx = np.minimum(np.searchsorted(self._node_ids, ids), len(self._node_ids) - 1)
-        nodes = self._node_vals[idx]
-        m = self.n_slots + len(self._walls)
-        found = nodes.min(axis=1) * m + nodes.max(axis=1)
-        if found.size > keys.size:
-            keys = np.empty(2 * found.size, dtype=np.int64)
-        keys[: found.size] = found
-        return keys, found.size
 
     def _read_state(self) -> NDArray[np.float64]:
         """(rows, 6) records (angle, x, y, vx, vy, w) of every body, in native order."""

@@ -322,11 +322,11 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
     def _action_array(self, actions: dict, acting: list[str]) -> NDArray[np.float64]:
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        alive = set(self.agents)
-        for name in actions:
-            if name not in alive:
-                kind = "unknown" if name not in self._slot_of else "not alive"
-                raise ValueError(f"action for {kind} agent {name!r}")
+        stray = actions.keys() - set(self.agents)  # a set operation, no per-agent loop
+        if stray:
+            name = next(a for a in actions if a in stray)  # the first one, in the dict's order
+            kind = "unknown" if name not in self._slot_of else "not alive"
+            raise ValueError(f"action for {kind} agent {name!r}")
         try:  # fast path: every action present, numeric, of the right shape and finite
             out = np.array([actions[name] for name in acting], dtype=np.float64)
             if out.shape == (len(acting), ACTION_DIM) and np.isfinite(out).all():

@@ -418,32 +418,31 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return np.asarray(joined, dtype=np.int64), np.asarray(sorted(leaving), dtype=np.int64)
 
     def _project_all(self, slots: NDArray[np.int64], pos: NDArray):
-        """Projection of every robot onto every curve, warm-started from the last step."""
-        n, c = slots.size, len(self.curves)
+        """Projection of every robot onto every curve, warm-started from the last step:
+        u (n, C), distance (n, C), point (n, C, 2), tangent (n, C, 2)."""
         hinted = self._hinted[slots]
-        if c == 1 and n and hinted.all():  # the usual step: one curve, every robot hinted
-            u1, d1, pt1, tg1 = self.curves[0].track(pos, self._hint[slots, 0])
-            self._hint[slots, 0] = u1
-            return u1[:, None], d1[:, None], pt1[:, None], tg1[:, None]
-        u = np.zeros((n, c))
-        d = np.zeros((n, c))
-        pt = np.zeros((n, c, 2))
-        tg = np.zeros((n, c, 2))
-        if hinted.all() or not hinted.any():  # one group (every step but a join): no masks
-            groups = ((slice(None), bool(hinted.all())),)
-        else:
-            groups = ((hinted, True), (~hinted, False))
-        for ci, curve in enumerate(self.curves):
-            for rows, hint in groups:
-                if hint:
-                    res = curve.track(pos[rows], self._hint[slots[rows], ci])
-                else:
-                    p = curve.project(pos[rows])
-                    res = p.u, p.distance, p.point, p.tangent
-                u[rows, ci], d[rows, ci], pt[rows, ci], tg[rows, ci] = res
+        cols = [self._project_curve(curve, ci, slots, pos, hinted)
+                for ci, curve in enumerate(self.curves)]
+        u, d, pt, tg = (np.stack(col, axis=1) for col in zip(*cols))
         self._hint[slots] = u
         self._hinted[slots] = True
         return u, d, pt, tg
+
+    def _project_curve(self, curve: Curve, ci: int, slots: NDArray[np.int64], pos: NDArray,
+                       hinted: NDArray[np.bool_]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """(u, distance, point, tangent) of every row on curve `ci`: rows with a hint tracked
+        from their last u, the others (joiners, the first step) by the global search."""
+        if hinted.all():
+            return curve.track(pos, self._hint[slots, ci])
+        fresh = curve.project(pos[~hinted])
+        if not hinted.any():
+            return fresh.u, fresh.distance, fresh.point, fresh.tangent
+        n = slots.size
+        out = (np.empty(n), np.empty(n), np.empty((n, 2)), np.empty((n, 2)))
+        tracked = curve.track(pos[hinted], self._hint[slots[hinted], ci])
+        for arr, t, f in zip(out, tracked, (fresh.u, fresh.distance, fresh.point, fresh.tangent)):
+            arr[hinted], arr[~hinted] = t, f
+        return out
 
     def _observe(self, acted, joined: NDArray[np.int64], leaving: NDArray[np.int64], only=None):
         """Observe every alive robot; `acted` = (slots, DecodedActions) of this step's actors."""

@@ -104,6 +104,7 @@ from curve_env.curves.base import (
     _window_one,
 )
 from curve_env.neighbours import insert_nearest
+from curve_env.robot import wheel_limit_one
 from curve_env.spaces import ObsLayout
 from curve_env.tasks import load_tasks
 
@@ -489,15 +490,6 @@ def _accept(cand, placed, count, min_d):  # pragma: no cover
     return count
 
 
-@numba.njit(cache=True, inline="always")
-def _wheel_limit(v, w, max_speed, half_axle):  # pragma: no cover
-    fastest = abs(v) + abs(w) * half_axle
-    if fastest > max_speed:
-        s = max_speed / fastest
-        return v * s, w * s
-    return v, w
-
-
 @numba.njit(cache=True)
 def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, near, cand, ref,
                    rbits, wbits):  # pragma: no cover
@@ -528,8 +520,8 @@ def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, near, c
         # the env scales motion into the wheel limits, and the pymunk world once more
         v = min(max(cmd[b, i, 0], -1.0), 1.0) * max_speed
         w = min(max(cmd[b, i, 1], -1.0), 1.0) * max_omega
-        v, w = _wheel_limit(v, w, max_speed, half_axle)
-        v_cmd[i], w_cmd[i] = _wheel_limit(v, w, max_speed, half_axle)
+        v, w = wheel_limit_one(v, w, max_speed, half_axle)
+        v_cmd[i], w_cmd[i] = wheel_limit_one(v, w, max_speed, half_axle)
         rbits[i] = 0
         wbits[i] = 0
     for _sub in range(substeps):

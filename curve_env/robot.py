@@ -69,24 +69,30 @@ def wheel_limit(
     the one factor that brings that wheel to the limit, so the ratio v : omega (the path's
     curvature) is kept; commands within the limits are returned unchanged.
     """
-    v = np.asarray(v, dtype=np.float64)
-    omega = np.asarray(omega, dtype=np.float64)
-    if v.ndim == 1 and v.shape == omega.shape:  # the env's case: one compiled pass
-        return _wheel_limit(v, omega, params.max_speed, 0.5 * params.axle_length)
-    fastest_wheel = np.abs(v) + np.abs(omega) * (0.5 * params.axle_length)
-    over = fastest_wheel > params.max_speed
-    scale = np.where(over, params.max_speed / np.where(over, fastest_wheel, 1.0), 1.0)
-    return v * scale, omega * scale
+    v, omega = np.broadcast_arrays(np.asarray(v, dtype=np.float64),
+                                   np.asarray(omega, dtype=np.float64))
+    v_out, omega_out = _wheel_limit(np.ascontiguousarray(v).reshape(-1),
+                                    np.ascontiguousarray(omega).reshape(-1), params.max_speed,
+                                    0.5 * params.axle_length)
+    return v_out.reshape(v.shape), omega_out.reshape(v.shape)
+
+
+@numba.njit(cache=True, inline="always")
+def wheel_limit_one(v, omega, max_speed, half_axle):  # pragma: no cover
+    """`wheel_limit` of one command (v [m/s], omega [rad/s]) for compiled callers; half_axle
+    = axle_length / 2 [m]."""
+    fastest_wheel = abs(v) + abs(omega) * half_axle
+    if fastest_wheel > max_speed:
+        scale = max_speed / fastest_wheel
+        return v * scale, omega * scale
+    return v, omega
 
 
 @numba.njit(cache=True)
 def _wheel_limit(v, omega, max_speed, half_axle):  # pragma: no cover
-    """`wheel_limit` for 1-d arrays, operation by operation as in its numpy form."""
+    """`wheel_limit` of 1-d arrays."""
     v_out = np.empty_like(v)
     omega_out = np.empty_like(omega)
     for i in range(v.shape[0]):
-        fastest_wheel = abs(v[i]) + abs(omega[i]) * half_axle
-        scale = max_speed / fastest_wheel if fastest_wheel > max_speed else 1.0
-        v_out[i] = v[i] * scale
-        omega_out[i] = omega[i] * scale
+        v_out[i], omega_out[i] = wheel_limit_one(v[i], omega[i], max_speed, half_axle)
     return v_out, omega_out

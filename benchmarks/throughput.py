@@ -99,15 +99,6 @@ class Runner:
         self.env.close()
 
 
-def steps_per_second(n: int, steps: int, repeats: int, resolution: int = 400,
-                     policy: str = "random") -> float:
-    """Median env steps/s over `repeats` runs of `steps` steps."""
-    runner = Runner(n, resolution, policy)
-    rates = [runner.run(steps) for _ in range(repeats)]
-    runner.close()
-    return statistics.median(rates)
-
-
 def paired_rates(n: int, steps: int, repeats: int) -> tuple[float, float]:
     """Median steps/s without and with the reference, runs alternating (noise hits both)."""
     plain, ref = Runner(n), Runner(n, policy="reference")

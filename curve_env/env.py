@@ -185,8 +185,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._events = list(cfg.schedule)
         self._pending_leave: list[int] = []
         self.agents = []
-        joined = self._spawn(cfg.n_robots)
-        obs, _, infos = self._observe(None, joined, np.zeros(0, dtype=np.int64))
+        self._spawn(cfg.n_robots)
+        obs, _, infos = self._observe(None)
         return obs, infos
 
     def step(self, actions: dict):
@@ -206,8 +206,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._world.step_live(self._commands(dec.motion))
         self._cycle += 1
         now = self._cycle * self.cfg.control_dt
-        joined, scheduled_leavers = self._apply_schedule(now)
-        obs, rew, infos = self._observe((slots, dec), joined, scheduled_leavers)
+        scheduled_leavers = self._apply_schedule(now)
+        obs, rew, infos = self._observe((slots, dec))
         for s in leavers:
             name = self.possible_agents[s]
             obs[name] = self._last_obs[s].copy()
@@ -240,7 +240,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
             raise ValueError(f"add_robots needs a count k >= 0, got {k!r}")
         joined = self._spawn(int(k))
-        obs, _, _ = self._observe(None, joined, np.zeros(0, dtype=np.int64), only=joined)
+        obs, _, _ = self._observe(None, only=joined)
         return obs
 
     def remove_robots(self, names: list[str]) -> None:
@@ -397,10 +397,11 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                              key=self._slot_of.__getitem__)
         return slots
 
-    def _apply_schedule(self, now: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    def _apply_schedule(self, now: float) -> NDArray[np.int64]:
+        """Run the schedule's events due by `now` [s]: spawn joiners, return the leavers' slots."""
         if not self._events or self._events[0].t > now + 1e-9:
-            return _NO_SLOTS, _NO_SLOTS
-        joined, leaving = [], []
+            return _NO_SLOTS
+        leaving = []
         while self._events and self._events[0].t <= now + 1e-9:
             ev = self._events.pop(0)
             alive = [self._slot_of[a] for a in self.agents
@@ -414,8 +415,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                 k = min(ev.remove, len(alive))
                 leaving += [int(s) for s in self._rng.choice(alive, size=k, replace=False)]
             if ev.add:
-                joined += list(self._spawn(ev.add))
-        return np.asarray(joined, dtype=np.int64), np.asarray(sorted(leaving), dtype=np.int64)
+                self._spawn(ev.add)
+        return np.asarray(sorted(leaving), dtype=np.int64)
 
     def _project_all(self, slots: NDArray[np.int64], pos: NDArray):
         """Projection of every robot onto every curve, warm-started from the last step:
@@ -444,7 +445,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             arr[hinted], arr[~hinted] = t, f
         return out
 
-    def _observe(self, acted, joined: NDArray[np.int64], leaving: NDArray[np.int64], only=None):
+    def _observe(self, acted, only=None):
         """Observe every alive robot; `acted` = (slots, DecodedActions) of this step's actors."""
         cfg = self.cfg
         st = self._world.live()

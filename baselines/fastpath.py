@@ -124,9 +124,9 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
         robot.max_omega, 0.5 * robot.axle_length, robot.max_accel, policy.claim_tolerance,
         p.gap_margin, p.reply_timeout, p.reserve_timeout, p.claim_retry, p.request_range,
         p.retry_after], dtype=np.float64)
-    n_target, n_uid = policy.codec.n_curves + 1, policy.codec.max_robots + 1
-    bins = np.concatenate((-1.0 + (2.0 * np.arange(n_target, dtype=np.float64) + 1.0) / n_target,
-                           -1.0 + (2.0 * np.arange(n_uid, dtype=np.float64) + 1.0) / n_uid))
+    codec = policy.codec
+    bins = np.concatenate((codec.bin_centres(codec.n_curves + 1),
+                           codec.bin_centres(codec.max_robots + 1)))
     return icfg, fcfg, bins
 
 

@@ -29,18 +29,6 @@ from baselines import controller as law
 from baselines import fastpath
 from baselines.admission import APPROACH, CLEAR, HOLD, TRACK, RobotProtocol, View
 from baselines.presets import Preset, get
-from curve_env.spaces import (
-    ACTION_DIM,
-    MOTION,
-    MSG_B0,
-    MSG_B1,
-    MSG_J,
-    MSG_K,
-    MSG_TO,
-    MSG_TYPE,
-    TARGET,
-    MsgType,
-)
 
 
 class ReferencePolicy:
@@ -181,21 +169,12 @@ class ReferencePolicy:
         return self._encode(motion, decisions)
 
     def _encode(self, motion: NDArray, decisions: list) -> NDArray[np.float32]:
-        """Batched `ActionCodec.encode` (same bins: the centre of bin b of n is -1 + (2b + 1) / n)."""
-        def centre(value: NDArray, n_bins: int) -> NDArray:
-            return -1.0 + (2.0 * value + 1.0) / n_bins
-
-        n_uid = self.codec.max_robots + 1
+        """`ActionCodec.encode_many` of the motion and each decision's target and message."""
         msgs = [d.message for d in decisions]
-        out = np.empty((motion.shape[0], ACTION_DIM), dtype=np.float64)
-        out[:, MOTION] = np.clip(motion, -1.0, 1.0)
-        out[:, TARGET] = centre(np.array([d.target for d in decisions]) + 1.0, self.codec.n_curves + 1)
-        out[:, MSG_TYPE] = centre(np.array([int(m.type) for m in msgs], dtype=np.float64), len(MsgType))
-        for col, attr in ((MSG_TO, "to"), (MSG_K, "uid_k"), (MSG_J, "uid_j")):
-            out[:, col] = centre(np.array([getattr(m, attr) for m in msgs]) + 1.0, n_uid)
-        out[:, MSG_B0] = np.where([m.b0 for m in msgs], 1.0, -1.0)
-        out[:, MSG_B1] = np.where([m.b1 for m in msgs], 1.0, -1.0)
-        return out.astype(np.float32)
+        return self.codec.encode_many(
+            motion, [d.target for d in decisions], [int(m.type) for m in msgs],
+            [m.to for m in msgs], [m.uid_k for m in msgs], [m.uid_j for m in msgs],
+            [m.b0 for m in msgs], [m.b1 for m in msgs])
 
     def motion(self, obs: NDArray, modes: NDArray, targets: NDArray) -> NDArray:
         """Normalised motion commands (n, 2) for each row's mode (admission.TRACK, ...)."""

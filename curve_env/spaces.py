@@ -103,19 +103,11 @@ class DecodedActions:
     b1: NDArray[np.bool_]  # (n,)
 
 
-def _bin_encode(value: NDArray | int, n_bins: int) -> NDArray:
-    """Centre of bin `value` (0..n_bins-1) in [-1, 1]."""
-    return -1.0 + (2.0 * np.asarray(value, dtype=np.float64) + 1.0) / n_bins
-
-
-def _bin_decode(x: NDArray, n_bins: int) -> NDArray[np.int64]:
-    return np.clip(np.floor((x + 1.0) * 0.5 * n_bins), 0, n_bins - 1).astype(np.int64)
-
-
 @numba.njit(cache=True)
 def _decode(a, n_target, n_type, n_uid):  # pragma: no cover
     """Clip (n, 9) actions to [-1, 1]; motion (n, 2), the five binned fields (5, n) as bin - 1
-    (bin for the message type) and the two bits (2, n): `_bin_decode` per field."""
+    (bin for the message type) and the two bits (2, n). A field of B bins decodes x in [-1, 1]
+    to bin clip(floor((x + 1) / 2 * B), 0, B - 1)."""
     n = a.shape[0]
     motion = np.empty((n, 2))
     bins = np.empty((5, n), dtype=np.int64)
@@ -150,6 +142,28 @@ class ActionCodec:
         return DecodedActions(motion=motion, target=bins[0], msg_type=bins[1], to=bins[2],
                               uid_k=bins[3], uid_j=bins[4], b0=bits[0], b1=bits[1])
 
+    @staticmethod
+    def bin_centres(n_bins: int) -> NDArray[np.float64]:
+        """(n_bins,) the value in [-1, 1] encoding each bin: -1 + (2 b + 1) / n_bins."""
+        return -1.0 + (2.0 * np.arange(n_bins, dtype=np.float64) + 1.0) / n_bins
+
+    def encode_many(self, motion: NDArray, target: NDArray, msg_type: NDArray, to: NDArray,
+                    uid_k: NDArray, uid_j: NDArray, b0: NDArray, b1: NDArray) -> NDArray[np.float32]:
+        """`encode` for n robots at once: motion (n, 2), the rest (n,) (target, to, uid_k, uid_j:
+        -1 none; msg_type: MsgType values; b0, b1: bools)."""
+        n_uid = self.max_robots + 1
+        target_c, type_c, uid_c = (self.bin_centres(self.n_curves + 1),
+                                   self.bin_centres(len(MsgType)), self.bin_centres(n_uid))
+        out = np.empty((len(motion), ACTION_DIM), dtype=np.float64)
+        out[:, MOTION] = np.clip(motion, -1.0, 1.0)
+        out[:, TARGET] = target_c[np.asarray(target, dtype=np.int64) + 1]
+        out[:, MSG_TYPE] = type_c[np.asarray(msg_type, dtype=np.int64)]
+        for col, uid in ((MSG_TO, to), (MSG_K, uid_k), (MSG_J, uid_j)):
+            out[:, col] = uid_c[np.asarray(uid, dtype=np.int64) + 1]
+        out[:, MSG_B0] = np.where(b0, 1.0, -1.0)
+        out[:, MSG_B1] = np.where(b1, 1.0, -1.0)
+        return out.astype(np.float32)
+
     def encode(
         self, motion: NDArray | tuple[float, float], target: int = -1, message: Message | None = None
     ) -> NDArray[np.float32]:
@@ -158,7 +172,7 @@ class ActionCodec:
         n_uid = self.max_robots + 1
         out = np.empty(ACTION_DIM, dtype=np.float64)
         out[MOTION] = np.clip(np.asarray(motion, dtype=np.float64), -1.0, 1.0)
-        # _bin_encode in Python floats (the same IEEE operations): one robot, called per step
+        # the centre of bin b of B bins, -1 + (2 b + 1) / B, in Python floats (one robot per call)
         out[TARGET:MSG_J + 1] = [
             -1.0 + (2.0 * (int(target) + 1) + 1.0) / (self.n_curves + 1),
             -1.0 + (2.0 * int(m.type) + 1.0) / len(MsgType),

@@ -69,8 +69,9 @@ def wheel_limit(
     the one factor that brings that wheel to the limit, so the ratio v : omega (the path's
     curvature) is kept; commands within the limits are returned unchanged.
     """
-    v, omega = np.broadcast_arrays(np.asarray(v, dtype=np.float64),
-                                   np.asarray(omega, dtype=np.float64))
+    v, omega = np.asarray(v, dtype=np.float64), np.asarray(omega, dtype=np.float64)
+    if v.shape != omega.shape:
+        v, omega = np.broadcast_arrays(v, omega)
     v_out, omega_out = _wheel_limit(np.ascontiguousarray(v).reshape(-1),
                                     np.ascontiguousarray(omega).reshape(-1), params.max_speed,
                                     0.5 * params.axle_length)

@@ -13,7 +13,7 @@ messages. Sections:
    floor of any step through pymunk, and so the ceiling of its steps/s;
 3. the per-phase split of a step (perf_counter timers around each phase's function);
 4. cost exponents: in n (100 -> 1000) and in curve resolution M (400 -> 40,000 points);
-5. PettingZoo's `simple_spread_v3` (package `mpe2`) at n = 3, 10, 30, run alternately with
+5. mpe2's `simple_spread` (v4 in mpe2 >= 1.2, v3 before) at n = 3, 10, 30, run alternately with
    curve_env at the same n: the median of the per-repeat ratios;
 6. peak RSS of a fresh process that steps n = 1000;
 7. the batched form (`training.batched_vec_env.BatchedCurveVecEnv`, 1,024 arenas x 10 robots);
@@ -208,13 +208,29 @@ def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
     return total / steps, split
 
 
+MPE2_SPREAD = "mpe/simple_spread-v4"
+"""PettingZoo registry id of mpe2's simple_spread (mpe2 1.2 renamed simple_spread_v3 to _v4)"""
+
+
+def make_simple_spread(n: int):
+    """mpe2's simple_spread at n agents, continuous actions: through PettingZoo's registry where
+    mpe2 registers it (mpe2 >= 1.2 on PettingZoo >= 1.27), else the module of mpe2 < 1.2."""
+    import mpe2  # noqa: F401  (importing mpe2 registers its envs with PettingZoo)
+    import pettingzoo
+
+    if MPE2_SPREAD in getattr(pettingzoo, "parallel_registry", {}):
+        return pettingzoo.make("parallel", MPE2_SPREAD, max_cycles=10**9, N=n,
+                               continuous_actions=True)
+    from mpe2 import simple_spread_v3  # mpe2 < 1.2: the module API
+
+    return simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+
+
 class Mpe2:
-    """simple_spread_v3 from mpe2 at n agents with random continuous actions."""
+    """mpe2's simple_spread at n agents with random continuous actions."""
 
     def __init__(self, n: int) -> None:
-        from mpe2 import simple_spread_v3
-
-        self.env = simple_spread_v3.parallel_env(N=n, max_cycles=10**9, continuous_actions=True)
+        self.env = make_simple_spread(n)
         self.env.reset(seed=0)
         self.acts = {a: self.env.action_space(a).sample() for a in self.env.agents}
         self.run(3)
@@ -331,7 +347,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"   curve resolution 400 -> 40,000 points at n = 10: step cost x{results['resolution']:.2f}"
           f" (exponent in M {math.log(results['resolution']) / math.log(100.0):.3f})")
 
-    print("\n5. mpe2 simple_spread_v3 vs curve_env, alternating runs, median of ratios")
+    print("\n5. mpe2 simple_spread vs curve_env, alternating runs, median of ratios")
     for n in (3, 10, 30):
         r = mpe2_ratio(n, base, reps)
         if r is None:

@@ -1,14 +1,25 @@
 """One-command set-up and entry points: `python3 scripts/dev.py run` and `python3 scripts/dev.py test`.
 
-Creates (or reuses) the virtual environment `.venv` beside the project, installs the project with
-its extras (torch 2.13.0 CPU first, so stable-baselines3 does not pull a CUDA build), then runs
-the main job (the reference controller on a built-in curve) or the test suite. Installation is
-skipped when `pyproject.toml` has not changed since the last install (a hash in `.venv`).
+Creates (or reuses) the virtual environment `.venv` beside the project and installs into it the
+exact versions the test suite passed with: `locks/dev.txt`, a hash-checked lock made by
+`uv pip compile --generate-hashes` from the tested environment (pip installs it with
+`--require-hashes --no-deps`, so nothing else is resolved; torch is the CPU build 2.13.0+cpu, so
+stable-baselines3 never pulls a CUDA build). Then the project itself (editable, without its
+dependencies) and `pip check`. Installation is skipped while the lock and `pyproject.toml` are
+unchanged since the last install (a hash kept in the venv).
 
 Usage:
-    python3 scripts/dev.py run [curve-env run options...]
-    python3 scripts/dev.py test [pytest options...]
-    python3 scripts/dev.py bench
+    python3 scripts/dev.py run [curve-env run options...]   the main job (reference controller)
+    python3 scripts/dev.py test [pytest options...]         the test suite, on the lock
+    python3 scripts/dev.py test --latest [pytest options]   the suite on the newest releases that
+                                                            pyproject.toml allows (.venv-latest),
+                                                            with the drift from the lock printed
+    python3 scripts/dev.py test --floors [pytest options]   the suite on the lowest versions that
+                                                            pyproject.toml allows (.venv-floors)
+    python3 scripts/dev.py bench [options...]               benchmarks.throughput
+    python3 scripts/dev.py setup                            install only
+    python3 scripts/dev.py lock                             rewrite locks/dev.txt from the
+                                                            current .venv (after the suite passed)
 """
 
 from __future__ import annotations
@@ -17,17 +28,25 @@ import hashlib
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+LOCK = ROOT / "locks" / "dev.txt"
 VENV = Path(os.environ.get("CURVE_ENV_VENV", ROOT / ".venv"))
-EXTRAS = "render,train,dev,bench"
+LATEST_VENV = Path(os.environ.get("CURVE_ENV_LATEST_VENV", ROOT / ".venv-latest"))
+FLOORS_VENV = Path(os.environ.get("CURVE_ENV_FLOORS_VENV", ROOT / ".venv-floors"))
+EXTRAS = os.environ.get("CURVE_ENV_EXTRAS", "render,train,dev,bench,clients,export")
+PIP = "pip==26.3.1"
+"""the pip the lock was made and tested with (it installs the lock)"""
 TORCH = "torch==2.13.0"
+"""the CPU wheel on this kind of machine; installed first on the --latest path"""
+UV = "uv==0.13.8"
+"""the lock tool (in the dev extra, so in the lock too)"""
+WHEELS = Path("/opt/wheels")
+"""where this kind of machine keeps the torch CPU wheel (pip's find-links); given to uv, which does
+not read pip's configuration"""
 TEST_ARGS = ["-q", "-m", "not slow", "-p", "no:cacheprovider"]
-
-
-def _python() -> Path:
-    return VENV / "bin" / "python"
 
 
 def _run(cmd: list[str], **kw) -> None:
@@ -35,28 +54,138 @@ def _run(cmd: list[str], **kw) -> None:
     subprocess.run(cmd, check=True, **kw)
 
 
-def ensure_venv() -> Path:
-    """Create `.venv` if needed and install the project into it; return its python."""
-    if not _python().exists():
-        _run([sys.executable, "-m", "venv", str(VENV)])
-    stamp = VENV / ".curve_env_install"
-    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes() + EXTRAS.encode()).hexdigest()
+def _python(venv: Path) -> Path:
+    return venv / "bin" / "python"
+
+
+def _find_links() -> list[str]:
+    return ["--find-links", str(WHEELS)] if WHEELS.is_dir() else []
+
+
+def _fresh(venv: Path, digest: str) -> tuple[str, Path] | None:
+    """The venv's python if its install stamp matches `digest`, else None (creating the venv)."""
+    if not _python(venv).exists():
+        _run([sys.executable, "-m", "venv", str(venv)])
+    stamp = venv / ".curve_env_install"
     if stamp.exists() and stamp.read_text() == digest:
-        return _python()
-    py = str(_python())
-    _run([py, "-m", "pip", "install", "-q", "--upgrade", "pip"])
-    _run([py, "-m", "pip", "install", "-q", TORCH])
-    _run([py, "-m", "pip", "install", "-q", "-e", f"{ROOT}[{EXTRAS}]"])
+        return None
+    return str(_python(venv)), stamp
+
+
+def ensure_locked() -> Path:
+    """`.venv` holding exactly `locks/dev.txt` plus the project (editable); its python."""
+    digest = hashlib.sha256(LOCK.read_bytes() + (ROOT / "pyproject.toml").read_bytes()
+                            + PIP.encode()).hexdigest()
+    todo = _fresh(VENV, digest)
+    if todo is None:
+        return _python(VENV)
+    py, stamp = todo
+    _run([py, "-m", "pip", "install", "-q", PIP])
+    _run([py, "-m", "pip", "install", "-q", "--require-hashes", "--no-deps", "-r", str(LOCK)])
+    _run([py, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "-e", str(ROOT)])
+    _run([py, "-m", "pip", "check"])
     stamp.write_text(digest)
-    return _python()
+    return _python(VENV)
+
+
+def ensure_latest() -> Path:
+    """`.venv-latest` with the newest releases pyproject.toml allows; prints the drift from the lock."""
+    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    todo = _fresh(LATEST_VENV, digest)
+    py = str(_python(LATEST_VENV))
+    if todo is not None:
+        _run([py, "-m", "pip", "install", "-q", "--upgrade", "pip"])
+        _run([py, "-m", "pip", "install", "-q", TORCH])
+        _run([py, "-m", "pip", "install", "-q", "--upgrade", "--upgrade-strategy", "eager",
+              "-e", f"{ROOT}[{EXTRAS}]"])
+        todo[1].write_text(digest)
+    print_drift(py)
+    return _python(LATEST_VENV)
+
+
+def ensure_floors() -> Path:
+    """`.venv-floors` with the lowest versions pyproject.toml allows for each direct dependency
+    (uv's `--resolution lowest-direct`); checks that the floors are honest."""
+    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes() + b"floors").hexdigest()
+    todo = _fresh(FLOORS_VENV, digest)
+    if todo is not None:
+        py, stamp = todo
+        _run([py, "-m", "pip", "install", "-q", PIP, UV])
+        with tempfile.TemporaryDirectory() as tmp:
+            floors = Path(tmp) / "floors.txt"
+            extras = [a for e in EXTRAS.split(",") for a in ("--extra", e)]
+            _run([str(FLOORS_VENV / "bin" / "uv"), "pip", "compile", str(ROOT / "pyproject.toml"),
+                  *extras, "--resolution", "lowest-direct", "--python-version", "3.11",
+                  *_find_links(), "--no-header", "-o", str(floors)])
+            _run([py, "-m", "pip", "install", "-q", "--no-deps", "-r", str(floors)])
+        _run([py, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "-e", str(ROOT)])
+        _run([py, "-m", "pip", "check"])
+        stamp.write_text(digest)
+    print_drift(str(_python(FLOORS_VENV)))
+    return _python(FLOORS_VENV)
+
+
+def _pins(lines: list[str]) -> dict[str, str]:
+    out = {}
+    for line in lines:
+        line = line.strip()
+        if "==" in line and not line.startswith(("#", "-")):
+            name, version = line.split("==", 1)
+            out[name.lower().replace("_", "-")] = version.split()[0].rstrip("\\").strip()
+    return out
+
+
+def print_drift(py: str) -> None:
+    """Packages whose version in the venv of `py` differs from the lock."""
+    installed = _pins(subprocess.run([py, "-m", "pip", "freeze", "--exclude-editable"],
+                                     check=True, capture_output=True, text=True).stdout.splitlines())
+    locked = _pins(LOCK.read_text().splitlines())
+    drift = [(n, locked.get(n, "-"), v) for n, v in sorted(installed.items()) if locked.get(n) != v]
+    print(f"drift from {LOCK.relative_to(ROOT)}: {len(drift)} packages (name: lock -> installed)")
+    for name, old, new in drift:
+        print(f"  {name}: {old} -> {new}")
+
+
+def write_lock() -> int:
+    """Rewrite `locks/dev.txt` from the packages installed in `.venv` (run after the suite passed)."""
+    py = str(_python(VENV))
+    frozen = subprocess.run([py, "-m", "pip", "freeze", "--exclude-editable"], check=True,
+                            capture_output=True, text=True).stdout
+    uv = VENV / "bin" / "uv"
+    if not uv.exists():
+        _run([py, "-m", "pip", "install", "-q", UV])
+    with tempfile.TemporaryDirectory() as tmp:
+        pins = Path(tmp) / "tested.txt"
+        pins.write_text(frozen)
+        LOCK.parent.mkdir(exist_ok=True)
+        _run([str(uv), "pip", "compile", str(pins), "--generate-hashes", "--no-header",
+              "--annotation-style", "line", "--python-version", "3.11",
+              *_find_links(), "-o", str(LOCK)])
+    body = LOCK.read_text().replace(f"-r {pins}", "the tested venv")
+    LOCK.write_text(
+        "# The exact versions the test suite passed with (python 3.11, linux x86_64), made by\n"
+        "# `python3 scripts/dev.py lock` (uv pip compile --generate-hashes over the tested venv's\n"
+        "# pip freeze). Installed by scripts/dev.py with pip --require-hashes --no-deps.\n"
+        "# torch is the CPU build 2.13.0+cpu: pip finds it through the machine's find-links.\n"
+        + body)
+    print(f"wrote {LOCK.relative_to(ROOT)}: {len(_pins(body.splitlines()))} packages")
+    return 0
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] not in {"run", "test", "bench", "setup"}:
+    if not argv or argv[0] not in {"run", "test", "bench", "setup", "lock"}:
         print(__doc__)
         return 2
     cmd, rest = argv[0], argv[1:]
-    py = str(ensure_venv())
+    if cmd == "lock":
+        return write_lock()
+    which = {"--latest": ensure_latest, "--floors": ensure_floors}
+    chosen = [a for a in rest if a in which]
+    rest = [a for a in rest if a not in which]
+    if len(chosen) > 1:
+        print("error: give at most one of --latest, --floors", file=sys.stderr)
+        return 2
+    py = str(which[chosen[0]]() if chosen else ensure_locked())
     env = dict(os.environ, SDL_VIDEODRIVER=os.environ.get("SDL_VIDEODRIVER", "dummy"))
     if cmd == "setup":
         return 0

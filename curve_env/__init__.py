@@ -4,11 +4,17 @@
     env = curve_env.parallel_env(curves="circle", n_robots=6)   # PettingZoo ParallelEnv
     aec = curve_env.env(curves="circle")                          # its AEC form
 
-Importing the package registers the env ids with PettingZoo and Gymnasium. The functions are
-imported eagerly: the submodule `curve_env.env` (the env class) would otherwise take the name
-`curve_env.env` when first imported.
+Importing the package registers the env ids with PettingZoo and Gymnasium. The env class is
+imported eagerly: the submodule `curve_env.env` would otherwise take the name `curve_env.env` (the
+AEC function) when first imported. Without pymunk the curve geometry (`curve_env.curves`) still
+imports; making an env then raises the ImportError.
 """
 
+try:
+    import curve_env.env  # noqa: F401  (binds the submodule first; the function rebinds the name)
+except ImportError as _err:
+    if not (_err.name or "").startswith("pymunk"):
+        raise
 from curve_env.closed_curve_v0 import env, parallel_env, raw_env
 from curve_env.registration import PARALLEL_ID, SINGLE_ROBOT_ID, register_all
 

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from pettingzoo.utils import parallel_to_aec, wrappers
 
-from curve_env.env import CurveTrackingEnv
+if TYPE_CHECKING:
+    from curve_env.env import CurveTrackingEnv
 
 
 def parallel_env(**config) -> CurveTrackingEnv:
     """The parallel environment; `config` keys are the fields of `curve_env.config.EnvConfig`."""
+    from curve_env.env import CurveTrackingEnv  # here, so `import curve_env` needs no pymunk
+
     return CurveTrackingEnv(**config)
 
 

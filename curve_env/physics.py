@@ -16,7 +16,13 @@ computed by a numba kernel; no per-body Python loops). The whole substep loop (r
 set control velocities, write them, `cpSpaceStep`, read the contact arbiters) is one compiled
 call that drives pymunk's C functions through ctypes handles: the C calls and their order are
 those of `pymunk.batch` and `Space.step`, so results are bitwise the same (tests/test_physics.py
-checks against the public API), minus ~6 us of Python per substep:
+checks against the public API), minus ~6 us of Python per substep. That compiled path relies on
+pymunk's private C layer (`pymunk._chipmunk`: struct offsets, sizes, pointer width, function
+names); `compiled_path_status()` checks all of them at first use and runs a short jammed world on
+both paths, which must agree bitwise. If anything differs (another pymunk release than the
+probed `PROBED_PYMUNK`, another platform) the World warns once and drives pymunk through
+`pymunk.batch`'s public functions and `Space.step` instead (`World(pymunk_path=...)` chooses;
+same results, about 3x the physics time at n = 10). The control velocities:
 
 * unicycle (v [m/s], omega [rad/s]): control velocity v * (cos phi, sin phi) and angular
   velocity omega. pymunk integrates positions at the start of a step with the velocity solved
@@ -62,7 +68,9 @@ order, so the same inputs give bitwise-identical results.
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
+import warnings
 import weakref
 from dataclasses import dataclass
 
@@ -71,12 +79,24 @@ import numpy as np
 import pymunk
 from numpy.typing import ArrayLike, NDArray
 from pymunk import batch
-from pymunk._chipmunk import ffi as _ffi
-from pymunk._chipmunk import lib as _lib
+
+try:  # pymunk's private C layer, used by the compiled path only (see `compiled_path_status`)
+    from pymunk._chipmunk import ffi as _ffi
+    from pymunk._chipmunk import lib as _lib
+except ImportError:  # pragma: no cover - depends on the pymunk build
+    _ffi = _lib = None
 
 from curve_env.robot import RobotParams, wheel_limit
 
 ACTUATIONS = ("unicycle", "holonomic")
+PYMUNK_PATHS = ("auto", "compiled", "public")
+"""how `World` drives pymunk: "compiled" (one numba call per control step through pymunk's
+private C layer, checked at first use by `compiled_path_status`), "public" (pymunk.batch's public
+functions, a Python loop per substep, bitwise the same results), "auto" (compiled if the probe
+passed, else public with one warning)"""
+PROBED_PYMUNK = "7.4.0"
+"""the pymunk release whose private layout the compiled path was written against (pinned in
+pyproject.toml); other releases are used only if the probe passes"""
 
 COLLISION_SLOP = 0.0005
 """overlap allowed before the solver pushes shapes apart [m]"""
@@ -130,11 +150,6 @@ if (_READ_STRIDE, _STATE_STRIDE, _WRITE_STRIDE) != (4, 6, 3) or [
     raise ImportError(f"unexpected pymunk.batch record layout {_READ_COLS}, {_WRITE_COLS}")
 
 
-_GET_BODIES = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
-_SET_BODIES = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
-_GET_ARBITERS = _ffi.addressof(_lib, "pmSpaceArbiterIteratorFuncBatched")
-
-
 def _address(cdata) -> int:
     return int(_ffi.cast("uintptr_t", cdata))
 
@@ -145,12 +160,137 @@ def _c_function(name: str, *argtypes):
     return ctypes.CFUNCTYPE(None, *argtypes)(_address(_ffi.addressof(_lib, name)))
 
 
-_C_SPACE_STEP = _c_function("cpSpaceStep", ctypes.c_uint64, ctypes.c_double)
-_C_EACH_BODY = _c_function("cpSpaceEachBody", ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64)
-_C_EACH_ARBITER = _c_function("cpSpaceEachCachedArbiter", ctypes.c_uint64, ctypes.c_uint64,
-                              ctypes.c_uint64)
-_CALLBACKS = np.array([_address(_GET_BODIES), _address(_SET_BODIES), _address(_GET_ARBITERS)],
-                      dtype=np.uint64)
+@dataclass(frozen=True)
+class _Handles:
+    """pymunk's C functions that the compiled path calls (made once, after the probe)."""
+
+    get_bodies: object
+    set_bodies: object
+    get_arbiters: object
+    space_step: object
+    each_body: object
+    each_arbiter: object
+    callbacks: NDArray[np.uint64]
+
+
+@functools.cache
+def _handles() -> _Handles:
+    get_b = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
+    set_b = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
+    get_a = _ffi.addressof(_lib, "pmSpaceArbiterIteratorFuncBatched")
+    u64, f64 = ctypes.c_uint64, ctypes.c_double
+    return _Handles(
+        get_bodies=get_b, set_bodies=set_b, get_arbiters=get_a,
+        space_step=_c_function("cpSpaceStep", u64, f64),
+        each_body=_c_function("cpSpaceEachBody", u64, u64, u64),
+        each_arbiter=_c_function("cpSpaceEachCachedArbiter", u64, u64, u64),
+        callbacks=np.array([_address(get_b), _address(set_b), _address(get_a)], dtype=np.uint64),
+    )
+
+
+_ARRAY_LAYOUT = {"num": 0, "max": 4, "arr": 8}
+"""byte offsets in pymunk's pmFloatArray / pmIntArray structs (int num, int max, pointer arr)
+that `_header` and the compiled loop read and write"""
+_BATCHED_LAYOUT = {"intArray": 0, "floatArray": 8, "fields": 16}
+"""byte offsets in pymunk's pmBatchedData struct"""
+_C_NAMES = ("cpSpaceStep", "cpSpaceEachBody", "cpSpaceEachCachedArbiter",
+            "pmSpaceBodyGetIteratorFuncBatched", "pmSpaceBodySetIteratorFuncBatched",
+            "pmSpaceArbiterIteratorFuncBatched", "pmFloatArrayFree", "pmIntArrayFree")
+
+
+_PROBE = "_probe"
+"""pymunk_path of the probe's own compiled world (skips the probe it is part of)"""
+
+
+@functools.cache
+def compiled_path_status() -> tuple[bool, str]:
+    """(usable, why) for the compiled path, checked once per process: the struct offsets, sizes
+    and pointer width it relies on, the private names it uses, then a short run of jammed robots
+    (contacts, walls) on both paths that must agree bitwise."""
+    problem = _layout_problem()
+    if problem is None:
+        try:
+            problem = _compare_paths()
+        except Exception as err:  # noqa: BLE001  (a changed private layer can fail in any way)
+            problem = f"the probe run failed: {type(err).__name__}: {err}"
+    if problem is not None:
+        return False, problem
+    return True, f"layout and a bitwise run agree with pymunk.batch (pymunk {pymunk.version})"
+
+
+def _use_compiled(pymunk_path: str) -> bool:
+    if pymunk_path in ("public", _PROBE):
+        return pymunk_path == _PROBE
+    ok, why = compiled_path_status()
+    if pymunk_path == "compiled" and not ok:
+        raise ValueError(f"pymunk_path='compiled' is unavailable: {why}")
+    if not ok:
+        _warn_once(why)
+    return ok
+
+
+@functools.cache
+def _warn_once(why: str) -> None:
+    warnings.warn(f"curve_env.physics: pymunk's compiled path is off ({why}); using the public "
+                  "pymunk.batch path (same results, slower)", RuntimeWarning, stacklevel=3)
+
+
+def _compare_paths(steps: int = 30) -> str | None:
+    """None if a compiled and a public world give bitwise the same run, else what differed."""
+    robot = RobotParams()
+    worlds = [World(robot, n_slots=6, pymunk_path=p) for p in (_PROBE, "public")]
+    r = robot.radius
+    pos = np.array([[r + 0.002, 0.3], [3 * r + 0.004, 0.3], [5 * r + 0.006, 0.3],
+                    [0.5, 0.5], [0.5 + 2 * r + 0.001, 0.5], [1.0, 1.5 - r - 0.001]])
+    head = np.array([np.pi, np.pi, np.pi, 0.0, np.pi, np.pi / 2])
+    cmd = np.zeros((6, 2))
+    cmd[:, 0] = robot.max_speed  # 0-2 push in a line into the left wall, 3 and 4 head-on
+    cmd[5] = robot.max_speed, 0.3 * robot.max_omega  # 5 turns along the top wall
+    touched = np.zeros(2, dtype=np.int64)
+    try:
+        for w in worlds:
+            w.add(np.arange(6), pos, head)
+        for _ in range(steps):
+            for w in worlds:
+                w.step(cmd)
+            touched += worlds[0].state().robot_contacts.sum(), worlds[0].state().wall_contacts.sum()
+        a, b = (w.state() for w in worlds)
+    finally:
+        for w in worlds:
+            w.close()
+    for name in ("position", "heading", "velocity", "angular_velocity", "robot_contacts",
+                 "wall_contacts"):
+        if getattr(a, name).tobytes() != getattr(b, name).tobytes():
+            return f"the compiled and public paths differ in {name}"
+    if not touched.all():
+        return "the probe run made no robot and wall contacts (it would check nothing)"
+    return None
+
+
+def _layout_problem() -> str | None:
+    """Why the private layout differs from what the compiled path assumes, or None."""
+    if _ffi is None:
+        return "pymunk._chipmunk is not importable"
+    if ctypes.sizeof(ctypes.c_void_p) != 8 or _ffi.sizeof("void *") != 8:
+        return "pointers are not 64-bit"
+    if _ffi.sizeof("uintptr_t") != 8 or _ffi.sizeof("cpFloat") != 8:
+        return "uintptr_t or cpFloat is not 8 bytes"
+    for struct, offsets, size in (("pmFloatArray", _ARRAY_LAYOUT, 16),
+                                  ("pmIntArray", _ARRAY_LAYOUT, 16),
+                                  ("pmBatchedData", _BATCHED_LAYOUT, 24)):
+        got = {f: _ffi.offsetof(struct, f) for f, _ in _ffi.typeof(struct).fields}
+        if got != offsets or _ffi.sizeof(struct) != size:
+            return f"{struct} layout {got} ({_ffi.sizeof(struct)} bytes), expected {offsets}"
+    missing = [n for n in _C_NAMES if not hasattr(_lib, n)]
+    if missing:
+        return f"pymunk's C library lacks {missing}"
+    probe = batch.Buffer()
+    if not (hasattr(probe, "_float_arr") and hasattr(probe, "_int_arr")):
+        return "pymunk.batch.Buffer has no _float_arr / _int_arr"
+    space = pymunk.Space()
+    if not all(hasattr(space, a) for a in ("_space", "_bodies_to_check", "_removed_shapes")):
+        return "pymunk.Space lacks _space / _bodies_to_check / _removed_shapes"
+    return None
 
 
 def _numpy_buffer(values: NDArray[np.float64]) -> batch.Buffer:
@@ -294,16 +434,26 @@ def _run_substeps(space_step, each_body, each_arbiter, memcpy, ptrs, callbacks, 
             continue
         ids = np.empty(n_ids, dtype=np.uint64)
         memcpy(ids.ctypes.data, arb_hdr[1], n_ids * 8)
-        need = n_keys + n_ids // 2
-        if need > keys.shape[0]:
-            grown = np.empty(max(need, 2 * keys.shape[0]), dtype=np.int64)
-            grown[:n_keys] = keys[:n_keys]
-            keys = grown
-        for k in range(n_ids // 2):
-            a = node_vals[min(np.searchsorted(node_ids, ids[2 * k]), node_ids.shape[0] - 1)]
-            b = node_vals[min(np.searchsorted(node_ids, ids[2 * k + 1]), node_ids.shape[0] - 1)]
-            keys[n_keys] = min(a, b) * n_nodes + max(a, b)
-            n_keys += 1
+        keys, n_keys = _append_pair_keys(ids, keys, n_keys, node_ids, node_vals, n_nodes)
+    return keys, n_keys
+
+
+@numba.njit(cache=True)
+def _append_pair_keys(ids, keys, n_keys, node_ids, node_vals, n_nodes):  # pragma: no cover
+    """Append one key lo * n_nodes + hi per body-id pair of `ids` (2m,) (an arbiter's bodies)
+    to `keys[:n_keys]`, growing it as needed; nodes from the sorted `node_ids` -> `node_vals`.
+    Returns (keys, n_keys)."""
+    need = n_keys + ids.shape[0] // 2
+    if need > keys.shape[0]:
+        grown = np.empty(max(need, 2 * keys.shape[0]), dtype=np.int64)
+        grown[:n_keys] = keys[:n_keys]
+        keys = grown
+    last = node_ids.shape[0] - 1
+    for k in range(ids.shape[0] // 2):
+        a = node_vals[min(np.searchsorted(node_ids, ids[2 * k]), last)]
+        b = node_vals[min(np.searchsorted(node_ids, ids[2 * k + 1]), last)]
+        keys[n_keys] = min(a, b) * n_nodes + max(a, b)
+        n_keys += 1
     return keys, n_keys
 
 
@@ -380,6 +530,8 @@ class World:
         substeps: physics steps per `step`; dt = control_dt / substeps. Keep dt <= 4 ms for
             unicycle lateral slip below 1% at the maximum turn rate.
         actuation: "unicycle" (commands (v, omega)) or "holonomic" (commands (ax, ay)).
+        pymunk_path: one of `PYMUNK_PATHS` (default "auto": the compiled path where
+            `compiled_path_status()` allows it). Both give bitwise the same results.
     """
 
     def __init__(
@@ -391,6 +543,7 @@ class World:
         control_dt: float = 0.05,
         substeps: int = 16,
         actuation: str = "unicycle",
+        pymunk_path: str = "auto",
     ) -> None:
         if not isinstance(robot, RobotParams):
             raise ValueError(f"robot must be a RobotParams, got {robot!r}")
@@ -412,6 +565,8 @@ class World:
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
         if actuation not in ACTUATIONS:
             raise ValueError(f"actuation must be one of {ACTUATIONS}, got {actuation!r}")
+        if pymunk_path not in PYMUNK_PATHS + (_PROBE,):
+            raise ValueError(f"pymunk_path must be one of {PYMUNK_PATHS}, got {pymunk_path!r}")
 
         self.robot = robot
         self.n_slots = int(n_slots)
@@ -420,6 +575,8 @@ class World:
         self.substeps = int(substeps)
         self.dt = self.control_dt / self.substeps
         self.actuation = actuation
+        self.compiled = _use_compiled(pymunk_path)
+        """True: the substep loop is one numba call through pymunk's C layer"""
 
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
@@ -433,9 +590,14 @@ class World:
 
         self._read = batch.Buffer()
         arbiters = batch.Buffer()
-        self._get_arbiters = _BatchCall(space, _lib.cpSpaceEachCachedArbiter, _GET_ARBITERS,
-                                        _ARBITER_FIELDS, arbiters)
-        self._free_arrays = weakref.finalize(self, _free_pymunk_arrays, (self._read, arbiters))
+        if self.compiled:
+            self._get_arbiters = _BatchCall(space, _lib.cpSpaceEachCachedArbiter,
+                                            _handles().get_arbiters, _ARBITER_FIELDS, arbiters)
+            self._free_arrays = weakref.finalize(self, _free_pymunk_arrays,
+                                                 (self._read, arbiters))
+        else:  # pymunk keeps these two Buffers' C arrays for the World's life (see _numpy_buffer)
+            self._arbiters = arbiters
+            self._free_arrays = lambda: None
         self._robot_contacts = np.zeros(self.n_slots, dtype=np.int64)
         self._wall_contacts = np.zeros(self.n_slots, dtype=np.int64)
         self._rebuild_rows()
@@ -481,22 +643,33 @@ class World:
         self._node_ids = node_ids[order]
         self._node_vals = node_vals[order]
         self._write_arr = np.zeros((self._n_rows, _WRITE_STRIDE), dtype=np.float64)
+        self._rows_i = (self._robot_rows.astype(np.intp), self._control_rows.astype(np.intp))
+        self._no_command = np.zeros(self._slots.size)
+        self._no_accel = np.zeros((self._slots.size, 2))
+        self._keys = np.empty(64 + 8 * self._slots.size, dtype=np.int64)
+        if self.compiled:
+            self._rebuild_compiled()
+        else:
+            self._write = batch.Buffer()  # its first C array stays with pymunk (~0.7 KB)
+            self._write.set_float_buf(self._write_arr.reshape(-1))
+
+    def _rebuild_compiled(self) -> None:
+        """The compiled path's structs: batch calls made once, C addresses, header views."""
+        h = _handles()
         write = _numpy_buffer(self._write_arr.reshape(-1))
-        self._set_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, _SET_BODIES,
+        self._set_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, h.set_bodies,
                                       _WRITE_FIELDS, write)
         # pymunk appends the substep reads into this array in place: it reallocates a buffer
         # only once it is (nearly) full, so the array has one spare record it never reaches.
         self._read_arr = np.zeros((self._n_rows + 1, _READ_STRIDE), dtype=np.float64)
         read = _numpy_buffer(self._read_arr.reshape(-1))
-        self._get_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, _GET_BODIES,
+        self._get_bodies = _BatchCall(self._space, _lib.cpSpaceEachBody, h.get_bodies,
                                       _READ_FIELDS, read)
         self._rec = self._read_arr[: self._n_rows]
         self._state_arr = np.zeros((self._n_rows + 1, _STATE_STRIDE), dtype=np.float64)
         state = _numpy_buffer(self._state_arr.reshape(-1))
-        self._get_state = _BatchCall(self._space, _lib.cpSpaceEachBody, _GET_BODIES,
+        self._get_state = _BatchCall(self._space, _lib.cpSpaceEachBody, h.get_bodies,
                                      _STATE_FIELDS, state)
-        self._rows_i = (self._robot_rows.astype(np.intp), self._control_rows.astype(np.intp))
-        # what the compiled substep loop needs: C addresses and views of the batch headers
         self._ptrs = np.array([_address(self._space._space), _address(self._get_bodies._data),
                                _address(self._set_bodies._data),
                                _address(self._get_arbiters._data)], dtype=np.uint64)
@@ -504,9 +677,6 @@ class World:
         self._write_hdr = _header(self._set_bodies.floats, np.int32)
         self._arb_hdr = _header(self._get_arbiters.ints, np.uint64)
         self._n_written = int(self._set_bodies.floats.num)
-        self._no_command = np.zeros(self._slots.size)
-        self._no_accel = np.zeros((self._slots.size, 2))
-        self._keys = np.empty(64 + 8 * self._slots.size, dtype=np.int64)
         self._dirty = True  # Space.step's bookkeeping is due after the next step
 
     def _check_open(self) -> pymunk.Space:
@@ -668,8 +838,12 @@ class World:
             v = omega = self._no_command
         else:
             dv, vmax = self._no_accel, 0.0
+        if not self.compiled:
+            self._count_contacts(self._public_substeps(unicycle, v, omega, dv, vmax))
+            return
+        h = _handles()
         keys, n_keys = _run_substeps(
-            _C_SPACE_STEP, _C_EACH_BODY, _C_EACH_ARBITER, _C_MEMCPY, self._ptrs, _CALLBACKS,
+            h.space_step, h.each_body, h.each_arbiter, _C_MEMCPY, self._ptrs, h.callbacks,
             self._read_hdr, self._write_hdr, self._arb_hdr, self._rec, write, robot_rows,
             control_rows, unicycle, v, omega, dv, vmax, dt, self.substeps,
             self._n_rows * _READ_STRIDE, self._n_written, self._keys, self._node_ids,
@@ -686,8 +860,45 @@ class World:
         self._keys = keys
         self._count_contacts(keys[:n_keys])
 
+    def _public_substeps(self, unicycle: bool, v, omega, dv, vmax) -> NDArray[np.int64]:
+        """The substep loop of `_run_substeps` through pymunk.batch's public functions and
+        `Space.step`: the same C calls in the same order, so bitwise the same results. Returns
+        the contact pair keys."""
+        space, dt, write = self._space, self.dt, self._write_arr
+        robot_rows, control_rows = self._rows_i
+        keys, n_keys = self._keys, 0
+        n_nodes = self.n_slots + len(self._walls)
+        for _ in range(self.substeps):
+            self._read.clear()
+            batch.get_space_bodies(space, _READ_FIELDS, self._read)
+            rec = np.frombuffer(self._read.float_buf(), dtype=np.float64).reshape(-1, _READ_STRIDE)
+            if rec.shape[0] != self._n_rows:
+                raise RuntimeError(f"pymunk returned {rec.shape[0]} bodies, expected {self._n_rows}")
+            if unicycle:
+                _unicycle_substep(rec, write, robot_rows, control_rows, v, omega, dt)
+            else:
+                _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax)
+            batch.set_space_bodies(space, _WRITE_FIELDS, self._write)
+            space.step(dt)
+            self._arbiters.clear()
+            batch.get_space_arbiters(space, _ARBITER_FIELDS, self._arbiters)
+            ids = np.frombuffer(self._arbiters.int_buf(), dtype=np.uintp).astype(np.uint64)
+            if ids.size:
+                keys, n_keys = _append_pair_keys(ids, keys, n_keys, self._node_ids,
+                                                 self._node_vals, n_nodes)
+        self._keys = keys
+        return keys[:n_keys]
+
     def _read_state(self) -> NDArray[np.float64]:
         """(rows, 6) records (angle, x, y, vx, vy, w) of every body, in native order."""
+        if not self.compiled:
+            self._read.clear()
+            batch.get_space_bodies(self._space, _STATE_FIELDS, self._read)
+            rec = np.frombuffer(self._read.float_buf(), dtype=np.float64)
+            n = rec.size // _STATE_STRIDE
+            if n != self._n_rows:
+                raise RuntimeError(f"pymunk returned {n} bodies, expected {self._n_rows}")
+            return rec.reshape(-1, _STATE_STRIDE).copy()
         floats = self._get_state.floats
         floats.num = 0
         self._get_state()

@@ -642,42 +642,32 @@ def test_determinism_across_processes():
     assert out == digest(scripted_run())
 
 
-def _public_batch_step(world: World, commands: np.ndarray) -> None:
-    """World.step (unicycle) through pymunk.batch's public functions and numpy: the reference
-    for the struct-once C calls and the numba substep kernel."""
-    batch = physics.batch
-    space = world._space
-    v, omega = wheel_limit(commands[world._slots, 0], commands[world._slots, 1], world.robot)
-    rr, cr = world._robot_rows, world._control_rows
-    for _ in range(world.substeps):
-        read = batch.Buffer()
-        batch.get_space_bodies(space, physics._READ_FIELDS, read)
-        rec = np.frombuffer(read.float_buf(), dtype=np.float64).reshape(-1, 4)
-        write = np.ascontiguousarray(rec[:, 1:4])
-        phi = rec[rr, 0] + write[rr, 2] * world.dt + omega * (0.5 * world.dt)
-        write[cr, 0], write[cr, 1], write[cr, 2] = v * np.cos(phi), v * np.sin(phi), omega
-        buf = batch.Buffer()
-        buf.set_float_buf(write.reshape(-1))
-        batch.set_space_bodies(space, physics._WRITE_FIELDS, buf)
-        space.step(world.dt)
-
-
-def test_fast_batch_path_matches_pymunk_batch_bitwise():
-    """The prebuilt C calls read, write and step exactly as pymunk.batch's public API does
-    (guards the private pymunk internals physics.py relies on)."""
+@pytest.mark.parametrize("actuation", ["unicycle", "holonomic"])
+def test_compiled_path_matches_the_public_pymunk_batch_path_bitwise(actuation):
+    """The compiled substep loop (pymunk's private C layer) reads, writes and steps exactly as
+    the public pymunk.batch path does, in a jam with contacts, joins and leaves."""
     rng = np.random.default_rng(11)
-    worlds = [World(P, n_slots=40), World(P, n_slots=40)]
-    poses = grid_poses(40, rng)
+    worlds = [World(P, n_slots=40, actuation=actuation, pymunk_path=p)
+              for p in ("compiled", "public")]
+    assert [w.compiled for w in worlds] == [True, False]
+    poses = grid_poses(36, rng)
     for w in worlds:
         w.add(*poses)
+    contacts = 0
     for k in range(150):
-        cmd = stress_commands(worlds[0].state(), k, rng, "unicycle")
-        worlds[0].step(cmd)
-        _public_batch_step(worlds[1], cmd)
-    a, b = worlds[0].state(), worlds[1].state()
-    for name in ("position", "heading", "velocity", "angular_velocity"):
-        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
-    assert a.robot_contacts.sum() > 0  # the swarm was jammed: contacts were exercised
+        cmd = stress_commands(worlds[0].state(), k, rng, actuation)
+        for w in worlds:
+            if k == 60:
+                w.remove(np.array([3, 17]))
+            if k == 90:
+                w.add(np.array([37, 3]), np.array([[1.0, 1.45 - R], [R + 0.001, 0.75]]),
+                      np.array([0.0, 1.0]))
+            w.step(cmd)
+        a, b = worlds[0].state(), worlds[1].state()
+        for name in vars(a):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (k, name)
+        contacts += a.robot_contacts.sum()
+    assert contacts > 0  # the swarm was jammed: contacts were exercised
     arbiters = physics.batch.Buffer()
     physics.batch.get_space_arbiters(worlds[0]._space, physics._ARBITER_FIELDS, arbiters)
     worlds[0]._get_arbiters.ints.num = 0
@@ -685,6 +675,68 @@ def test_fast_batch_path_matches_pymunk_batch_bitwise():
     ints = worlds[0]._get_arbiters.ints
     fast = bytes(physics._ffi.buffer(ints.arr, ints.num * physics._ffi.sizeof("uintptr_t")))
     assert fast == bytes(arbiters.int_buf())
+
+
+def test_probe_passes_on_the_pinned_pymunk():
+    ok, why = physics.compiled_path_status()
+    assert ok, why
+    assert physics.pymunk.version == physics.PROBED_PYMUNK
+    assert World(P, n_slots=2).compiled
+
+
+def test_failed_probe_warns_once_and_falls_back_to_the_public_path(monkeypatch):
+    monkeypatch.setattr(physics, "_layout_problem", lambda: "pmFloatArray layout changed")
+    physics.compiled_path_status.cache_clear()
+    physics._warn_once.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="pmFloatArray layout changed") as caught:
+            worlds = [World(P, n_slots=4) for _ in range(3)]
+        assert len([w for w in caught if "compiled path is off" in str(w.message)]) == 1
+        assert not any(w.compiled for w in worlds)
+        with pytest.raises(ValueError, match="pymunk_path='compiled' is unavailable"):
+            World(P, n_slots=4, pymunk_path="compiled")
+        fast = World(P, n_slots=4, pymunk_path=physics._PROBE)
+        for w in (worlds[0], fast):
+            w.add(np.arange(3), np.array([[0.5, 0.5], [0.58, 0.5], [R + 0.001, 1.0]]),
+                  np.array([0.0, np.pi, np.pi]))
+            for _ in range(20):
+                w.step(np.tile([P.max_speed, 0.2], (4, 1)))
+        a, b = worlds[0].state(), fast.state()
+        for name in vars(a):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+    finally:
+        physics.compiled_path_status.cache_clear()
+        physics._warn_once.cache_clear()
+
+
+def test_probe_run_failure_is_a_reason_not_a_crash(monkeypatch):
+    def broken(steps=30):
+        raise OSError("segment of pymunk's C layer moved")
+
+    monkeypatch.setattr(physics, "_compare_paths", broken)
+    physics.compiled_path_status.cache_clear()
+    try:
+        ok, why = physics.compiled_path_status()
+        assert not ok and "OSError" in why
+    finally:
+        physics.compiled_path_status.cache_clear()
+
+
+def test_world_rejects_an_unknown_pymunk_path():
+    with pytest.raises(ValueError, match="pymunk_path"):
+        World(P, n_slots=2, pymunk_path="fast")
+
+
+def test_curve_geometry_imports_without_pymunk():
+    code = ("import sys; sys.modules['pymunk'] = None\n"
+            "import curve_env, curve_env.curves as c\n"
+            "print(round(c.make('circle').length, 3))\n"
+            "try:\n    curve_env.parallel_env()\nexcept ImportError as e:\n    print('needs', e.name)")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, *sys.path]))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=root, env=env).stdout.split()
+    assert out == ["3.142", "needs", "pymunk"]
 
 
 def test_step_live_rejects_bad_rows_before_anything_moves():

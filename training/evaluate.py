@@ -60,7 +60,8 @@ class Args:
     actuation: str | None = None
     """'unicycle' or 'holonomic' (default: the config's, else unicycle)"""
     config: str | None = None
-    """YAML training config whose `env` section sets the other env options (e.g. reward weights)"""
+    """training config (a packaged name such as circle, or a YAML path) whose `env` section sets
+    the other env options (e.g. reward weights)"""
     comms: str = "reference"
     """messages of random/zero: 'reference' or 'none'"""
     json: str | None = None
@@ -353,9 +354,9 @@ def main(argv: list[str] | None = None) -> dict:
     args = Args(**parse_given(Args, argv, __doc__.split("\n\n")[0]))
     base_env: dict[str, Any] = {}
     if args.config:
-        import yaml
+        from training.configs import load_config
 
-        base_env.update(yaml.safe_load(Path(args.config).read_text()).get("env", {}))
+        base_env.update(load_config(args.config).get("env", {}))
     if args.actuation is not None:
         base_env["actuation"] = args.actuation
     policies = [load_policy(p, comms=args.comms) for p in args.policy]

@@ -1,7 +1,7 @@
 """Train one PPO policy shared by every robot on Ray RLlib: `python -m training.rllib_train`.
 
 ```bash
-python -m training.rllib_train --config training/configs/circle.yaml --iterations 50 --seed 0
+python -m training.rllib_train --config circle --iterations 50 --seed 0
 python -m training.rllib_train --curves circle --robots 6 --schedule '[{"t": 20, "add": 2}]'
 python -m training.rllib_train --address auto --num-env-runners 16 --iterations 500   # cluster
 ```
@@ -76,7 +76,8 @@ SB3_ONLY = ("log_std_init", "normalize_advantage", "target_kl", "use_sde", "sde_
 @dataclass
 class Args(EnvArgs):
     config: str | None = None
-    """YAML config (training/configs/<scenario>.yaml): env, adapter, ppo, rllib sections"""
+    """YAML config, a packaged name (circle: training/configs/) or a path: env, adapter, ppo,
+    rllib sections"""
     scenario: str | None = None
     """scenario name for the run name (default: the config's, else the first curve)"""
     seed: int = 0
@@ -97,14 +98,13 @@ class Args(EnvArgs):
 
 def resolve(given: dict[str, Any]) -> dict[str, Any]:
     """The run configuration: env and adapter as `training.train.resolve` makes them, PPO kwargs."""
-    import yaml
-
     from curve_env.config import EnvConfig
     from training import train as sb3_train
+    from training.configs import load_config
 
     shared = {f.name for f in fields(sb3_train.Args)}
     base = sb3_train.resolve({k: v for k, v in given.items() if k in shared})
-    doc = yaml.safe_load(Path(given["config"]).read_text()) if given.get("config") else {}
+    doc = load_config(given["config"]) if given.get("config") else {}
     training, ignored = rllib_training(base["hyperparameters"], int(base["train"]["n_envs"]))
     training.update((doc or {}).get("rllib") or {})
     EnvConfig.from_kwargs(**base["env"])  # fail here, with the env's message, not in an actor

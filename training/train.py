@@ -1,12 +1,12 @@
 """Train one policy shared by all robots with Stable-Baselines3: `python -m training.train`.
 
 ```bash
-python -m training.train --config training/configs/circle.yaml --algo ppo \
+python -m training.train --config circle --algo ppo \
     --total-timesteps 2000000 --seed 0            # -> runs/circle__ppo__0__<time>/
 python -m training.train --algo sac --total-timesteps 5000 --run-dir /tmp/sac --robots 4
 ```
 
-Reads top to bottom: arguments (defaults < `--config` YAML < flags), the env adapter
+Reads top to bottom: arguments (defaults < `--config` YAML, by name or path < flags), the env adapter
 (`training.vec_env.CurveVecEnv`: one SB3 env index per robot slot, so the network is shared by
 all robots), the algorithm, callbacks, `learn`, save. A run directory holds
 
@@ -43,6 +43,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 
 from training.cli import parse_given
+from training.configs import load_config
 from training.vec_env import AdapterOptions, CurveVecEnv
 
 ALGOS = {"ppo": PPO, "sac": SAC}
@@ -81,7 +82,8 @@ class EnvArgs:
 @dataclass
 class Args(EnvArgs):
     config: str | None = None
-    """YAML config keyed by scenario (training/configs/<scenario>.yaml); flags override it"""
+    """YAML config: a packaged name (circle, circle_schedule, mixed_curves: training/configs/) or
+    a file path; flags override it"""
     scenario: str | None = None
     """scenario name for the run name (default: the config's, else the first curve)"""
     algo: str = "ppo"
@@ -136,7 +138,7 @@ def resolve(given: dict[str, Any]) -> dict[str, Any]:
     args = Args(**given)
     doc: dict[str, Any] = {}
     if args.config:
-        doc = yaml.safe_load(Path(args.config).read_text()) or {}
+        doc = load_config(args.config)
     train = {**{f.name: getattr(Args(), f.name) for f in fields(Args)}, **doc.get("train", {}), **given}
     if train["algo"] not in ALGOS:
         raise ValueError(f"algo must be one of {sorted(ALGOS)}, got {train['algo']!r}")

@@ -1,6 +1,6 @@
 # Scenario "circle": 6 e-puck robots learn to track the built-in circle (radius 0.5 m).
 # The policy drives the motion (v, omega); the reference policy's admission protocol sends the
-# messages. `python -m training.train --config training/configs/circle.yaml --algo ppo`
+# messages. `python -m training.train --config circle --algo ppo`
 scenario: circle
 
 env:                      # curve_env.config.EnvConfig keys

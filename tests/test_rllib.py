@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +35,8 @@ from training.rllib_env import (
 from training.vec_env import AdapterOptions
 
 torch.set_num_threads(1)
+
+ROOT = Path(__file__).resolve().parents[1]
 
 JOINING = {"curves": ["circle"], "n_robots": 2, "max_cycles": 30,
            "schedule": [{"t": 0.25, "add": 2}, {"t": 0.75, "remove": ["robot_0"]}]}
@@ -124,6 +130,14 @@ def test_adapter_spaces_and_actions_with_joiners():
     assert seen == set(env.possible_agents)
 
 
+def test_packaged_config_by_name_and_runner_resources():
+    config = rllib_train.resolve({"config": "circle", "runner_resource": ["slot=1", "gpu_box=0.5"]})
+    assert config["scenario"] == "circle" and config["config_file"] == "circle"
+    assert config["run"]["runner_resources"] == {"slot": 1.0, "gpu_box": 0.5}
+    ppo = rllib_train.ppo_config(config)
+    assert ppo.custom_resources_per_env_runner == {"slot": 1.0, "gpu_box": 0.5}
+
+
 def test_sb3_config_maps_to_rllib(tmp_path):
     path = tmp_path / "circle.yaml"
     path.write_text(SB3_CONFIG)
@@ -167,9 +181,74 @@ def test_one_training_iteration_with_joiners(tmp_path, monkeypatch):
         obs, *_ = env.step(actions)
 
 
+def test_stock_parallel_wrapper_trains_a_ppo_iteration(monkeypatch):
+    """RLlib's own ParallelPettingZooEnv around the env, no adapter of ours, as RLlib's
+    pettingzoo_parameter_sharing example wires it: one shared module for a fixed robot set."""
+    import ray
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+    from ray.tune.registry import register_env
+
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    register_env("curve_env_stock", lambda cfg: ParallelPettingZooEnv(curve_env.parallel_env(**cfg)))
+    config = (
+        PPOConfig()
+        .environment("curve_env_stock", env_config={"n_robots": 3, "max_cycles": 40})
+        .env_runners(num_env_runners=0)
+        .multi_agent(policies={"p0"}, policy_mapping_fn=lambda aid, *args, **kwargs: "p0")
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={"p0": RLModuleSpec()}))
+        .training(train_batch_size_per_learner=120, minibatch_size=60, num_epochs=1)
+        .debugging(seed=0)
+    )
+    ray.init(num_cpus=1, include_dashboard=False)
+    try:
+        algo = config.build_algo()
+        try:
+            result = algo.train()
+        finally:
+            algo.stop()
+    finally:
+        ray.shutdown()
+    runners = result["env_runners"]
+    assert result["num_env_steps_sampled_lifetime"] >= 120
+    per_robot = runners["num_agent_steps_sampled_lifetime"]
+    assert set(per_robot) == {"robot_0", "robot_1", "robot_2"}
+    assert len(set(per_robot.values())) == 1  # a fixed set: every robot acts at every step
+    assert runners["num_episodes_lifetime"] >= 3  # 40-step episodes
+    assert np.isfinite(runners["episode_return_mean"])
+
+
+def test_two_ray_nodes_place_env_runners_on_both(tmp_path):
+    """scripts/ray_two_nodes.py: a head node and one more (ray.cluster_utils.Cluster) on this
+    machine, training.rllib_train against them; each runner must run and sample on its own node."""
+    out = tmp_path / "summary.json"
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "SDL_VIDEODRIVER": "dummy"}
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "ray_two_nodes.py"), "--iterations", "2",
+         "--run-dir", str(tmp_path / "run"), "--json", str(out)],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    summary = json.loads(out.read_text())
+    assert sorted(summary["nodes"].values()) == ["head", "worker"]
+    runners = summary["runners"]
+    assert sorted(r["node"] for r in runners) == ["head", "worker"]
+    assert len({r["node_id"] for r in runners}) == 2 and len({r["pid"] for r in runners}) == 2
+    assert all(r["env_steps"] > 0 for r in runners)
+    rows = summary["iterations"]
+    assert [int(r["iteration"]) for r in rows] == [1, 2]
+    assert sum(r["env_steps"] for r in runners) >= int(rows[-1]["time/total_timesteps"]) >= 400
+    assert is_checkpoint(tmp_path / "run" / "checkpoint")
+
+
 def test_bad_config_fails_before_ray_starts(tmp_path):
     with pytest.raises(ValueError, match="n_robots"):
         rllib_train.main(["--robots", "-1", "--run-dir", str(tmp_path / "run")])
     with pytest.raises(ValueError, match="iterations"):
         rllib_train.main(["--iterations", "0", "--run-dir", str(tmp_path / "run")])
+    for bad in ("slot=0", "slot", "=1", "slot=nan"):
+        with pytest.raises(ValueError, match="runner_resource must be NAME=AMOUNT"):
+            rllib_train.main(["--runner-resource", bad, "--run-dir", str(tmp_path / "run")])
+    with pytest.raises(ValueError, match="neither a file nor a packaged config"):
+        rllib_train.main(["--config", "no_such_config", "--run-dir", str(tmp_path / "run")])
     assert not (tmp_path / "run").exists()

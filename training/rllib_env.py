@@ -63,6 +63,7 @@ class JoinerParallelPettingZooEnv(ParallelPettingZooEnv):
         self.observation_space = gymnasium.spaces.Dict(self.observation_spaces)
         self.action_space = gymnasium.spaces.Dict(self.action_spaces)
         self.agents = list(env.agents)
+        self.env_steps = 0  # over all episodes: shows where runners sampled (env_runner_placement)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, infos = super().reset(seed=seed, options=options)
@@ -72,6 +73,7 @@ class JoinerParallelPettingZooEnv(ParallelPettingZooEnv):
     def step(self, action_dict: dict):
         obs, rewards, terminateds, truncateds, infos = self.par_env.step(action_dict)
         self.agents = list(self.par_env.agents)
+        self.env_steps += 1
         # The stock all(...) misses an episode whose last step both truncates and sees a robot
         # leave (that robot is terminated, the others truncated): the env is then empty.
         over = not self.agents

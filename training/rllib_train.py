@@ -25,6 +25,7 @@ Output, under `runs/<scenario>__rllib_ppo__<seed>__<unix time>/` (or `--run-dir`
 |---|---|
 | `config.json` | the resolved configuration: env, adapter, RLlib training kwargs, seed |
 | `progress.csv` | one row per iteration: env and robot steps, returns, episodes, seconds |
+| `env_runners.json` | with `--num-env-runners`: each runner's Ray node id and address, pid, env steps |
 | `checkpoints/iter_<k>/` | every `--checkpoint-every` iterations (`Algorithm.from_checkpoint`) |
 | `checkpoint/` | the final checkpoint; `training.rllib_env.RLlibPolicy` evaluates it |
 
@@ -49,6 +50,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, fields
@@ -91,7 +93,11 @@ class Args(EnvArgs):
     checkpoint_every: int = 10
     """save checkpoints/iter_<k>/ every this many iterations (0: only the final checkpoint/)"""
     address: str | None = None
-    """Ray cluster to join: 'auto' (started with `ray start` on this node) or 'ray://host:10001'"""
+    """Ray cluster to join: 'auto' (started with `ray start` on this node), a GCS address
+    'host:port', or 'ray://host:10001' (Ray Client)"""
+    runner_resource: list[str] | None = None
+    """custom Ray resource NAME=AMOUNT each env runner needs (repeatable), e.g. a per-node slot
+    to spread the runners over the nodes that offer it"""
     hp: list[str] | None = None
     """hyperparameter override NAME=VALUE (repeatable; SB3 names are translated, others passed on)"""
 
@@ -112,11 +118,27 @@ def resolve(given: dict[str, Any]) -> dict[str, Any]:
     for name, low in (("iterations", 1), ("num_env_runners", 0), ("checkpoint_every", 0)):
         if getattr(args, name) < low:
             raise ValueError(f"{name} must be >= {low}, got {getattr(args, name)}")
+    run = {k: getattr(args, k) for k in ("iterations", "num_env_runners", "checkpoint_every",
+                                          "address", "run_dir")}
+    run["runner_resources"] = runner_resources(args.runner_resource or [])
     return {"scenario": base["scenario"], "algo": "rllib_ppo", "seed": args.seed,
             "config_file": args.config, "env": base["env"], "adapter": base["adapter"],
-            "training": training, "ignored_hyperparameters": ignored,
-            "run": {k: getattr(args, k) for k in ("iterations", "num_env_runners",
-                                                  "checkpoint_every", "address", "run_dir")}}
+            "training": training, "ignored_hyperparameters": ignored, "run": run}
+
+
+def runner_resources(items: list[str]) -> dict[str, float]:
+    """{name: amount} from `--runner-resource NAME=AMOUNT` items."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, _, amount = item.partition("=")
+        try:
+            value = float(amount)
+        except ValueError:
+            value = math.nan
+        if not name.strip() or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"runner_resource must be NAME=AMOUNT with AMOUNT > 0, got {item!r}")
+        out[name.strip()] = value
+    return out
 
 
 def rllib_training(hp: dict[str, Any], n_envs: int = 1) -> tuple[dict[str, Any], list[str]]:
@@ -154,13 +176,32 @@ def ppo_config(config: dict[str, Any]):
     return (
         PPOConfig()
         .environment(ENV_NAME, env_config={**config["env"], ADAPTER_KEY: config["adapter"]})
-        .env_runners(num_env_runners=config["run"]["num_env_runners"], num_cpus_per_env_runner=1)
+        .env_runners(num_env_runners=config["run"]["num_env_runners"], num_cpus_per_env_runner=1,
+                     custom_resources_per_env_runner=config["run"]["runner_resources"])
         .learners(num_learners=0)
         .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, *a, **kw: SHARED)
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: module}))
         .training(**training)
         .debugging(seed=config["seed"])
     )
+
+
+def env_runner_placement(algo) -> list[dict[str, Any]]:
+    """Where each remote env runner ran: Ray node id and address, process id, and the env steps
+    its own envs took (`JoinerParallelPettingZooEnv.env_steps`; RLlib's lifetime counters are
+    synchronised across runners, so they cannot tell)."""
+
+    def where(runner) -> dict[str, Any]:
+        import os
+
+        import ray
+
+        envs = getattr(runner.env, "envs", ())
+        return {"node_id": ray.get_runtime_context().get_node_id(),
+                "node_ip": ray.util.get_node_ip_address(), "pid": os.getpid(),
+                "env_steps": sum(getattr(e.unwrapped, "env_steps", 0) for e in envs)}
+
+    return algo.env_runner_group.foreach_env_runner(where, local_env_runner=False)
 
 
 def progress_row(it: int, result: dict[str, Any], seconds: float) -> dict[str, Any]:
@@ -224,6 +265,12 @@ def main(argv: list[str] | None = None) -> Path:
                       f"  {row['seconds']} s", flush=True)
                 if run["checkpoint_every"] and it % run["checkpoint_every"] == 0:
                     algo.save_to_path(str(run_dir / "checkpoints" / f"iter_{it}"))
+        if run["num_env_runners"]:
+            placement = env_runner_placement(algo)
+            (run_dir / "env_runners.json").write_text(json.dumps(placement, indent=1))
+            for i, p in enumerate(placement):
+                print(f"env runner {i}: node {p['node_id'][:12]} ({p['node_ip']}), pid {p['pid']}, "
+                      f"{p['env_steps']} env steps")
         algo.save_to_path(str(run_dir / "checkpoint"))
     finally:
         if algo is not None:

@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as err:
+    except (ValueError, OverflowError) as err:  # OverflowError: a number too large for its use
         print(f"error: {err}", file=sys.stderr)
         return 2
     except ImportError as err:
@@ -220,7 +220,7 @@ def env_config(args: argparse.Namespace) -> dict[str, Any]:
     for key, value in args.assignments:
         _assign(config, key, value, "--set")
     curves = config.get("curves", ())
-    for curve in [curves] if isinstance(curves, str) else curves:
+    for curve in curves if isinstance(curves, (list, tuple)) else [curves]:
         if isinstance(curve, str):
             _check_curve(curve)
     config.setdefault("actuation", "holonomic" if args.preset == "paper" else "unicycle")

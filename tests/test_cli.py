@@ -139,6 +139,8 @@ def _fifo(path: Path) -> Path:
     (["--set", "n_robots=0"], "n_robots must be >= 1 for a run"),
     (["--set", "n_robots=" + "9" * 400], "invalid env config"),
     (["--set", "arena=5"], "invalid env config"),
+    (["--set", "curves=5"], "expected a Curve, built-in name, spec dict or path, got int"),
+    (["--set", "curves=[]"], "curves must name at least one curve"),
     (["--set", "control_dt=1e-300"], "control steps"),
 ])
 def test_invalid_settings_print_one_error_line(argv, message, capsys, no_stepping):

@@ -43,7 +43,10 @@ needs this project installed the same way (`pip install torch==2.13.0`, then
 
 Each env runner is a Ray actor with one CPU; sampling scales with `--num-env-runners`, the
 learner stays in the driver (`num_learners=0`). Without `--address` a local Ray is started.
-Run files are written where the driver runs.
+Run files are written where the driver runs. `--runner-resource NAME=AMOUNT` makes each runner
+need a custom resource, e.g. one slot per node (`ray start --resources '{"slot": 1}'`) to spread
+them; `env_runners.json` says where they ran. `scripts/ray_two_nodes.py` does all this on two
+nodes of one machine (`ray.cluster_utils.Cluster`).
 """
 
 from __future__ import annotations

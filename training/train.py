@@ -6,9 +6,9 @@ python -m training.train --config circle --algo ppo \
 python -m training.train --algo sac --total-timesteps 5000 --run-dir /tmp/sac --robots 4
 ```
 
-Reads top to bottom: arguments (defaults < `--config` YAML, by name or path < flags), the env adapter
-(`training.vec_env.CurveVecEnv`: one SB3 env index per robot slot, so the network is shared by
-all robots), the algorithm, callbacks, `learn`, save. A run directory holds
+Reads top to bottom: arguments (defaults < `--config` YAML, by name or path < flags), the env
+adapter (`training.vec_env.CurveVecEnv`: one SB3 env index per robot slot, so the network is
+shared by all robots), the algorithm, callbacks, `learn`, save. A run directory holds
 
 | file | what |
 |---|---|

@@ -1,7 +1,7 @@
 """Train one PPO policy shared by every robot on Ray RLlib: `python -m training.rllib_train`.
 
 ```bash
-python -m training.rllib_train --config training/configs/circle.yaml --iterations 50 --seed 0
+python -m training.rllib_train --config circle --iterations 50 --seed 0
 python -m training.rllib_train --curves circle --robots 6 --schedule '[{"t": 20, "add": 2}]'
 python -m training.rllib_train --address auto --num-env-runners 16 --iterations 500   # cluster
 ```
@@ -25,6 +25,7 @@ Output, under `runs/<scenario>__rllib_ppo__<seed>__<unix time>/` (or `--run-dir`
 |---|---|
 | `config.json` | the resolved configuration: env, adapter, RLlib training kwargs, seed |
 | `progress.csv` | one row per iteration: env and robot steps, returns, episodes, seconds |
+| `env_runners.json` | with `--num-env-runners`: each runner's Ray node id and address, pid, env steps |
 | `checkpoints/iter_<k>/` | every `--checkpoint-every` iterations (`Algorithm.from_checkpoint`) |
 | `checkpoint/` | the final checkpoint; `training.rllib_env.RLlibPolicy` evaluates it |
 
@@ -42,13 +43,17 @@ needs this project installed the same way (`pip install torch==2.13.0`, then
 
 Each env runner is a Ray actor with one CPU; sampling scales with `--num-env-runners`, the
 learner stays in the driver (`num_learners=0`). Without `--address` a local Ray is started.
-Run files are written where the driver runs.
+Run files are written where the driver runs. `--runner-resource NAME=AMOUNT` makes each runner
+need a custom resource, e.g. one slot per node (`ray start --resources '{"slot": 1}'`) to spread
+them; `env_runners.json` says where they ran. `scripts/ray_two_nodes.py` does all this on two
+nodes of one machine (`ray.cluster_utils.Cluster`).
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, fields
@@ -76,7 +81,8 @@ SB3_ONLY = ("log_std_init", "normalize_advantage", "target_kl", "use_sde", "sde_
 @dataclass
 class Args(EnvArgs):
     config: str | None = None
-    """YAML config (training/configs/<scenario>.yaml): env, adapter, ppo, rllib sections"""
+    """YAML config, a packaged name (circle: training/configs/) or a path: env, adapter, ppo,
+    rllib sections"""
     scenario: str | None = None
     """scenario name for the run name (default: the config's, else the first curve)"""
     seed: int = 0
@@ -90,21 +96,24 @@ class Args(EnvArgs):
     checkpoint_every: int = 10
     """save checkpoints/iter_<k>/ every this many iterations (0: only the final checkpoint/)"""
     address: str | None = None
-    """Ray cluster to join: 'auto' (started with `ray start` on this node) or 'ray://host:10001'"""
+    """Ray cluster to join: 'auto' (started with `ray start` on this node), a GCS address
+    'host:port', or 'ray://host:10001' (Ray Client)"""
+    runner_resource: list[str] | None = None
+    """custom Ray resource NAME=AMOUNT each env runner needs (repeatable), e.g. a per-node slot
+    to spread the runners over the nodes that offer it"""
     hp: list[str] | None = None
     """hyperparameter override NAME=VALUE (repeatable; SB3 names are translated, others passed on)"""
 
 
 def resolve(given: dict[str, Any]) -> dict[str, Any]:
     """The run configuration: env and adapter as `training.train.resolve` makes them, PPO kwargs."""
-    import yaml
-
     from curve_env.config import EnvConfig
     from training import train as sb3_train
+    from training.configs import load_config
 
     shared = {f.name for f in fields(sb3_train.Args)}
     base = sb3_train.resolve({k: v for k, v in given.items() if k in shared})
-    doc = yaml.safe_load(Path(given["config"]).read_text()) if given.get("config") else {}
+    doc = load_config(given["config"]) if given.get("config") else {}
     training, ignored = rllib_training(base["hyperparameters"], int(base["train"]["n_envs"]))
     training.update((doc or {}).get("rllib") or {})
     EnvConfig.from_kwargs(**base["env"])  # fail here, with the env's message, not in an actor
@@ -112,11 +121,27 @@ def resolve(given: dict[str, Any]) -> dict[str, Any]:
     for name, low in (("iterations", 1), ("num_env_runners", 0), ("checkpoint_every", 0)):
         if getattr(args, name) < low:
             raise ValueError(f"{name} must be >= {low}, got {getattr(args, name)}")
+    run = {k: getattr(args, k) for k in ("iterations", "num_env_runners", "checkpoint_every",
+                                          "address", "run_dir")}
+    run["runner_resources"] = runner_resources(args.runner_resource or [])
     return {"scenario": base["scenario"], "algo": "rllib_ppo", "seed": args.seed,
             "config_file": args.config, "env": base["env"], "adapter": base["adapter"],
-            "training": training, "ignored_hyperparameters": ignored,
-            "run": {k: getattr(args, k) for k in ("iterations", "num_env_runners",
-                                                  "checkpoint_every", "address", "run_dir")}}
+            "training": training, "ignored_hyperparameters": ignored, "run": run}
+
+
+def runner_resources(items: list[str]) -> dict[str, float]:
+    """{name: amount} from `--runner-resource NAME=AMOUNT` items."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, _, amount = item.partition("=")
+        try:
+            value = float(amount)
+        except ValueError:
+            value = math.nan
+        if not name.strip() or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"runner_resource must be NAME=AMOUNT with AMOUNT > 0, got {item!r}")
+        out[name.strip()] = value
+    return out
 
 
 def rllib_training(hp: dict[str, Any], n_envs: int = 1) -> tuple[dict[str, Any], list[str]]:
@@ -154,13 +179,32 @@ def ppo_config(config: dict[str, Any]):
     return (
         PPOConfig()
         .environment(ENV_NAME, env_config={**config["env"], ADAPTER_KEY: config["adapter"]})
-        .env_runners(num_env_runners=config["run"]["num_env_runners"], num_cpus_per_env_runner=1)
+        .env_runners(num_env_runners=config["run"]["num_env_runners"], num_cpus_per_env_runner=1,
+                     custom_resources_per_env_runner=config["run"]["runner_resources"])
         .learners(num_learners=0)
         .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, *a, **kw: SHARED)
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: module}))
         .training(**training)
         .debugging(seed=config["seed"])
     )
+
+
+def env_runner_placement(algo) -> list[dict[str, Any]]:
+    """Where each remote env runner ran: Ray node id and address, process id, and the env steps
+    its own envs took (`JoinerParallelPettingZooEnv.env_steps`; RLlib's lifetime counters are
+    synchronised across runners, so they cannot tell)."""
+
+    def where(runner) -> dict[str, Any]:
+        import os
+
+        import ray
+
+        envs = getattr(runner.env, "envs", ())
+        return {"node_id": ray.get_runtime_context().get_node_id(),
+                "node_ip": ray.util.get_node_ip_address(), "pid": os.getpid(),
+                "env_steps": sum(getattr(e.unwrapped, "env_steps", 0) for e in envs)}
+
+    return algo.env_runner_group.foreach_env_runner(where, local_env_runner=False)
 
 
 def progress_row(it: int, result: dict[str, Any], seconds: float) -> dict[str, Any]:
@@ -224,6 +268,12 @@ def main(argv: list[str] | None = None) -> Path:
                       f"  {row['seconds']} s", flush=True)
                 if run["checkpoint_every"] and it % run["checkpoint_every"] == 0:
                     algo.save_to_path(str(run_dir / "checkpoints" / f"iter_{it}"))
+        if run["num_env_runners"]:
+            placement = env_runner_placement(algo)
+            (run_dir / "env_runners.json").write_text(json.dumps(placement, indent=1))
+            for i, p in enumerate(placement):
+                print(f"env runner {i}: node {p['node_id'][:12]} ({p['node_ip']}), pid {p['pid']}, "
+                      f"{p['env_steps']} env steps")
         algo.save_to_path(str(run_dir / "checkpoint"))
     finally:
         if algo is not None:

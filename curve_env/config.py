@@ -10,6 +10,8 @@ from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
 RENDER_MODES = (None, "human", "rgb_array")
+INFO_MODES = ("full", "light", "none")
+DEAD_ACTIONS = ("ignore", "raise")
 MAX_FILL = 0.35
 """largest fraction of the arena that robots (padded by SPAWN_PAD) may cover: random placement
 beyond about a third of the area jams"""
@@ -65,6 +67,18 @@ class EnvConfig:
     """'unicycle' (v, omega) or 'holonomic' (the paper's point mass, acceleration commands)"""
     render_mode: str | None = None
     """None, 'human' or 'rgb_array'"""
+    infos: str = "full"
+    """what each agent's info dict holds; every value a flat bool/int/float and the key set the same
+    for every agent and step: 'full' = `reward_<term>` per reward term (unweighted, see
+    `curve_env.rewards.TERMS`), u [m], distance [m], along_speed [m/s], target, assigned,
+    robot_contacts, wall_contacts, messages_sent and left; 'light' = the `reward_<term>` keys and
+    left; 'none' = empty dicts (the fastest). left is True only in the one departure row of a robot
+    taken out with `remove_robots`: it did not act in that step, so its reward terms, contacts and
+    messages are 0 and its u, distance, along_speed, target and assigned are those of its last step"""
+    dead_actions: str = "ignore"
+    """actions for agents of `possible_agents` that are not alive (departed or not yet joined):
+    'ignore' them (clients that step fixed-size tensors, e.g. torchrl with use_mask=True, send an
+    action for every agent of the group) or 'raise' ValueError. Unknown names always raise."""
     arena: tuple[float, float] = (2.0, 1.5)
     """arena width and height [m]"""
     control_dt: float = 0.05
@@ -137,6 +151,10 @@ class EnvConfig:
             raise ValueError(f"actuation must be one of {ACTUATIONS}, got {self.actuation!r}")
         if self.render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {self.render_mode!r}")
+        if self.infos not in INFO_MODES:
+            raise ValueError(f"infos must be one of {INFO_MODES}, got {self.infos!r}")
+        if self.dead_actions not in DEAD_ACTIONS:
+            raise ValueError(f"dead_actions must be one of {DEAD_ACTIONS}, got {self.dead_actions!r}")
         if not isinstance(self.robot, RobotParams):
             raise ValueError(f"robot must be a RobotParams or a dict, got {type(self.robot).__name__}")
         if not isinstance(self.reward, RewardWeights):

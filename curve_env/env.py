@@ -13,7 +13,9 @@ Action Space
 `Box(-1, 1, (9,), float32)` per robot; see `curve_env.spaces` for the table and
 `CurveTrackingEnv.encode_action` / `decode_action`. Unicycle: (v / v_max, omega / omega_max),
 scaled so neither wheel exceeds its limit. Holonomic: (ax, ay) / a_max. Values outside [-1, 1]
-are clipped; NaN, inf and wrong shapes raise ValueError naming the agent.
+are clipped; NaN, inf and wrong shapes raise ValueError naming the agent. `step` needs an action
+for every alive agent; actions for agents of `possible_agents` that are not alive are ignored
+(`dead_actions="raise"` makes them an error), unknown names raise ValueError.
 
 Observation Space
 -----------------
@@ -23,9 +25,15 @@ it, ring gaps to its neighbours on that curve, robots within its sensing radius,
 
 Rewards
 -------
-Named terms times `reward` weights (`curve_env.rewards`), each reported per robot in
-`infos[agent]["reward_terms"]`: distance to the assigned curve, approach (robots not admitted),
-spacing below u_d, speed error along the curve, collisions and messages.
+Named terms times `reward` weights (`curve_env.rewards`), each reported per robot as the flat
+info key `reward_<term>` (`REWARD_INFO_KEYS`): distance to the assigned curve, approach (robots
+not admitted), spacing below u_d, speed error along the curve, collisions and messages.
+
+Infos
+-----
+Flat numbers only, the same keys for every agent and step (so tensor-based clients such as
+torchrl can stack them): `INFO_KEYS` with `infos="full"`, `LIGHT_INFO_KEYS` with "light", none
+with "none" (`curve_env.config.EnvConfig.infos` says what each key holds).
 
 Episode End
 -----------
@@ -45,6 +53,7 @@ Version History
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import repeat
 
 import gymnasium
 import numpy as np
@@ -75,6 +84,15 @@ _NO_SLOTS = np.zeros(0, dtype=np.int64)
 _NO_SLOTS.setflags(write=False)
 STATE_FIELDS = 8
 """per slot in `state()`: alive, x, y, cos heading, sin heading, vx, vy, assigned curve"""
+REWARD_INFO_KEYS = tuple(f"reward_{t}" for t in rewards.TERMS)
+"""info keys of the unweighted reward terms, in `rewards.TERMS` order"""
+TRACKING_INFO_KEYS = ("u", "distance", "along_speed", "target", "assigned", "robot_contacts",
+                      "wall_contacts", "messages_sent")
+"""info keys beyond the reward terms with `infos="full"` (`EnvConfig.infos` gives their units)"""
+INFO_KEYS = (*REWARD_INFO_KEYS, *TRACKING_INFO_KEYS, "left")
+"""every agent's info keys with `infos="full"`"""
+LIGHT_INFO_KEYS = (*REWARD_INFO_KEYS, "left")
+"""every agent's info keys with `infos="light"`"""
 
 
 @dataclass(frozen=True)
@@ -207,12 +225,13 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._cycle += 1
         now = self._cycle * self.cfg.control_dt
         scheduled_leavers = self._apply_schedule(now)
+        prev = self.record  # the leavers' last step
         obs, rew, infos = self._observe((slots, dec))
         for s in leavers:
             name = self.possible_agents[s]
             obs[name] = self._last_obs[s].copy()
             rew[name] = 0.0
-            infos[name] = {"left": True}
+            infos[name] = self._departure_info(s, prev)
         gone = (set(leavers) | {int(s) for s in scheduled_leavers}
                 if leavers or scheduled_leavers.size else None)
         if scheduled_leavers.size:
@@ -324,9 +343,11 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         stray = actions.keys() - set(self.agents)  # a set operation, no per-agent loop
         if stray:
-            name = next(a for a in actions if a in stray)  # the first one, in the dict's order
-            kind = "unknown" if name not in self._slot_of else "not alive"
-            raise ValueError(f"action for {kind} agent {name!r}")
+            bad = stray if self.cfg.dead_actions == "raise" else stray - self._slot_of.keys()
+            if bad:
+                name = next(a for a in actions if a in bad)  # the first one, in the dict's order
+                kind = "unknown" if name not in self._slot_of else "not alive"
+                raise ValueError(f"action for {kind} agent {name!r}")
         try:  # fast path: every action present, numeric, of the right shape and finite
             out = np.array([actions[name] for name in acting], dtype=np.float64)
             if out.shape == (len(acting), ACTION_DIM) and np.isfinite(out).all():
@@ -523,27 +544,33 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         names = [self.possible_agents[s] for s in rec.slots[keep].tolist()]
         obs_d = dict(zip(names, obs[keep]))
         rew_d = dict(zip(names, rec.reward[keep].tolist()))
-        info_d = {
-            a: {
-                "reward_terms": dict(zip(rewards.TERMS, tr)),
-                "u": ur,
-                "distance": dr,
-                "along_speed": sr,
-                "target": tg,
-                "assigned": asg,
-                "robot_contacts": rc,
-                "wall_contacts": wc,
-                "messages_sent": ms,
-            }
-            for a, tr, ur, dr, sr, tg, asg, rc, wc, ms in zip(
-                names, terms[:, keep].T.tolist(), rec.u[keep].tolist(),
-                rec.distance[keep].tolist(), rec.along_speed[keep].tolist(),
-                rec.target[keep].tolist(), rec.assigned[keep].tolist(),
-                rec.robot_contacts[keep].tolist(), rec.wall_contacts[keep].tolist(),
-                sent[keep].tolist(),
-            )
-        }
+        mode = self.cfg.infos
+        if mode == "none":
+            info_d = {a: {} for a in names}
+        else:
+            cols = terms[:, keep].tolist()
+            if mode == "full":
+                cols += [rec.u[keep].tolist(), rec.distance[keep].tolist(),
+                         rec.along_speed[keep].tolist(), rec.target[keep].tolist(),
+                         rec.assigned[keep].tolist(), rec.robot_contacts[keep].tolist(),
+                         rec.wall_contacts[keep].tolist(), sent[keep].tolist()]
+            cols.append(repeat(False))  # left: only a departure row has it True
+            keys = INFO_KEYS if mode == "full" else LIGHT_INFO_KEYS
+            info_d = {a: dict(zip(keys, row)) for a, row in zip(names, zip(*cols))}
         return obs_d, rew_d, info_d
+
+    def _departure_info(self, slot: int, prev: StepRecord) -> dict:
+        """The info of a robot taken out by `remove_robots` in the step it did not act in."""
+        mode = self.cfg.infos
+        if mode == "none":
+            return {}
+        idle = (0.0,) * len(REWARD_INFO_KEYS)
+        if mode == "light":
+            return dict(zip(LIGHT_INFO_KEYS, (*idle, True)))
+        r = int(np.searchsorted(prev.slots, slot))  # slots are ascending
+        return dict(zip(INFO_KEYS, (*idle, float(prev.u[r]), float(prev.distance[r]),
+                                    float(prev.along_speed[r]), int(prev.target[r]),
+                                    int(prev.assigned[r]), 0, 0, 0, True)))
 
 
 def _default_decoded(n: int) -> DecodedActions:

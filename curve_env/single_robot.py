@@ -18,11 +18,23 @@ The multi-robot env's per-robot observation (`curve_env.spaces`).
 
 Rewards
 -------
-The learner's reward from the multi-robot env (its named terms are in `info["reward_terms"]`).
+The learner's reward from the multi-robot env (its named terms are the info keys
+`reward_<term>`, `curve_env.env.REWARD_INFO_KEYS`).
 
 Episode End
 -----------
 Truncation after `max_cycles` control steps.
+
+Arguments
+---------
+`neighbours` (reference-driven robots beside the learner, default 0) and every field of
+`curve_env.config.EnvConfig` under the same name as in the parallel and AEC views
+(`curves`, `max_cycles`, `render_mode`, `infos`, ...), with the defaults `curves="circle"` and
+`max_cycles=600`; `n_robots` is 1 + `neighbours`. Unknown keys raise ValueError naming them.
+
+Version History
+---------------
+- v0: the curve argument is `curves`, as in the parallel view (it was `curve` before).
 """
 
 from __future__ import annotations
@@ -34,6 +46,8 @@ from gymnasium import spaces
 from curve_env.env import CurveTrackingEnv
 
 LEARNER = "robot_0"
+DEFAULTS = {"curves": "circle", "max_cycles": 600}
+"""config defaults of this view that differ from `EnvConfig`'s (a shorter episode)"""
 
 
 class SingleRobotEnv(gymnasium.Env):
@@ -41,13 +55,13 @@ class SingleRobotEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
 
-    def __init__(self, curve="circle", neighbours: int = 0, max_cycles: int = 600,
-                 render_mode: str | None = None, **config) -> None:
+    def __init__(self, neighbours: int = 0, **config) -> None:
         if not isinstance(neighbours, int) or isinstance(neighbours, bool) or neighbours < 0:
             raise ValueError(f"neighbours must be an integer >= 0, got {neighbours!r}")
-        self.render_mode = render_mode
-        self.multi = CurveTrackingEnv(curves=curve, n_robots=1 + neighbours, max_cycles=max_cycles,
-                                      render_mode=render_mode, **config)
+        if "n_robots" in config:
+            raise ValueError("n_robots is 1 + neighbours in the single-robot view; pass neighbours")
+        self.multi = CurveTrackingEnv(**{**DEFAULTS, **config, "n_robots": 1 + neighbours})
+        self.render_mode = self.multi.render_mode
         self.observation_space = self.multi.observation_space(LEARNER)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._reference = None

@@ -8,6 +8,7 @@ import pytest
 import curve_env
 from curve_env import batched, physics, rewards
 from curve_env.batched import BatchedSim
+from curve_env.env import REWARD_INFO_KEYS
 from curve_env.robot import RobotParams
 from training.batched_vec_env import BatchedCurveVecEnv
 from training.vec_env import CurveVecEnv, ObsTransform
@@ -180,8 +181,7 @@ def test_contact_free_motion_observations_and_rewards_match_the_env(curve):
         assert st.robot_contacts.sum() + st.wall_contacts.sum() == 0  # precondition
         assert vec.sim.robot_contacts.sum() + vec.sim.wall_contacts.sum() == 0
         full = np.stack([obs[a] for a in env.agents])
-        terms = np.array([[infos[a]["reward_terms"][k] for k in rewards.TERMS]
-                          for a in env.agents])
+        terms = np.array([[infos[a][k] for k in REWARD_INFO_KEYS] for a in env.agents])
         mine = np.stack([vec.last_terms[k] for k in rewards.TERMS], axis=1)
         worst["position"] = max(worst["position"], np.abs(st.position - vec.sim.position[0]).max())
         worst["velocity"] = max(worst["velocity"], np.abs(st.velocity - vec.sim.velocity[0]).max())

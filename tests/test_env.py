@@ -14,6 +14,7 @@ import pytest
 
 import curve_env
 from curve_env import closed_curve_v0
+from curve_env.env import INFO_KEYS, LIGHT_INFO_KEYS
 from curve_env.spaces import Message, MsgType
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -151,15 +152,32 @@ def test_bad_actions_name_the_agent(bad, match):
 
 
 def test_unknown_missing_and_dead_agents():
-    env = make(n_robots=3, max_robots=5)
+    env = make(n_robots=3, max_robots=5, dead_actions="raise")
     env.reset(seed=0)
     zero = np.zeros(9, dtype=np.float32)
-    with pytest.raises(ValueError, match="robot_9"):
+    with pytest.raises(ValueError, match="unknown agent 'robot_9'"):
         env.step({**{a: zero for a in env.agents}, "robot_9": zero})
-    with pytest.raises(ValueError, match="robot_4"):
+    with pytest.raises(ValueError, match="not alive agent 'robot_4'"):
         env.step({**{a: zero for a in env.agents}, "robot_4": zero})
     with pytest.raises(ValueError, match="missing action for agent 'robot_2'"):
         env.step({"robot_0": zero, "robot_1": zero})
+
+
+def test_actions_for_dead_agents_are_ignored_by_default():
+    """A departed robot's action (as torchrl's use_mask=True sends) changes nothing."""
+    zero = np.zeros(9, dtype=np.float32)
+    runs = []
+    for extra in ({}, {"robot_0": np.full(9, np.nan), "robot_4": np.ones(9)}):
+        env = make(n_robots=3, max_robots=5)
+        env.reset(seed=2)
+        env.remove_robots(["robot_0"])
+        env.step({a: zero for a in env.agents})
+        assert "robot_0" not in env.agents
+        obs, *_ = env.step({**{a: zero for a in env.agents}, **extra})
+        runs.append(np.stack(list(obs.values())))
+        with pytest.raises(ValueError, match="unknown agent 'robot_9'"):
+            env.step({**{a: zero for a in env.agents}, "robot_9": zero})
+    np.testing.assert_array_equal(runs[0], runs[1])
 
 
 def test_out_of_bounds_actions_are_clipped():
@@ -195,11 +213,52 @@ def test_reward_terms_reported():
     env = make(n_robots=3)
     env.reset(seed=0)
     _, rew, _, _, info = env.step({a: np.zeros(9, dtype=np.float32) for a in env.agents})
+    w = env.cfg.reward
     for a, r in rew.items():
-        terms = info[a]["reward_terms"]
-        assert set(terms) == {"distance", "approach", "spacing", "speed", "collision", "message"}
-        w = env.cfg.reward
-        assert r == pytest.approx(sum(getattr(w, k) * v for k, v in terms.items()))
+        assert r == pytest.approx(sum(getattr(w, k) * info[a][f"reward_{k}"]
+                                      for k in ("distance", "approach", "spacing", "speed",
+                                                "collision", "message")))
+
+
+@pytest.mark.parametrize("mode, keys", [("full", INFO_KEYS), ("light", LIGHT_INFO_KEYS),
+                                        ("none", ())])
+def test_infos_are_flat_numbers_with_one_key_set(mode, keys):
+    """Tensor clients stack infos: flat numbers, the same keys for joiners, leavers, everyone."""
+    env = make(n_robots=3, max_robots=5, infos=mode,
+               schedule=[{"t": 0.1, "add": 1}, {"t": 0.2, "remove": ["robot_1"]}])
+    _, infos = env.reset(seed=0)
+    seen = [infos]
+    zero = np.zeros(9, dtype=np.float32)
+    for step in range(8):
+        if step == 5:
+            env.remove_robots(["robot_2"])
+        *_, infos = env.step({a: zero for a in env.agents})
+        seen.append(infos)
+    assert {"robot_1", "robot_2", "robot_3"} <= set().union(*seen)  # a joiner and two leavers
+    for infos in seen:
+        for a, info in infos.items():
+            assert tuple(info) == keys, (a, info)
+            assert all(type(v) in (bool, int, float) for v in info.values()), (a, info)
+    departure = seen[6]["robot_2"]  # seen[k + 1] is step k; remove_robots came before step 5
+    if mode != "none":
+        assert departure["left"] is True and departure["reward_distance"] == 0.0
+        assert not any(i["left"] for infos in seen for a, i in infos.items() if a != "robot_2")
+    if mode == "full":
+        assert departure["distance"] == seen[5]["robot_2"]["distance"]
+        assert departure["messages_sent"] == 0
+
+
+def test_infos_modes_do_not_change_the_dynamics():
+    zero = np.zeros(9, dtype=np.float32)
+    runs = []
+    for mode in ("full", "none"):
+        env = make(n_robots=3, infos=mode)
+        env.reset(seed=4)
+        for _ in range(5):
+            obs, rew, *_ = env.step({a: zero for a in env.agents})
+        runs.append((np.stack(list(obs.values())), rew))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1]
 
 
 def test_codec_round_trip():
@@ -222,6 +281,8 @@ def test_codec_round_trip():
         ({"spacing": 0.0}, "spacing"),
         ({"desired_speed": 1.0}, "desired_speed"),
         ({"bogus": 1}, "bogus"),
+        ({"infos": "some"}, "infos"),
+        ({"dead_actions": "warn"}, "dead_actions"),
         ({"n_robots": 5, "max_robots": 3}, "max_robots"),
         ({"schedule": [{"t": -1, "add": 1}]}, "schedule"),
         ({"robot": {"mass": -0.1}}, "mass"),

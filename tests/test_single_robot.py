@@ -22,7 +22,7 @@ def test_episode_with_reference_neighbours_truncates():
     steps, done = 0, False
     while not done:
         obs, rew, term, trunc, info = env.step(np.zeros(2, dtype=np.float32))
-        assert np.isfinite(rew) and "reward_terms" in info
+        assert np.isfinite(rew) and "reward_distance" in info
         steps += 1
         done = term or trunc
     assert steps == 40 and trunc
@@ -35,3 +35,18 @@ def test_bad_action_and_bad_config():
         env.step(np.array([np.nan, 0.0]))
     with pytest.raises(ValueError, match="neighbours"):
         gymnasium.make(curve_env.SINGLE_ROBOT_ID, neighbours=-1)
+    with pytest.raises(ValueError, match="n_robots"):
+        gymnasium.make(curve_env.SINGLE_ROBOT_ID, n_robots=3)
+
+
+@pytest.mark.parametrize("make", [
+    lambda **kw: curve_env.parallel_env(**kw),
+    lambda **kw: curve_env.env(**kw),
+    lambda **kw: gymnasium.make(curve_env.SINGLE_ROBOT_ID, **kw),
+])
+def test_views_share_kwarg_names_and_reject_unknown_ones(make):
+    env = make(curves=["circle", "ellipse"], max_cycles=20, infos="light", dead_actions="raise")
+    assert len(env.unwrapped.multi.curves if hasattr(env.unwrapped, "multi")
+               else env.unwrapped.curves) == 2
+    with pytest.raises(ValueError, match="curve_typo"):
+        make(curves="circle", curve_typo=1)

@@ -42,6 +42,8 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 
+from curve_env import rewards
+from curve_env.env import REWARD_INFO_KEYS
 from training.cli import parse_given
 from training.vec_env import AdapterOptions, CurveVecEnv
 
@@ -171,7 +173,7 @@ def resolve(given: dict[str, Any]) -> dict[str, Any]:
 
 
 class TrainingMetricsCallback(BaseCallback):
-    """Logs means of `infos[i]["reward_terms"]` and tracking facts over active robot slots."""
+    """Logs means of the infos' `reward_<term>` keys and tracking facts over active robot slots."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -189,15 +191,15 @@ class TrainingMetricsCallback(BaseCallback):
                 self._sums[k] = self._sums.get(k, 0.0) + float(v.sum())
             return True
         for info in self.locals["infos"]:
-            terms = info.get("reward_terms")
-            if terms is None:
+            if REWARD_INFO_KEYS[0] not in info:  # an empty slot, or infos="none"
                 continue
             self._n += 1
-            self._tracked += 1
-            for k, v in terms.items():
-                self._sums[k] = self._sums.get(k, 0.0) + v
-            self._dist += abs(info.get("distance", 0.0))
-            self._adm += info.get("assigned", -1) >= 0
+            for term, key in zip(rewards.TERMS, REWARD_INFO_KEYS):
+                self._sums[term] = self._sums.get(term, 0.0) + info[key]
+            if "distance" in info:  # infos="full"
+                self._tracked += 1
+                self._dist += abs(info["distance"])
+                self._adm += info["assigned"] >= 0
         return True
 
     def _on_rollout_end(self) -> None:

@@ -10,7 +10,7 @@ max_robots` and one policy is shared by every robot. SB3 sees a steady stream on
 
 | event on slot i (one control step) | obs returned | reward | done | info |
 |---|---|---|---|---|
-| robot alive before and after | its observation | its reward | False | `reward_terms`, `active` |
+| robot alive before and after | its observation | its reward | False | the env's info (`reward_<term>`, ...), `active` |
 | robot leaves (termination) | zeros (slot now empty) | its reward | True | `terminal_observation` = its last observation, `episode` |
 | time limit (all robots) | first observation of the next episode (or zeros) | its reward | True | `terminal_observation`, `TimeLimit.truncated=True`, `episode` |
 | slot stays empty | zeros | 0 | False | `active=False` |
@@ -342,10 +342,9 @@ class CurveVecEnv(VecEnv):
                 self._ep_return[i] += r
                 self._ep_length[i] += 1
                 inf["active"] = True
-                if "reward_terms" in info.get(name, {}):
-                    inf["reward_terms"] = info[name]["reward_terms"]
-                    inf["distance"] = info[name]["distance"]
-                    inf["assigned"] = info[name]["assigned"]
+                agent_info = info.get(name)
+                if agent_info and not agent_info["left"]:  # a departure row did not act
+                    inf.update(agent_info)
                 ended = bool(term.get(name, False) or trunc.get(name, False)) or episode_over
                 if ended:
                     dones[i] = True

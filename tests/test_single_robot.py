@@ -1,9 +1,10 @@
-"""The Gymnasium single-robot view: Gymnasium's env checker and a reference-driven episode."""
+"""The single-robot view (Gymnasium checker, a reference-driven episode); kwargs of all views."""
 
 from __future__ import annotations
 
 import gymnasium
 import numpy as np
+import pettingzoo
 import pytest
 from gymnasium.utils.env_checker import check_env
 
@@ -42,11 +43,14 @@ def test_bad_action_and_bad_config():
 @pytest.mark.parametrize("make", [
     lambda **kw: curve_env.parallel_env(**kw),
     lambda **kw: curve_env.env(**kw),
+    lambda **kw: pettingzoo.make("parallel", curve_env.PARALLEL_ID, **kw),
+    lambda **kw: pettingzoo.make("aec", curve_env.PARALLEL_ID, **kw),
     lambda **kw: gymnasium.make(curve_env.SINGLE_ROBOT_ID, **kw),
 ])
 def test_views_share_kwarg_names_and_reject_unknown_ones(make):
     env = make(curves=["circle", "ellipse"], max_cycles=20, infos="light", dead_actions="raise")
-    assert len(env.unwrapped.multi.curves if hasattr(env.unwrapped, "multi")
-               else env.unwrapped.curves) == 2
+    base = env.unwrapped
+    cfg = (base.multi if hasattr(base, "multi") else getattr(base, "env", base)).cfg
+    assert len(cfg.curves) == 2 and cfg.infos == "light" and cfg.dead_actions == "raise"
     with pytest.raises(ValueError, match="curve_typo"):
         make(curves="circle", curve_typo=1)

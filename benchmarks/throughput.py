@@ -32,11 +32,13 @@ import statistics
 import subprocess
 import sys
 import time
+from itertools import repeat
 
 import numpy as np
 
 import curve_env
 from curve_env import neighbours, observations, rewards
+from curve_env.env import INFO_KEYS
 
 SIZES = (1, 10, 100, 1000)
 PHASES = ("actions", "physics", "state", "projection", "comms", "neighbours", "ring",
@@ -135,7 +137,8 @@ def pymunk_floor(n: int, samples: int) -> float:
 def dict_floor(n: int, repeats: int, full_infos: bool) -> float:
     """Median time [s] to build one step's five PettingZoo dicts for n agents from ready
     arrays (no env): obs row views, float rewards, termination and truncation flags, and infos
-    either empty or with the env's per-agent content (reward terms and eight scalars)."""
+    either empty or with the env's per-agent content (`INFO_KEYS`: reward terms, eight scalars
+    and `left`)."""
     names = [f"robot_{i}" for i in range(n)]
     obs = np.zeros((n, 100), dtype=np.float32)
     rew = np.zeros(n)
@@ -148,13 +151,9 @@ def dict_floor(n: int, repeats: int, full_infos: bool) -> float:
             obs_d = dict(zip(names, obs))
             rew_d = dict(zip(names, rew.tolist()))
             term_d, trunc_d = dict.fromkeys(names, False), dict.fromkeys(names, False)
-            if full_infos:
-                cols = [c.tolist() for c in scalars]
-                info_d = {a: {"reward_terms": dict(zip(rewards.TERMS, tr)), "u": c0, "distance": c1,
-                              "along_speed": c2, "target": c3, "assigned": c4,
-                              "robot_contacts": c5, "wall_contacts": c6, "messages_sent": c7}
-                          for a, tr, c0, c1, c2, c3, c4, c5, c6, c7 in zip(
-                              names, terms.T.tolist(), *cols)}
+            if full_infos:  # as env._agent_dicts with infos="full": flat keys, one row each
+                cols = [*terms.tolist(), *(c.tolist() for c in scalars), repeat(False)]
+                info_d = {a: dict(zip(INFO_KEYS, row)) for a, row in zip(names, zip(*cols))}
             else:
                 info_d = {a: {} for a in names}
         times.append((time.perf_counter() - t0) / 20)

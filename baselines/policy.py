@@ -41,6 +41,9 @@ class ReferencePolicy:
         self.fast = bool(fast)
         self.preset = get(preset)
         cfg = env.cfg
+        if cfg.obs_mode != "raw":
+            raise ValueError(f"ReferencePolicy reads raw observations: the env's obs_mode must be "
+                             f"'raw', got {cfg.obs_mode!r}")
         self.robot = cfg.robot
         self.actuation = cfg.actuation
         self.dt = float(cfg.control_dt)

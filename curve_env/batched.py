@@ -181,6 +181,8 @@ class BatchedSim:
         if cfg.render_mode is not None:
             raise ValueError(f"render_mode must be None in the batched form, "
                              f"got {cfg.render_mode!r}")
+        if cfg.obs_mode != "raw":
+            raise ValueError(f"obs_mode must be 'raw' in the batched form, got {cfg.obs_mode!r}")
         if cfg.max_robots != cfg.n_robots:
             raise ValueError(f"max_robots must equal n_robots ({cfg.n_robots}) in the batched "
                              f"form, got {cfg.max_robots}")
@@ -212,9 +214,7 @@ class BatchedSim:
                 raise ValueError(f"n_robots={n} exceeds the capacity N={cap} of curve {c.name!r} "
                                  "(every robot is admitted in the batched form)")
         self.arena_curve = np.arange(self.n_arenas, dtype=np.int64) % len(self.curves)
-        self.layout = ObsLayout(n_neighbours=cfg.n_neighbours, n_preview=len(cfg.preview_distances),
-                                n_curves=cfg.max_curves, n_inbox=cfg.n_inbox,
-                                max_robots=max(cfg.max_robots, 1))
+        self.layout = ObsLayout.for_config(cfg, tasks)
         self._pack_curves()
         self._allocate()
         self._rngs = [np.random.default_rng(None if seed is None else seed + b)

@@ -10,6 +10,7 @@ from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
 RENDER_MODES = (None, "human", "rgb_array")
+OBS_MODES = ("raw", "normalized", "dict")
 MAX_FILL = 0.35
 """largest fraction of the arena that robots (padded by SPAWN_PAD) may cover: random placement
 beyond about a third of the area jams"""
@@ -87,6 +88,9 @@ class EnvConfig:
     """arc lengths ahead of u* of the preview points [m]"""
     n_inbox: int = 4
     """message slots in the observation"""
+    obs_mode: str = "raw"
+    """'raw' (SI units, the reference controller's input), 'normalized' (every element in
+    [-1, 1], `curve_env.spaces.ObsLayout.normalize`) or 'dict' (the raw row's named groups)"""
     max_curves: int = 4
     """curve slots in the observation (>= number of curves)"""
     curve_resolution: int = 0
@@ -135,6 +139,8 @@ class EnvConfig:
             raise ValueError(f"curve_resolution must be 0 or >= 16 points, got {self.curve_resolution}")
         if self.actuation not in ACTUATIONS:
             raise ValueError(f"actuation must be one of {ACTUATIONS}, got {self.actuation!r}")
+        if self.obs_mode not in OBS_MODES:
+            raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
         if self.render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {self.render_mode!r}")
         if not isinstance(self.robot, RobotParams):

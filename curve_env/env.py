@@ -17,9 +17,14 @@ are clipped; NaN, inf and wrong shapes raise ValueError naming the agent.
 
 Observation Space
 -----------------
-`Box(D,)` float32 with finite bounds; the index table is in `curve_env.spaces` (`env.layout`
-gives named slices). Everything is local to the robot: its own motion, its target curve near
-it, ring gaps to its neighbours on that curve, robots within its sensing radius, its inbox.
+`Box(D,)` float32 with the bounds this config's values can reach (`ObsLayout.for_config`:
+the arena-and-curves diagonal for distances, 1 / the smallest curvature radius, the longest
+curve for ring gaps, the sensing radius for neighbours, 3 x the robot's limits for speeds);
+the index table is in `curve_env.spaces` (`env.layout` gives named slices). Everything is
+local to the robot: its own motion, its target curve near it, ring gaps to its neighbours on
+that curve, robots within its sensing radius, its inbox. `obs_mode="normalized"` gives the
+same row with every element in [-1, 1] (`ObsLayout.normalize`; the settled curve distance of a
+few mm reads 0.1-0.2), `obs_mode="dict"` a `Dict` of the raw row's named groups (views).
 
 Rewards
 -------
@@ -127,12 +132,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             )
         self.possible_agents = [f"robot_{i}" for i in range(cfg.max_robots)]
         self._slot_of = {a: i for i, a in enumerate(self.possible_agents)}
-        self.layout = ObsLayout(
-            n_neighbours=cfg.n_neighbours, n_preview=len(cfg.preview_distances),
-            n_curves=cfg.max_curves, n_inbox=cfg.n_inbox, max_robots=max(cfg.max_robots, 1),
-        )
+        self.layout = ObsLayout.for_config(cfg, tasks)
         self.codec = ActionCodec(n_curves=cfg.max_curves, max_robots=max(cfg.max_robots, 1))
-        self._obs_space = self.layout.space()
+        self._obs_space = self.layout.space(cfg.obs_mode)
         self._act_space = action_space()
         self.state_space = gymnasium.spaces.Box(
             -4.0, 4.0, shape=(max(cfg.max_robots, 1) * STATE_FIELDS,), dtype=np.float32
@@ -210,7 +212,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         obs, rew, infos = self._observe((slots, dec))
         for s in leavers:
             name = self.possible_agents[s]
-            obs[name] = self._last_obs[s].copy()
+            obs[name] = self._obs_out(self._last_obs[s].copy())
             rew[name] = 0.0
             infos[name] = {"left": True}
         gone = (set(leavers) | {int(s) for s in scheduled_leavers}
@@ -498,6 +500,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             curve_point=pt_all, refused=self._bus.refused[slots], inbox=comm.inbox,
         )
         obs = observations.build_rows(inp, self.layout, self._obs_low, self._obs_high)
+        if cfg.obs_mode == "normalized":
+            obs = self.layout.normalize(obs)
         self._last_obs[slots] = obs
         along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
         contacts = st.robot_contacts + st.wall_contacts
@@ -515,7 +519,14 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             reward=total, terms=terms, links=comm.links,
         )
         keep = rows if only is None else rows[np.isin(slots, only)]
-        return self._agent_dicts(keep, obs, self.record, term_arr, comm.sent)
+        obs_d, rew_d, info_d = self._agent_dicts(keep, obs, self.record, term_arr, comm.sent)
+        if cfg.obs_mode == "dict":
+            obs_d = {a: self.layout.as_dict(o) for a, o in obs_d.items()}
+        return obs_d, rew_d, info_d
+
+    def _obs_out(self, row: NDArray[np.float32]):
+        """A stored (D,) observation row as the env returns it (`obs_mode`)."""
+        return self.layout.as_dict(row) if self.cfg.obs_mode == "dict" else row
 
     def _agent_dicts(self, keep: NDArray[np.int64], obs: NDArray[np.float32], rec: StepRecord,
                      terms: NDArray[np.float64], sent: NDArray[np.int64]):

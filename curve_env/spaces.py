@@ -50,13 +50,23 @@ the target curve when no admitted robot of it is within the communication radius
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
+
+from curve_env.config import OBS_MODES
+from curve_env.robot import RobotParams
+
+if TYPE_CHECKING:
+    from curve_env.config import EnvConfig
+    from curve_env.curves import Curve
+    from curve_env.tasks import Tasks
 
 ACTION_DIM = 9
 MOTION = slice(0, 2)
@@ -203,57 +213,160 @@ def action_space() -> spaces.Box:
     return spaces.Box(-1.0, 1.0, shape=(ACTION_DIM,), dtype=np.float32)
 
 
+LENGTH_SCALE = 0.25
+"""characteristic length [m] (the default spacing u_d): `ObsLayout.scale` divides positions,
+distances and gaps by it"""
+FINE_DISTANCE = 0.02
+"""characteristic size of the signed curve distance in the normalised observation [m]: a settled
+robot (a few mm off the curve) reads about 0.1-0.2 there, one 1 m away 0.98 (training's motion
+view appends tanh(distance / FINE_DISTANCE) for the same reason)"""
+SPEED_MARGIN = 3.0
+"""bound of observed speeds and yaw rates over the robot's own limits: robots pinched between
+others are pushed up to about 2.5 x their top speed (`curve_env.physics`)"""
+
+
+@dataclass(frozen=True)
+class ObsRanges:
+    """What observed values can reach (bounds) and their characteristic sizes (scales).
+
+    The defaults are loose bounds for layouts built without a config; `for_config` gives the
+    bounds one env's values can actually reach."""
+
+    distance: float = 4.0
+    """bound of |distance| to a curve and of the robot-frame coordinates of curve points [m]"""
+    ring_gap: float = 4.0
+    """bound of the ring gaps: the longest curve, L [m]"""
+    spacing: float = 4.0
+    """bound of the spacing u_d [m]"""
+    neighbour_distance: float = 4.0
+    """bound of a neighbour's relative coordinates: the sensing radius [m]"""
+    speed: float = 1.0
+    """bound of the own velocity's components [m/s] (relative velocities: twice it)"""
+    omega: float = 20.0
+    """bound of the own yaw rate [rad/s]"""
+    curvature: float = 100.0
+    """bound of |curvature|: 1 / the smallest curvature radius [1/m]"""
+    desired_speed: float = 1.0
+    """bound of the desired speed times the speed profile [m/s]"""
+    speed_scale: float = RobotParams().max_speed
+    """characteristic speed: the robot's top speed [m/s]"""
+    omega_scale: float = RobotParams().max_omega
+    """characteristic yaw rate: the robot's top turn rate [rad/s]"""
+
+    @classmethod
+    def for_config(cls, cfg: EnvConfig, tasks: Tasks) -> ObsRanges:
+        """The tight bounds of an env made of `cfg` and its loaded `tasks`."""
+        boxes = np.array([c.bounds for c in tasks.curves] + [(0.0, 0.0, *cfg.arena)])
+        extent = boxes[:, 2:].max(axis=0) - boxes[:, :2].min(axis=0)
+        diagonal = float(np.hypot(*extent))  # any two points of arena and curves
+        robot = cfg.robot
+        top = robot.max_speed if cfg.actuation == "unicycle" else robot.holonomic_max_speed
+        kmax = max(0.0 if math.isinf(c.min_radius) else 1.0 / c.min_radius for c in tasks.curves)
+        profile = max(_max_speed_scale(c) for c in tasks.curves)
+        return cls(distance=diagonal, ring_gap=float(tasks.lengths.max()),
+                   spacing=float(tasks.spacings.max()),
+                   neighbour_distance=min(cfg.sensing_radius, diagonal),
+                   speed=SPEED_MARGIN * top, omega=SPEED_MARGIN * robot.max_omega,
+                   curvature=kmax, desired_speed=cfg.desired_speed * profile,
+                   speed_scale=robot.max_speed, omega_scale=robot.max_omega)
+
+
+def _outward(bound: NDArray[np.float64], towards: float) -> NDArray[np.float32]:
+    """`bound` in float32, rounded away from the inside so that no float64 value within the
+    bound is clipped by the float32 one."""
+    out = bound.astype(np.float32)
+    inside = out > bound if towards < 0 else out < bound
+    out[inside] = np.nextafter(out[inside], np.float32(towards))
+    return out
+
+
+def _max_speed_scale(curve: Curve) -> float:
+    """Largest value of the curve's speed profile: at its knots or vertices (a callable
+    profile is known at the vertices only)."""
+    s = float(curve.speed_scale(curve.arc[:-1]).max())
+    knots = curve.to_spec().get("speed_profile")
+    return max(s, max(k[1] for k in knots)) if knots else s
+
+
 @dataclass(frozen=True)
 class ObsLayout:
-    """Named slices into the observation vector, with the finite bounds of each field."""
+    """Named slices into the observation vector, with each element's bounds and scale.
+
+    `scale` (D,) multiplies each element to O(1): lengths by 1 / LENGTH_SCALE, speeds by
+    1 / top speed, yaw rates by 1 / top turn rate, curvature by LENGTH_SCALE, ids by 1 / their
+    largest value; flags, unit vectors and bits by 1. `normalize` is the normalised
+    observation: x * scale, passed through softsign x / (1 + |x|) for the lengths, speeds and
+    curvature (`squash`), with the curve distance at FINE_DISTANCE instead of LENGTH_SCALE;
+    every element then lies in [-1, 1]."""
 
     n_neighbours: int
     n_preview: int
     n_curves: int
     n_inbox: int
     max_robots: int
-    max_distance: float = 4.0  # clip for distances and positions [m]
-    max_speed: float = 1.0  # clip for speeds [m/s]
-    max_omega: float = 20.0  # clip for yaw rates [rad/s]
-    max_curvature: float = 100.0  # clip for curvature [1/m]
+    ranges: ObsRanges = ObsRanges()
     slices: dict[str, slice] = field(init=False, repr=False, compare=False)
     low: NDArray[np.float32] = field(init=False, repr=False, compare=False)
     high: NDArray[np.float32] = field(init=False, repr=False, compare=False)
+    scale: NDArray[np.float32] = field(init=False, repr=False, compare=False)
+    squash: NDArray[np.bool_] = field(init=False, repr=False, compare=False)
+    norm_scale: NDArray[np.float32] = field(init=False, repr=False, compare=False)
+
+    @classmethod
+    def for_config(cls, cfg: EnvConfig, tasks: Tasks) -> ObsLayout:
+        """The layout of an env made of `cfg` and its loaded `tasks`, with tight bounds."""
+        return cls(n_neighbours=cfg.n_neighbours, n_preview=len(cfg.preview_distances),
+                   n_curves=cfg.max_curves, n_inbox=cfg.n_inbox,
+                   max_robots=max(cfg.max_robots, 1), ranges=ObsRanges.for_config(cfg, tasks))
 
     def __post_init__(self) -> None:
-        d, v, uid = self.max_distance, self.max_speed, float(max(self.max_robots - 1, 1))
+        r = self.ranges
+        d, v, uid = r.distance, r.speed, float(max(self.max_robots - 1, 1))
         nc = float(self.n_curves - 1)
-        nb = [(0.0, 1.0), (-d, d), (-d, d), (-2 * v, 2 * v), (-2 * v, 2 * v), (-1.0, uid),
-              (-1.0, nc), (0.0, 1.0)]
-        cb = [(0.0, 1.0), (-d, d), (-1.0, 1.0), (-1.0, 1.0), (0.0, 1.0)]
-        ib = [(0.0, 1.0), (0.0, float(len(MsgType) - 1)), (-1.0, uid), (-1.0, uid), (-1.0, uid),
-              (0.0, 1.0), (0.0, 1.0)]
+        L, vs = 1.0 / LENGTH_SCALE, 1.0 / r.speed_scale  # length and speed scales
+        ids, cs = 1.0 / uid, 1.0 / max(nc, 1.0)  # id and curve-index scales
+        flag = (0.0, 1.0, 1.0, False)
+        nd = r.neighbour_distance
+        # per element: (low, high, scale, squash)
+        nb = [flag, (-nd, nd, L, True), (-nd, nd, L, True), (-2 * v, 2 * v, vs, True),
+              (-2 * v, 2 * v, vs, True), (-1.0, uid, ids, False), (-1.0, nc, cs, False), flag]
+        cb = [flag, (-d, d, L, True), (-1.0, 1.0, 1.0, False), (-1.0, 1.0, 1.0, False), flag]
+        ib = [flag, (0.0, float(len(MsgType) - 1), 1.0 / (len(MsgType) - 1), False),
+              (-1.0, uid, ids, False), (-1.0, uid, ids, False), (-1.0, uid, ids, False),
+              flag, flag]
         fields = [
-            ("velocity", [(-v, v)] * 2),
-            ("angular_velocity", [(-self.max_omega, self.max_omega)]),
-            ("curve_distance", [(-d, d)]),
-            ("curve_point", [(-d, d)] * 2),
-            ("curve_tangent", [(-1.0, 1.0)] * 2),
-            ("curve_curvature", [(-self.max_curvature, self.max_curvature)]),
-            ("desired_speed", [(0.0, v)]),
-            ("spacing", [(0.0, d)]),
-            ("ring_gap", [(0.0, d)] * 2),
-            ("ring_uid", [(-1.0, uid)] * 2),
-            ("preview", [(-d, d)] * (2 * self.n_preview)),
+            ("velocity", [(-v, v, vs, True)] * 2),
+            ("angular_velocity", [(-r.omega, r.omega, 1.0 / r.omega_scale, True)]),
+            ("curve_distance", [(-d, d, L, True)]),
+            ("curve_point", [(-d, d, L, True)] * 2),
+            ("curve_tangent", [(-1.0, 1.0, 1.0, False)] * 2),
+            ("curve_curvature", [(-r.curvature, r.curvature, LENGTH_SCALE, True)]),
+            ("desired_speed", [(0.0, r.desired_speed, vs, True)]),
+            ("spacing", [(0.0, r.spacing, L, True)]),
+            ("ring_gap", [(0.0, r.ring_gap, L, True)] * 2),
+            ("ring_uid", [(-1.0, uid, ids, False)] * 2),
+            ("preview", [(-d, d, L, True)] * (2 * self.n_preview)),
             ("neighbours", nb * self.n_neighbours),
             ("curves", cb * self.n_curves),
-            ("status", [(0.0, 1.0), (0.0, uid), (-1.0, nc), (-1.0, nc)]),
+            ("status", [flag, (0.0, uid, ids, False), (-1.0, nc, cs, False),
+                        (-1.0, nc, cs, False)]),
             ("inbox", ib * self.n_inbox),
         ]
-        slices, lows, highs, start = {}, [], [], 0
+        slices, elems, start = {}, [], 0
         for name, bounds in fields:
             slices[name] = slice(start, start + len(bounds))
             start += len(bounds)
-            lows += [b[0] for b in bounds]
-            highs += [b[1] for b in bounds]
+            elems += bounds
+        low, high, scale, squash = (np.asarray(col) for col in zip(*elems))
+        norm_scale = scale.astype(np.float32)
+        norm_scale[slices["curve_distance"]] = 1.0 / FINE_DISTANCE
         object.__setattr__(self, "slices", slices)
-        object.__setattr__(self, "low", np.asarray(lows, dtype=np.float32))
-        object.__setattr__(self, "high", np.asarray(highs, dtype=np.float32))
+        object.__setattr__(self, "low", _outward(low, -np.inf))
+        object.__setattr__(self, "high", _outward(high, np.inf))
+        object.__setattr__(self, "scale", scale.astype(np.float32))
+        object.__setattr__(self, "squash", squash.astype(np.bool_))
+        object.__setattr__(self, "norm_scale", norm_scale)
+        object.__setattr__(self, "_squashed", np.flatnonzero(squash))
 
     @property
     def size(self) -> int:
@@ -263,9 +376,29 @@ class ObsLayout:
     def __getitem__(self, name: str) -> slice:
         return self.slices[name]
 
-    def space(self) -> spaces.Box:
-        """The observation space (finite bounds)."""
-        return spaces.Box(self.low, self.high, dtype=np.float32)
+    def space(self, obs_mode: str = "raw") -> spaces.Space:
+        """The observation space of `obs_mode` (see `OBS_MODES` in `curve_env.config`)."""
+        if obs_mode == "raw":
+            return spaces.Box(self.low, self.high, dtype=np.float32)
+        if obs_mode == "normalized":
+            return spaces.Box(self.normalize(self.low), self.normalize(self.high), dtype=np.float32)
+        if obs_mode == "dict":  # an OrderedDict keeps the layout's order (a dict would be sorted)
+            return spaces.Dict(OrderedDict(
+                (name, spaces.Box(self.low[sl], self.high[sl], dtype=np.float32))
+                for name, sl in self.slices.items()))
+        raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+
+    def normalize(self, obs: NDArray) -> NDArray[np.float32]:
+        """(..., D) raw observations -> the normalised ones (see the class docstring), in
+        [-1, 1]."""
+        x = np.multiply(obs, self.norm_scale, dtype=np.float32)
+        s = x[..., self._squashed]
+        x[..., self._squashed] = s / (1.0 + np.abs(s))
+        return x
+
+    def as_dict(self, row: NDArray) -> dict[str, NDArray]:
+        """One (D,) observation as views of its named groups (the `dict` observation)."""
+        return {name: row[sl] for name, sl in self.slices.items()}
 
     def neighbours(self, obs: NDArray) -> NDArray:
         """(..., K, 8) view of the neighbour slots (fields in NEIGHBOUR_FIELDS order)."""

@@ -39,7 +39,8 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
 from curve_env.batched import BatchedSim
-from training.vec_env import FINE_DISTANCE, ObsTransform
+from curve_env.spaces import FINE_DISTANCE
+from training.vec_env import ObsTransform
 
 
 class BatchedCurveVecEnv(VecEnv):
@@ -58,8 +59,7 @@ class BatchedCurveVecEnv(VecEnv):
         self.render_mode = None
         self.n_arenas = self.sim.n_arenas
         self.n_robots = self.sim.n_robots
-        robot = self.sim.cfg.robot
-        self.transform = ObsTransform(self.sim.layout, "motion", robot.max_speed, robot.max_omega)
+        self.transform = ObsTransform(self.sim.layout, "motion")
         self._idx = np.asarray(self.transform._idx, dtype=np.int64)
         self._scale = np.asarray(self.transform._scale, dtype=np.float32)
         self._d = self.sim.layout["curve_distance"].start

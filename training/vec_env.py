@@ -34,8 +34,8 @@ motion command (clipped to [-1, 1]).
 Observations: `obs_mode="full"` passes the env's observation unchanged; `obs_mode="motion"`
 (the default for training) keeps only what motion needs (own motion, target curve geometry,
 ring gaps, neighbours' relative positions and velocities, admitted flag), drops integer UIDs and
-the inbox, scales lengths by `LENGTH_SCALE` and speeds by the robot's top speed so inputs are
-O(1), and appends tanh(curve distance / `FINE_DISTANCE`) for millimetre resolution near the curve. `ObsTransform` does this and is rebuilt from the saved config at evaluation.
+the inbox, scales each element by the env layout's `ObsLayout.scale` (lengths by
+`curve_env.spaces.LENGTH_SCALE`, speeds by the robot's top speed) so inputs are O(1), and appends tanh(curve distance / `FINE_DISTANCE`) for millimetre resolution near the curve. `ObsTransform` does this and is rebuilt from the saved config at evaluation.
 
 `supersuit_vec_env` (fixed robot sets)
 --------------------------------------
@@ -60,25 +60,28 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import curve_env
 from curve_env.config import EnvConfig
-from curve_env.spaces import ACTION_DIM, MOTION, ObsLayout
+from curve_env.spaces import ACTION_DIM, FINE_DISTANCE, MOTION, ObsLayout
 
-LENGTH_SCALE = 0.25
-"""length [m] that `obs_mode="motion"` divides positions and distances by"""
-FINE_DISTANCE = 0.02
-"""`obs_mode="motion"` adds tanh(signed curve distance / FINE_DISTANCE): mm resolution near the curve"""
 OBS_MODES = ("full", "motion")
 COMMS_SOURCES = ("reference", "none")
+MOTION_FIELDS = ("velocity", "angular_velocity", "curve_distance", "curve_point", "curve_tangent",
+                 "curve_curvature", "desired_speed", "spacing", "ring_gap", "preview")
+"""fields `obs_mode="motion"` keeps whole, then per neighbour slot MOTION_NEIGHBOUR and the
+admitted flag of `status`"""
+MOTION_NEIGHBOUR = (0, 1, 2, 3, 4, 7)
+"""neighbour slot fields kept: present, rel x, rel y, rel vx, rel vy, admitted"""
 
 
 # --------------------------------------------------------------------- observation transform
 @dataclass(frozen=True)
 class ObsTransform:
-    """Maps the env's (n, D) observations to what the policy sees (n, D')."""
+    """Maps the env's raw (n, D) observations to what the policy sees (n, D').
+
+    "motion": `obs[..., index] * scale` (the env layout's own `ObsLayout.scale`), then
+    tanh(curve distance / FINE_DISTANCE) appended; "full": the observation as is."""
 
     layout: ObsLayout
     mode: str
-    max_speed: float
-    max_omega: float
 
     def __post_init__(self) -> None:
         if self.mode not in OBS_MODES:
@@ -91,46 +94,41 @@ class ObsTransform:
 
     @classmethod
     def for_env(cls, env, mode: str) -> ObsTransform:
-        robot = env.cfg.robot
-        return cls(env.layout, mode, robot.max_speed, robot.max_omega)
+        if env.cfg.obs_mode != "raw":
+            raise ValueError("the training adapters transform raw observations: the env's "
+                             f"obs_mode must be 'raw', got {env.cfg.obs_mode!r}")
+        return cls(env.layout, mode)
 
     def _plan(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         lay = self.layout
         if self.mode == "full":
             idx = np.arange(lay.size)
             return idx, np.ones(lay.size, dtype=np.float32), lay.low.copy(), lay.high.copy()
-        L, v, w = LENGTH_SCALE, self.max_speed, self.max_omega
-        idx: list[int] = []
-        scale: list[float] = []
-
-        def take(name: str, s: float, offsets: range | None = None) -> None:
-            sl = lay[name]
-            for i in range(sl.start, sl.stop) if offsets is None else (sl.start + o for o in offsets):
-                idx.append(i)
-                scale.append(1.0 / s)
-
-        take("velocity", v)
-        take("angular_velocity", w)
-        take("curve_distance", L)
-        take("curve_point", L)
-        take("curve_tangent", 1.0)
-        take("curve_curvature", 1.0 / L)
-        take("desired_speed", v)
-        take("spacing", L)
-        take("ring_gap", L)
-        take("preview", L)
+        idx = [i for name in MOTION_FIELDS for i in range(lay[name].start, lay[name].stop)]
         nb = lay["neighbours"].start
-        for k in range(lay.n_neighbours):  # present, rel x, rel y, rel vx, rel vy, admitted
-            for off, s in ((0, 1.0), (1, L), (2, L), (3, v), (4, v), (7, 1.0)):
-                idx.append(nb + 8 * k + off)
-                scale.append(1.0 / s)
-        take("status", 1.0, range(0, 1))  # admitted flag
+        idx += [nb + 8 * k + off for k in range(lay.n_neighbours) for off in MOTION_NEIGHBOUR]
+        idx.append(lay["status"].start)  # admitted flag
         idx_a = np.asarray(idx, dtype=np.int64)
-        scale_a = np.asarray(scale, dtype=np.float32)
+        scale_a = lay.scale[idx_a]
         a, b = lay.low[idx_a] * scale_a, lay.high[idx_a] * scale_a
         lo = np.append(np.minimum(a, b), -1.0).astype(np.float32)
         hi = np.append(np.maximum(a, b), 1.0).astype(np.float32)
         return idx_a, scale_a, lo, hi
+
+    def describe(self) -> dict[str, Any]:
+        """The transform as JSON-able data: what it selects and scales (for config.json and
+        exported policies)."""
+        names = {i: f"{name}[{i - sl.start}]" for name, sl in self.layout.slices.items()
+                 for i in range(sl.start, sl.stop)}
+        out: dict[str, Any] = {"mode": self.mode, "input_dim": self.layout.size,
+                               "output_dim": self.size, "index": self._idx.tolist(),
+                               "fields": [names[i] for i in self._idx.tolist()],
+                               "scale": self._scale.tolist()}
+        if self.mode == "motion":
+            out["appended"] = {"formula": "tanh(obs[index] / fine_distance)",
+                               "index": self.layout["curve_distance"].start,
+                               "fine_distance": FINE_DISTANCE}
+        return out
 
     @property
     def size(self) -> int:

@@ -12,7 +12,7 @@ all robots), the algorithm, callbacks, `learn`, save. A run directory holds
 
 | file | what |
 |---|---|
-| `config.json` | the resolved configuration (env, adapter, algorithm hyperparameters, seed) |
+| `config.json` | the resolved configuration (env, adapter, algorithm hyperparameters, seed) and `observation`: the selection and scales `ObsTransform` applies |
 | `model.zip` | the final model, also rewritten at every time-based checkpoint (latest) |
 | `checkpoints/model_<steps>.zip` | checkpoints every `--checkpoint-minutes` and every `--checkpoint-steps` |
 | `progress.csv`, `events.out.tfevents.*` | SB3 logger: CSV and TensorBoard (`tensorboard --logdir runs`) |
@@ -364,6 +364,7 @@ def main(argv: list[str] | None = None) -> Path:
     config["env_resolved"] = {"max_robots": getattr(venv, "n_slots", None), "num_envs": venv.num_envs,
                               "observation_dim": int(venv.observation_space.shape[0]),
                               "action_dim": int(venv.action_space.shape[0])}
+    config["observation"] = venv.transform.describe()  # what the policy's input is made of
     config["argv"] = list(sys.argv[1:] if argv is None else argv)
     (run_dir / "config.json").write_text(json.dumps(config, indent=1, default=str))
 

@@ -23,8 +23,8 @@ curve for ring gaps, the sensing radius for neighbours, 3 x the robot's limits f
 the index table is in `curve_env.spaces` (`env.layout` gives named slices). Everything is
 local to the robot: its own motion, its target curve near it, ring gaps to its neighbours on
 that curve, robots within its sensing radius, its inbox. `obs_mode="normalized"` gives the
-same row with every element in [-1, 1] (`ObsLayout.normalize`; the settled curve distance of a
-few mm reads 0.1-0.2), `obs_mode="dict"` a `Dict` of the raw row's named groups (views).
+same row with every element in [-1, 1] (`ObsLayout.normalize`; the settled curve distance of
+0.3 mm reads 0.2-0.3), `obs_mode="dict"` a `Dict` of the raw row's named groups (views).
 
 Rewards
 -------

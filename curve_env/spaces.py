@@ -217,9 +217,13 @@ LENGTH_SCALE = 0.25
 """characteristic length [m] (the default spacing u_d): `ObsLayout.scale` divides positions,
 distances and gaps by it"""
 FINE_DISTANCE = 0.02
-"""characteristic size of the signed curve distance in the normalised observation [m]: a settled
-robot (a few mm off the curve) reads about 0.1-0.2 there, one 1 m away 0.98 (training's motion
-view appends tanh(distance / FINE_DISTANCE) for the same reason)"""
+"""training's motion view (`training.vec_env.ObsTransform`) appends tanh(curve distance /
+FINE_DISTANCE) [m] for millimetre resolution near the curve"""
+NORMALIZED_DISTANCE = 0.001
+"""characteristic size of the signed curve distance in the normalised observation [m]: robots
+settled on the curve sit 0.27 mm (reference controller) to 0.34 mm (trained PPO, 0.9 mm at
+worst) off it, which reads 0.2-0.5 there; 1 cm reads 0.91, the 5 cm claim tolerance 0.98 (the
+coarse distance is in `curve_point`, at LENGTH_SCALE)"""
 SPEED_MARGIN = 3.0
 """bound of observed speeds and yaw rates over the robot's own limits: robots pinched between
 others are pushed up to about 2.5 x their top speed (`curve_env.physics`)"""
@@ -296,7 +300,7 @@ class ObsLayout:
     1 / top speed, yaw rates by 1 / top turn rate, curvature by LENGTH_SCALE, ids by 1 / their
     largest value; flags, unit vectors and bits by 1. `normalize` is the normalised
     observation: x * scale, passed through softsign x / (1 + |x|) for the lengths, speeds and
-    curvature (`squash`), with the curve distance at FINE_DISTANCE instead of LENGTH_SCALE;
+    curvature (`squash`), with the curve distance at NORMALIZED_DISTANCE instead of LENGTH_SCALE;
     every element then lies in [-1, 1]."""
 
     n_neighbours: int
@@ -359,7 +363,7 @@ class ObsLayout:
             elems += bounds
         low, high, scale, squash = (np.asarray(col) for col in zip(*elems))
         norm_scale = scale.astype(np.float32)
-        norm_scale[slices["curve_distance"]] = 1.0 / FINE_DISTANCE
+        norm_scale[slices["curve_distance"]] = 1.0 / NORMALIZED_DISTANCE
         object.__setattr__(self, "slices", slices)
         object.__setattr__(self, "low", _outward(low, -np.inf))
         object.__setattr__(self, "high", _outward(high, np.inf))

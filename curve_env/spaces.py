@@ -29,6 +29,13 @@ Neighbours are the K nearest robots within the sensing radius, nearest first; ab
 all zeros with uid and curve -1. The target curve is the assigned one once admitted, else the one
 the robot's last action chose, else the nearest.
 
+Bounds are what the values can reach in the env's config (`ObsLayout.for_config`): distances
+and curve points the diagonal of the arena and curves, curvature 1 / the smallest curvature
+radius, ring gaps the longest curve L, spacing the largest u_d, neighbours the sensing radius,
+speeds and yaw rates SPEED_MARGIN x the robot's limits, the desired speed v_d x the largest
+speed-profile value. `ObsLayout.scale` gives each element's characteristic size and
+`ObsLayout.normalize` the normalised observation (`obs_mode="normalized"`, all in [-1, 1]).
+
 Action (float32 Box [-1, 1]^9)
 ==============================
 

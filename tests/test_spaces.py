@@ -27,8 +27,8 @@ NEVER_AT_BOUND = ("velocity", "angular_velocity", "curve_distance", "curve_point
 def random_actions(env, obs, rng):
     """Random actions, the forward command biased to full speed."""
     act = {a: rng.uniform(-1, 1, 9).astype(np.float32) for a in env.agents}
-    for a in act:
-        act[a][0] = rng.uniform(0.5, 1.0)
+    for a_i in act.values():
+        a_i[0] = rng.uniform(0.5, 1.0)
     return act
 
 
@@ -157,9 +157,10 @@ def test_normalized_is_the_raw_row_normalised_and_inside_minus_one_one():
     x[lay["curve_distance"]] = 0.27e-3  # the reference's settled distance [m]
     x[lay["curve_point"]] = (1.0, -2.0)
     y = lay.normalize(x)
-    assert y[lay["curve_distance"]][0] == pytest.approx(0.27 / 1.27, rel=1e-6)
-    assert 0.27e-3 / lay.ranges.distance < 1e-3 < 0.2 < y[lay["curve_distance"]][0]
-    assert NORMALIZED_DISTANCE == 1e-3
+    x_d = 0.27e-3 / NORMALIZED_DISTANCE
+    assert y[lay["curve_distance"]][0] == pytest.approx(x_d / (1 + x_d), rel=1e-6)
+    assert y[lay["curve_distance"]][0] > 0.2  # what a policy sees of a settled robot
+    assert 0.27e-3 / lay.ranges.distance < 1e-3  # what a bounds-based rescaling leaves of it
     p = np.array([1.0, -2.0]) / LENGTH_SCALE
     assert y[lay["curve_point"]] == pytest.approx(p / (1 + np.abs(p)), rel=1e-6)
 
@@ -184,7 +185,7 @@ def test_settled_reference_distance_reads_large_when_normalised():
 
 
 def test_dict_mode_is_views_of_the_raw_row():
-    raw_env, raw = rollout("raw")
+    _, raw = rollout("raw")
     env, dic = rollout("dict")
     space = env.observation_space("robot_0")
     assert list(space.spaces) == list(env.layout.slices)

@@ -525,7 +525,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return obs_d, rew_d, info_d
 
     def _obs_out(self, row: NDArray[np.float32]):
-        """A stored (D,) observation row as the env returns it (`obs_mode`)."""
+        """A stored (D,) observation row (normalised already) as the env returns it."""
         return self.layout.as_dict(row) if self.cfg.obs_mode == "dict" else row
 
     def _agent_dicts(self, keep: NDArray[np.int64], obs: NDArray[np.float32], rec: StepRecord,

@@ -14,7 +14,8 @@ Action Space
 
 Observation Space
 -----------------
-The multi-robot env's per-robot observation (`curve_env.spaces`).
+The multi-robot env's per-robot observation (`curve_env.spaces`), in its `obs_mode` (the
+reference controller behind the view reads the raw rows).
 
 Rewards
 -------
@@ -46,9 +47,10 @@ class SingleRobotEnv(gymnasium.Env):
         if not isinstance(neighbours, int) or isinstance(neighbours, bool) or neighbours < 0:
             raise ValueError(f"neighbours must be an integer >= 0, got {neighbours!r}")
         self.render_mode = render_mode
+        self.obs_mode = config.pop("obs_mode", "raw")
         self.multi = CurveTrackingEnv(curves=curve, n_robots=1 + neighbours, max_cycles=max_cycles,
                                       render_mode=render_mode, **config)
-        self.observation_space = self.multi.observation_space(LEARNER)
+        self.observation_space = self.multi.layout.space(self.obs_mode)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._reference = None
         self._obs: dict = {}
@@ -61,7 +63,7 @@ class SingleRobotEnv(gymnasium.Env):
             self._reference = ReferencePolicy(self.multi)
         self._obs, infos = self.multi.reset(seed=seed, options=options)
         self._reference.reset()
-        return self._obs[LEARNER], infos[LEARNER]
+        return self.multi.layout.view(self._obs[LEARNER], self.obs_mode), infos[LEARNER]
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64)
@@ -72,7 +74,8 @@ class SingleRobotEnv(gymnasium.Env):
         actions[LEARNER][:2] = np.clip(a, -1.0, 1.0)
         obs, rew, term, trunc, infos = self.multi.step(actions)
         self._obs = {k: v for k, v in obs.items() if k in self.multi.agents}
-        return obs[LEARNER], rew[LEARNER], bool(term[LEARNER]), bool(trunc[LEARNER]), infos[LEARNER]
+        return (self.multi.layout.view(obs[LEARNER], self.obs_mode), rew[LEARNER],
+                bool(term[LEARNER]), bool(trunc[LEARNER]), infos[LEARNER])
 
     def render(self):
         return self.multi.render()

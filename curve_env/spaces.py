@@ -407,6 +407,12 @@ class ObsLayout:
         x[..., self._squashed] = s / (1.0 + np.abs(s))
         return x
 
+    def view(self, row: NDArray, obs_mode: str) -> NDArray | dict[str, NDArray]:
+        """One raw (D,) observation as `obs_mode` gives it."""
+        if obs_mode == "normalized":
+            return self.normalize(row)
+        return self.as_dict(row) if obs_mode == "dict" else row
+
     def as_dict(self, row: NDArray) -> dict[str, NDArray]:
         """One (D,) observation as views of its named groups (the `dict` observation)."""
         return {name: row[sl] for name, sl in self.slices.items()}

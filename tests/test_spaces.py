@@ -227,3 +227,24 @@ def test_motion_transform_takes_the_layouts_scales():
     assert y[:, 3] == pytest.approx(x[:, 3] / LENGTH_SCALE, rel=1e-6)
     assert np.array_equal(t.describe()["scale"], lay.scale[t.describe()["index"]].tolist())
     assert math.isclose(y[0, -1], math.tanh(x[0, 3] / 0.02), rel_tol=1e-6)
+
+
+@pytest.mark.parametrize("mode", ["normalized", "dict"])
+def test_single_robot_view_gives_each_mode(mode):
+    """The view's reference controller reads raw rows; the learner gets its mode."""
+    import gymnasium
+
+    env = gymnasium.make("curve_env/SingleRobot-v0", obs_mode=mode, neighbours=2)
+    raw = gymnasium.make("curve_env/SingleRobot-v0", neighbours=2)
+    o, _ = env.reset(seed=5)
+    r, _ = raw.reset(seed=5)
+    for _ in range(20):
+        assert env.observation_space.contains(o)
+        expected = env.unwrapped.multi.layout.view(r, mode)
+        if mode == "dict":
+            assert all(np.array_equal(o[k], expected[k]) for k in expected)
+        else:
+            assert np.array_equal(o, expected)
+        a = env.action_space.sample()
+        o, *_ = env.step(a)
+        r, *_ = raw.step(a)

@@ -407,6 +407,21 @@ class ObsLayout:
         x[..., self._squashed] = s / (1.0 + np.abs(s))
         return x
 
+    def element_names(self) -> list[str]:
+        """(D,) a name per element: 'velocity[0]', 'neighbours[2].x', 'status.uid', ..."""
+        groups = {"neighbours": NEIGHBOUR_FIELDS, "curves": CURVE_FIELDS, "inbox": INBOX_FIELDS}
+        names = []
+        for name, sl in self.slices.items():
+            n = sl.stop - sl.start
+            if name in groups:
+                f = groups[name]
+                names += [f"{name}[{i // len(f)}].{f[i % len(f)]}" for i in range(n)]
+            elif name == "status":
+                names += [f"status.{f}" for f in STATUS_FIELDS]
+            else:
+                names += [f"{name}[{i}]" for i in range(n)]
+        return names
+
     def view(self, row: NDArray, obs_mode: str) -> NDArray | dict[str, NDArray]:
         """One raw (D,) observation as `obs_mode` gives it."""
         if obs_mode == "normalized":

@@ -118,8 +118,7 @@ class ObsTransform:
     def describe(self) -> dict[str, Any]:
         """The transform as JSON-able data: what it selects and scales (for config.json and
         exported policies)."""
-        names = {i: f"{name}[{i - sl.start}]" for name, sl in self.layout.slices.items()
-                 for i in range(sl.start, sl.stop)}
+        names = self.layout.element_names()
         out: dict[str, Any] = {"mode": self.mode, "input_dim": self.layout.size,
                                "output_dim": self.size, "index": self._idx.tolist(),
                                "fields": [names[i] for i in self._idx.tolist()],

@@ -4,15 +4,18 @@
 #
 #   bash scripts/ci_rllib.sh [pytest options...]
 #
-# Creates (or reuses) .venv-rllib beside the project (CURVE_ENV_RLLIB_VENV overrides the path),
-# installs torch 2.13.0 first (so nothing pulls a CUDA build; TORCH_INDEX_URL, if set, is passed
-# to pip as --index-url), then the project with the rllib extra. Installation is skipped while
-# pyproject.toml is unchanged since the last one (a hash kept in the venv).
+# Creates (or reuses) .venv-rllib beside the project (CURVE_ENV_RLLIB_VENV overrides the path)
+# and installs the exact versions these tests passed with, `locks/rllib.txt` (hash-checked, torch
+# as its CPU build; `python3 scripts/dev.py lock --rllib` rewrites it from a venv that passed),
+# then the project itself without dependencies, and runs `pip check`. Installation is skipped
+# while the lock, pyproject.toml and this script are unchanged since the last one (a hash kept in
+# the venv).
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 VENV="${CURVE_ENV_RLLIB_VENV:-$ROOT/.venv-rllib}"
 PY="$VENV/bin/python"
-TORCH="torch==2.13.0"
+PIP="pip==26.3.1"
+LOCK="$ROOT/locks/rllib.txt"
 BASE_PYTHON="${PYTHON:-$(command -v python3.11 || command -v python3)}"
 
 if [ ! -x "$PY" ]; then
@@ -20,12 +23,13 @@ if [ ! -x "$PY" ]; then
     "$BASE_PYTHON" -m venv "$VENV"
 fi
 STAMP="$VENV/.curve_env_rllib_install"
-DIGEST="$(cat "$ROOT/pyproject.toml" "$0" | "$PY" -c 'import hashlib, sys; print(hashlib.sha256(sys.stdin.buffer.read()).hexdigest())')"
+DIGEST="$(cat "$LOCK" "$ROOT/pyproject.toml" "$0" | "$PY" -c 'import hashlib, sys; print(hashlib.sha256(sys.stdin.buffer.read()).hexdigest())')"
 if [ ! -f "$STAMP" ] || [ "$(cat "$STAMP")" != "$DIGEST" ]; then
-    echo "+ pip install $TORCH, then -e $ROOT[rllib] pytest"
-    "$PY" -m pip install -q --upgrade pip
-    "$PY" -m pip install -q ${TORCH_INDEX_URL:+--index-url "$TORCH_INDEX_URL"} "$TORCH"
-    "$PY" -m pip install -q -e "$ROOT[rllib]" "pytest>=8"
+    echo "+ pip install --require-hashes --no-deps -r locks/rllib.txt, then -e $ROOT --no-deps"
+    "$PY" -m pip install -q "$PIP"
+    "$PY" -m pip install -q --require-hashes --no-deps -r "$LOCK"
+    "$PY" -m pip install -q --no-deps --no-build-isolation -e "$ROOT"
+    "$PY" -m pip check
     echo "$DIGEST" > "$STAMP"
 fi
 

@@ -18,8 +18,10 @@ Usage:
                                                             pyproject.toml allows (.venv-floors)
     python3 scripts/dev.py bench [options...]               benchmarks.throughput
     python3 scripts/dev.py setup                            install only
-    python3 scripts/dev.py lock                             rewrite locks/dev.txt from the
-                                                            current .venv (after the suite passed)
+    python3 scripts/dev.py lock [--rllib]                   rewrite locks/dev.txt from the
+                                                            current .venv (after the suite passed;
+                                                            --rllib: locks/rllib.txt from
+                                                            .venv-rllib)
 """
 
 from __future__ import annotations
@@ -33,6 +35,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 LOCK = ROOT / "locks" / "dev.txt"
+RLLIB_LOCK = ROOT / "locks" / "rllib.txt"
+"""the RLlib venv's lock (Ray 2.60 pins gymnasium 1.2.2), installed by scripts/ci_rllib.sh"""
+RLLIB_VENV = Path(os.environ.get("CURVE_ENV_RLLIB_VENV", ROOT / ".venv-rllib"))
 VENV = Path(os.environ.get("CURVE_ENV_VENV", ROOT / ".venv"))
 LATEST_VENV = Path(os.environ.get("CURVE_ENV_LATEST_VENV", ROOT / ".venv-latest"))
 FLOORS_VENV = Path(os.environ.get("CURVE_ENV_FLOORS_VENV", ROOT / ".venv-floors"))
@@ -146,29 +151,30 @@ def print_drift(py: str) -> None:
         print(f"  {name}: {old} -> {new}")
 
 
-def write_lock() -> int:
-    """Rewrite `locks/dev.txt` from the packages installed in `.venv` (run after the suite passed)."""
-    py = str(_python(VENV))
+def write_lock(venv: Path = VENV, lock: Path = LOCK) -> int:
+    """Rewrite `lock` from the packages installed in `venv` (run after the suite passed there)."""
+    py = str(_python(venv))
     frozen = subprocess.run([py, "-m", "pip", "freeze", "--exclude-editable"], check=True,
                             capture_output=True, text=True).stdout
-    uv = VENV / "bin" / "uv"
+    uv = venv / "bin" / "uv"
     if not uv.exists():
         _run([py, "-m", "pip", "install", "-q", UV])
     with tempfile.TemporaryDirectory() as tmp:
         pins = Path(tmp) / "tested.txt"
         pins.write_text(frozen)
-        LOCK.parent.mkdir(exist_ok=True)
+        lock.parent.mkdir(exist_ok=True)
         _run([str(uv), "pip", "compile", str(pins), "--generate-hashes", "--no-header",
               "--annotation-style", "line", "--python-version", "3.11",
-              *_find_links(), "-o", str(LOCK)])
-    body = LOCK.read_text().replace(f"-r {pins}", "the tested venv")
-    LOCK.write_text(
+              *_find_links(), "-o", str(lock)])
+    body = lock.read_text().replace(f"-r {pins}", "the tested venv")
+    lock.write_text(
         "# The exact versions the test suite passed with (python 3.11, linux x86_64), made by\n"
-        "# `python3 scripts/dev.py lock` (uv pip compile --generate-hashes over the tested venv's\n"
-        "# pip freeze). Installed by scripts/dev.py with pip --require-hashes --no-deps.\n"
+        f"# `python3 scripts/dev.py lock{' --rllib' if lock == RLLIB_LOCK else ''}` (uv pip compile "
+        "--generate-hashes over the tested venv's pip freeze).\n"
+        "# Installed with pip --require-hashes --no-deps (scripts/dev.py, scripts/ci_rllib.sh).\n"
         "# torch is the CPU build 2.13.0+cpu: pip finds it through the machine's find-links.\n"
         + body)
-    print(f"wrote {LOCK.relative_to(ROOT)}: {len(_pins(body.splitlines()))} packages")
+    print(f"wrote {lock.relative_to(ROOT)}: {len(_pins(body.splitlines()))} packages")
     return 0
 
 
@@ -178,7 +184,7 @@ def main(argv: list[str]) -> int:
         return 2
     cmd, rest = argv[0], argv[1:]
     if cmd == "lock":
-        return write_lock()
+        return write_lock(RLLIB_VENV, RLLIB_LOCK) if "--rllib" in rest else write_lock()
     which = {"--latest": ensure_latest, "--floors": ensure_floors}
     chosen = [a for a in rest if a in which]
     rest = [a for a in rest if a not in which]

@@ -1,4 +1,5 @@
-"""A typed `Args` dataclass as a command line: one flag per field, its docstring as the help."""
+"""A typed `Args` dataclass as a command line (one flag per field, its docstring as the help),
+and the checks that end bad input in `error: ...` with exit status 2 before a run starts."""
 
 from __future__ import annotations
 
@@ -6,8 +7,12 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import math
+import os
+import sys
 import textwrap
 import typing
+from pathlib import Path
 from typing import Any
 
 
@@ -65,3 +70,94 @@ def build_parser(cls: type, description: str | None = None) -> argparse.Argument
 def parse_given(cls: type, argv: list[str] | None = None, description: str | None = None) -> dict:
     """Only the fields given on the command line, {name: value}."""
     return vars(build_parser(cls, description).parse_args(argv))
+
+
+def fail(message: str) -> typing.NoReturn:
+    """End a command-line run on bad input: `<prog>: error: message` on stderr, exit status 2
+    (argparse's convention, so every bad input ends alike)."""
+    print(f"{Path(sys.argv[0]).name}: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def flag(name: str) -> str:
+    """The command-line spelling of a field name."""
+    return "--" + name.replace("_", "-")
+
+
+def check_int(name: str, value: Any, lo: int, hi: int) -> int:
+    """`value` if it is an integer in [lo, hi], else ValueError naming the flag."""
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{flag(name)} must be an integer in [{lo}, {hi}], got {value!r}")
+    return value
+
+
+def check_float(name: str, value: Any, lo: float, hi: float, open_low: bool = False) -> float:
+    """`value` as a float if it is a finite number in [lo, hi] ((lo, hi] with `open_low`)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{flag(name)} must be a number, got {value!r}")
+    x = float(value)
+    if not (math.isfinite(x) and (lo < x if open_low else lo <= x) and x <= hi):
+        raise ValueError(f"{flag(name)} must be in {'(' if open_low else '['}{lo}, {hi}], got {value!r}")
+    return x
+
+
+def _nearest_existing(path: Path) -> Path:
+    for p in (path, *path.parents):
+        if p.exists():
+            return p
+    return Path(".")
+
+
+def _check_creatable(name: str, path: Path) -> None:
+    base = _nearest_existing(path.parent if not path.exists() else path)
+    if not base.is_dir():
+        raise ValueError(f"{flag(name)} {str(path)!r}: {str(base)!r} is not a directory")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag(name)} {str(path)!r}: {str(base)!r} is not writable")
+
+
+def check_output_file(name: str, value: str) -> Path:
+    """An output file path that can be written: a regular file or a new name in a writable
+    directory (which may not exist yet); ValueError naming the flag otherwise."""
+    path = Path(value)
+    if path.exists() and not path.is_file():
+        raise ValueError(f"{flag(name)} {value!r} exists and is not a regular file")
+    if path.is_file() and not os.access(path, os.W_OK):
+        raise ValueError(f"{flag(name)} {value!r} is not writable")
+    _check_creatable(name, path.parent if path.is_file() else path)
+    return path
+
+
+def check_output_dir(name: str, value: str) -> Path:
+    """An output directory: an existing writable one, or one that can be created."""
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{flag(name)} {value!r} exists and is not a directory")
+    _check_creatable(name, path)
+    return path
+
+
+def check_input_file(name: str, value: str, max_bytes: int = 1 << 20) -> Path:
+    """An existing regular file of at most `max_bytes`."""
+    path = Path(value)
+    if not path.is_file():
+        raise ValueError(f"{flag(name)} {value!r} does not exist or is not a regular file")
+    if path.stat().st_size > max_bytes:
+        raise ValueError(f"{flag(name)} {value!r} is larger than {max_bytes} bytes")
+    return path
+
+
+def read_yaml_config(name: str, value: str) -> dict[str, Any]:
+    """The mapping in a YAML config file; ValueError naming the flag for anything else."""
+    import yaml
+
+    path = check_input_file(name, value)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        raise ValueError(f"{flag(name)} {value!r} is not valid YAML ({str(e)[:200]})") from None
+    doc = {} if doc is None else doc
+    if not isinstance(doc, dict) or not all(isinstance(v, dict) or k == "scenario" for k, v in doc.items()):
+        raise ValueError(f"{flag(name)} {value!r} must map section names (env, adapter, train, "
+                         "ppo, sac) to mappings")
+    return doc

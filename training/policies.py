@@ -3,7 +3,7 @@
 Every policy has the same two calls, so evaluation treats them alike:
 
 ```python
-pol = load_policy("runs/circle__ppo__0__1700000000/model.zip")
+pol = load_policy("runs/circle__ppo__0__1700000000/model.zip")   # trust=False: no unpickling
 pol.reset(env, seed=0)           # at the start of each episode
 actions = pol(obs)               # obs: agent -> observation; returns agent -> Box(9) action
 ```
@@ -19,8 +19,13 @@ actions = pol(obs)               # obs: agent -> observation; returns agent -> B
 `random` and `zero` keep the reference's messages so that they face the same admission protocol
 as a motion-only learner; pass `comms="none"` to silence them.
 
-Security: an SB3 `.zip` holds pickled Python objects (cloudpickle), and loading one can run
-arbitrary code. Load models only from sources you trust.
+Loading a `.zip` never unpickles by default: an SB3 zip's `data` entry holds cloudpickle, which
+can run arbitrary code, so the policy is rebuilt from the run's `config.json` (its `policy`
+entry, written by `training.train`: algo, spaces, net_arch, activation; older runs: the env,
+adapter and hyperparameters it records) and only the weights are read, with
+`torch.load(weights_only=True)` (`training.model_files`). `trust=True` (`--trust-model` in
+`training.evaluate`) uses SB3's own `load`, which unpickles; it is the only way to load a foreign
+SB3 zip that has no curve_env `config.json`.
 """
 
 from __future__ import annotations
@@ -71,18 +76,23 @@ class CommsPolicy:
 class ModelPolicy:
     """A trained SB3 model driving the env through the adapter options of its run.
 
-    Loading the `.zip` unpickles Python objects: only load models you trust.
+    `trust=False` (default) rebuilds the policy from the run's config.json and reads only its
+    weights; `trust=True` unpickles the zip with SB3's `load` (see the module docstring).
+    Raises ValueError for a missing, corrupt or mismatching model or config.
     """
 
-    def __init__(self, path: str | Path, name: str | None = None) -> None:
+    def __init__(self, path: str | Path, name: str | None = None, trust: bool = False) -> None:
         self.path = Path(path)
         if not self.path.is_file():
-            raise ValueError(f"model file {str(self.path)!r} does not exist")
-        self.config = find_run_config(self.path)
-        self.options = AdapterOptions(**self.config.get("adapter", {}))
+            raise ValueError(f"model file {str(self.path)!r} does not exist or is not a file")
+        self.config = find_run_config(self.path, required=not trust)
+        try:
+            self.options = AdapterOptions(**self.config.get("adapter", {}))
+            self.options.validate()
+        except TypeError as e:
+            raise ValueError(f"config.json of {str(self.path)!r}: bad adapter options ({e})") from None
         self.name = name or model_name(self.path)
-        algo = self.config.get("algo", "ppo")
-        self.model = load_model(self.path, algo)
+        self.model = load_model(self.path, self.config, trust)
         self._transform: ObsTransform | None = None
         self._comms = None
 
@@ -127,25 +137,81 @@ def reference_actions(comms, obs: dict[str, NDArray], names: list[str]) -> NDArr
     return np.stack([np.asarray(ref[a], dtype=np.float64) for a in names])
 
 
-def load_model(path: str | Path, algo: str):
-    """`PPO.load` / `SAC.load` on CPU. Unpickles the file: only for trusted models."""
+def load_model(path: str | Path, config: dict[str, Any], trust: bool = False):
+    """The model of `path` on CPU, something with `predict` and `observation_space`.
+
+    Untrusted (default): the SB3 policy `policy_spec_of(config)` describes, weights from
+    policy.pth with `torch.load(weights_only=True)`, never unpickling. Trusted: `PPO.load` /
+    `SAC.load` (unpickles the zip's `data`: only for files you trust).
+    """
+    from training.model_files import load_policy_weights, zip_members
+
+    if not trust:
+        return load_policy_weights(Path(path), policy_spec_of(config))
     from stable_baselines3 import PPO, SAC
 
     classes = {"ppo": PPO, "sac": SAC}
+    algo = config.get("algo", "ppo")
     if algo not in classes:
         raise ValueError(f"algo must be one of {sorted(classes)}, got {algo!r}")
-    return classes[algo].load(str(path), device="cpu")
+    if "data" not in zip_members(Path(path)):
+        raise ValueError(f"model file {str(path)!r} has no 'data' entry: not an SB3 model")
+    try:
+        return classes[algo].load(str(path), device="cpu")
+    except Exception as e:  # noqa: BLE001 -- SB3's load raises anything for a broken file
+        raise ValueError(f"SB3 could not load {str(path)!r} as {algo}: "
+                         f"{type(e).__name__}: {str(e)[:300]}") from None
 
 
-def find_run_config(model_path: Path) -> dict[str, Any]:
-    """The run's `config.json`, next to the model or one level up (checkpoints/)."""
+def policy_spec_of(config: dict[str, Any]) -> dict[str, Any]:
+    """The policy architecture a run's config.json records (`training.model_files.policy_spec`).
+
+    Runs from before that entry existed: algo and policy_kwargs from the hyperparameters, the
+    spaces from the adapter over the recorded env (as `training.train` built them).
+    """
+    from training.model_files import box_to_json
+    from training.vec_env import CurveVecEnv
+
+    if "policy" in config:
+        return config["policy"]
+    algo = config.get("algo", "ppo")
+    hp = config.get("hyperparameters", {})
+    if not isinstance(hp, dict) or not isinstance(hp.get("policy_kwargs", {}), dict):
+        raise ValueError("config.json: hyperparameters and their policy_kwargs must be mappings")
+    kwargs = dict(hp.get("policy_kwargs", {}))
+    if "use_sde" in hp:
+        kwargs["use_sde"] = hp["use_sde"]
+    try:
+        venv = CurveVecEnv(config.get("env", {}), n_envs=1, seed=None,
+                           options=AdapterOptions(**config.get("adapter", {})))
+    except TypeError as e:
+        raise ValueError(f"config.json: bad env or adapter section ({e})") from None
+    venv.close()
+    return {"algo": algo, "kwargs": kwargs, "observation_space": box_to_json(venv.observation_space),
+            "action_space": box_to_json(venv.action_space)}
+
+
+def find_run_config(model_path: Path, required: bool = True) -> dict[str, Any]:
+    """The run's `config.json`, next to the model or one level up (checkpoints/).
+
+    Without one: ValueError if `required`, else {} (default adapter options).
+    """
     for d in (model_path.parent, model_path.parent.parent):
         cfg = d / "config.json"
         if cfg.is_file():
-            return json.loads(cfg.read_text())
+            try:
+                doc = json.loads(cfg.read_text())
+            except (OSError, UnicodeDecodeError, ValueError) as e:
+                raise ValueError(f"{str(cfg)!r} is not valid JSON ({e})") from None
+            if not isinstance(doc, dict):
+                raise ValueError(f"{str(cfg)!r} must hold a JSON object, got {type(doc).__name__}")
+            return doc
+    if not required:
+        return {}
     raise ValueError(
-        f"no config.json next to {str(model_path)!r} or in its parent: it holds the adapter "
-        "options (observation mode, comms, residual) the model was trained with"
+        f"no config.json next to {str(model_path)!r} or in its parent: it holds the architecture "
+        "and the adapter options (observation mode, comms, residual) the model was trained with; "
+        "a foreign SB3 model loads only with --trust-model (trust=True), which unpickles it"
     )
 
 
@@ -156,8 +222,9 @@ def model_name(path: Path) -> str:
     return run.name if stem == "model" else f"{run.name}/{stem}"
 
 
-def load_policy(spec: str, comms: str = "reference", preset: str = "epuck"):
-    """A policy from a name in `BUILTIN` or a model path (see the module docstring)."""
+def load_policy(spec: str, comms: str = "reference", preset: str = "epuck", trust: bool = False):
+    """A policy from a name in `BUILTIN` or a model path (see the module docstring); `trust`
+    lets a model `.zip` be unpickled by SB3 (see `ModelPolicy`)."""
     if spec == "reference":
         return CommsPolicy("reference", "reference", "reference", preset)
     if spec in ("random", "zero"):
@@ -167,6 +234,6 @@ def load_policy(spec: str, comms: str = "reference", preset: str = "epuck"):
 
         return RLlibPolicy(spec)
     if spec.endswith(".zip") or Path(spec).is_file():
-        return ModelPolicy(spec)
+        return ModelPolicy(spec, trust=trust)
     raise ValueError(f"policy must be one of {BUILTIN}, a model .zip or an RLlib checkpoint "
                      f"folder, got {spec!r}")

@@ -15,8 +15,14 @@ shows mean ± std over all episodes of the grid; the JSON holds one object per p
 its printed name, with every `curve_env.metrics` key (means over episodes; dict-valued keys are
 averaged per entry), plus `"std"` (spreads), `"episodes"` (per-episode metrics) and `"seeds"`.
 
-Models are SB3 `.zip` files: loading one unpickles Python objects and can run arbitrary code.
-Only evaluate models from sources you trust.
+Models are SB3 `.zip` files, loaded without unpickling: the policy is rebuilt from the run's
+`config.json` and only its weights are read (`training.policies`). `--trust-model` lets SB3's
+own `load` unpickle the zip instead (it can run arbitrary code: only for files you trust); a
+foreign SB3 zip without a curve_env `config.json` loads only that way.
+
+Every argument is checked before the first episode (policies loaded, every curve and robot
+count built once, output paths writable and distinct); bad input ends in `error: ...` on
+stderr with exit status 2.
 """
 
 from __future__ import annotations
@@ -31,7 +37,14 @@ import numpy as np
 
 import curve_env
 from curve_env.metrics import EpisodeRecorder, compute
-from training.cli import parse_given
+from training.cli import (check_float, check_int, check_output_dir, check_output_file, fail,
+                          parse_given, read_yaml_config)
+
+MAX_EPISODES = 10_000
+"""episodes per curve and robot count"""
+MAX_SECONDS = 86_400.0
+"""longest episode [s]"""
+PLOT_FILES = ("metrics.png", "trajectories.png", "learning_curve.png")
 
 TABLE_KEYS = (
     "curve_distance_mean", "curve_distance_max", "spacing_min_ratio", "speed_mean", "speed_cv",
@@ -71,6 +84,8 @@ class Args:
     """a training run directory: its progress.csv / eval.csv give the learning curve figure"""
     video: str | None = None
     """write one mp4/gif per policy of the first episode into this directory"""
+    trust_model: bool = False
+    """load model .zip files with SB3's `load`, which unpickles them (runs code in the file)"""
 
 
 def run_episode(policy, env_config: dict[str, Any], seed: int, settle: float,
@@ -345,21 +360,15 @@ def write_videos(policies: list, names: list[str], base_env: dict, grid: list, s
 
 # ------------------------------------------------------------------------------- main
 def main(argv: list[str] | None = None) -> dict:
+    """The command line; bad input: `error: ...` on stderr and exit status 2."""
     import torch
-
-    from training.policies import load_policy
 
     torch.set_num_threads(1)
     args = Args(**parse_given(Args, argv, __doc__.split("\n\n")[0]))
-    base_env: dict[str, Any] = {}
-    if args.config:
-        import yaml
-
-        base_env.update(yaml.safe_load(Path(args.config).read_text()).get("env", {}))
-    if args.actuation is not None:
-        base_env["actuation"] = args.actuation
-    policies = [load_policy(p, comms=args.comms) for p in args.policy]
-    grid = episode_grid(args.curve, args.robots, args.episodes, args.seed)
+    try:
+        base_env, policies, grid = prepare(args)
+    except ValueError as e:
+        fail(str(e))
     results = evaluate_policies(policies, grid, base_env, args.seconds, args.settle,
                                 keep_trajectory=bool(args.plot))
     doc = summary(results)
@@ -381,6 +390,79 @@ def main(argv: list[str] | None = None) -> dict:
         Path(args.video).mkdir(parents=True, exist_ok=True)
         write_videos(policies, list(results), base_env, grid, args.seconds, Path(args.video))
     return doc
+
+
+def prepare(args: Args) -> tuple[dict[str, Any], list, list[tuple[str, int, int]]]:
+    """(base env config, loaded policies, episode grid), every argument checked first.
+
+    Raises ValueError naming the flag for anything the run would fail on later.
+    """
+    from training.policies import load_policy
+
+    check_int("episodes", args.episodes, 1, MAX_EPISODES)
+    check_int("seed", args.seed, 0, 2**32 - 1 - args.episodes)
+    check_float("seconds", args.seconds, 0.0, MAX_SECONDS, open_low=True)
+    check_float("settle", args.settle, 0.0, args.seconds)
+    if args.settle >= args.seconds:
+        raise ValueError(f"--settle ({args.settle}) must be shorter than --seconds ({args.seconds})")
+    if args.comms not in ("reference", "none"):
+        raise ValueError(f"--comms must be 'reference' or 'none', got {args.comms!r}")
+    if not args.policy or not args.curve or not args.robots:
+        raise ValueError("--policy, --curve and --robots each need at least one value")
+    base_env: dict[str, Any] = {}
+    if args.config:
+        env = read_yaml_config("config", args.config).get("env", {})
+        base_env.update(env)
+    if args.actuation is not None:
+        base_env["actuation"] = args.actuation
+    _check_outputs(args)
+    grid = episode_grid(args.curve, args.robots, args.episodes, args.seed)
+    for curve in args.curve:  # every env of the grid builds (bad curve, robot count, option)
+        for n in args.robots:
+            check_int("robots", n, 1, 10**6)
+            try:
+                curve_env.parallel_env(**env_config_for(base_env, curve, n, args.seconds)).close()
+            except (ValueError, TypeError) as e:
+                raise ValueError(f"--curve {curve!r} --robots {n}: {e}") from None
+    policies = []
+    for spec in args.policy:
+        try:
+            policies.append(load_policy(spec, comms=args.comms, trust=args.trust_model))
+        except ValueError as e:
+            raise ValueError(f"--policy {spec!r}: {e}") from None
+    return base_env, policies, grid
+
+
+def _check_outputs(args: Args) -> None:
+    """Output paths writable, and none of them an input or another output."""
+    inputs = {Path(p).resolve() for p in args.policy if Path(p).is_file()}
+    if args.config:
+        inputs.add(Path(args.config).resolve())
+    taken: dict[Path, str] = {}
+    if args.json:
+        path = check_output_file("json", args.json).resolve()
+        taken[path] = "--json"
+    if args.plot:
+        out = check_output_dir("plot", args.plot).resolve()
+        for name in PLOT_FILES:
+            if out / name in taken:
+                raise ValueError(f"--plot {args.plot!r} would overwrite the --json file {name}")
+            taken[out / name] = "--plot"
+    if args.video:
+        check_output_dir("video", args.video)
+        import importlib.util
+
+        missing = [m for m in ("pygame", "imageio") if importlib.util.find_spec(m) is None]
+        if missing:
+            raise ValueError(f"--video needs {' and '.join(missing)} (pip install pygame-ce imageio)")
+    if args.run_dir is not None:
+        if not Path(args.run_dir).is_dir():
+            raise ValueError(f"--run-dir {args.run_dir!r} is not a directory")
+        if not args.plot:
+            raise ValueError("--run-dir only feeds the learning-curve figure of --plot")
+    for path, name in taken.items():
+        if path in inputs:
+            raise ValueError(f"{name} {str(path)!r} is one of the input files")
 
 
 if __name__ == "__main__":

@@ -142,8 +142,8 @@ def read_tensors(path: Path, names: list[str] | None = None) -> dict[str, Any]:
     wanted = present if names is None else names
     missing = [n for n in wanted if f"{n}.pth" not in members]
     if missing:
-        raise ValueError(f"model file {str(path)!r} has no {', '.join(f'{n}.pth' for n in missing)}"
-                         f" (members: {sorted(members)})")
+        raise ValueError(f"model file {str(path)!r} has no {', '.join(f'{n}.pth' for n in missing)}:"
+                         f" not a complete SB3 model (truncated?); members: {sorted(members)[:8]}")
     out: dict[str, Any] = {}
     with zipfile.ZipFile(path) as zf:
         for name in wanted:

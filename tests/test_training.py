@@ -15,6 +15,7 @@ from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.vec_env import VecCheckNan
 
 from training import evaluate, train
+from training.model_files import policy_spec
 from training.policies import ModelPolicy, load_policy
 from training.vec_env import (AdapterOptions, CurveVecEnv, ObsTransform, compose_actions,
                               supersuit_vec_env)
@@ -215,8 +216,10 @@ def test_evaluate_table_has_every_policy_on_identical_seeds(tmp_path, capsys):
     run = tmp_path / "run"
     run.mkdir()
     venv = CurveVecEnv(dict(curves="circle", n_robots=3, max_cycles=50), seed=0)
-    PPO("MlpPolicy", venv, n_steps=16, batch_size=48, seed=0, device="cpu").save(run / "model.zip")
-    (run / "config.json").write_text(json.dumps({"algo": "ppo", "adapter": {}}))
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=48, seed=0, device="cpu")
+    model.save(run / "model.zip")
+    (run / "config.json").write_text(json.dumps({"algo": "ppo", "adapter": {},
+                                                 "policy": policy_spec(model)}))
     out = tmp_path / "eval.json"
     doc = evaluate.main(["--policy", "reference", "--policy", "random", "--policy", "zero",
                          "--policy", str(run / "model.zip"), "--episodes", "2", "--seed", "7",
@@ -286,6 +289,7 @@ def test_batched_training_logs_terms_and_its_model_drives_the_pymunk_env(tmp_pat
 
 @pytest.mark.parametrize("flag", [("--residual",), ("--obs-mode", "full"),
                                   ("--learn-comms",)])
-def test_batched_training_refuses_adapters_it_cannot_serve(tmp_path, flag):
-    with pytest.raises(ValueError, match="batched training"):
+def test_batched_training_refuses_adapters_it_cannot_serve(tmp_path, capsys, flag):
+    with pytest.raises(SystemExit) as exc:
         _train(tmp_path, "ppo", 64, "--batched", "2", *flag)
+    assert exc.value.code == 2 and "batched training" in capsys.readouterr().err

@@ -238,8 +238,9 @@ def truncate_csv(path: Path, column: str, last: int) -> None:
 
 
 def resumed_logger(run_dir: Path, steps: int, stdout: bool):
-    """An SB3 logger that appends to progress.csv and continues TensorBoard in `run_dir`,
-    purging TensorBoard events at or after `steps` that a killed segment left behind."""
+    """An SB3 logger that appends to progress.csv and continues TensorBoard in `run_dir`;
+    TensorBoard hides the events after `steps` that a killed segment left behind (the rows of
+    progress.csv after `steps` are dropped)."""
     from stable_baselines3.common.logger import (CSVOutputFormat, HumanOutputFormat, Logger,
                                                  TensorBoardOutputFormat)
     from torch.utils.tensorboard import SummaryWriter
@@ -255,7 +256,7 @@ def resumed_logger(run_dir: Path, steps: int, stdout: bool):
 
     class PurgingTensorBoard(TensorBoardOutputFormat):
         def __init__(self, folder: Path) -> None:
-            self.writer = SummaryWriter(log_dir=str(folder), purge_step=steps)
+            self.writer = SummaryWriter(log_dir=str(folder), purge_step=steps + 1)
             self._is_closed = False
 
     progress = run_dir / "progress.csv"

@@ -207,7 +207,11 @@ def test_train_validates_arguments_before_the_run(tmp_path, capsys):
         (["--hp", "bogus=1"], "bogus"),
         (["--hp", "n_steps"], "NAME=VALUE"),
         (["--hp", "policy_kwargs=3"], "policy_kwargs"),
-        (["--hp", "n_steps=abc"], "hyperparameters"),
+        (["--hp", "n_steps=abc"], "--hp n_steps"),
+        (["--hp", "n_steps=0"], "--hp n_steps"),
+        (["--hp", "gamma=2"], "--hp gamma"),
+        (["--hp", "learning_rate=-1"], "--hp learning_rate"),
+        (["--hp", "clip_range=[1, 2]"], "hyperparameters"),
         (["--reward", "distance=heavy"], "--reward"),
         (["--schedule", "{not json"], "--schedule"),
         (["--robots", "0"], "robot"),
@@ -229,6 +233,15 @@ def test_train_validates_arguments_before_the_run(tmp_path, capsys):
         err = _exit_error(capsys, train.main, ["--total-timesteps", "64", *extra, *argv])
         assert expected in err, (argv, err)
         assert not out.exists(), argv  # nothing written before the checks pass
+
+
+def test_train_refuses_a_buffer_larger_than_the_ram_share(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(train, "MAX_BUFFER_FRACTION", 1e-9)  # any buffer is too large
+    for algo, name in (("ppo", "n_steps"), ("sac", "buffer_size")):
+        err = _exit_error(capsys, train.main, ["--algo", algo, "--robots", "2",
+                                              "--run-dir", str(tmp_path / algo)])
+        assert f"--hp {name}" in err and "GiB" in err
+        assert not (tmp_path / algo).exists()
 
 
 # ------------------------------------------------------------------------ safe loading

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -84,6 +85,8 @@ def test_sigkill_then_resume_loses_nothing_before_the_checkpoint(tmp_path):
     assert before_rows and int(before_rows[-1]["time/total_timesteps"]) == steps
     before_files = _digests(run)
     saved = read_tensors(run / "checkpoints" / f"model_{steps}.zip")
+    twin = tmp_path / "twin"
+    shutil.copytree(run, twin)
 
     resumed = train.prepare(parse_given(train.Args, ["--resume", str(run), "--no-progress-bar"]))
     model = resumed.model
@@ -111,6 +114,12 @@ def test_sigkill_then_resume_loses_nothing_before_the_checkpoint(tmp_path):
     assert len(list(run.glob("events.out.tfevents.*"))) == 2
     tb = _scalar_steps(run, "time/fps")
     assert tb == ts  # the killed segment's events after the checkpoint are purged
+
+    # the same checkpoint resumed again trains to the same weights
+    train.execute(train.prepare(parse_given(train.Args, ["--resume", str(twin), "--no-progress-bar"])))
+    a = read_tensors(run / "checkpoints" / f"model_{total}.zip", ["policy"])["policy"]
+    b = read_tensors(twin / "checkpoints" / f"model_{total}.zip", ["policy"])["policy"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
@@ -152,6 +161,8 @@ def test_sac_resume_restores_the_replay_buffer(tmp_path):
         np.testing.assert_array_equal(buf.observations[:buf.pos], z["observations"])
         np.testing.assert_array_equal(buf.actions[:buf.pos], z["actions"])
     saved = read_tensors(run / "checkpoints" / f"model_{steps}.zip")
+    twin = tmp_path / "twin"
+    shutil.copytree(run, twin)
     assert torch.equal(resumed.model.log_ent_coef, saved["pytorch_variables"]["log_ent_coef"])
     for k, v in resumed.model.policy.state_dict().items():
         assert torch.equal(v, saved["policy"][k]), k

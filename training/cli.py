@@ -80,8 +80,8 @@ def fail(message: str) -> typing.NoReturn:
 
 
 def flag(name: str) -> str:
-    """The command-line spelling of a field name."""
-    return "--" + name.replace("_", "-")
+    """The command-line spelling of a field name ('hp x' stays as `--hp x`)."""
+    return "--" + (name if " " in name else name.replace("_", "-"))
 
 
 def check_int(name: str, value: Any, lo: int, hi: int) -> int:

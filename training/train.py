@@ -245,6 +245,18 @@ def _check_train(train: dict[str, Any]) -> None:
             raise ValueError(f"{flag(name)} must be a string, got {train[name]!r}")
 
 
+HP_INT_LIMITS = {"n_steps": (1, 10**7), "batch_size": (1, 10**8), "n_epochs": (1, 10**4),
+                 "buffer_size": (1, 10**8), "learning_starts": (0, 10**12),
+                 "train_freq": (1, 10**7), "gradient_steps": (-1, 10**6),
+                 "target_update_interval": (1, 10**7), "stats_window_size": (1, 10**6)}
+"""[lo, hi] of the integer hyperparameters (SB3 checks some of them with `assert` only)"""
+HP_FLOAT_LIMITS = {"gamma": (0.0, 1.0), "gae_lambda": (0.0, 1.0), "tau": (0.0, 1.0),
+                   "vf_coef": (0.0, 1e6), "max_grad_norm": (0.0, 1e12)}
+"""[lo, hi] of the real-valued hyperparameters given as plain numbers"""
+MAX_BUFFER_FRACTION = 0.5
+"""largest share of the machine's RAM the rollout or replay buffer may take"""
+
+
 def _check_hyperparameters(algo: str, hp: dict[str, Any]) -> None:
     accepted = set(inspect.signature(ALGOS[algo].__init__).parameters) - set(RESERVED_HP)
     unknown = sorted(set(hp) - accepted)
@@ -253,6 +265,29 @@ def _check_hyperparameters(algo: str, hp: dict[str, Any]) -> None:
                          f"'{algo}' section); accepted: {sorted(accepted)}")
     if not isinstance(hp.get("policy_kwargs", {}), dict):
         raise ValueError(f"hyperparameter policy_kwargs must be a mapping, got {hp['policy_kwargs']!r}")
+    for name, (lo, hi) in HP_INT_LIMITS.items():
+        if name in hp:
+            check_int(f"hp {name}", hp[name], lo, hi)
+    for name, (lo, hi) in HP_FLOAT_LIMITS.items():
+        if name in hp:
+            check_float(f"hp {name}", hp[name], lo, hi)
+    for name in ("learning_rate", "clip_range"):  # also a schedule name or callable in SB3
+        if isinstance(hp.get(name), (int, float)):
+            check_float(f"hp {name}", hp[name], 0.0, 1e3, open_low=True)
+
+
+def _check_buffer_memory(config: dict[str, Any], venv) -> None:
+    """Refuse a rollout / replay buffer larger than `MAX_BUFFER_FRACTION` of the RAM."""
+    hp = config["hyperparameters"]
+    row = 4 * (2 * int(np.prod(venv.observation_space.shape)) + int(venv.action_space.shape[0]) + 6)
+    if config["algo"] == "ppo":
+        name, rows = "n_steps", int(hp.get("n_steps", 2048)) * venv.num_envs
+    else:  # SB3 keeps buffer_size rows, at least one per env
+        name, rows = "buffer_size", max(int(hp.get("buffer_size", 1_000_000)), venv.num_envs)
+    ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if rows * row > MAX_BUFFER_FRACTION * ram:
+        raise ValueError(f"--hp {name}={hp.get(name, 'default')}: the buffer would take "
+                         f"{rows * row / 2**30:.1f} GiB of {ram / 2**30:.1f} GiB RAM")
 
 
 class TrainingMetricsCallback(BaseCallback):
@@ -525,6 +560,11 @@ def prepare(given: dict[str, Any], argv: list[str] | None = None) -> Run:
     torch.manual_seed(seed)
     np.random.seed(seed)  # SB3 draws its own seeds from it only through set_random_seed
     venv = make_vec_env(config, seed)
+    try:
+        _check_buffer_memory(config, venv)
+    except ValueError:
+        venv.close()
+        raise
     algo_cls = ALGOS[config["algo"]]
     hp = dict(config["hyperparameters"])
     if "policy_kwargs" in hp:

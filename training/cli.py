@@ -148,7 +148,8 @@ def check_input_file(name: str, value: str, max_bytes: int = 1 << 20) -> Path:
 
 
 def read_yaml_config(name: str, value: str) -> dict[str, Any]:
-    """The mapping in a YAML config file; ValueError naming the flag for anything else."""
+    """The sections of a YAML training config file (`check_sections`); ValueError naming the
+    flag for a missing, oversized or malformed file."""
     import yaml
 
     path = check_input_file(name, value)
@@ -156,7 +157,12 @@ def read_yaml_config(name: str, value: str) -> dict[str, Any]:
         doc = yaml.safe_load(path.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
         raise ValueError(f"{flag(name)} {value!r} is not valid YAML ({str(e)[:200]})") from None
-    doc = {} if doc is None else doc
+    return check_sections(name, value, {} if doc is None else doc)
+
+
+def check_sections(name: str, value: str, doc: Any) -> dict[str, Any]:
+    """`doc` if it maps section names (env, adapter, train, ppo, sac, ...) to mappings (the
+    `scenario` entry excepted), so that every `doc.get(section, {})` is a mapping."""
     if not isinstance(doc, dict) or not all(isinstance(v, dict) or k == "scenario" for k, v in doc.items()):
         raise ValueError(f"{flag(name)} {value!r} must map section names (env, adapter, train, "
                          "ppo, sac) to mappings")

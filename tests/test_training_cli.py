@@ -197,6 +197,10 @@ def test_train_validates_arguments_before_the_run(tmp_path, capsys):
     bad_yaml.write_text("train: [1, 2")
     unknown_train = tmp_path / "unknown.yaml"
     unknown_train.write_text("train: {total_timestep: 5}")
+    int_curves = tmp_path / "int_curves.yaml"
+    int_curves.write_text("env: {curves: 5}")
+    list_scenario = tmp_path / "list_scenario.yaml"
+    list_scenario.write_text("scenario: [1]")
     out = tmp_path / "out"
     cases = [
         (["--total-timesteps", "0"], "--total-timesteps"),
@@ -224,6 +228,8 @@ def test_train_validates_arguments_before_the_run(tmp_path, capsys):
         (["--config", str(tmp_path / "missing.yaml")], "--config"),
         (["--config", str(bad_yaml)], "YAML"),
         (["--config", str(unknown_train)], "total_timestep"),
+        (["--config", str(int_curves)], "curves"),
+        (["--config", str(list_scenario)], "scenario"),
         (["--run-dir", str(a_file)], "--run-dir"),
         (["--run-dir", str(taken)], "already holds a run"),
         (["--resume", str(tmp_path)], "--resume"),

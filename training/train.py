@@ -218,8 +218,12 @@ def resolve(given: dict[str, Any]) -> dict[str, Any]:
             raise ValueError(f"--hp {k}={v!r} is not a YAML value ({e})") from None
     _check_hyperparameters(train["algo"], hp)
     curves = env.get("curves", ["circle"])
-    curves = [curves] if isinstance(curves, str) else list(curves)
+    if not (isinstance(curves, str) or (isinstance(curves, list) and curves)):
+        raise ValueError(f"env curves must be a curve name or a non-empty list, got {curves!r}")
+    curves = [curves] if isinstance(curves, str) else curves
     scenario = train.get("scenario") or doc.get("scenario") or str(curves[0])
+    if not isinstance(scenario, str):
+        raise ValueError(f"scenario must be a string, got {scenario!r}")
     for k in ("hp", "reward", "schedule", *ENV_FLAGS, *ADAPTER_FLAGS, "config", "resume"):
         train.pop(k, None)
     seed = check_int("seed", train.pop("seed"), 0, 2**32 - 1)

@@ -144,7 +144,8 @@ def test_a_signal_writes_a_checkpoint_at_the_current_timestep(tmp_path, signum):
 
 def test_sac_resume_restores_the_replay_buffer(tmp_path):
     run = tmp_path / "sac"
-    proc = _start(run, "--algo", "sac", "--total-timesteps", str(10**6), "--robots", "3",
+    total = 1500
+    proc = _start(run, "--algo", "sac", "--total-timesteps", str(total), "--robots", "3",
                   "--max-cycles", "100", "--hp", "learning_starts=60", "--hp", "batch_size=32",
                   "--hp", "buffer_size=3000", "--checkpoint-minutes", "0", "--no-progress-bar")
     _wait_for(proc, lambda: (run / "progress.csv").is_file()
@@ -166,4 +167,8 @@ def test_sac_resume_restores_the_replay_buffer(tmp_path):
     assert torch.equal(resumed.model.log_ent_coef, saved["pytorch_variables"]["log_ent_coef"])
     for k, v in resumed.model.policy.state_dict().items():
         assert torch.equal(v, saved["policy"][k]), k
-    resumed.venv.close()
+    assert 0 < steps < total
+    train.execute(resumed)
+    _, final = checkpoint.latest(run)
+    assert final["num_timesteps"] == total == resumed.model.num_timesteps
+    assert resumed.model.replay_buffer.pos * 3 == total  # nothing before the checkpoint lost

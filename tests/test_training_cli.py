@@ -26,7 +26,7 @@ from training.vec_env import CurveVecEnv
 
 torch.set_num_threads(1)
 RESULTS = Path(__file__).resolve().parents[1] / "training" / "results"
-ENV = dict(curves="circle", n_robots=3, max_cycles=50)
+ENV = {"curves": "circle", "n_robots": 3, "max_cycles": 50}
 
 
 class Touch:
@@ -267,7 +267,7 @@ def test_loading_never_unpickles_the_data_entry(run, tmp_path):
     np.testing.assert_array_equal(safe.model.predict(obs, deterministic=True)[0],
                                   reference.predict(obs, deterministic=True)[0])
     assert not marker.exists()
-    with pytest.raises(Exception):  # SB3's own load: the payload runs, policy_class is gone
+    with pytest.raises(ValueError, match="SB3 could not load"):  # the payload ran: no policy_class
         ModelPolicy(model, trust=True)
     assert marker.exists()
 

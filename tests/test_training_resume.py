@@ -42,7 +42,7 @@ def _wait_for(proc: subprocess.Popen, ready) -> None:
     deadline = time.monotonic() + HANG_GUARD
     while not ready():
         if proc.poll() is not None:
-            out, err = proc.communicate()
+            _, err = proc.communicate()
             pytest.fail(f"training ended early (status {proc.returncode}): {err.decode()[-2000:]}")
         if time.monotonic() > deadline:
             proc.kill()
@@ -78,7 +78,7 @@ def test_sigkill_then_resume_loses_nothing_before_the_checkpoint(tmp_path):
     proc.communicate()
     assert proc.returncode == -signal.SIGKILL
 
-    state_path, state = checkpoint.latest(run)
+    _, state = checkpoint.latest(run)
     steps = state["num_timesteps"]
     assert 0 < steps < total and steps % ROLLOUT == 0
     before_rows = [r for r in _rows(run / "progress.csv") if int(r["time/total_timesteps"]) <= steps]
@@ -153,7 +153,7 @@ def test_sac_resume_restores_the_replay_buffer(tmp_path):
     proc.send_signal(signal.SIGTERM)
     proc.communicate(timeout=HANG_GUARD)
     assert proc.returncode == 128 + signal.SIGTERM
-    state_path, state = checkpoint.latest(run)
+    _, state = checkpoint.latest(run)
     steps = state["num_timesteps"]
     resumed = train.prepare(parse_given(train.Args, ["--resume", str(run), "--no-progress-bar"]))
     buf = resumed.model.replay_buffer

@@ -241,8 +241,12 @@ def resumed_logger(run_dir: Path, steps: int, stdout: bool):
     """An SB3 logger that appends to progress.csv and continues TensorBoard in `run_dir`;
     TensorBoard hides the events after `steps` that a killed segment left behind (the rows of
     progress.csv after `steps` are dropped)."""
-    from stable_baselines3.common.logger import (CSVOutputFormat, HumanOutputFormat, Logger,
-                                                 TensorBoardOutputFormat)
+    from stable_baselines3.common.logger import (
+        CSVOutputFormat,
+        HumanOutputFormat,
+        Logger,
+        TensorBoardOutputFormat,
+    )
     from torch.utils.tensorboard import SummaryWriter
 
     class AppendCSV(CSVOutputFormat):

@@ -37,8 +37,15 @@ import numpy as np
 
 import curve_env
 from curve_env.metrics import EpisodeRecorder, compute
-from training.cli import (check_float, check_int, check_output_dir, check_output_file, fail,
-                          parse_given, read_yaml_config)
+from training.cli import (
+    check_float,
+    check_int,
+    check_output_dir,
+    check_output_file,
+    fail,
+    parse_given,
+    read_yaml_config,
+)
 
 MAX_EPISODES = 10_000
 """episodes per curve and robot count"""

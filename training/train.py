@@ -44,7 +44,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 import torch
@@ -53,8 +53,15 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 
 from training import checkpoint
-from training.cli import (check_float, check_int, check_output_dir, fail, flag, parse_given,
-                          read_yaml_config)
+from training.cli import (
+    check_float,
+    check_int,
+    check_output_dir,
+    fail,
+    flag,
+    parse_given,
+    read_yaml_config,
+)
 from training.model_files import policy_spec
 from training.vec_env import AdapterOptions, CurveVecEnv
 
@@ -346,7 +353,7 @@ class StopRequest:
         self.signum: int | None = None
         self._previous: dict[int, Any] = {}
 
-    def __enter__(self) -> StopRequest:
+    def __enter__(self) -> Self:
         if threading.current_thread() is threading.main_thread():
             self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
         return self

@@ -69,7 +69,7 @@ def _scalar_steps(run: Path, tag: str) -> list[int]:
     return [e.step for e in mux.Scalars(".", tag)]
 
 
-def test_sigkill_then_resume_loses_nothing_before_the_checkpoint(tmp_path):
+def test_sigkill_then_resume_loses_nothing_before_the_checkpoint(tmp_path, capsys):
     run = tmp_path / "run"
     total = 20 * ROLLOUT
     proc = _start(run, "--total-timesteps", str(total), "--checkpoint-steps", str(2 * ROLLOUT), *FAST)
@@ -102,6 +102,11 @@ def test_sigkill_then_resume_loses_nothing_before_the_checkpoint(tmp_path):
 
     _, final = checkpoint.latest(run)
     assert final["num_timesteps"] == total
+    for argv, expected in ((["--resume", str(run)], "complete"),
+                           (["--resume", str(run), "--seed", "3"], "takes only")):
+        with pytest.raises(SystemExit) as exc:
+            train.main(argv)
+        assert exc.value.code == 2 and expected in capsys.readouterr().err
     rows = _rows(run / "progress.csv")
     ts = [int(r["time/total_timesteps"]) for r in rows]
     assert ts == list(range(ROLLOUT, total + 1, ROLLOUT))  # every rollout once, none twice

@@ -122,7 +122,9 @@ def test_evaluate_refuses_broken_model_files(run, tmp_path, capsys, name, make, 
     ('{"algo": "ppo", "adapter": {"bogus": 1}}', "adapter"),
     ("{not json", "not valid JSON"),
     ("[1, 2]", "JSON object"),
-    ('{"algo": "dqn", "env": {}, "adapter": {}}', "algo"),
+    ('{"algo": "dqn", "adapter": {}, "env_resolved": {"observation_dim": 59, "action_dim": 2}}',
+     "algo"),
+    ('{"algo": "ppo", "adapter": {}}', "trust-model"),
 ])
 def test_evaluate_refuses_bad_config_beside_the_model(run, tmp_path, capsys, config, expected):
     model = _copy_run(run, tmp_path / "bad", config=config)
@@ -311,7 +313,8 @@ def test_foreign_zip_needs_trust_in_the_python_api(run, tmp_path):
 def test_committed_models_load_safely_with_the_actions_of_sb3_load(run_dir):
     safe = ModelPolicy(run_dir / "model.zip")
     reference = PPO.load(run_dir / "model.zip", device="cpu")
-    assert safe.model.observation_space == reference.observation_space
+    # recorded before config.json held the architecture: the observation bounds are not known
+    assert safe.model.observation_space.shape == reference.observation_space.shape
     assert safe.model.action_space == reference.action_space
     obs = _observations(reference.observation_space.shape)
     np.testing.assert_array_equal(safe.model.predict(obs, deterministic=True)[0],

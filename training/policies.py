@@ -167,28 +167,28 @@ def policy_spec_of(config: dict[str, Any]) -> dict[str, Any]:
     """The policy architecture a run's config.json records (`training.model_files.policy_spec`).
 
     Runs from before that entry existed: algo and policy_kwargs from the hyperparameters, the
-    spaces from the adapter over the recorded env (as `training.train` built them).
+    sizes from `env_resolved`, the action bounds [-1, 1] of `CurveVecEnv`, and unbounded
+    observations (an MLP policy does not read the observation bounds, only their number).
     """
-    from training.model_files import box_to_json
-    from training.vec_env import CurveVecEnv
-
     if "policy" in config:
         return config["policy"]
-    algo = config.get("algo", "ppo")
     hp = config.get("hyperparameters", {})
+    sizes = config.get("env_resolved", {})
     if not isinstance(hp, dict) or not isinstance(hp.get("policy_kwargs", {}), dict):
         raise ValueError("config.json: hyperparameters and their policy_kwargs must be mappings")
+    if not isinstance(sizes, dict) or not all(isinstance(sizes.get(k), int)
+                                              for k in ("observation_dim", "action_dim")):
+        raise ValueError("config.json records neither the policy architecture ('policy') nor the "
+                         "observation and action sizes ('env_resolved'); only --trust-model "
+                         "(trust=True, which unpickles) can load this model")
     kwargs = dict(hp.get("policy_kwargs", {}))
     if "use_sde" in hp:
         kwargs["use_sde"] = hp["use_sde"]
-    try:
-        venv = CurveVecEnv(config.get("env", {}), n_envs=1, seed=None,
-                           options=AdapterOptions(**config.get("adapter", {})))
-    except TypeError as e:
-        raise ValueError(f"config.json: bad env or adapter section ({e})") from None
-    venv.close()
-    return {"algo": algo, "kwargs": kwargs, "observation_space": box_to_json(venv.observation_space),
-            "action_space": box_to_json(venv.action_space)}
+    n_obs, n_act = sizes["observation_dim"], sizes["action_dim"]
+    return {"algo": config.get("algo", "ppo"), "kwargs": kwargs,
+            "observation_space": {"low": [-np.inf] * n_obs, "high": [np.inf] * n_obs,
+                                  "dtype": "float32"},
+            "action_space": {"low": [-1.0] * n_act, "high": [1.0] * n_act, "dtype": "float32"}}
 
 
 def find_run_config(model_path: Path, required: bool = True) -> dict[str, Any]:

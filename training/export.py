@@ -20,8 +20,9 @@ overwrite columns 2..8 with that source's actions. Residual models (the policy's
 to the reference's command) need the reference at run time and are refused.
 
 `OUT.json` beside the graph records the layout of the input row, the transform (indices, field
-names, scales), the action mapping, obs_mode and the library versions. `--policy` unpickles
-the model: export only models you trust.
+names, scales), the action mapping, obs_mode and the library versions. The model is loaded as
+`training.evaluate` loads it: the network rebuilt from the run's config.json, the weights with
+`torch.load(weights_only=True)`, nothing unpickled.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ class ExportedActor(torch.nn.Module):
 
     def __init__(self, model, transform: ObsTransform, algo: str, tail: NDArray[np.float32]) -> None:
         super().__init__()
-        self.policy = model.policy
+        self.policy = getattr(model, "policy", model)  # an SB3 algorithm or its policy
         self.algo = algo
         self.motion = transform.mode == "motion"
         self.register_buffer("index", torch.as_tensor(transform._idx, dtype=torch.int64))
@@ -105,7 +106,7 @@ def export(policy: str | Path, onnx_path: str | Path) -> tuple[Path, Path]:
         raise ValueError("a residual model adds its output to the reference controller's "
                          "command at run time: it cannot be exported on its own")
     algo = config.get("algo", "ppo")
-    model = load_model(policy, algo)
+    model = load_model(policy, config)
     env = curve_env.parallel_env(**config.get("env", {}))
     transform = ObsTransform.for_env(env, options.obs_mode)
     if (transform.size,) != tuple(model.observation_space.shape):

@@ -29,9 +29,16 @@ spacing below u_d, speed error along the curve, collisions and messages.
 
 Episode End
 -----------
-Truncation after `max_cycles` control steps. A robot that leaves (schedule or
+Truncation after `max_cycles` control steps; afterwards `step`, `add_robots` and
+`remove_robots` raise `ValueError` until `reset`. A robot that leaves (schedule or
 `remove_robots`) appears once with termination True. Joiners get fresh names from
-`possible_agents`; names are never reused within an episode.
+`possible_agents`; names are never reused within an episode: the schedule's joiners take the
+names after the first n_robots in schedule order, `add_robots` the ones after those (see
+`curve_env.config.ScheduleEvent` for the schedule's semantics).
+
+Before the first `reset` the read-only properties are well-defined empty values:
+`message_counters` all zero, `admission_attempts` and `assigned` empty, `state()` zeros,
+`snapshot()` no robots, `record` None.
 
 Arguments
 ---------
@@ -53,8 +60,8 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
 from curve_env import neighbours, observations, rewards, targets
-from curve_env.comms import MessageBus
-from curve_env.config import EnvConfig
+from curve_env.comms import Counters, MessageBus
+from curve_env.config import SPAWN_PAD, EnvConfig, shown
 from curve_env.curves import Curve
 from curve_env.physics import World
 from curve_env.robot import wheel_limit
@@ -69,8 +76,12 @@ from curve_env.spaces import (
 )
 from curve_env.tasks import load_tasks
 
-SPAWN_CLEARANCE = 0.02
-"""free space between spawned robots and any other robot [m]"""
+SPAWN_CLEARANCE = 2 * SPAWN_PAD
+"""free space between spawned robots and any other robot [m] (the fit check's padding)"""
+SPAWN_ROUNDS = 200
+"""rounds of 64 random candidate poses a spawn tries at least (plus 2 per robot placed)"""
+ADD_CHUNK = 256
+"""robots handed to the World per call (its overlap check is O(k * n) in memory)"""
 _NO_SLOTS = np.zeros(0, dtype=np.int64)
 _NO_SLOTS.setflags(write=False)
 STATE_FIELDS = 8
@@ -141,8 +152,16 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._obs_low = self.layout.low.astype(np.float64)
         self._obs_high = self.layout.high.astype(np.float64)
         self._weights = rewards.weight_array(cfg.reward)
+        self._fire_steps = [cfg.fire_step(e.t) for e in cfg.schedule]
+        self._join_base = np.cumsum([cfg.n_robots] + [e.add for e in cfg.schedule]).tolist()
+        """slot of each event's first joiner; the last entry is add_robots' first slot"""
+        self._named_at = {self._slot_of[n]: i for i, e in enumerate(cfg.schedule)
+                          if isinstance(e.remove, tuple) for n in e.remove}
+        """slot -> index of the schedule event that removes it by name"""
         self.agents: list[str] = []
         self._world: World | None = None
+        self._bus: MessageBus | None = None
+        self._ended = False
         self._renderer = None
         self._rng: np.random.Generator | None = None
         self.record: StepRecord | None = None
@@ -165,6 +184,14 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return self.codec.decode_one(action)
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode; `seed` an integer >= 0 (None: keep the generator, or draw one
+        from the OS on the first reset). `options` (None or a dict) is ignored: the env has none."""
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed must be None or an integer >= 0, got {shown(seed)}")
+            seed = int(seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be None or a dict, got {shown(options)}")
         if seed is not None or self._rng is None:
             self._rng, _ = seeding.np_random(seed)
         cfg = self.cfg
@@ -180,18 +207,25 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._hinted = np.zeros(n_slots, dtype=bool)
         self._target = np.full(n_slots, -1, dtype=np.int64)
         self._last_obs = np.zeros((n_slots, self.layout.size), dtype=np.float32)
-        self._next_slot = 0
+        self._next_slot = self._join_base[-1]  # add_robots' next name
         self._cycle = 0
-        self._events = list(cfg.schedule)
+        self._ended = False
+        self._event_i = 0  # the next schedule event
+        self._reserved = dict(self._named_at)  # slots a not yet fired event removes by name
+        self._waiting: list[int] = []  # scheduled joiners' slots still without a clear pose
         self._pending_leave: list[int] = []
         self.agents = []
-        self._spawn(cfg.n_robots)
+        slots = np.arange(cfg.n_robots, dtype=np.int64)
+        poses = self._find_poses(cfg.n_robots)
+        if len(poses) < cfg.n_robots:
+            raise ValueError(f"could not place n_robots={cfg.n_robots} robots clear of each "
+                             "other in the arena")
+        self._admit(slots, poses)
         obs, _, infos = self._observe(None)
         return obs, infos
 
     def step(self, actions: dict):
-        if self._world is None:
-            raise ValueError("call reset() before step()")
+        self._check_running("step")
         pending = self._pending_leave
         acting = ([a for a in self.agents if self._slot_of[a] not in pending] if pending
                   else list(self.agents))
@@ -205,8 +239,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         dec = self.codec.decode(act)
         self._world.step_live(self._commands(dec.motion))
         self._cycle += 1
-        now = self._cycle * self.cfg.control_dt
-        scheduled_leavers = self._apply_schedule(now)
+        scheduled_leavers = self._apply_schedule()
         obs, rew, infos = self._observe((slots, dec))
         for s in leavers:
             name = self.possible_agents[s]
@@ -219,6 +252,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             self._world.remove(scheduled_leavers)
             self._bus.leave(scheduled_leavers)
         truncate = self._cycle >= self.max_cycles
+        self._ended = truncate
         names = list(obs.keys())
         if gone:
             terminations = {a: self._slot_of[a] in gone for a in names}
@@ -234,25 +268,69 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return obs, rew, terminations, truncations, infos
 
     def add_robots(self, k: int) -> dict[str, NDArray]:
-        """Add k robots now at clear random poses; returns their first observations."""
-        if self._world is None:
-            raise ValueError("call reset() before add_robots()")
+        """Add k robots now at clear random poses; returns their first observations.
+
+        They take the next unused names after the schedule's joiners. Raises `ValueError`
+        (and changes nothing) if k is not a count >= 0, the names run out (max_robots), more
+        robots than the arena takes (`EnvConfig.fit_capacity`) would be in it, no clear poses
+        are found, or the episode has not started or has ended.
+        """
+        self._check_running("add_robots")
         if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 0:
-            raise ValueError(f"add_robots needs a count k >= 0, got {k!r}")
-        joined = self._spawn(int(k))
+            raise ValueError(f"add_robots needs a count k >= 0, got {shown(k)}")
+        free = self.cfg.max_robots - self._next_slot
+        if k > free:
+            raise ValueError(
+                f"add_robots({shown(k)}): only {free} of max_robots={self.cfg.max_robots} names are "
+                "left (names are never reused in an episode, and the schedule's joiners keep "
+                "theirs)")
+        k = int(k)
+        present = self._world.slots.size + len(self._waiting)
+        if present + k > self.cfg.fit_capacity():
+            raise ValueError(
+                f"add_robots({k}): {present + k} robots would not fit in the arena (at most "
+                f"{self.cfg.fit_capacity()}, see EnvConfig.fit_capacity)")
+        poses = self._find_poses(k)
+        if len(poses) < k:
+            raise ValueError(f"add_robots({k}): could not place {k} robots clear of the others")
+        joined = np.arange(self._next_slot, self._next_slot + k, dtype=np.int64)
+        self._next_slot += k
+        self._admit(joined, poses)
         obs, _, _ = self._observe(None, only=joined)
         return obs
 
     def remove_robots(self, names: list[str]) -> None:
-        """Mark robots to leave; each appears once with termination True at the next step."""
-        if self._world is None:
-            raise ValueError("call reset() before remove_robots()")
+        """Mark robots to leave; each appears once with termination True at the next step.
+
+        Raises `ValueError` (and marks nobody) for a name that is unknown, not alive, given
+        twice or already marked, one a later schedule event removes by name, or if the episode
+        has not started or has ended.
+        """
+        self._check_running("remove_robots")
+        if isinstance(names, str) or not isinstance(names, (list, tuple)):
+            raise ValueError(f"remove_robots needs a list of agent names, got {names!r}")
+        alive = set(self.agents)
+        slots: list[int] = []
         for name in names:
-            if name not in self._slot_of:
+            if not isinstance(name, str) or name not in self._slot_of:
                 raise ValueError(f"remove_robots: unknown agent {name!r}")
-            if name not in self.agents or self._slot_of[name] in self._pending_leave:
-                raise ValueError(f"remove_robots: agent {name!r} is not alive")
-            self._pending_leave.append(self._slot_of[name])
+            slot = self._slot_of[name]
+            if name not in alive or slot in self._pending_leave or slot in slots:
+                raise ValueError(f"remove_robots: agent {name!r} is not alive (or is given "
+                                 "twice, or already leaves at the next step)")
+            if slot in self._reserved:
+                raise ValueError(
+                    f"remove_robots: agent {name!r} is removed by schedule[{self._reserved[slot]}]"
+                    " (a scheduled removal by name always finds its robot)")
+            slots.append(slot)
+        self._pending_leave.extend(slots)
+
+    def _check_running(self, what: str) -> None:
+        if self._world is None:
+            raise ValueError(f"call reset() before {what}()")
+        if self._ended:
+            raise ValueError(f"{what}(): the episode has ended (truncated after max_cycles="
+                             f"{self.max_cycles} steps); call reset() first")
 
     def state(self) -> NDArray[np.float32]:
         """Global state: per slot (alive, x, y, cos h, sin h, vx, vy, assigned curve)."""
@@ -296,14 +374,16 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                         links=rec.links.copy(), refused=refused)
 
     @property
-    def message_counters(self):
-        """Episode totals of the message bus (`curve_env.comms.Counters`)."""
-        return self._bus.counters
+    def message_counters(self) -> Counters:
+        """Episode totals of the message bus (`curve_env.comms.Counters`); all zero before the
+        first reset."""
+        return Counters() if self._bus is None else self._bus.counters
 
     @property
     def admission_attempts(self) -> list:
-        """Closed admission attempts (`curve_env.comms.Attempt`), oldest first."""
-        return list(self._bus.closed)
+        """Closed admission attempts (`curve_env.comms.Attempt`), oldest first; empty before
+        the first reset."""
+        return [] if self._bus is None else list(self._bus.closed)
 
     @property
     def assigned(self) -> dict[str, int]:
@@ -360,62 +440,88 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         acc[over] *= (robot.max_accel / norm[over])[:, None]
         return acc
 
-    def _spawn(self, k: int) -> NDArray[np.int64]:
-        if self._next_slot + k > self.cfg.max_robots:
-            raise ValueError(
-                f"cannot add {k} robots: {self._next_slot} of max_robots={self.cfg.max_robots} "
-                "names are used (names are never reused in an episode)"
-            )
+    def _find_poses(self, k: int) -> NDArray:
+        """Up to k random positions (m, 2) [m], m <= k, clear of the robots in the world and of
+        each other by SPAWN_CLEARANCE and SPAWN_PAD from the walls; fewer only if the search
+        (SPAWN_ROUNDS + 2 k rounds of 64 candidates) finds no more."""
         if k == 0:
-            return np.zeros(0, dtype=np.int64)
-        st = self._world.state()
-        placed = [p for p in st.position[st.alive]]
+            return np.zeros((0, 2))
+        placed = self._world.live().position
         r = self.cfg.robot.radius
         w, h = self.cfg.arena
         min_d = 2 * r + SPAWN_CLEARANCE
-        new: list[NDArray] = []
-        for _ in range(200):
-            cand = self._rng.uniform((r + 0.01, r + 0.01), (w - r - 0.01, h - r - 0.01), size=(64, 2))
-            for p in cand:
-                others = np.asarray(placed + new).reshape(-1, 2)
-                if others.size == 0 or np.min(np.hypot(*(others - p).T)) >= min_d:
-                    new.append(p)
-                    if len(new) == k:
-                        break
-            if len(new) == k:
-                break
-        if len(new) < k:
-            raise ValueError(f"could not place {k} robots clear of the others in the arena")
-        slots = np.arange(self._next_slot, self._next_slot + k, dtype=np.int64)
-        self._next_slot += k
+        new = np.empty((k, 2))
+        m = 0
+        for _ in range(SPAWN_ROUNDS + 2 * k):
+            cand = self._rng.uniform((r + SPAWN_PAD, r + SPAWN_PAD),
+                                     (w - r - SPAWN_PAD, h - r - SPAWN_PAD), size=(64, 2))
+            clear = np.ones(len(cand), dtype=bool)
+            if placed.size:
+                d = np.hypot(cand[:, None, 0] - placed[None, :, 0],
+                             cand[:, None, 1] - placed[None, :, 1])
+                clear = d.min(axis=1) >= min_d
+            for p in cand[clear]:
+                if m == 0 or np.min(np.hypot(*(new[:m] - p).T)) >= min_d:
+                    new[m] = p
+                    m += 1
+                    if m == k:
+                        return new
+        return new[:m]
+
+    def _admit(self, slots: NDArray[np.int64], positions: NDArray) -> None:
+        """Put robots into empty `slots` (k,) ascending at `positions` (k, 2) [m], at rest with
+        random headings (holonomic: 0), and make them agents."""
+        k = slots.size
+        if k == 0:
+            return
         headings = self._rng.uniform(-np.pi, np.pi, size=k)
         if self.cfg.actuation == "holonomic":
             headings = np.zeros(k)
-        self._world.add(slots, np.asarray(new), headings)
+        for i in range(0, k, ADD_CHUNK):
+            self._world.add(slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK],
+                            headings[i:i + ADD_CHUNK])
         self._hinted[slots] = False
         self.agents = sorted(self.agents + [self.possible_agents[s] for s in slots],
                              key=self._slot_of.__getitem__)
-        return slots
 
-    def _apply_schedule(self, now: float) -> NDArray[np.int64]:
-        """Run the schedule's events due by `now` [s]: spawn joiners, return the leavers' slots."""
-        if not self._events or self._events[0].t > now + 1e-9:
+    def _place_waiting(self) -> None:
+        """Admit the waiting scheduled joiners, in order, as far as clear poses are found."""
+        poses = self._find_poses(len(self._waiting))
+        if len(poses):
+            self._admit(np.asarray(self._waiting[:len(poses)], dtype=np.int64), poses)
+            del self._waiting[:len(poses)]
+
+    def _apply_schedule(self) -> NDArray[np.int64]:
+        """Run the schedule's events due at this step (`ScheduleEvent` gives the semantics):
+        admit joiners, return the slots of the leavers (still in the world)."""
+        if self._waiting:
+            self._place_waiting()
+        events, fire = self.cfg.schedule, self._fire_steps
+        if self._event_i >= len(events) or fire[self._event_i] is None \
+                or fire[self._event_i] > self._cycle:
             return _NO_SLOTS
-        leaving = []
-        while self._events and self._events[0].t <= now + 1e-9:
-            ev = self._events.pop(0)
-            alive = [self._slot_of[a] for a in self.agents
-                     if self._slot_of[a] not in leaving and self._slot_of[a] not in self._pending_leave]
+        leaving: list[int] = []
+        while (self._event_i < len(events) and fire[self._event_i] is not None
+               and fire[self._event_i] <= self._cycle):
+            i, ev = self._event_i, events[self._event_i]
+            self._event_i += 1
             if isinstance(ev.remove, tuple):
                 for name in ev.remove:
-                    if name not in self._slot_of or self._slot_of[name] not in alive:
-                        raise ValueError(f"schedule removes {name!r}, which is not alive at t={ev.t} s")
-                    leaving.append(self._slot_of[name])
+                    slot = self._slot_of[name]
+                    del self._reserved[slot]
+                    if slot in self._waiting:
+                        self._waiting.remove(slot)  # never placed: its join is cancelled
+                    else:
+                        leaving.append(slot)
             elif ev.remove:
+                gone = set(leaving)
+                alive = [s for s in self._world.slots.tolist()
+                         if s not in gone and s not in self._reserved]
                 k = min(ev.remove, len(alive))
                 leaving += [int(s) for s in self._rng.choice(alive, size=k, replace=False)]
             if ev.add:
-                self._spawn(ev.add)
+                self._waiting.extend(range(self._join_base[i], self._join_base[i + 1]))
+                self._place_waiting()
         return np.asarray(sorted(leaving), dtype=np.int64)
 
     def _project_all(self, slots: NDArray[np.int64], pos: NDArray):

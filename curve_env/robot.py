@@ -10,13 +10,32 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 
+PARAM_BOUNDS: dict[str, tuple[float, float]] = {
+    "radius": (0.005, 0.5),
+    "mass": (1e-3, 1e3),
+    "wheel_radius": (1e-3, 0.5),
+    "axle_length": (1e-3, 1.0),
+    "max_wheel_speed": (1e-2, 1e3),
+    "max_accel": (1e-3, 1e3),
+    "holonomic_max_speed": (1e-3, 10.0),
+}
+"""inclusive (low, high) of each `RobotParams` field, in its unit. Why: a radius of 5 mm keeps a
+diameter above twice the largest travel per physics substep the env accepts (so two robots
+cannot pass through each other within one substep) and above the 5 mm overlap the physics
+tests allow; 0.5 m is a large mobile robot. All forces scale with the mass, so its range only
+keeps pymunk's impulses well conditioned. The lower speed limits keep `max_speed` >= 1e-5 m/s,
+the scale of the reward's speed term (so that term stays below ~10^7); the upper ones are far
+beyond wheeled robots and still subject to the env's per-substep travel bound."""
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Body, wheels and actuation limits of one robot; defaults describe an e-puck.
 
     A differential-drive robot with wheel rim speeds v_r, v_l has forward speed
     v = (v_r + v_l) / 2 and turn rate omega = (v_r - v_l) / axle_length. Every field must be a
-    finite positive number: `validate` (run on construction) raises `ValueError` otherwise.
+    finite number within its `PARAM_BOUNDS` range: `validate` (run on construction) raises
+    `ValueError` naming the field otherwise.
     """
 
     radius: float = 0.035
@@ -38,15 +57,20 @@ class RobotParams:
         self.validate()
 
     def validate(self) -> None:
-        """Raise `ValueError` naming the first field that is not a finite positive number."""
+        """Raise `ValueError` naming the first field that is not a finite number > 0 within
+        its `PARAM_BOUNDS` range."""
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"RobotParams.{f.name} must be a number, got {value!r}")
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(
-                    f"RobotParams.{f.name} must be finite and > 0, got {value!r}"
-                )
+            low, high = PARAM_BOUNDS[f.name]
+            # comparisons, not float(): an int of any size compares exactly, never overflows
+            if not (isinstance(value, int) or math.isfinite(value)) or not 0.0 < value:
+                raise ValueError(f"RobotParams.{f.name} must be finite and > 0, got {value!r}")
+            if not low <= value <= high:
+                shown = f"{value:.6g}" if isinstance(value, float) or abs(value) < 10**30 \
+                    else f"an integer of {value.bit_length()} bits"
+                raise ValueError(f"RobotParams.{f.name} must be in [{low:g}, {high:g}], got {shown}")
 
     @property
     def max_speed(self) -> float:

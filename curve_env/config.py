@@ -37,7 +37,10 @@ found only once shapes overlap, so a fresh impact penetrates up to this distance
 twice it into another robot; 1.6 mm keeps both within the physics tests' bounds (2 mm wall,
 5 mm robot-robot) and far below a robot's radius (>= 5 mm) and the walls' 50 mm half thickness,
 so no robot passes through a wall or another robot (the defaults move 0.4 mm, unicycle, and
-1.56 mm, holonomic)"""
+1.56 mm, holonomic). Holonomic robots must also take at least one substep to change their
+velocity by their top speed (max_accel * dt <= holonomic_max_speed): with a stronger drive
+the robots of a jam re-accelerate to full speed every substep and overlap by up to 7 mm
+(measured at max_accel = 1000 m/s^2, 16 substeps), against 2.6 mm at the limit"""
 MAX_NEIGHBOURS = 64
 """upper bound of n_neighbours: 8 observation floats each, searched per robot"""
 MAX_INBOX = 64
@@ -136,7 +139,8 @@ class EnvConfig:
     substeps: int = 16
     """physics substeps per control step, in [1, MAX_SUBSTEPS], and enough that a robot at its
     top speed (robot.max_speed, unicycle; robot.holonomic_max_speed, holonomic) moves at most
-    MAX_SUBSTEP_TRAVEL per substep: top speed * control_dt / substeps <= 1.6 mm"""
+    MAX_SUBSTEP_TRAVEL per substep: top speed * control_dt / substeps <= 1.6 mm; holonomic also
+    robot.max_accel * control_dt / substeps <= robot.holonomic_max_speed"""
     robot: RobotParams = field(default_factory=RobotParams)
     """robot body, wheels and limits (each field bounded, `curve_env.robot.PARAM_BOUNDS`)"""
     spacing: float = 0.25
@@ -268,6 +272,17 @@ class EnvConfig:
                 f"and could pass through walls or robots; use substeps >= {need}, a shorter "
                 f"control_dt or a lower top speed"
             )
+        dv = self.robot.max_accel * self.control_dt / self.substeps
+        if holonomic and dv > top:
+            need = math.ceil(self.robot.max_accel * self.control_dt / top)
+            raise ValueError(
+                f"substeps={self.substeps} is too few for robot.max_accel = "
+                f"{self.robot.max_accel:.4g} m/s^2: a holonomic robot's velocity could change by "
+                f"{dv:.3g} m/s in one physics substep, more than its top speed "
+                f"robot.holonomic_max_speed = {top:.4g} m/s (jams then overlap beyond the "
+                f"physics bounds); use substeps >= {need}, a shorter control_dt or a lower "
+                f"max_accel"
+            )
 
     def _check_schedule(self) -> None:
         """The schedule as a whole (see `ScheduleEvent`): times in order, names that exist and
@@ -323,7 +338,7 @@ class EnvConfig:
                     raise ValueError(
                         f"schedule[{i}].remove names {name!r}, which has not joined by "
                         f"t={e.t} s (the names given by then are robot_0 ... robot_{joined - 1})")
-            k = 0 if named else e.remove
+            k = 0 if isinstance(e.remove, tuple) else e.remove
             free = alive - reserved
             if k > free:
                 raise ValueError(

@@ -29,8 +29,8 @@ MAX_CYCLES = 10**9
 """upper bound of max_cycles: about 1.6 years of simulated time at 20 Hz, beyond any episode;
 cycle * control_dt stays exact to far below a control period in float64"""
 MAX_SUBSTEPS = 1000
-"""upper bound of substeps: a control step costs `substeps` physics steps (about 10 us each
-for ten robots), so a step stays below ~10 ms per ten robots"""
+"""upper bound of substeps: a control step costs `substeps` physics steps (measured: 20 ms
+for 1000 substeps of ten robots), so a step of ten robots stays within ~20 ms"""
 MAX_SUBSTEP_TRAVEL = 0.0016
 """largest distance a robot may move in one physics substep at its top speed [m]: contacts are
 found only once shapes overlap, so a fresh impact penetrates up to this distance into a wall and
@@ -101,7 +101,7 @@ class ScheduleEvent:
     - A random removal of k robots chooses among the alive robots that no removal of this or a
       later event names (`remove_robots` may not remove those either), so named removals always
       find their robot. The schedule alone must leave k such robots; if `remove_robots` took
-      some, fewer are removed (at most the ones there are).
+      some, or joiners still wait (below), fewer are removed (at most the ones there are).
     - A joiner that finds no clear pose at its step (only possible when robots crowd the arena)
       joins at the first later step that has one; a named removal of it before then cancels it.
     """
@@ -358,9 +358,10 @@ class EnvConfig:
         fit = self.fit_capacity()
         if n > fit:
             raise ValueError(
-                f"{source} brings {n} robots into the arena at once, but at most {fit} robots "
-                f"of radius {self.robot.radius} m fit in the {self.arena[0]} x {self.arena[1]} m "
-                f"arena (padded by SPAWN_PAD they may cover {MAX_FILL:.0%} of the spawn area)"
+                f"{source} brings {n} robots into the arena at once; they do not fit: at most "
+                f"{fit} robots of radius {self.robot.radius} m fit in the {self.arena[0]} x "
+                f"{self.arena[1]} m arena (padded by SPAWN_PAD they may cover {MAX_FILL:.0%} of "
+                f"the spawn area)"
             )
 
     def fit_capacity(self) -> int:

@@ -156,8 +156,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._join_base = np.cumsum([cfg.n_robots] + [e.add for e in cfg.schedule]).tolist()
         """slot of each event's first joiner; the last entry is add_robots' first slot"""
         self._named_at = {self._slot_of[n]: i for i, e in enumerate(cfg.schedule)
-                          if isinstance(e.remove, tuple) for n in e.remove}
-        """slot -> index of the schedule event that removes it by name"""
+                          if isinstance(e.remove, tuple) and self._fire_steps[i] is not None
+                          for n in e.remove}
+        """slot -> index of the schedule event (one that fires) that removes it by name"""
         self.agents: list[str] = []
         self._world: World | None = None
         self._bus: MessageBus | None = None
@@ -271,7 +272,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         """Add k robots now at clear random poses; returns their first observations.
 
         They take the next unused names after the schedule's joiners. Raises `ValueError`
-        (and changes nothing) if k is not a count >= 0, the names run out (max_robots), more
+        (and changes nothing but, after a pose search, the generator's state) if k is not a
+        count >= 0, the names run out (max_robots), more
         robots than the arena takes (`EnvConfig.fit_capacity`) would be in it, no clear poses
         are found, or the episode has not started or has ended.
         """

@@ -416,3 +416,26 @@ def test_checks_hold_under_python_O():
                          timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["OK"] * 8, out.stdout
+
+
+def test_a_joiner_without_a_clear_pose_waits_and_a_named_removal_cancels_it(monkeypatch):
+    """Crowding is simulated by a pose search that finds nothing at the join's step: the
+    joiners wait (no exception), join at the next step, and a named removal of one still
+    waiting cancels its join."""
+    env = curve_env.parallel_env(n_robots=2, max_cycles=10, schedule=[
+        {"t": 0.05, "add": 2}, {"t": 0.1, "remove": ["robot_3"]}, {"t": 0.15, "add": 1}])
+    env.reset(seed=0)
+    find = env._find_poses
+    crowded = {1, 2}  # steps at which no pose is found
+
+    def search(k):
+        return find(k)[:0] if env._cycle in crowded else find(k)
+
+    monkeypatch.setattr(env, "_find_poses", search)
+    obs, *_ = env.step({a: np.zeros(9) for a in env.agents})
+    assert env.agents == ["robot_0", "robot_1"] and env._waiting == [2, 3]
+    obs, _, term, _, _ = env.step({a: np.zeros(9) for a in env.agents})
+    assert env._waiting == [2] and "robot_3" not in term  # never joined: no termination
+    obs, *_ = env.step({a: np.zeros(9) for a in env.agents})
+    assert env.agents == ["robot_0", "robot_1", "robot_2", "robot_4"] and env._waiting == []
+    check_invariants(env, obs, None)

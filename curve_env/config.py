@@ -24,7 +24,8 @@ and the walls [m]"""
 MAX_ROBOTS = 10_000
 """upper bound of max_robots (so of n_robots and the joins): the env keeps per-slot arrays
 (an observation row of up to ~1,400 float32 per slot: <= 60 MB) and the names in memory, and
-spawning k robots costs O(k * n)"""
+spawning k robots costs O(k * n) (measured at the bound: a reset of 10^4 robots in a 16 x 13 m
+arena takes 28 s and 0.4 GB, a step 0.8 s)"""
 MAX_CYCLES = 10**9
 """upper bound of max_cycles: about 1.6 years of simulated time at 20 Hz, beyond any episode;
 cycle * control_dt stays exact to far below a control period in float64"""

@@ -402,9 +402,13 @@ def _int(name: str, value: Any, low: int, high: int) -> None:
 
 
 def _positive(name: str, value: Any, upper: float = math.inf) -> None:
-    if not _finite(value) or not 0.0 < value <= min(upper, 1e300):
-        bound = " and <= 1e300" if upper == math.inf else f" and <= {upper:g}"
+    """value is a finite number in (0, upper], and at most 1e300 (a margin below the float64
+    limit, so that sums and differences with other lengths and speeds stay finite)."""
+    if not _finite(value) or not 0.0 < value <= upper:
+        bound = "" if upper == math.inf else f" and <= {upper:g}"
         raise ValueError(f"{name} must be a finite number > 0{bound}, got {shown(value)}")
+    if value > 1e300:
+        raise ValueError(f"{name} must be a finite number > 0 and <= 1e300, got {shown(value)}")
 
 
 def _float_tuple(name: str, value: Any) -> tuple:

@@ -106,6 +106,14 @@ def configs(draw) -> dict:
     }
     if draw(st.booleans()):
         cfg["max_robots"] = sometimes(draw, st.integers(22, 30), st.integers(1, 3))
+    for key, high, bound in (("n_neighbours", 8, C.MAX_NEIGHBOURS), ("n_inbox", 8, C.MAX_INBOX),
+                             ("max_curves", 6, C.MAX_CURVES)):
+        if draw(st.booleans()):
+            cfg[key] = sometimes(draw, st.integers(1, high), st.sampled_from([0, bound + 1]))
+    if draw(st.booleans()):
+        cfg["preview_distances"] = sometimes(
+            draw, st.lists(st.floats(0.001, 5.0), min_size=1, max_size=6),
+            st.sampled_from([[], [0.1] * (C.MAX_PREVIEW + 1), [10**400]]))
     return cfg
 
 

@@ -67,6 +67,13 @@ BAD_CONFIGS = [
     ({"curves": {"type": "circle", "center": [1.0, 0.75], "radius": 0.02}}, "radius"),
     ({"curve_resolution": 5}, "curve_resolution"),
     ({"claim_tolerance": 0.0}, "claim_tolerance"),
+    ({"n_robots": 10**400}, "n_robots"),
+    ({"max_robots": 10**12}, "max_robots"),
+    ({"substeps": 10**9}, "substeps"),
+    ({"actuation": "holonomic", "substeps": 4}, "substeps"),
+    ({"reward": {"collision": 1e308}}, "reward.collision"),
+    ({"schedule": [{"t": 1, "remove": ["robot_0"]}, {"t": 2, "remove": ["robot_0"]}]},
+     "schedule[1]"),
 ]
 
 

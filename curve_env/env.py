@@ -152,11 +152,13 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._obs_low = self.layout.low.astype(np.float64)
         self._obs_high = self.layout.high.astype(np.float64)
         self._weights = rewards.weight_array(cfg.reward)
-        self._fire_steps = [cfg.fire_step(e.t) for e in cfg.schedule]
+        never = cfg.max_cycles + 1
+        self._fire_steps = [cfg.fire_step(e.t) or never for e in cfg.schedule]
+        """control step at which each schedule event fires (max_cycles + 1: never)"""
         self._join_base = np.cumsum([cfg.n_robots] + [e.add for e in cfg.schedule]).tolist()
         """slot of each event's first joiner; the last entry is add_robots' first slot"""
         self._named_at = {self._slot_of[n]: i for i, e in enumerate(cfg.schedule)
-                          if isinstance(e.remove, tuple) and self._fire_steps[i] is not None
+                          if isinstance(e.remove, tuple) and self._fire_steps[i] < never
                           for n in e.remove}
         """slot -> index of the schedule event (one that fires) that removes it by name"""
         self.agents: list[str] = []
@@ -310,12 +312,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         """
         self._check_running("remove_robots")
         if isinstance(names, str) or not isinstance(names, (list, tuple)):
-            raise ValueError(f"remove_robots needs a list of agent names, got {names!r}")
+            raise ValueError(f"remove_robots needs a list of agent names, got {shown(names)}")
         alive = set(self.agents)
         slots: list[int] = []
         for name in names:
             if not isinstance(name, str) or name not in self._slot_of:
-                raise ValueError(f"remove_robots: unknown agent {name!r}")
+                raise ValueError(f"remove_robots: unknown agent {shown(name)}")
             slot = self._slot_of[name]
             if name not in alive or slot in self._pending_leave or slot in slots:
                 raise ValueError(f"remove_robots: agent {name!r} is not alive (or is given "
@@ -499,12 +501,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if self._waiting:
             self._place_waiting()
         events, fire = self.cfg.schedule, self._fire_steps
-        if self._event_i >= len(events) or fire[self._event_i] is None \
-                or fire[self._event_i] > self._cycle:
-            return _NO_SLOTS
         leaving: list[int] = []
-        while (self._event_i < len(events) and fire[self._event_i] is not None
-               and fire[self._event_i] <= self._cycle):
+        while self._event_i < len(events) and fire[self._event_i] <= self._cycle:
             i, ev = self._event_i, events[self._event_i]
             self._event_i += 1
             if isinstance(ev.remove, tuple):
@@ -524,7 +522,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             if ev.add:
                 self._waiting.extend(range(self._join_base[i], self._join_base[i + 1]))
                 self._place_waiting()
-        return np.asarray(sorted(leaving), dtype=np.int64)
+        return np.asarray(sorted(leaving), dtype=np.int64) if leaving else _NO_SLOTS
 
     def _project_all(self, slots: NDArray[np.int64], pos: NDArray):
         """Projection of every robot onto every curve, warm-started from the last step:

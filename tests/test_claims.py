@@ -21,6 +21,7 @@ import pytest
 
 from baselines import EPUCK, ReferencePolicy
 from baselines.presets import get, paper_env_config
+from curve_env.curves import available
 from curve_env.env import CurveTrackingEnv
 from curve_env.metrics import EpisodeRecorder, compute
 
@@ -96,6 +97,31 @@ def check_messages(m: dict) -> None:
 
 def capacity(curve, **config) -> int:
     return int(CurveTrackingEnv(**{**config, "curves": curve}).capacities[0])
+
+
+@pytest.mark.parametrize("curve", available())
+def test_capacity_is_the_specs_at_every_resolution(curve):
+    """Assumption 3, N = L / u_d, from the spec's length: resampling the curve (the paper's 400
+    points, or 16) shortens its polyline but never changes N; u_d is the polyline's L_p / N."""
+    envs = [CurveTrackingEnv(curves=curve, curve_resolution=r) for r in (0, 16, 64, 400)]
+    native = envs[0]
+    assert native.capacities[0] == round(native.curves[0].length / native.curves[0].spacing)
+    for env in envs:
+        assert env.capacities.tolist() == native.capacities.tolist()
+        assert env.spacings[0] * env.capacities[0] == pytest.approx(env.curves[0].length)
+
+
+@pytest.mark.parametrize("spacing", [1e-300, 5e-324, 0.069])
+def test_a_spacing_below_two_radii_is_refused(spacing):
+    """A tiny positive spacing once overflowed N to -2^63 (issue 15); below 2 robot radii no
+    spacing can be held."""
+    spec = {"type": "builtin", "name": "circle", "spacing": spacing}
+    with pytest.raises(ValueError, match=r"curves\[0\] spacing"):
+        CurveTrackingEnv(curves=[spec])
+    square = {"type": "polyline", "points": [[0.5, 0.5], [1.5, 0.5], [1.5, 1.0], [0.5, 1.0]]}
+    with pytest.raises(ValueError, match="^spacing must be >= 2 robot radii"):
+        CurveTrackingEnv(curves=[square], spacing=spacing)
+    assert CurveTrackingEnv(curves=[square], spacing=0.07).capacities.tolist() == [42]
 
 
 @pytest.mark.parametrize("curve", KINDS)

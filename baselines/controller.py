@@ -11,10 +11,13 @@ Control law (paper, eq. 2 with eqs. 7-10 and, for parametric curves, eqs. 22-26)
 * parametric attraction (eqs. 23-26): K (g((u* + ds) mod L) - x). The point g(u* + ds) is read
   from the observation: the closest point (u*) and the preview points (u* + preview_distances)
   form a polyline, interpolated at arc length ds (`carrot`).
-* implicit attraction (eqs. 2-6) with f the signed distance (> 0 outside): -K grad f^2 = 2 K f n_in
-  = 2 K * (closest point - x), and f_t = omega_t R_theta(-grad f^2 / |grad f^2|), theta = -pi/2
-  outside, +pi/2 inside; on the curve (eq. 6) the tangent there. For a counter-clockwise curve this
-  is the tangent of travel; its sign follows the curve's direction of travel.
+* implicit attraction (eqs. 2-6): -K grad f^2 + f_t with f > 0 outside and f_t = omega R_theta
+  (-grad f^2 / |grad f^2|), theta = -pi/2 outside, +pi/2 inside. Since -grad f^2 / |grad f^2| =
+  -sign(f) grad f / |grad f|, both sides give f_t = omega R_{+pi/2} grad f / |grad f|, and so
+  does eq. 6 on the curve (x_p on the normal through x_i): one formula everywhere. omega > 0
+  travels counter-clockwise (Fig. 1); a clockwise curve gets -omega. f is either the curve's own
+  field (the observation's `implicit_f`, `implicit_grad`) or the signed distance d, whose
+  gradient is the outward normal: then -K grad d^2 = 2 K (closest point - x).
 * f_r (eqs. 8-9): sum over neighbours j closer than d_s of K_r (d_s - d_ij) (x_i - x_j) / d_ij.
 * f_q (eq. 10): along the tangent, K_u (u_d - gap_behind)+ forward and K_u (u_d - gap_ahead)+
   backward, from the ring gaps to the admitted neighbours on the curve.
@@ -78,23 +81,19 @@ def parametric_attraction(K: float, curve_point: NDArray, preview: NDArray,
     return K * carrot(curve_point, preview, preview_arc, ds)
 
 
-def implicit_attraction(K: float, omega_t: NDArray, distance: NDArray, curve_point: NDArray,
-                        tangent: NDArray, on_curve: float = 1e-4) -> NDArray:
-    """-K grad f^2 + f_t (eqs. 2-6) with f the signed distance (n,) [m] -> (n, 2).
+def implicit_attraction(K: float, omega_t: NDArray, f: NDArray, grad: NDArray,
+                        travel: NDArray) -> NDArray:
+    """-K grad f^2 + f_t (eqs. 2-6) from f (n,) and grad f (n, 2) at the robots -> (n, 2).
 
-    omega_t (n,) is |f_t|; the steady along-curve speed is omega_t / b.
+    f > 0 outside; omega_t (n,) is |f_t| (the steady along-curve speed is omega_t / b); travel
+    (n,) is +1 for counter-clockwise curves, -1 for clockwise ones. Where grad f = 0 (a critical
+    point of f, off the curve) eq. 3 is undefined and f_t is 0.
     """
-    grad_term = 2.0 * K * curve_point  # -K grad f^2 = -2 K f grad f, and curve_point = -f grad f
-    norm = np.hypot(curve_point[:, 0], curve_point[:, 1])
-    unit = curve_point / np.maximum(norm, 1e-12)[:, None]
-    # R_theta with theta = -pi/2 outside (f > 0), +pi/2 inside
-    outside = distance > 0.0
-    rot = np.where(outside[:, None], np.stack((unit[:, 1], -unit[:, 0]), axis=1),
-                   np.stack((-unit[:, 1], unit[:, 0]), axis=1))
-    # omega < 0 for curves travelled clockwise (paper, Fig. 1)
-    sign = np.where(np.einsum("ij,ij->i", rot, tangent) < 0.0, -1.0, 1.0)
-    direction = np.where((np.abs(distance) > on_curve)[:, None], sign[:, None] * rot, tangent)
-    return grad_term + np.asarray(omega_t, dtype=np.float64)[:, None] * direction
+    f = np.asarray(f, dtype=np.float64)
+    grad_term = -2.0 * K * f[:, None] * grad  # -K grad f^2 = -2 K f grad f
+    norm = np.hypot(grad[:, 0], grad[:, 1])
+    scale = np.asarray(omega_t, dtype=np.float64) * travel / np.where(norm > 0.0, norm, np.inf)
+    return grad_term + scale[:, None] * np.stack((-grad[:, 1], grad[:, 0]), axis=1)
 
 
 def repulsion(K_r: float, d_s: float | NDArray, neighbours: NDArray) -> NDArray:

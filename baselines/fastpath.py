@@ -91,12 +91,12 @@ def offsets(layout) -> NDArray[np.int64]:
 
 _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_curvature",
            "desired_speed", "spacing", "ring_gap", "ring_uid", "preview", "neighbours", "curves",
-           "status", "inbox")
+           "status", "inbox", "implicit_f", "implicit_grad")
 (_VEL, _DIST, _CP, _TAN, _KAPPA, _DESIRED, _SPACING, _GAP, _RING, _PREVIEW, _NB, _CURVES,
- _STATUS, _INBOX) = range(len(_FIELDS))
+ _STATUS, _INBOX, _FIELD_F, _FIELD_GRAD) = range(len(_FIELDS))
 # icfg: integer configuration of the kernels
 (C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX, C_LAW, C_DYNAMICS, C_UNIT,
- C_HOLONOMIC, C_FEEDFORWARD, C_SHORT) = range(12)
+ C_HOLONOMIC, C_FEEDFORWARD, C_SHORT, C_OWN_FIELD) = range(13)
 # fcfg: gains, limits and protocol settings (SI units)
 (F_K, F_K_U, F_K_R, F_B, F_OMEGA, F_D_S, F_YIELD, F_STANDOFF, F_CLEAR_DISTANCE, F_LOOKAHEAD,
  F_NOMINAL_SPEED, F_TOP_SPEED, F_DT, F_MAX_SPEED, F_MAX_OMEGA, F_HALF_AXLE, F_MAX_ACCEL,
@@ -108,7 +108,7 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
     """(icfg, fcfg, bins) of the kernels for a `ReferencePolicy` (its preset, robot, layout,
     codec); bins: the encoded target curve -1.. and uid -1.. (`ActionCodec` bin centres)."""
     p, L, robot = policy.preset, policy.layout, policy.robot
-    icfg = np.zeros(12, dtype=np.int64)
+    icfg = np.zeros(13, dtype=np.int64)
     icfg[[C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX]] = (
         L.n_neighbours, L.n_preview, policy.n_curves, policy.codec.n_curves,
         policy.codec.max_robots + 1, L.n_inbox)
@@ -118,6 +118,7 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
     icfg[C_HOLONOMIC] = policy.actuation == "holonomic"
     icfg[C_FEEDFORWARD] = bool(p.turn_feedforward)
     icfg[C_SHORT] = p.protocol == "short"
+    icfg[C_OWN_FIELD] = p.implicit_field == "f"
     fcfg = np.array([
         p.K, p.K_u, p.K_r, p.b, p.omega, p.d_s, p.yield_distance, p.standoff, p.clear_distance,
         p.lookahead, policy.nominal_speed, policy.top_speed, policy.dt, robot.max_speed,
@@ -443,16 +444,18 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
 
 
 @numba.njit(cache=True)
-def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing, preview_arc):
+def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, preview_arc):
     """(n, 9) float32 actions: `ReferencePolicy.motion` and `_encode` for each row.
 
     msg (n, 6) int64: message type, to, uid_k, uid_j, b0, b1. icfg, fcfg, bins: `config` (law 0
     parametric / 1 implicit; dynamics 0 velocity / 1 acceleration; unit 0 points / 1 m /
-    2 speed)."""
+    2 speed). curve_info (C, 3): `ReferencePolicy.curve_info` (point spacing [m], travel sign,
+    has a field f of its own)."""
     n_nb, n_preview, n_curves = icfg[C_NB], icfg[C_PREVIEW], icfg[C_CURVES]
     n_curve_slots, n_uid = icfg[C_CURVE_SLOTS], icfg[C_UID]
     law, dynamics, unit = icfg[C_LAW], icfg[C_DYNAMICS], icfg[C_UNIT]
     holonomic, feedforward = icfg[C_HOLONOMIC] != 0, icfg[C_FEEDFORWARD] != 0
+    own_field = icfg[C_OWN_FIELD] != 0
     K, K_u, K_r, b, omega = fcfg[F_K], fcfg[F_K_U], fcfg[F_K_R], fcfg[F_B], fcfg[F_OMEGA]
     d_s, yield_distance, standoff = fcfg[F_D_S], fcfg[F_YIELD], fcfg[F_STANDOFF]
     clear_distance, lookahead = fcfg[F_CLEAR_DISTANCE], fcfg[F_LOOKAHEAD]
@@ -472,6 +475,8 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
     o_nb = off[_NB]
     o_curves = off[_CURVES]
     o_status = off[_STATUS]
+    o_field_f = off[_FIELD_F]
+    o_field_grad = off[_FIELD_GRAD]
     n = obs.shape[0]
     out = np.empty((n, 9), dtype=np.float32)
     for r in range(n):
@@ -487,9 +492,10 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
         gap_a, gap_b = np.float64(o[o_gap]), np.float64(o[o_gap + 1])
         obs_target = np.int64(np.rint(np.float64(o[o_status + 2])))
         admitted = np.float64(o[o_status]) > 0.5
+        ci = min(max(obs_target, 0), n_curves - 1)
         # lookahead_arc
         if unit == 0:
-            h = point_spacing[min(max(obs_target, 0), n_curves - 1)]
+            h = curve_info[ci, 0]
             ds = omega * h * desired / nominal_speed
         elif unit == 1:
             ds = omega
@@ -517,21 +523,23 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
             frac = (dsc - a0) / (a1 - a0)
             ax = K * (p0x + frac * (p1x - p0x))
             ay = K * (p0y + frac * (p1y - p0y))
-        else:  # implicit_attraction
+        else:  # implicit_attraction of the curve's own f or of the signed distance
             omega_t = K * ds
-            gx, gy = 2.0 * K * cpx, 2.0 * K * cpy
-            norm = math.hypot(cpx, cpy)
-            ux, uy = cpx / max(norm, 1e-12), cpy / max(norm, 1e-12)
-            if dist > 0.0:
-                rx, ry = uy, -ux
-            else:
-                rx, ry = -uy, ux
-            sign = -1.0 if rx * tx + ry * ty < 0.0 else 1.0
-            if abs(dist) > 1e-4:
-                dx, dy = sign * rx, sign * ry
-            else:
-                dx, dy = tx, ty
-            ax, ay = gx + omega_t * dx, gy + omega_t * dy
+            if own_field and curve_info[ci, 2] > 0.5:
+                fv = np.float64(o[o_field_f])
+                gx, gy = np.float64(o[o_field_grad]), np.float64(o[o_field_grad + 1])
+            else:  # outward_normal
+                fv = dist
+                norm = math.hypot(cpx, cpy)
+                sgn = (1.0 if dist > 0.0 else (-1.0 if dist < 0.0 else 0.0)) / max(norm, 1e-12)
+                if norm > 1e-6 and dist != 0.0:
+                    gx, gy = -cpx * sgn, -cpy * sgn
+                else:
+                    gx, gy = ty, -tx
+            norm = math.hypot(gx, gy)
+            scale = omega_t * curve_info[ci, 1] / (norm if norm > 0.0 else np.inf)
+            ax = -2.0 * K * fv * gx + scale * -gy
+            ay = -2.0 * K * fv * gy + scale * gx
         # repulsion, robots not admitted keeping d_s + yield_distance from admitted ones
         frx, fry = 0.0, 0.0
         for s in range(n_nb):
@@ -633,7 +641,7 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
 
 
 @numba.njit(cache=True)
-def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, point_spacing, preview_arc, ints, times,
+def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, curve_info, preview_arc, ints, times,
                 refused, outbox, passed, passed_t, offc, offc_t, res, mode, target, msg):
     """`protocol_step` then, when it is done, `motion_actions`: (row, actions (n, 9) float32);
     row != -1: more capacity or more uids needed (actions empty), see `protocol_step`. An empty
@@ -646,5 +654,5 @@ def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, point_spacing, pre
                         passed, passed_t, offc, offc_t, res, mode, target, msg)
     if row != -1:
         return row, np.empty((0, 9), dtype=np.float32)
-    return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
+    return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info,
                                preview_arc)

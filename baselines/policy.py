@@ -52,8 +52,12 @@ class ReferencePolicy:
         self.claim_tolerance = float(cfg.claim_tolerance)
         holonomic = cfg.actuation == "holonomic"
         self.top_speed = self.robot.holonomic_max_speed if holonomic else self.robot.max_speed
-        # mean point spacing h = L / M of each curve [m] (the paper's omega counts points)
-        self.point_spacing = np.array([c.length / len(c.vertices) for c in env.curves])
+        # per curve: mean point spacing h = L / M [m] (the paper's omega counts points), the
+        # sign of travel (+1 counter-clockwise: the sign of the implicit law's omega) and whether
+        # it has a field f of its own (an implicit curve)
+        self.curve_info = np.array([
+            (c.length / len(c.vertices), float(c.orientation), float(field is not None))
+            for c, field in zip(env.curves, env.fields)])
         self._offsets = fastpath.offsets(self.layout)
         self._configured = None  # the preset the kernels' configuration was packed from
         self.reset()
@@ -119,7 +123,7 @@ class ReferencePolicy:
         while True:
             row, actions = fastpath.policy_step(
                 obs, uids, now, row, self._offsets, self._icfg, self._fcfg, self._bins,
-                self.point_spacing, self.preview_arc, state.ints, state.times, state.refused,
+                self.curve_info, self.preview_arc, state.ints, state.times, state.refused,
                 state.outbox, state.passed, state.passed_t, state.off, state.off_t, state.res,
                 modes, targets, msg)
             if row == -1:
@@ -194,12 +198,16 @@ class ReferencePolicy:
         obs_target = np.rint(obs[:, L["status"]][:, 2]).astype(np.int64)
         admitted = obs[:, L["status"]][:, 0] > 0.5
 
-        h = self.point_spacing[np.clip(obs_target, 0, self.n_curves - 1)]
+        h, travel, own = self.curve_info[np.clip(obs_target, 0, self.n_curves - 1)].T
         ds = law.lookahead_arc(p.omega, p.omega_unit, p.K, p.b, desired, self.nominal_speed, h)
         if p.law == "parametric":
             attract = law.parametric_attraction(p.K, cp, preview, self.preview_arc, ds)
         else:
-            attract = law.implicit_attraction(p.K, p.K * ds, dist, cp, tan)
+            use_f = (own > 0.5) & (p.implicit_field == "f")
+            f = np.where(use_f, obs[:, L["implicit_f"]][:, 0], dist)
+            grad = np.where(use_f[:, None], obs[:, L["implicit_grad"]],
+                            law.outward_normal(dist, cp, tan))
+            attract = law.implicit_attraction(p.K, p.K * ds, f, grad, travel)
         # robots not admitted give way to admitted ones (a wider safety distance to them)
         yields = (~admitted)[:, None] & (nbs[..., 7] > 0.5)
         f_r = law.repulsion(p.K_r, p.d_s + p.yield_distance * yields, nbs)

@@ -9,6 +9,7 @@ LAWS = ("parametric", "implicit")
 DYNAMICS = ("acceleration", "velocity")
 OMEGA_UNITS = ("points", "m", "speed")
 PROTOCOLS = ("paper", "short")
+IMPLICIT_FIELDS = ("f", "signed_distance")
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,10 @@ class Preset:
     """label used in reports"""
     law: str = "parametric"
     """'parametric' (attraction to g(u* + omega), eqs. 22-26) or 'implicit' (-K grad f^2 + f_t, eqs. 2-6)"""
+    implicit_field: str = "f"
+    """the field f of the implicit law on implicit curves: 'f', the curve's own (eqs. 2-6 as
+    printed; the normal stiffness is 2 K |grad f|^2), or 'signed_distance' (2 K everywhere);
+    curves of the other kinds have no f of their own and always use the signed distance"""
     dynamics: str = "velocity"
     """'acceleration' (paper eq. 2, x'' = F - b x') or 'velocity' (x' = F / b)"""
     K: float = 90.0
@@ -75,6 +80,9 @@ class Preset:
     def __post_init__(self) -> None:
         if self.law not in LAWS:
             raise ValueError(f"law must be one of {LAWS}, got {self.law!r}")
+        if self.implicit_field not in IMPLICIT_FIELDS:
+            raise ValueError(f"implicit_field must be one of {IMPLICIT_FIELDS}, "
+                             f"got {self.implicit_field!r}")
         if self.dynamics not in DYNAMICS:
             raise ValueError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
         if self.omega_unit not in OMEGA_UNITS:
@@ -83,8 +91,8 @@ class Preset:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("name", "law", "dynamics", "omega_unit", "turn_feedforward",
-                          "protocol"):
+            if f.name in ("name", "law", "implicit_field", "dynamics", "omega_unit",
+                          "turn_feedforward", "protocol"):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
@@ -98,18 +106,26 @@ PAPER = Preset(
 )
 """The paper's parameters (Section V): K=100, K_u=K_r=500, b=15, omega=5 points (curves of 400
 points, env `curve_resolution=400`), for holonomic point masses (env `actuation="holonomic"`).
-The steady speed is K * 5 * h / b for point spacing h (0.26 m/s on the 400-point circle). These
-gains need a control period of 0.02 s or less (env `control_dt`): sampled at 20 Hz, the ring
-mode of stiffness 4 K_u has K dt^2 = 5 > 2 (2 - b dt), unstable (the paper is continuous-time)."""
+The steady speed is K * 5 * h / b for point spacing h (0.26 m/s on the 400-point circle). The
+paper integrates its law in continuous time; sampled, these gains need a short control period
+(env `control_dt`, `substeps`): on the env's integrator the ring's alternating mode (stiffness
+4 K_u) is unstable above 12 ms at 4 substeps (spectral radius 1.07 at 50 Hz with 8 substeps,
+1.70 at 20 Hz with 16), and a compressed ring with robots inside d_s (4 (K_u + K_r)) above 6 ms. `paper_env_config` runs it
+at 5 ms with 4 substeps, where every mode has radius <= 0.994 (docs/stability.md,
+`python -m benchmarks.stability`). With the implicit law and the curve's own f the normal
+stiffness is 2 K |grad f|^2, which depends on how f is scaled (the benchmark prints it)."""
 
 EPUCK = Preset(
     name="epuck", law="parametric", dynamics="velocity", K=90.0, K_u=90.0, K_r=300.0, b=15.0,
-    omega=1.0, omega_unit="speed", d_s=0.11, lookahead=0.015,
+    omega=1.0, omega_unit="speed", d_s=0.11, lookahead=0.015, implicit_field="signed_distance",
 )
 """Tuned for velocity-commanded e-pucks (0.129 m/s): approach rate K / b = 6 /s, so the
 look-ahead is ds = desired * b / K (13 mm at 0.08 m/s; the chord cuts a 82 mm bend by 1 mm);
 spacing rate K_u / b = 6 /s (a full ring of 19 evens out to 0.97 u_d within 30 s); repulsion
-rate K_r / b = 20 /s inside d_s = 0.11 m."""
+rate K_r / b = 20 /s inside d_s = 0.11 m. The implicit law runs on the signed distance: with
+the curve's own f the approach rate 2 K |grad f|^2 / b reaches 950 /s on `implicit_loop`
+(|grad f| up to 8.9), far beyond the 2 / dt = 40 /s a 20 Hz velocity loop holds (measured:
+speed error 80 %, against 0.04 % with the signed distance)."""
 
 PRESETS = {"paper": PAPER, "epuck": EPUCK}
 
@@ -129,13 +145,14 @@ def paper_env_config(**config) -> dict:
     """Env config reproducing the paper's setting (Section V) for the PAPER preset.
 
     Starts from `config` (env keys) and sets: holonomic point masses, curves of 400 points,
-    50 Hz control (the paper's gains are unstable sampled at 20 Hz), and the desired speed the
+    200 Hz control with 4 substeps (the fastest rate at which every mode of the paper's
+    linearised law decays with a margin of 1.2 in dt, docs/stability.md), and the desired speed the
     paper's omega = 5 points implies on the first (preferred) curve, K * 5 * h / b with
     h = L / 400, with a robot config fast enough for it. Keys given in `config` win.
     """
     from curve_env.env import CurveTrackingEnv
 
-    base = {"actuation": "holonomic", "curve_resolution": 400, "control_dt": 0.02, "substeps": 8}
+    base = {"actuation": "holonomic", "curve_resolution": 400, "control_dt": 0.005, "substeps": 4}
     cfg = {**base, **config}
     curve = CurveTrackingEnv(**{k: v for k, v in cfg.items() if k != "desired_speed"}).curves[0]
     speed = PAPER.K * PAPER.omega * (curve.length / len(curve.vertices)) / PAPER.b

@@ -106,7 +106,7 @@ from curve_env.curves.base import (
 from curve_env.neighbours import insert_nearest
 from curve_env.robot import wheel_limit_one
 from curve_env.spaces import ObsLayout
-from curve_env.tasks import load_tasks
+from curve_env.tasks import field_at, load_tasks
 
 MAX_ROBOTS_PER_ARENA = 32
 """robots per arena the all-pairs kernels accept (contact bit masks are 32 bits wide)"""
@@ -207,6 +207,7 @@ class BatchedSim:
         tasks = load_tasks(specs, cfg)
         self.curves: tuple[Curve, ...] = tasks.curves
         self.lengths, self.capacities, self.spacings = tasks.lengths, tasks.capacities, tasks.spacings
+        self.fields = tasks.fields
         for c, cap in zip(self.curves, self.capacities):
             if n > cap:
                 raise ValueError(f"n_robots={n} exceeds the capacity N={cap} of curve {c.name!r} "
@@ -446,8 +447,11 @@ class BatchedSim:
     def observations(self) -> NDArray[np.float32]:
         """(B n, D) observations of the current state, `curve_env.observations.build`."""
         N = self.n_rows
+        position = self.position.reshape(N, 2)
+        field_f, field_grad = field_at(self.fields, np.repeat(self.arena_curve, self.n_robots),
+                                       position)
         inp = observations.ObsInputs(
-            uid=self._uid, position=self.position.reshape(N, 2), heading=self.heading,
+            uid=self._uid, position=position, heading=self.heading,
             velocity=self.velocity.reshape(N, 2),
             angular_velocity=self.angular_velocity.reshape(N), target=self._zero_i,
             assigned=self._zero_i, distance=self.curve_distance.reshape(N),
@@ -456,6 +460,7 @@ class BatchedSim:
             ring_gap=self.ring_gap, ring_uid=self.ring_uid, preview=self.preview,
             neighbour_rows=self.neighbour_rows, curve_distance=self.curve_distance,
             curve_point=self.curve_point, refused=self._refused, inbox=self._inbox,
+            implicit_f=field_f, implicit_grad=field_grad,
         )
         return observations.build(inp, self.layout)
 

@@ -67,7 +67,7 @@ from curve_env.spaces import (
     ObsLayout,
     action_space,
 )
-from curve_env.tasks import load_tasks
+from curve_env.tasks import field_at, load_tasks
 
 SPAWN_CLEARANCE = 0.02
 """free space between spawned robots and any other robot [m]"""
@@ -120,6 +120,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         tasks = load_tasks(cfg.curves, cfg)
         self.curves: tuple[Curve, ...] = tasks.curves
         self.lengths, self.capacities, self.spacings = tasks.lengths, tasks.capacities, tasks.spacings
+        self.fields = tasks.fields  # each implicit curve's own f (None for other kinds)
         if cfg.comm_radius < self.spacings.max():
             raise ValueError(
                 f"comm_radius {cfg.comm_radius} m is below the spacing u_d "
@@ -489,6 +490,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         nb_rows, _ = neighbours.nearest(pos, cfg.n_neighbours, cfg.sensing_radius)
         desired = cfg.desired_speed * speed_scale
         spacing = self.spacings[target]
+        field_f, field_grad = field_at(self.fields, target, pos)
         inp = observations.ObsInputs(
             uid=slots, position=pos, heading=head, velocity=vel,
             angular_velocity=st.angular_velocity, target=target, assigned=assigned,
@@ -496,6 +498,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             desired_speed=desired, spacing=spacing, ring_gap=ring_gap,
             ring_uid=ring_uid, preview=preview, neighbour_rows=nb_rows, curve_distance=d_all,
             curve_point=pt_all, refused=self._bus.refused[slots], inbox=comm.inbox,
+            implicit_f=field_f, implicit_grad=field_grad,
         )
         obs = observations.build_rows(inp, self.layout, self._obs_low, self._obs_high)
         self._last_obs[slots] = obs

@@ -37,6 +37,8 @@ class ObsInputs:
     curve_point: NDArray  # (n, C, 2) closest point of every curve [m]
     refused: NDArray[np.bool_]  # (n, C)
     inbox: NDArray[np.float32]  # (n, B, 7)
+    implicit_f: NDArray  # (n,) the target curve's own f at the robot (0 if not implicit)
+    implicit_grad: NDArray  # (n, 2) grad f there, world frame (0 if not implicit)
 
 
 def to_robot_frame(vectors: NDArray, heading: NDArray) -> NDArray:
@@ -56,7 +58,7 @@ def build(inp: ObsInputs, layout: ObsLayout) -> NDArray[np.float32]:
     if (inp.preview.shape[1], inp.neighbour_rows.shape[1], inp.inbox.shape[1]) != (
             layout.n_preview, layout.n_neighbours, layout.n_inbox):
         raise ValueError("preview, neighbour_rows and inbox must match the layout")
-    if layout.size != 19 + 2 * layout.n_preview + 8 * layout.n_neighbours + 5 * layout.n_curves \
+    if layout.size != 22 + 2 * layout.n_preview + 8 * layout.n_neighbours + 5 * layout.n_curves \
             + 7 * layout.n_inbox:
         raise ValueError("observation layout does not match the compiled builder")
     f64, i64 = np.float64, np.int64
@@ -71,7 +73,8 @@ def build(inp: ObsInputs, layout: ObsLayout) -> NDArray[np.float32]:
         np.asarray(inp.ring_uid, dtype=i64), np.asarray(inp.preview, dtype=f64),
         np.asarray(inp.neighbour_rows, dtype=i64), np.asarray(inp.curve_distance, dtype=f64),
         np.asarray(inp.curve_point, dtype=f64), np.asarray(inp.refused, dtype=np.bool_),
-        np.asarray(inp.inbox, dtype=np.float32), layout.n_curves,
+        np.asarray(inp.inbox, dtype=np.float32), np.asarray(inp.implicit_f, dtype=f64),
+        np.asarray(inp.implicit_grad, dtype=f64), layout.n_curves,
         layout.low.astype(f64), layout.high.astype(f64),
     )
 
@@ -84,14 +87,14 @@ def build_rows(inp: ObsInputs, layout: ObsLayout, low: NDArray[np.float64],
                   inp.target, inp.assigned, inp.distance, inp.point, inp.tangent, inp.curvature,
                   inp.desired_speed, inp.spacing, inp.ring_gap, inp.ring_uid, inp.preview,
                   inp.neighbour_rows, inp.curve_distance, inp.curve_point, inp.refused,
-                  inp.inbox, layout.n_curves, low, high)
+                  inp.inbox, inp.implicit_f, inp.implicit_grad, layout.n_curves, low, high)
 
 
 @numba.njit(cache=True)
 def _build(uid, position, heading, velocity, angular_velocity, target, assigned, distance, point,
            tangent, curvature, desired_speed, spacing, ring_gap, ring_uid, preview,
-           neighbour_rows, curve_distance, curve_point, refused, inbox, n_curves, low,
-           high):  # pragma: no cover
+           neighbour_rows, curve_distance, curve_point, refused, inbox, implicit_f,
+           implicit_grad, n_curves, low, high):  # pragma: no cover
     """Rows of the observation in layout order (see `ObsLayout`), clipped, as float32.
 
     Robot-frame rotations are those of `to_robot_frame`, operation for operation."""
@@ -155,6 +158,9 @@ def _build(uid, position, heading, velocity, angular_velocity, target, assigned,
             for f in range(7):
                 row[j] = inbox[r, q, f]
                 j += 1
+        row[j] = implicit_f[r]
+        x, y = implicit_grad[r, 0], implicit_grad[r, 1]
+        row[j + 1], row[j + 2] = c * x + s * y, -s * x + c * y
         for j in range(d):
             out[r, j] = min(max(row[j], low[j]), high[j])
     return out

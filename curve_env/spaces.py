@@ -24,9 +24,12 @@ points, C = curve slots, B = inbox slots (all set by the env config).
 | curves | 5C | per curve slot: present, signed distance, unit bearing x, y to its closest point, refused | m |
 | status | 4 | admitted (0/1), own uid, target curve (-1 none), assigned curve (-1 none) | - |
 | inbox | 7B | per message: present, type, sender uid, uid_k, uid_j, b0, b1 | - |
+| implicit_f | 1 | an implicit target curve's own f at the robot, signed > 0 outside (paper eq. 5); 0 for other kinds | f's unit |
+| implicit_grad | 2 | grad f there (forward, left); 0 for other kinds | f's unit / m |
 
 Neighbours are the K nearest robots within the sensing radius, nearest first; absent slots are
-all zeros with uid and curve -1. The target curve is the assigned one once admitted, else the one
+all zeros with uid and curve -1. `implicit_f` and `implicit_grad` are clipped at +-`MAX_FIELD`
+(far beyond their values in the arena for the built-ins). The target curve is the assigned one once admitted, else the one
 the robot's last action chose, else the nearest.
 
 Action (float32 Box [-1, 1]^9)
@@ -65,6 +68,8 @@ NEIGHBOUR_FIELDS = ("present", "x", "y", "vx", "vy", "uid", "curve", "admitted")
 CURVE_FIELDS = ("present", "distance", "bearing_x", "bearing_y", "refused")
 INBOX_FIELDS = ("present", "type", "sender", "uid_k", "uid_j", "b0", "b1")
 STATUS_FIELDS = ("admitted", "uid", "target", "assigned")
+MAX_FIELD = 1e3
+"""clip of `implicit_f` and `implicit_grad` (f's unit, per m)"""
 
 
 class MsgType(IntEnum):
@@ -244,6 +249,8 @@ class ObsLayout:
             ("curves", cb * self.n_curves),
             ("status", [(0.0, 1.0), (0.0, uid), (-1.0, nc), (-1.0, nc)]),
             ("inbox", ib * self.n_inbox),
+            ("implicit_f", [(-MAX_FIELD, MAX_FIELD)]),
+            ("implicit_grad", [(-MAX_FIELD, MAX_FIELD)] * 2),
         ]
         slices, lows, highs, start = {}, [], [], 0
         for name, bounds in fields:

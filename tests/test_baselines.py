@@ -68,26 +68,78 @@ def test_paper_acceleration_law_steady_speed_is_omega_over_b():
 
 
 @pytest.mark.parametrize("d, side", [(0.1, 1.0), (-0.1, -1.0)])
-def test_implicit_law_gradient_and_rotated_tangent(d, side):
-    """Circle of radius 1 about the origin, counter-clockwise, robot on the +x axis.
+def test_implicit_law_signed_distance_gradient_and_rotated_tangent(d, side):
+    """Circle of radius 1 about the origin, counter-clockwise, robot on the +x axis, f = the
+    signed distance d (grad d = the outward normal).
 
     In the robot's frame (heading +y, the tangent): outside (f > 0) the curve is to the left."""
     # robot at (1 + d, 0) facing +y; frame x = +y world, y = -x world
     cp = np.array([[0.0, d]])  # closest point (1, 0) is at world (-d, 0): robot frame (0, d)
     tangent = np.array([[1.0, 0.0]])
-    F = law.implicit_attraction(100.0, np.array([1.2]), np.array([d]), cp, tangent)
+    grad = law.outward_normal(np.array([d]), cp, tangent)
+    np.testing.assert_allclose(grad, [[0.0, -1.0]])
+    F = law.implicit_attraction(100.0, np.array([1.2]), np.array([d]), grad, np.array([1.0]))
     np.testing.assert_allclose(F[0], [1.2, 2.0 * 100.0 * d])  # -K grad f^2 = 2 K f n_in
     assert np.sign(F[0, 1]) == side
 
 
-def test_implicit_law_on_the_curve_uses_the_tangent_and_follows_travel_direction():
-    tangent = np.array([[0.0, 1.0]])
-    F = law.implicit_attraction(100.0, np.array([1.0]), np.array([0.0]), np.zeros((1, 2)), tangent)
-    np.testing.assert_allclose(F, [[0.0, 1.0]])
-    # a clockwise curve: the rotated gradient points against travel, omega changes sign
-    F = law.implicit_attraction(100.0, np.array([1.0]), np.array([0.1]), np.array([[0.0, 0.1]]),
-                                np.array([[-1.0, 0.0]]))
-    assert F[0, 0] == pytest.approx(-1.0)
+@pytest.mark.parametrize("x", [(1.3, 0.2), (0.4, -0.5), (-0.2, 0.9), (1.0, 0.0)])
+def test_implicit_law_is_the_printed_one(x):
+    """Eqs. 2-6 written out for f = x^2 + y^2 - 1 (> 0 outside): -K grad f^2 and f_t = omega
+    R_theta (-grad f^2 / |grad f^2|), theta = -pi/2 if f > 0 else +pi/2 (eq. 6 on the curve)."""
+    p = np.array(x, dtype=np.float64)
+    f = p @ p - 1.0
+    g = 2.0 * p
+    K, omega = 100.0, 0.7
+    if f != 0.0:
+        theta = -np.pi / 2 if f > 0 else np.pi / 2
+        R = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+        grad_f2 = 2.0 * f * g
+        f_t = omega * R @ (-grad_f2 / np.linalg.norm(grad_f2))
+    else:  # x_p just outside on the normal: -grad f^2 / |.| -> -g / |g|, theta = -pi/2
+        f_t = omega * np.array([[0.0, 1.0], [-1.0, 0.0]]) @ (-g / np.linalg.norm(g))
+    expected = -K * 2.0 * f * g + f_t
+    F = law.implicit_attraction(K, np.array([omega]), np.array([f]), g[None], np.array([1.0]))
+    np.testing.assert_allclose(F[0], expected, atol=1e-12)
+    # counter-clockwise: at (1, 0) f_t points along +y (Fig. 1); clockwise curves get -omega
+    F_cw = law.implicit_attraction(K, np.array([omega]), np.array([f]), g[None], np.array([-1.0]))
+    np.testing.assert_allclose(F_cw[0], -K * 2.0 * f * g - f_t, atol=1e-12)
+
+
+def test_implicit_law_at_a_critical_point_has_no_tangential_term():
+    F = law.implicit_attraction(100.0, np.array([1.0]), np.array([-1.0]), np.zeros((1, 2)),
+                                np.array([1.0]))
+    np.testing.assert_array_equal(F, [[0.0, 0.0]])
+
+
+def test_implicit_field_observation():
+    """The observation's implicit_f, implicit_grad are the implicit target curve's own f (> 0
+    outside) and grad f in the robot frame; zero for other kinds of curve."""
+    env = CurveTrackingEnv(curves=["peanut", "circle"], n_robots=6, curve_resolution=400)
+    obs, _ = env.reset(seed=3)
+    L, field = env.layout, env.fields[0]
+    assert env.fields[1] is None and field.sign == 1.0
+    st = env._world.state()
+    seen = set()
+    for name, o in obs.items():
+        slot = env._slot_of[name]
+        target = round(float(o[L["status"]][2]))
+        f, g = field.evaluate(st.position[slot][None])
+        seen.add(target)
+        if target != 0:
+            assert o[L["implicit_f"]][0] == 0.0 and not o[L["implicit_grad"]].any()
+            continue
+        np.testing.assert_allclose(o[L["implicit_f"]][0], f[0], rtol=1e-6)
+        c, s = np.cos(st.heading[slot]), np.sin(st.heading[slot])
+        np.testing.assert_allclose(o[L["implicit_grad"]], [c * g[0, 0] + s * g[0, 1],
+                                                           -s * g[0, 0] + c * g[0, 1]], rtol=1e-5)
+        assert np.sign(f[0]) == np.sign(o[L["curve_distance"]][0])
+    assert seen == {0, 1}
+    # a field written with the other sign convention (f > 0 inside) is turned to the paper's
+    flipped = CurveTrackingEnv(curves=[{"type": "implicit",
+                                        "expression": "0.09 - (x - 1)**2 - (y - 0.75)**2"}])
+    outside = np.array([[1.5, 0.75]])
+    assert flipped.fields[0].sign == -1.0 and flipped.fields[0].evaluate(outside)[0][0] > 0.0
 
 
 def neighbours(*rel, k: int = 6) -> np.ndarray:
@@ -154,6 +206,9 @@ def test_presets():
         get("fast")
     with pytest.raises(ValueError, match="law"):
         Preset(law="spline")
+    with pytest.raises(ValueError, match="implicit_field"):
+        Preset(implicit_field="distance")
+    assert PAPER.implicit_field == "f"
     with pytest.raises(ValueError, match="Preset.b"):
         Preset(b=0.0)
     with pytest.raises(ValueError, match="Preset.K"):
@@ -166,7 +221,8 @@ def test_paper_env_config():
     h = env.curves[0].length / 400
     assert len(env.curves[0].vertices) == 400
     assert cfg["desired_speed"] == pytest.approx(100.0 * 5 * h / 15.0)  # 0.26 m/s
-    assert env.cfg.actuation == "holonomic" and env.cfg.control_dt == 0.02
+    assert env.cfg.actuation == "holonomic"
+    assert (env.cfg.control_dt, env.cfg.substeps) == (0.005, 4)  # docs/stability.md
     assert env.cfg.robot.max_speed >= cfg["desired_speed"]
     assert paper_env_config(curves="circle", control_dt=0.01)["control_dt"] == 0.01
 

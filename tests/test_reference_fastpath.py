@@ -22,6 +22,9 @@ TWO_CURVES = [
 ]
 """capacities 5 and 4: 12 robots give requests, ring passes, refusals and waiting robots"""
 
+CLOCKWISE = [[0.4, 0.4], [0.4, 1.1], [1.6, 1.1], [1.6, 0.4]]
+"""a rectangle given clockwise (travel follows the points)"""
+
 CASES = {
     "two curves, refusals and retries": ({"curves": TWO_CURVES, "n_robots": 12}, "epuck", 1, 700),
     "two curves, paper protocol, leave and join": (
@@ -41,6 +44,15 @@ CASES = {
         {"curves": ["ellipse", "peanut"], "n_robots": 10},
         get("paper", law="implicit", omega=0.004, omega_unit="m", turn_feedforward=False,
             K=40.0, K_u=40.0, K_r=200.0), 4, 200),
+    "implicit law, the curve's own f beside a parametric curve": (
+        {"curves": ["peanut", "circle"], "n_robots": 12},
+        get("epuck", law="implicit", implicit_field="f"), 6, 200),
+    "paper implicit law, own f, holonomic, paper rate": (
+        {**paper_env_config(curves="implicit_loop"), "n_robots": 10},
+        get("paper", law="implicit"), 2, 300),
+    "implicit law on a clockwise polyline (signed distance, omega < 0)": (
+        {"curves": [{"type": "polyline", "points": CLOCKWISE}], "n_robots": 6},
+        get("epuck", law="implicit", implicit_field="f"), 4, 200),
     "points look-ahead on a speed profile": (
         {"curves": "station_loop", "n_robots": 6, "desired_speed": 0.06},
         get("epuck", omega=2.0, omega_unit="points", K=60.0), 3, 200),

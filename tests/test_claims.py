@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines import EPUCK, ReferencePolicy
+from baselines import EPUCK, PAPER, ReferencePolicy
 from baselines.presets import get, paper_env_config
 from curve_env.curves import available
 from curve_env.env import CurveTrackingEnv
@@ -137,14 +137,82 @@ def test_tracking_spacing_full_curve(curve):
 
 @pytest.mark.parametrize("curve", ["peanut", "warehouse_loop"])
 def test_implicit_law(curve):
-    """The implicit-curve law (eqs. 2-6, f = signed distance) on the implicit curve and on the
-    non-convex loop, e-puck preset otherwise, n = N."""
+    """The implicit-curve law (eqs. 2-6) with f the signed distance (the e-puck preset's
+    `implicit_field`) on the implicit curve and on the non-convex loop, n = N."""
     n = capacity(curve)
     m = run({"curves": curve, "n_robots": n}, seconds=60.0, seed=8,
             preset=get("epuck", law="implicit", name="epuck-implicit"))
     report(f"implicit law {curve} n={n}", m)
     assert m["admitted"][curve] == n
     check_tracking(m)
+    check_messages(m)
+
+
+WARPED = {"type": "implicit", "name": "warped_circle",
+          "expression": "exp(2.5 * (x - 1)) * ((x - 1)**2 + (y - 0.75)**2 - 0.25)"}
+"""the circle of radius 0.5 m about (1, 0.75) as the zero set of a field scaled by
+exp(2.5 (x - 1)): |grad f| varies 12-fold along it (0.29 to 3.49)"""
+
+
+def bend_offset(env, speed: float, K: float, field: str) -> float:
+    """Mean over the curve of v^2 |kappa| / (2 K |grad f|^2) [m]: the quasi-static offset at
+    which the implicit law's attraction -K grad f^2 (stiffness 2 K |grad f|^2 across the curve)
+    supplies the centripetal acceleration v^2 kappa (eq. 12 leaves it out: f_t has no normal part)."""
+    curve = env.curves[0]
+    kappa = np.abs(curve.curvature(curve.arc[:-1]))
+    if field == "signed_distance":
+        grad2 = np.ones_like(kappa)
+    else:
+        _, g = env.fields[0].evaluate(curve.vertices)
+        grad2 = (g * g).sum(axis=1)
+    return float(np.mean(speed**2 * kappa / (2.0 * K * grad2)))
+
+
+def test_paper_law_as_printed_on_a_field_of_varying_slope():
+    """The implicit law with the curve's own f (eqs. 2-6 as printed), paper preset, holonomic,
+    at the paper rate, n = N, on a curve whose |grad f| varies 12-fold; and the same with the
+    signed distance for f. Proposition 1 holds with an offset: each robot rides at
+    v^2 kappa / (2 K |grad f|^2) outside the bend, 8 mm where |grad f| = 0.29 (stiffness 16 /s^2)
+    against 0.7 mm for the signed distance (|grad f| = 1). The measured mean distance matches
+    that offset within 25 % for both fields."""
+    cfg = paper_env_config(curves=WARPED)
+    env = CurveTrackingEnv(**cfg)
+    _, g = env.fields[0].evaluate(env.curves[0].vertices)
+    slope = np.hypot(g[:, 0], g[:, 1])
+    assert slope.max() / slope.min() >= 10.0
+    n = int(env.capacities[0])
+    cfg["n_robots"] = n
+    measured = {}
+    for field in ("f", "signed_distance"):
+        preset = get("paper", law="implicit", implicit_field=field, name=f"paper-{field}")
+        m = run(cfg, seconds=40.0, seed=11, preset=preset, settle=20.0)
+        report(f"paper law, {field}, warped circle n={n}", m)
+        predicted = bend_offset(env, cfg["desired_speed"], PAPER.K, field)
+        print(f"  predicted mean offset {1e3 * predicted:.2f} mm")
+        measured[field] = m["curve_distance_mean"]
+        assert m["curve_distance_mean"] == pytest.approx(predicted, rel=0.25)
+        # a false refusal by the protocol (issue 14) may leave one robot out
+        assert m["admitted"][WARPED["name"]] >= n - 1
+        assert m["speed_error"] < 0.10 and m["speed_cv"] < 0.10
+        assert m["spacing_min_ratio"] >= 0.9 and m["contacts"] == 0
+        check_messages(m)
+    assert measured["f"] > 2.5 * measured["signed_distance"]
+    env.close()
+
+
+def test_paper_law_as_printed_on_the_peanut():
+    """The implicit law with the peanut's own f (a Cassini oval, |grad f| from 0.23 at the
+    waist to 1.06), paper preset, holonomic, n = N: on the curve within 15 mm (the waist's
+    stiffness 2 K |grad f|^2 is 11 /s^2), at the desired speed, spaced, without contacts."""
+    cfg = paper_env_config(curves="peanut")
+    n = capacity("peanut", **cfg)
+    cfg["n_robots"] = n
+    m = run(cfg, seconds=40.0, seed=11, preset=get("paper", law="implicit"), settle=20.0)
+    report(f"paper law, f, peanut n={n}", m)
+    assert m["admitted"]["peanut"] == n
+    assert m["curve_distance_max"] < 0.015 and m["curve_distance_mean"] < 0.005
+    assert m["speed_error"] < 0.10 and m["speed_cv"] < 0.10
+    assert m["spacing_min_ratio"] >= 0.9 and m["contacts"] == 0
     check_messages(m)
 
 
@@ -165,9 +233,10 @@ def test_holonomic_paper_preset():
 
     The paper's omega = 5 points gives the speed K * 5 * h / b (h = L / 400): 0.26 m/s on the
     circle, 0.39 m/s on the warehouse loop; `paper_env_config` sets the env's desired speed to it
-    (with a faster robot config). Control at 50 Hz: sampled at the default 20 Hz, K_u = K_r = 500 with
-    b = 15 is unstable (a ring mode of stiffness 4 K_u has k dt^2 = 5 > 2 (2 - b dt)); the paper
-    integrates its law in continuous time.
+    (with a faster robot config). Control at 200 Hz with 4 substeps: on the env's integrator the
+    ring's alternating mode (stiffness 4 K_u) has spectral radius 1.70 at the default 20 Hz and
+    1.07 at 50 Hz (8 substeps); at 200 Hz every mode of the linearised law decays
+    (docs/stability.md); the paper integrates its law in continuous time.
     """
     for curve, seed in (("circle", 11), ("warehouse_loop", 12)):
         cfg = paper_env_config(curves=curve)

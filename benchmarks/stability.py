@@ -1,6 +1,7 @@
 """Spectral radius of the paper preset's linearised law on the env's own integrator.
 
-    python -m benchmarks.stability
+    python -m benchmarks.stability            # the tables (1 s)
+    python -m benchmarks.stability --ring     # and the compressed ring in the env (2 min)
 
 Prints (1) the integrator coefficients measured on `curve_env.physics.World` against the
 discrete map below, (2) the spectral radius of every mode of the linearised law for a range of
@@ -131,7 +132,41 @@ def chosen_rate(p: Preset = PAPER) -> tuple[float, int]:
     return best
 
 
-def main() -> None:
+def compressed_ring(control_dt: float, substeps: int, seconds: float = 40.0,
+                    squeeze: float = 1.3) -> tuple[float, float]:
+    """The ring mode in the env: 13 robots at capacity on the 400-point circle, paper preset; from
+    15 s on (all admitted) the policy is told u_d is `squeeze` times the env's, so f_q acts on
+    both gaps of every robot (the linear, compressed regime). Returns the mean over t > 25 s of
+    the standard deviation of the ring gaps [m] and the fraction of steps with an acceleration
+    command at the clamp."""
+    from baselines import ReferencePolicy
+    from baselines.presets import paper_env_config
+    from curve_env.env import CurveTrackingEnv
+
+    cfg = paper_env_config(curves="circle", control_dt=control_dt, substeps=substeps)
+    env = CurveTrackingEnv(max_cycles=round(seconds / control_dt), n_robots=13, **cfg)
+    policy = ReferencePolicy(env, "paper")
+    spacing = env.layout["spacing"]
+    obs, _ = env.reset(seed=11)
+    policy.reset()
+    spread, clamped = [], []
+    while env.agents:
+        rec = env.record
+        if rec.time > 15.0 and (rec.assigned >= 0).all():
+            obs = {a: o.copy() for a, o in obs.items()}
+            for o in obs.values():
+                o[spacing] *= squeeze
+        actions = policy(obs)
+        obs, *_ = env.step(actions)
+        rec = env.record
+        if rec.time > 25.0:
+            spread.append(float(rec.ring_gap[:, 0].std()))
+            clamped.append(max(float(np.hypot(*a[:2])) for a in actions.values()) >= 0.999)
+    env.close()
+    return float(np.mean(spread)), float(np.mean(clamped))
+
+
+def main(ring: bool = False) -> None:
     p = PAPER
     print(f"PAPER preset: K={p.K}, K_u={p.K_u}, K_r={p.K_r}, b={p.b}\n")
     print("integrator, one control step of physics.World (measured | the map):")
@@ -165,5 +200,15 @@ def main() -> None:
               f"{spectral_radius(k_hi, p.b, dt, s):.4f}")
 
 
+    if ring:
+        print("\ncompressed ring in the env (circle, 13 robots, f_q on both gaps from 15 s):")
+        for rate in ((0.02, 8), (0.01, 4), (dt, s)):
+            sd, clamp = compressed_ring(*rate)
+            print(f"  dt={1e3 * rate[0]:5.2f} ms S={rate[1]}: ring-gap std after 25 s "
+                  f"{1e3 * sd:.3f} mm, steps at the acceleration clamp {100 * clamp:.0f} %")
+
+
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(ring="--ring" in sys.argv[1:])

@@ -8,9 +8,10 @@
         obs, rew, term, trunc, infos = env.step(policy(obs))
 
 Each robot acts from its own observation (curve point, tangent, curvature, desired speed, ring
-gaps and ring neighbours, preview points, neighbour slots, curve slots, inbox), the static
-configuration (robot limits, control period, preview distances, claim tolerance, the number of
-curves and their point spacing for omega given in points) and its own protocol memory
+gaps and ring neighbours, preview points, neighbour slots, curve slots, inbox, and an implicit
+curve's own f and grad f), the static configuration (robot limits, control period, preview
+distances, claim tolerance, the number of curves, their point spacing for omega given in
+points, their direction of travel and which of them are implicit) and its own protocol memory
 (`baselines.admission.RobotProtocol`). Nothing is random: the same observations give the same
 actions.
 

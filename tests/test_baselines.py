@@ -227,6 +227,28 @@ def test_paper_env_config():
     assert paper_env_config(curves="circle", control_dt=0.01)["control_dt"] == 0.01
 
 
+def test_paper_rate_is_the_stable_one_on_the_envs_integrator():
+    """docs/stability.md: the discrete map is the World's, the ring mode's radius is 1.70 at
+    20 Hz and 1.07 at 50 Hz, and paper_env_config runs at the rate where every mode decays."""
+    from benchmarks import stability as st
+
+    for dt, s in ((0.02, 8), (0.005, 4)):
+        np.testing.assert_allclose(st.measured_coefficients(dt, s),
+                                   (dt, st.hold_factor(s) * dt * dt, dt), rtol=1e-6)
+    ring = 4.0 * PAPER.K_u
+    assert st.spectral_radius(ring, PAPER.b, 0.05, 16) == pytest.approx(1.705, abs=1e-3)
+    assert st.spectral_radius(ring, PAPER.b, 0.02, 8) == pytest.approx(1.072, abs=1e-3)
+    assert st.critical_dt(ring, PAPER.b, 8) == pytest.approx(0.01333, abs=1e-5)
+    cfg = paper_env_config(curves="circle")
+    assert st.chosen_rate() == (cfg["control_dt"], cfg["substeps"])
+    for k in st.modes().values():
+        assert st.spectral_radius(k, PAPER.b, cfg["control_dt"], cfg["substeps"]) < 1.0
+        # the closed form agrees with the eigenvalues on both sides of the edge
+        crit = st.critical_dt(k, PAPER.b, cfg["substeps"])
+        assert st.spectral_radius(k, PAPER.b, 0.99 * crit, cfg["substeps"]) < 1.0
+        assert st.spectral_radius(k, PAPER.b, 1.01 * crit, cfg["substeps"]) > 1.0
+
+
 # ---------------------------------------------------------------------- protocol
 U_D = 0.25
 

@@ -149,9 +149,11 @@ def test_implicit_law(curve):
 
 
 WARPED = {"type": "implicit", "name": "warped_circle",
-          "expression": "exp(2.5 * (x - 1)) * ((x - 1)**2 + (y - 0.75)**2 - 0.25)"}
+          "expression": "(0.05 + exp(2.5 * (x - 1))) * ((x - 1)**2 + (y - 0.75)**2 - 0.25)"}
 """the circle of radius 0.5 m about (1, 0.75) as the zero set of a field scaled by
-exp(2.5 (x - 1)): |grad f| varies 12-fold along it (0.29 to 3.49)"""
+0.05 + exp(2.5 (x - 1)): |grad f| varies 10.5-fold along it (0.34 to 3.54); the 0.05 keeps f^2
+from a second infimum at x -> -inf (without it a robot starting at the left wall descends into
+the wall and stays there, docs/stability.md)"""
 
 
 def bend_offset(env, speed: float, K: float, field: str) -> float:
@@ -170,9 +172,9 @@ def bend_offset(env, speed: float, K: float, field: str) -> float:
 
 def test_paper_law_as_printed_on_a_field_of_varying_slope():
     """The implicit law with the curve's own f (eqs. 2-6 as printed), paper preset, holonomic,
-    at the paper rate, n = N, on a curve whose |grad f| varies 12-fold; and the same with the
+    at the paper rate, n = N, on a curve whose |grad f| varies 10-fold; and the same with the
     signed distance for f. Proposition 1 holds with an offset: each robot rides at
-    v^2 kappa / (2 K |grad f|^2) outside the bend, 8 mm where |grad f| = 0.29 (stiffness 16 /s^2)
+    v^2 kappa / (2 K |grad f|^2) outside the bend, 6 mm where |grad f| = 0.34 (stiffness 23 /s^2)
     against 0.7 mm for the signed distance (|grad f| = 1). The measured mean distance matches
     that offset within 25 % for both fields."""
     cfg = paper_env_config(curves=WARPED)
@@ -191,12 +193,13 @@ def test_paper_law_as_printed_on_a_field_of_varying_slope():
         print(f"  predicted mean offset {1e3 * predicted:.2f} mm")
         measured[field] = m["curve_distance_mean"]
         assert m["curve_distance_mean"] == pytest.approx(predicted, rel=0.25)
-        # a false refusal by the protocol (issue 14) may leave one robot out
+        # the paper protocol's false refusal (issue 14; seed 13 with the signed distance: a
+        # reply [1, 0] with 11 of 12 on the curve) may leave one robot out
         assert m["admitted"][WARPED["name"]] >= n - 1
         assert m["speed_error"] < 0.10 and m["speed_cv"] < 0.10
         assert m["spacing_min_ratio"] >= 0.9 and m["contacts"] == 0
         check_messages(m)
-    assert measured["f"] > 2.5 * measured["signed_distance"]
+    assert measured["f"] > 2.0 * measured["signed_distance"]
     env.close()
 
 

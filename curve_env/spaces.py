@@ -367,8 +367,8 @@ class ObsLayout:
             ("status", [flag, (0.0, uid, ids, False), (-1.0, nc, cs, False),
                         (-1.0, nc, cs, False)]),
             ("inbox", ib * self.n_inbox),
-            ("implicit_f", [(-MAX_FIELD, MAX_FIELD)]),
-            ("implicit_grad", [(-MAX_FIELD, MAX_FIELD)] * 2),
+            ("implicit_f", [(-MAX_FIELD, MAX_FIELD, 1.0, True)]),
+            ("implicit_grad", [(-MAX_FIELD, MAX_FIELD, 1.0, True)] * 2),
         ]
         slices, elems, start = {}, [], 0
         for name, bounds in fields:

@@ -161,7 +161,7 @@ class EnvConfig:
     """robot body, wheels and limits (each field bounded, `curve_env.robot.PARAM_BOUNDS`)"""
     spacing: float = 0.25
     """default desired along-curve spacing u_d [m] for curves whose spec gives none; at least
-    one robot diameter"""
+    two robot radii (checked with each curve's own spacing, `curve_env.tasks`)"""
     desired_speed: float = 0.08
     """desired along-curve speed v_d [m/s] (times each curve's speed profile), <= robot.max_speed"""
     comm_radius: float = 0.5
@@ -249,10 +249,7 @@ class EnvConfig:
                              f"{self.robot.radius} m: each side must exceed {margin:.3f} m")
         _positive("control_dt", self.control_dt, upper=1.0)
         self._check_substep_travel()
-        _positive("spacing", self.spacing)
-        if self.spacing < 2.0 * self.robot.radius:
-            raise ValueError(f"spacing {self.spacing!r} m is below one robot diameter "
-                             f"{2.0 * self.robot.radius} m")
+        _positive("spacing", self.spacing)  # its floor, 2 robot radii: curve_env.tasks
         _positive("desired_speed", self.desired_speed)
         if self.desired_speed > self.robot.max_speed:
             raise ValueError(

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from baselines.presets import paper_env_config
 from curve_env.cli import build_parser, env_config, format_table, main
 from curve_env.curves import available
 
@@ -235,7 +236,7 @@ def test_paper_preset_keeps_its_robot_under_set_fields():
     paper = _config_of(["--preset", "paper"])
     config = _config_of(["--preset", "paper", "--set", "robot.max_accel=5"])
     assert config["robot"] == {**paper["robot"], "max_accel": 5}
-    assert config["control_dt"] == paper["control_dt"] == 0.02
+    assert config["control_dt"] == paper["control_dt"] == paper_env_config()["control_dt"]
 
 
 def test_comm_radius_from_set_lets_widely_spaced_curves_run(tmp_path, capsys):

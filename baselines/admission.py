@@ -29,7 +29,32 @@ Ring robot i, on RING [k, j, m] (Algorithm 2)
 Reservations
     a robot that grants a place ([1, 1] in Algorithm 1, m = 1 in Algorithm 2) counts u_d against
     its gaps until the newcomer is its ring neighbour, its gap has shrunk by u_d / 2, or
-    `reserve_timeout`, so concurrent requests do not over-admit.
+    `reserve_timeout`, so concurrent requests do not over-admit (not always: the gap test is
+    local, `docs/admission.md` measures it).
+
+Protocol 'safe' (the default; the requester side is the same): a counting token with locks,
+N = the curve's capacity (robots know their task: its length and u_d), h = `hop_timeout`.
+Admitted robot j, on REQUEST from k
+    not on the curve -> [0, 0]; locked (below) -> [0, 1] ("busy": k asks again after
+    (N + 3) h (1 + k mod 3), a back-off that differs between robots); alone on the curve ->
+    reply [1, 1 < N]; else lock and send RING [k, 0, 0] to the robot ahead: uid_j counts the
+    ring messages of the pass, b0 marks a token on its way back.
+Ring robot i, on RING [k, h, 0] from a ring neighbour
+    locked: drop it (another pass is running, or the token came round twice); else lock and
+    pass RING [k, h + 1, 0] on, away from the sender, if that robot is in sight within the
+    radio's range, else turn it back: RING [k, h + 1, 1] to the sender. A token on its way
+    back ([k, h, 1]) goes on towards j.
+j, when a leg ends
+    the token came round from behind: the ring holds n = h + 1 robots; it came back from
+    ahead after h + 1 messages: (h + 1) / 2 robots ahead, and the same leg runs behind, after
+    which j knows n. It replies [1, n < N], first in its outbox. A pass not over within
+    (2 N + 1) h, or with nobody in reach either side, ends in [0, 1] (busy).
+Locks
+    a robot that passes or starts a token is locked for (2 N + 3) h, a pass plus a reply; anything
+    but a grant unlocks j. Two passes that both end are then more than that apart at every
+    robot, so the later one counts the earlier one's newcomer: admissions on one curve are
+    serial and the count is exact, if the ring keeps its order during a pass and has at most
+    one gap wider than the radio reaches (`docs/admission.md`).
 """
 
 from __future__ import annotations
@@ -98,10 +123,22 @@ class RobotProtocol:
     retry_at: float | None = None  # all refused: when to try again [s]
     last_claim: float = -1e9
     last_reply: float = -1e9  # time of the last reply received [s]
+    busy_until: float = -1e9  # safe: no request before this [s] (j answered busy)
     originated: dict = field(default_factory=dict)  # uid_k -> time this robot started a ring pass
     passed: dict = field(default_factory=dict)  # (uid_k, uid_j) -> time passed on with m = 0
     reservations: list = field(default_factory=list)
     off_curve: dict = field(default_factory=dict)  # uid -> time it replied [0, 0] (not on the curve)
+    capacities: tuple = ()  # N of each curve (protocol 'safe')
+    lock_k: int = -1  # safe: the attempt this robot is locked for
+    lock_at: float = -1e9  # safe: when it locked [s]
+    origin_at: float | None = None  # safe: when it started the pass of lock_k [s], None: not its pass
+    leg_rings: int = -1  # safe: ring messages of the leg ahead, -1 while it runs
+    comm_radius: float = 0.5  # the radio's range [m] (protocol 'safe')
+
+    @property
+    def protocol(self) -> str:
+        """The rules this robot runs: the preset's protocol, 'safe' if it follows the env's."""
+        return self.preset.protocol or "safe"
 
     # ------------------------------------------------------------------ helpers
     def _free(self, gap: float, u_d: float) -> bool:
@@ -140,10 +177,14 @@ class RobotProtocol:
             kind = MsgType(round(row[1]))
             sender, k, j = (round(x) for x in row[2:5])
             b0, b1 = bool(row[5] > 0.5), bool(row[6] > 0.5)
+            safe = self.protocol == "safe"
             if kind == MsgType.REQUEST:
-                self._on_request(v, now, k)
+                (self._safe_request if safe else self._on_request)(v, now, k)
             elif kind == MsgType.RING:
-                self._on_ring(v, now, k, j, b0)
+                if safe:
+                    self._safe_ring(v, now, sender, k, j, b0)
+                else:
+                    self._on_ring(v, now, k, j, b0)
             elif kind == MsgType.REPLY:
                 self._on_reply(v, now, sender, b0, b1)
         self._expire(v, now)
@@ -170,6 +211,8 @@ class RobotProtocol:
         self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
         if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
+        if self.origin_at is not None and now - self.origin_at > self._pass_time(v):
+            self._answer(v, self.lock_k, -1)  # the token did not come back: busy
 
     # ------------------------------------------------------------------ admitted robots
     def _reserve(self, now: float, k: int, gap: float, ahead: bool) -> None:
@@ -219,6 +262,97 @@ class RobotProtocol:
             self.passed[(k, j)] = now
             self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=j, b0=False))
 
+    # ------------------------------------------------------------------ protocol 'safe'
+    def _capacity(self, v: View) -> int:
+        return int(self.capacities[v.assigned])
+
+    def _pass_time(self, v: View) -> float:
+        """How long a pass may take [s]: 2 N + 1 hops (out and back both ways)."""
+        return (2 * self._capacity(v) + 1) * self.preset.hop_timeout
+
+    def _locked(self, v: View, now: float) -> bool:
+        return now - self.lock_at < (2 * self._capacity(v) + 3) * self.preset.hop_timeout
+
+    def _reachable(self, v: View, uid: int) -> bool:
+        """Whether ring neighbour `uid` is within radio range: its arc gap is (the chord is no
+        longer), or it is in this robot's neighbour slots within range."""
+        if uid < 0 or uid == v.uid:
+            return False
+        side = 0 if uid == int(v.ring_uid[0]) else 1
+        if float(v.ring_gap[side]) <= self.comm_radius:
+            return True
+        nb = v.neighbours
+        for row, d in zip(nb.tolist(), np.hypot(nb[:, 1], nb[:, 2]).tolist()):
+            if row[0] > 0.5 and round(row[5]) == uid and d <= self.comm_radius:
+                return True
+        return False
+
+    def _answer(self, v: View, k: int, n: int) -> None:
+        """j's reply to k, first in the outbox: [1, n < N] for n robots counted, or [0, 1]
+        (busy) for n < 0; anything but a grant unlocks j."""
+        granted = 0 <= n < self._capacity(v)
+        self.outbox.appendleft(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=v.uid, b0=n >= 0,
+                                       b1=granted or n < 0))
+        self.origin_at = None
+        if not granted:
+            self.lock_k, self.lock_at = -1, -1e9
+
+    def _safe_request(self, v: View, now: float, k: int) -> None:
+        me = v.uid
+        if not v.admitted or abs(v.distance) > self.claim_tolerance:
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me))
+            return
+        if self._locked(v, now):
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
+            return
+        self.lock_k, self.lock_at = k, now
+        ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
+        if ahead < 0 or ahead == me:
+            self._answer(v, k, 1)
+            return
+        self.origin_at, self.leg_rings = now, -1
+        if self._reachable(v, ahead):
+            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))
+        else:
+            self._second_leg(v, k, 0)
+
+    def _second_leg(self, v: View, k: int, rings: int) -> None:
+        """The leg ahead ended after `rings` ring messages (rings / 2 robots): count the robots
+        behind."""
+        self.leg_rings = rings
+        behind = int(v.ring_uid[1])
+        if self._reachable(v, behind):
+            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=rings))
+        elif rings > 0:  # the one wide gap is behind j: the robots counted ahead, and j
+            self._answer(v, k, 1 + rings // 2)
+        else:  # wide gaps on both sides: robots out of reach cannot be counted
+            self._answer(v, k, -1)
+
+    def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int, back: bool) -> None:
+        if not v.admitted:
+            return
+        ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
+        if self.origin_at is not None and k == self.lock_k:  # j: a leg is over
+            if not back:  # round the whole ring ahead: hops + 1 robots (else the ring changed)
+                self._answer(v, k, hops + 1 if self.leg_rings < 0 and sender == behind else -1)
+            elif self.leg_rings < 0:
+                self._second_leg(v, k, hops + 1)
+            else:
+                self._answer(v, k, 1 + self.leg_rings // 2 + (hops + 1 - self.leg_rings) // 2)
+            return
+        onward = ahead if sender == behind else (behind if sender == ahead else -1)
+        if back:
+            if k == self.lock_k and onward >= 0:
+                self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1, b0=True))
+            return
+        if self._locked(v, now) or onward < 0:
+            return
+        self.lock_k, self.lock_at = k, now
+        if self._reachable(v, onward):
+            self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1))
+        else:  # the end of this leg: back to j
+            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True))
+
     def _back_to(self, v: View, j: int, behind: int) -> int:
         """Where a message with m = 1 goes: straight to j when j is in this robot's neighbour
         slots within `request_range` (protocol 'short'), else the ring neighbour behind."""
@@ -238,7 +372,10 @@ class RobotProtocol:
         self.last_reply = now
         if b0 and not b1 and c >= 0:
             self.refused[c] = now
-        if not b0:
+        if b1 and not b0:  # safe: busy, ask again after a back-off that differs between robots
+            n_cap = self.capacities[c] if c >= 0 else 0
+            self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * (1 + v.uid % 3)
+        elif not b0:
             self.off_curve[sender] = now
 
     def _seek(self, v: View, now: float) -> Decision:
@@ -258,7 +395,8 @@ class RobotProtocol:
         if self.waiting_since is not None:
             return Decision(c, msg, HOLD)
         j = self._admitted_near(v, c, self.preset.request_range, skip=self.off_curve)
-        if j >= 0 and msg.type == MsgType.NONE and now - self.last_reply >= self.preset.claim_retry:
+        if (j >= 0 and msg.type == MsgType.NONE and now - self.last_reply >= self.preset.claim_retry
+                and now >= self.busy_until):
             self.waiting_since, self.waiting_for, self.waiting_curve = now, j, c
             return Decision(c, Message(MsgType.REQUEST, to=j, uid_k=v.uid), HOLD)
         if self._admitted_near(v, c, np.inf) >= 0:  # an admitted robot of c in sight

@@ -3,8 +3,8 @@
 Numba kernels over the batch of observations (n, D), one call per step (`policy_step`):
 
 `protocol_step`
-    `baselines.admission.RobotProtocol.step` (Algorithms 1 and 2, requests, claims, timeouts,
-    reservations) for every robot, its memory held in the arrays of `ProtocolState` instead of
+    `baselines.admission.RobotProtocol.step` (the safe protocol, or Algorithms 1 and 2, requests,
+    claims, timeouts, reservations) for every robot, its memory held in the arrays of `ProtocolState` instead of
     one Python object per robot; the same rules in the same order.
 `motion_actions`
     `ReferencePolicy.motion` and `_encode` fused, row by row: the control laws of
@@ -30,9 +30,12 @@ TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
 
 
 # columns of ProtocolState.ints
-KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES = range(9)
+(KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES, LOCK_K,
+ ORIGIN, LEG_RINGS) = range(12)
 # columns of ProtocolState.times [s]
-WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY = range(4)
+WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL = range(7)
+PROTOCOL_CODES = ("paper", "short", "safe")
+"""icfg[C_PROTOCOL] values"""
 # message types (curve_env.spaces.MsgType)
 MSG_NONE, MSG_REQUEST, MSG_REPLY, MSG_RING, MSG_CLAIM = range(5)
 
@@ -41,9 +44,11 @@ class ProtocolState:
     """The memory of every robot's admission protocol (`baselines.admission.RobotProtocol`) as
     arrays indexed by uid, for `protocol_step`.
 
-    ints (U, 9): known, waiting for a reply, its j, its curve, retry pending, outbox length,
-    passed entries, off_curve entries, reservations. times (U, 4) [s]: waiting since, retry at,
-    last claim, last reply. refused (U, C): curve c refused the robot. outbox (U, Q, 6): queued
+    ints (U, 12): known, waiting for a reply, its j, its curve, retry pending, outbox length,
+    passed entries, off_curve entries, reservations; safe: locked for, started that pass, ring
+    messages of its leg ahead.
+    times (U, 7) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
+    no request before (safe). refused (U, C): curve c refused the robot. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
     passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0. off (U, F) with off_t (U, F) [s]:
     robots that replied "not on the curve". res (U, R, 4): reservations (uid_k, gap0 [m], ahead,
@@ -52,8 +57,8 @@ class ProtocolState:
     """
 
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
-        self.ints = np.zeros((size, 9), dtype=np.int64)
-        self.times = np.zeros((size, 4))
+        self.ints = np.zeros((size, 12), dtype=np.int64)
+        self.times = np.zeros((size, 7))
         self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.bool_)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
         self.passed = np.zeros((size, capacity, 2), dtype=np.int64)
@@ -96,12 +101,12 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
  _STATUS, _INBOX) = range(len(_FIELDS))
 # icfg: integer configuration of the kernels
 (C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX, C_LAW, C_DYNAMICS, C_UNIT,
- C_HOLONOMIC, C_FEEDFORWARD, C_SHORT) = range(12)
+ C_HOLONOMIC, C_FEEDFORWARD, C_PROTOCOL) = range(12)
 # fcfg: gains, limits and protocol settings (SI units)
 (F_K, F_K_U, F_K_R, F_B, F_OMEGA, F_D_S, F_YIELD, F_STANDOFF, F_CLEAR_DISTANCE, F_LOOKAHEAD,
  F_NOMINAL_SPEED, F_TOP_SPEED, F_DT, F_MAX_SPEED, F_MAX_OMEGA, F_HALF_AXLE, F_MAX_ACCEL,
  F_CLAIM_TOLERANCE, F_GAP_MARGIN, F_REPLY_TIMEOUT, F_RESERVE_TIMEOUT, F_CLAIM_RETRY,
- F_REQUEST_RANGE, F_RETRY_AFTER) = range(24)
+ F_REQUEST_RANGE, F_RETRY_AFTER, F_HOP_TIMEOUT, F_COMM_RADIUS) = range(26)
 
 
 def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
@@ -117,13 +122,13 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
     icfg[C_UNIT] = ("points", "m", "speed").index(p.omega_unit)
     icfg[C_HOLONOMIC] = policy.actuation == "holonomic"
     icfg[C_FEEDFORWARD] = bool(p.turn_feedforward)
-    icfg[C_SHORT] = p.protocol == "short"
+    icfg[C_PROTOCOL] = PROTOCOL_CODES.index(p.protocol or "safe")
     fcfg = np.array([
         p.K, p.K_u, p.K_r, p.b, p.omega, p.d_s, p.yield_distance, p.standoff, p.clear_distance,
         p.lookahead, policy.nominal_speed, policy.top_speed, policy.dt, robot.max_speed,
         robot.max_omega, 0.5 * robot.axle_length, robot.max_accel, policy.claim_tolerance,
         p.gap_margin, p.reply_timeout, p.reserve_timeout, p.claim_retry, p.request_range,
-        p.retry_after], dtype=np.float64)
+        p.retry_after, p.hop_timeout, policy.comm_radius], dtype=np.float64)
     codec = policy.codec
     bins = np.concatenate((codec.bin_centres(codec.n_curves + 1),
                            codec.bin_centres(codec.max_robots + 1)))
@@ -140,6 +145,60 @@ def _send(outbox, ints, u, kind, to, k, j, b0, b1):
     outbox[u, i, 4] = b0
     outbox[u, i, 5] = b1
     ints[u, OUT_N] = i + 1
+
+
+@numba.njit(cache=True)
+def _send_front(outbox, ints, u, kind, to, k, j, b0, b1):
+    """`_send` to the front of the outbox (a safe-protocol answer overtakes queued messages)."""
+    n = ints[u, OUT_N]
+    for i in range(n, 0, -1):
+        for c in range(6):
+            outbox[u, i, c] = outbox[u, i - 1, c]
+    outbox[u, 0, 0] = kind
+    outbox[u, 0, 1] = to
+    outbox[u, 0, 2] = k
+    outbox[u, 0, 3] = j
+    outbox[u, 0, 4] = b0
+    outbox[u, 0, 5] = b1
+    ints[u, OUT_N] = n + 1
+
+
+@numba.njit(cache=True)
+def _reachable(o, o_nb, n_nb, me, uid, comm_radius, ahead, gap_a, gap_b):
+    """RobotProtocol._reachable: ring neighbour uid within radio range (arc gap or slots)."""
+    if uid < 0 or uid == me:
+        return False
+    if (gap_a if uid == ahead else gap_b) <= comm_radius:
+        return True
+    for s in range(n_nb):
+        q = o_nb + 8 * s
+        if (np.float64(o[q]) > 0.5 and np.rint(np.float64(o[q + 5])) == uid
+                and math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2])) <= comm_radius):
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _answer(outbox, ints, times, u, k, me, n, n_cap):
+    """RobotProtocol._answer: j's reply [1, n < N], or [0, 1] (busy) for n < 0."""
+    granted = 0 <= n < n_cap
+    _send_front(outbox, ints, u, MSG_REPLY, k, k, me, 1 if n >= 0 else 0,
+                1 if (granted or n < 0) else 0)
+    ints[u, ORIGIN] = 0
+    if not granted:
+        ints[u, LOCK_K] = -1
+        times[u, LOCK_AT] = -1e9
+
+
+@numba.njit(cache=True)
+def _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, rings, n_cap, comm_radius,
+                ahead, gap_a, gap_b):
+    """RobotProtocol._second_leg: count the robots behind after `rings` messages ahead."""
+    ints[u, LEG_RINGS] = rings
+    if _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a, gap_b):
+        _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 0)
+    else:
+        _answer(outbox, ints, times, u, k, me, 1 + rings // 2 if rings > 0 else -1, n_cap)
 
 
 @numba.njit(cache=True)
@@ -199,10 +258,10 @@ def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip):
 
 
 @numba.njit(cache=True)
-def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox, passed,
-                  passed_t, offc, offc_t, res, mode, target, msg):
+def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times, refused, outbox,
+                  passed, passed_t, offc, offc_t, res, mode, target, msg):
     """`RobotProtocol.step` for rows start.. of obs (n, D), writing mode (n,), target (n,) and
-    msg (n, 6); the memory is the `ProtocolState` arrays. Returns -1 when done, the row whose
+    msg (n, 6); capacity (C,) holds each curve's N; the memory is the `ProtocolState` arrays. Returns -1 when done, the row whose
     step could overflow a capacity (nothing of that row changed: grow and call again from it),
     or -2 if a uid is outside the arrays (nothing changed)."""
     # field offsets as locals: loads from `off` inside the loops are not hoisted
@@ -222,7 +281,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
     reply_timeout = fcfg[F_REPLY_TIMEOUT]
     request_range = fcfg[F_REQUEST_RANGE]
     claim_retry = fcfg[F_CLAIM_RETRY]
-    short = icfg[C_SHORT] != 0
+    short = icfg[C_PROTOCOL] == 1
+    safe = icfg[C_PROTOCOL] == 2
+    hop = fcfg[F_HOP_TIMEOUT]
+    comm_radius = fcfg[F_COMM_RADIUS]
     if start == 0:  # robots gone since the last step: forget them
         for r in range(n):
             if uids[r] < 0 or uids[r] >= ints.shape[0]:
@@ -246,9 +308,14 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             times[u, 1] = 0.0
             times[u, LAST_CLAIM] = -1e9
             times[u, LAST_REPLY] = -1e9
+            t[LOCK_K] = -1
+            times[u, LOCK_AT] = -1e9
+            times[u, ORIGIN_AT] = 0.0
+            times[u, BUSY_UNTIL] = -1e9
+            t[LEG_RINGS] = -1
             refused[u, :] = False
-        # each inbox message adds at most one entry to one list
-        if (t[OUT_N] + n_inbox > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
+        # each inbox message adds at most one entry to one list, a pass timeout one reply
+        if (t[OUT_N] + n_inbox + 1 > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
                 or t[N_RES] + n_inbox > cap):
             return r
         me = u
@@ -261,6 +328,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
         gap_b = np.float64(o[o_gap + 1])
         ahead = np.int64(np.rint(np.float64(o[o_ring])))
         behind = np.int64(np.rint(np.float64(o[o_ring + 1])))
+        n_cap = capacity[min(max(assigned, 0), capacity.shape[0] - 1)]  # N of the own curve
         for b in range(n_inbox):
             q = o_inbox + 7 * b
             if np.float64(o[q]) < 0.5:
@@ -271,7 +339,55 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             j = np.int64(np.rint(np.float64(o[q + 4])))
             b0 = np.float64(o[q + 5]) > 0.5
             b1 = np.float64(o[q + 6]) > 0.5
-            if kind == MSG_REQUEST:  # Algorithm 1
+            if safe and kind == MSG_REQUEST:  # RobotProtocol._safe_request
+                if not admitted or abs(distance) > claim_tol:
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
+                    continue
+                if now - times[u, LOCK_AT] < (2 * n_cap + 3) * hop:
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 1)
+                    continue
+                t[LOCK_K] = k
+                times[u, LOCK_AT] = now
+                if ahead < 0 or ahead == me:
+                    _answer(outbox, ints, times, u, k, me, 1, n_cap)
+                    continue
+                t[ORIGIN] = 1
+                times[u, ORIGIN_AT] = now
+                t[LEG_RINGS] = -1
+                if _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
+                    _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
+                else:
+                    _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, 0,
+                                n_cap, comm_radius, ahead, gap_a, gap_b)
+            elif safe and kind == MSG_RING:  # RobotProtocol._safe_ring
+                if not admitted:
+                    continue
+                if t[ORIGIN] != 0 and k == t[LOCK_K]:
+                    if not b0:
+                        n_seen = j + 1 if t[LEG_RINGS] < 0 and sender == behind else -1
+                        _answer(outbox, ints, times, u, k, me, n_seen, n_cap)
+                    elif t[LEG_RINGS] < 0:
+                        _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind,
+                                    j + 1, n_cap, comm_radius, ahead, gap_a, gap_b)
+                    else:
+                        lr = t[LEG_RINGS]
+                        _answer(outbox, ints, times, u, k, me,
+                                1 + lr // 2 + (j + 1 - lr) // 2, n_cap)
+                    continue
+                onward = ahead if sender == behind else (behind if sender == ahead else -1)
+                if b0:
+                    if k == t[LOCK_K] and onward >= 0:
+                        _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 1, 0)
+                    continue
+                if now - times[u, LOCK_AT] < (2 * n_cap + 3) * hop or onward < 0:
+                    continue
+                t[LOCK_K] = k
+                times[u, LOCK_AT] = now
+                if _reachable(o, o_nb, n_nb, me, onward, comm_radius, ahead, gap_a, gap_b):
+                    _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 0, 0)
+                else:
+                    _send(outbox, ints, u, MSG_RING, sender, k, j + 1, 1, 0)
+            elif kind == MSG_REQUEST:  # Algorithm 1
                 if not admitted or abs(distance) > claim_tol:
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
                     continue
@@ -338,7 +454,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
                 times[u, LAST_REPLY] = now
                 if b0 and not b1 and c >= 0:
                     refused[u, c] = True
-                if not b0:
+                if b1 and not b0:
+                    nc = capacity[c] if c >= 0 else 0
+                    times[u, BUSY_UNTIL] = now + (nc + 3) * hop * (1 + me % 3)
+                elif not b0:
                     found = False
                     for i in range(t[N_OFF]):
                         if offc[u, i] == sender:
@@ -372,6 +491,8 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             t[WAITING] = 0
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1
+        if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > (2 * n_cap + 1) * hop:
+            _answer(outbox, ints, times, u, t[LOCK_K], me, -1, n_cap)  # busy: no token back
         if admitted:
             refused[u, :] = False
             t[WAITING] = 0
@@ -419,7 +540,8 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             continue
         none = msg[r, 0] == MSG_NONE
         j = _admitted_near(o, o_nb, n_nb, c, request_range, offc[u], t[N_OFF])
-        if j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry:
+        if (j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry
+                and now >= times[u, BUSY_UNTIL]):
             t[WAITING] = 1
             times[u, WAITING_SINCE] = now
             t[WAITING_FOR] = j
@@ -633,8 +755,9 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,
 
 
 @numba.njit(cache=True)
-def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, point_spacing, preview_arc, ints, times,
-                refused, outbox, passed, passed_t, offc, offc_t, res, mode, target, msg):
+def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, point_spacing, preview_arc, capacity,
+                ints, times, refused, outbox, passed, passed_t, offc, offc_t, res, mode, target,
+                msg):
     """`protocol_step` then, when it is done, `motion_actions`: (row, actions (n, 9) float32);
     row != -1: more capacity or more uids needed (actions empty), see `protocol_step`. An empty
     `uids` means each robot's own, from the status field of its observation."""
@@ -642,8 +765,8 @@ def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, point_spacing, pre
         uids = np.empty(obs.shape[0], dtype=np.int64)
         for r in range(obs.shape[0]):
             uids[r] = np.int64(np.rint(np.float64(obs[r, off[_STATUS] + 1])))
-    row = protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox,
-                        passed, passed_t, offc, offc_t, res, mode, target, msg)
+    row = protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times, refused,
+                        outbox, passed, passed_t, offc, offc_t, res, mode, target, msg)
     if row != -1:
         return row, np.empty((0, 9), dtype=np.float32)
     return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, point_spacing,

@@ -22,13 +22,15 @@ Both give the same actions (`tests/test_reference_fastpath.py`).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from numpy.typing import NDArray
 
 from baselines import controller as law
 from baselines import fastpath
 from baselines.admission import APPROACH, CLEAR, HOLD, TRACK, RobotProtocol, View
-from baselines.presets import Preset, get
+from baselines.presets import BUS_RULES, Preset, get
 
 
 class ReferencePolicy:
@@ -39,8 +41,8 @@ class ReferencePolicy:
         # compiled path (True) or RobotProtocol objects and numpy (False); change it only
         # before `reset`: the two keep their protocol memory apart
         self.fast = bool(fast)
-        self.preset = get(preset)
         cfg = env.cfg
+        self.preset = _with_protocol(get(preset), cfg.protocol)
         self.robot = cfg.robot
         self.actuation = cfg.actuation
         self.dt = float(cfg.control_dt)
@@ -54,6 +56,9 @@ class ReferencePolicy:
         self.top_speed = self.robot.holonomic_max_speed if holonomic else self.robot.max_speed
         # mean point spacing h = L / M of each curve [m] (the paper's omega counts points)
         self.point_spacing = np.array([c.length / len(c.vertices) for c in env.curves])
+        # each curve's N = L / u_d: robots know their tasks (the paper's assumption 3)
+        self.capacities = np.asarray(env.capacities, dtype=np.int64)
+        self.comm_radius = float(cfg.comm_radius)
         self._offsets = fastpath.offsets(self.layout)
         self._configured = None  # the preset the kernels' configuration was packed from
         self.reset()
@@ -119,7 +124,7 @@ class ReferencePolicy:
         while True:
             row, actions = fastpath.policy_step(
                 obs, uids, now, row, self._offsets, self._icfg, self._fcfg, self._bins,
-                self.point_spacing, self.preview_arc, state.ints, state.times, state.refused,
+                self.point_spacing, self.preview_arc, self.capacities, state.ints, state.times, state.refused,
                 state.outbox, state.passed, state.passed_t, state.off, state.off_t, state.res,
                 modes, targets, msg)
             if row == -1:
@@ -137,7 +142,9 @@ class ReferencePolicy:
     def _protocol(self, uid: int) -> RobotProtocol:
         proto = self._protocols.get(uid)
         if proto is None:
-            proto = RobotProtocol(self.preset, self.n_curves, self.claim_tolerance, self.dt)
+            proto = RobotProtocol(self.preset, self.n_curves, self.claim_tolerance, self.dt,
+                                  capacities=tuple(self.capacities.tolist()),
+                                  comm_radius=self.comm_radius)
             self._protocols[uid] = proto
         return proto
 
@@ -232,6 +239,16 @@ class ReferencePolicy:
         on_curve = (modes == TRACK) | (modes == APPROACH)
         kap = np.where(on_curve, kappa, 0.0) if ff else None
         return law.unicycle_command(V, p.lookahead, kap, tan if ff else None, self.robot)
+
+
+def _with_protocol(preset: Preset, env_protocol: str) -> Preset:
+    """`preset` with its protocol resolved against the env's (`Preset.protocol`)."""
+    if preset.protocol is None:
+        return replace(preset, protocol=env_protocol)
+    if BUS_RULES[preset.protocol] != env_protocol:
+        raise ValueError(f"protocol {preset.protocol!r} of preset {preset.name!r} needs the env's "
+                         f"protocol={BUS_RULES[preset.protocol]!r}, got {env_protocol!r}")
+    return preset
 
 
 def _scratch(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:

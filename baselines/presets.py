@@ -8,7 +8,9 @@ from dataclasses import dataclass, fields, replace
 LAWS = ("parametric", "implicit")
 DYNAMICS = ("acceleration", "velocity")
 OMEGA_UNITS = ("points", "m", "speed")
-PROTOCOLS = ("paper", "short")
+PROTOCOLS = (None, "safe", "paper", "short")
+BUS_RULES = {"safe": "safe", "paper": "paper", "short": "paper"}
+"""the env protocol (`curve_env.comms`) each preset protocol needs"""
 
 
 @dataclass(frozen=True)
@@ -54,11 +56,15 @@ class Preset:
     """distance from its target curve at which a robot waits for admission [m]"""
     request_range: float = 0.35
     """a waiting robot requests admission from an admitted robot closer than this [m]"""
-    protocol: str = "short"
-    """'paper': Algorithms 1 and 2 as printed; 'short': the same answers with fewer messages --
-    Algorithm 1 grants if either gap is free (either proves n < N; the paper forwards when only
-    the gap ahead is free, over a gap that may exceed the communication radius), and a message
-    turned back (m = 1) goes straight to j when j is in sight instead of hop by hop"""
+    protocol: str | None = None
+    """None: the env's `protocol` ('safe' by default, `docs/admission.md`); 'safe': a counting
+    ring token with locks (never above N, no false refusal); 'paper': Algorithms 1 and 2 as
+    printed; 'short': the paper's answers with fewer messages -- Algorithm 1 grants if either gap
+    is free, and a message turned back (m = 1) goes straight to j when j is in sight. 'paper' and
+    'short' need the env's protocol='paper', 'safe' its protocol='safe'"""
+    hop_timeout: float = 0.05
+    """protocol 'safe': the longest one ring hop may take (radio delay plus a control step) [s];
+    a pass of a ring of N may take (N + 1) hops, a robot that passed it stays locked (N + 3)"""
     gap_margin: float = 0.03
     """a gap counts as free only if larger than u_d * (1 + gap_margin)"""
     reply_timeout: float = 4.0
@@ -94,10 +100,11 @@ class Preset:
 
 PAPER = Preset(
     name="paper", law="parametric", dynamics="acceleration", K=100.0, K_u=500.0, K_r=500.0,
-    b=15.0, omega=5.0, omega_unit="points", d_s=0.1, protocol="paper",
+    b=15.0, omega=5.0, omega_unit="points", d_s=0.1,
 )
 """The paper's parameters (Section V): K=100, K_u=K_r=500, b=15, omega=5 points (curves of 400
 points, env `curve_resolution=400`), for holonomic point masses (env `actuation="holonomic"`).
+Its admission protocol is the env's: env `protocol="paper"` gives Algorithms 1 and 2 as printed.
 The steady speed is K * 5 * h / b for point spacing h (0.26 m/s on the 400-point circle). These
 gains need a control period of 0.02 s or less (env `control_dt`): sampled at 20 Hz, the ring
 mode of stiffness 4 K_u has K dt^2 = 5 > 2 (2 - b dt), unstable (the paper is continuous-time)."""

@@ -1,14 +1,46 @@
-"""Message passing for the admission protocol: delivery within range, inboxes, counts, referee.
+"""Message passing for the admission protocol: a radio that may fail, exchanges the env vouches for.
 
-Robots run the protocol (paper, Algorithms 1 and 2); this module only carries their messages:
-a message reaches its recipient if both are alive and within the communication radius, and
-arrives in the recipient's next observation. It counts every message, attributes messages to
-the admission attempt of robot k (the uid_k field), and acts as a referee: it never lets a curve
-hold more than its capacity N and ignores (and counts) messages that break the protocol.
+Robots run the protocol (`baselines.admission`); this module carries their messages and keeps
+the admission state (who is admitted where, who was refused), which changes only through valid
+exchanges (`docs/admission.md` has the rules and the protocols they carry).
+
+Radio
+    A message leaves its sender if its recipient is alive, not the sender, and within the
+    communication radius; it is then lost with probability `loss` (drawn from the env's seeded
+    generator, so runs repeat) and otherwise arrives `delay` control steps later (0: in the
+    recipient's next observation), if the recipient is still alive. CLAIM is not a radio message:
+    it takes effect when sent.
+Exchanges (checked on arrival; a message that breaks a rule is malformed: counted, not delivered,
+and it changes nothing)
+    The sender of a message is the robot whose action carried it: the bus writes it into the
+    inbox, and a field that names the sender must name it.
+    REQUEST (uid_k = sender, uid_j = -1, bits 0) from a robot not admitted opens its attempt,
+    addressed to the recipient j; the attempt records j, j's curve and the robots on it then.
+    A new request abandons the sender's open attempt.
+    REPLY (uid_k = recipient k, uid_j = sender) counts only as the answer of j to k's open
+    attempt; bits (1, x) need j admitted to the attempt's curve. (1, 1) admits k, (1, 0)
+    refuses k for that curve, (0, 0) closes the attempt ("not on the curve"), (0, 1) too
+    (protocol 'safe': "busy, ask again"; malformed under 'paper').
+    RING (uid_k = k, bit b1 = 0) belongs to k's open attempt and follows its chain: the sender
+    is the robot the last ring message of the attempt went to (j for the first), sender and
+    recipient are admitted to the attempt's curve. Protocol 'paper': uid_j = j (Algorithm 2,
+    m = b0). Protocol 'safe': uid_j = the ring messages of the attempt before this one (the
+    token's count), b0 = on its way back.
+    CLAIM (all fields none) admits a robot not admitted that is within `claim_tolerance` of its
+    target curve with no robot admitted to that curve within the communication radius; under
+    'safe' the curve must also be empty (the first robot has nobody to ask; any later one
+    finds a ring robot passing by and asks it).
+Referee
+    With `referee` on, the bus never lets a curve hold more than its capacity N: a (1, 1) reply
+    or a claim beyond N becomes a refusal, counted in `Counters.referee_overrides`.
+Memory
+    Open attempts: at most one per robot. Closed attempts: the last `MAX_CLOSED` in
+    `MessageBus.closed`; `Counters.outcomes` counts all of them by outcome.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,10 +48,16 @@ from numpy.typing import NDArray
 
 from curve_env.spaces import DecodedActions, MsgType
 
+PROTOCOLS = ("safe", "paper")
+"""the exchanges the bus vouches for: what a RING message's uid_j carries"""
+MAX_CLOSED = 4096
+"""closed attempts kept for `env.admission_attempts` (older ones only counted)"""
+OUTCOMES = ("admitted", "refused", "not_on_curve", "busy", "abandoned", "left", "claimed")
+
 
 @dataclass
 class Attempt:
-    """One admission attempt of robot k, opened by its request."""
+    """One admission attempt of robot k, opened by its request (or a claim)."""
 
     uid_k: int
     curve: int
@@ -27,6 +65,13 @@ class Attempt:
     start_step: int
     messages: int = 1
     outcome: str = "open"
+    uid_j: int = -1
+    """the robot the request went to"""
+    holder: int = -1
+    """the robot the attempt's last ring message went to (j before the first)"""
+    rings: int = 0
+    """valid ring messages of the attempt"""
+    end_step: int = -1
 
 
 @dataclass
@@ -45,26 +90,59 @@ class Counters:
     sent: int = 0
     delivered: int = 0
     out_of_range: int = 0
+    lost: int = 0
+    """dropped by the radio (`message_loss`) or whose recipient left before arrival"""
     malformed: int = 0
-    referee_rejected: int = 0
+    referee_overrides: int = 0
     inbox_overflow: int = 0
     by_type: dict[str, int] = field(default_factory=lambda: {t.name.lower(): 0 for t in MsgType})
+    outcomes: dict[str, int] = field(default_factory=lambda: dict.fromkeys(OUTCOMES, 0))
+
+    @property
+    def referee_rejected(self) -> int:
+        """The old name of `referee_overrides`."""
+        return self.referee_overrides
+
+
+@dataclass
+class _InFlight:
+    due: int
+    sender: int
+    to: int
+    kind: MsgType
+    uid_k: int
+    uid_j: int
+    b0: bool
+    b1: bool
 
 
 class MessageBus:
     """Carries messages between robots (uids = slot indices) and keeps admission state."""
 
     def __init__(self, n_slots: int, capacities: NDArray[np.int64], comm_radius: float,
-                 n_inbox: int, claim_tolerance: float) -> None:
+                 n_inbox: int, claim_tolerance: float, *, protocol: str = "safe",
+                 referee: bool = True, loss: float = 0.0, delay: int = 0,
+                 rng: np.random.Generator | None = None) -> None:
+        if protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
+        if loss > 0.0 and rng is None:
+            raise ValueError("rng: a message_loss > 0 needs the env's random generator")
         self.capacities = np.asarray(capacities, dtype=np.int64)  # (C,)
         self.comm_radius = float(comm_radius)
         self.n_inbox = int(n_inbox)
         self.claim_tolerance = float(claim_tolerance)
+        self.protocol = protocol
+        self.referee = bool(referee)
+        self.loss = float(loss)
+        self.delay = int(delay)
+        self._rng = rng
         self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
         self.refused = np.zeros((n_slots, self.capacities.size), dtype=bool)  # (S, C)
         self.counters = Counters()
         self.open: dict[int, Attempt] = {}
-        self.closed: list[Attempt] = []
+        self.closed: deque[Attempt] = deque(maxlen=MAX_CLOSED)
+        self._flight: deque[_InFlight] = deque()
+        self._step = 0
 
     def counts(self) -> NDArray[np.int64]:
         """(C,) robots admitted to each curve."""
@@ -75,37 +153,35 @@ class MessageBus:
         """Robots leaving free their places; their open attempts end."""
         for s in np.asarray(slots, dtype=np.int64):
             self.assigned[s] = -1
-            att = self.open.pop(int(s), None)
-            if att is not None:
-                att.outcome = "left"
-                self.closed.append(att)
+            self._end(int(s), "left")
 
     def step(self, step: int, slots: NDArray[np.int64], positions: NDArray,
              dec: DecodedActions, target: NDArray[np.int64],
              target_distance: NDArray[np.float64]) -> CommsStep:
-        """Process the messages of alive robots `slots` (n,) at `positions` (n, 2) [m].
+        """Send the messages of alive robots `slots` (n,) at `positions` (n, 2) [m] and deliver
+        those due.
 
         `target` (n,) is each robot's target curve and `target_distance` (n,) its signed
         distance to it [m] (used to check claims).
         """
+        self._step = step
         n = slots.shape[0]
-        row_of = None
-        inbox = np.zeros((n, self.n_inbox, 7), dtype=np.float32)
-        filled = np.zeros(n, dtype=np.int64)
         sent = (dec.msg_type != MsgType.NONE).astype(np.int64)
-        links: list[tuple[int, int, int]] = []
         cnt = self.counters
+        row_of = {int(s): r for r, s in enumerate(slots)} if (sent.any() or self._flight) else {}
         for r in np.flatnonzero(sent):
             kind = MsgType(int(dec.msg_type[r]))
             me = int(slots[r])
             cnt.sent += 1
             cnt.by_type[kind.name.lower()] += 1
+            k, j, to = int(dec.uid_k[r]), int(dec.uid_j[r]), int(dec.to[r])
+            b0, b1 = bool(dec.b0[r]), bool(dec.b1[r])
             if kind == MsgType.CLAIM:
+                if (to, k, j, b0, b1) != (-1, -1, -1, False, False):
+                    cnt.malformed += 1
+                    continue
                 self._claim(step, r, me, positions, slots, int(target[r]), target_distance[r])
                 continue
-            to = int(dec.to[r])
-            if row_of is None:
-                row_of = {int(s): r for r, s in enumerate(slots)}
             rr = row_of.get(to)
             if rr is None or to == me:
                 cnt.malformed += 1
@@ -113,75 +189,117 @@ class MessageBus:
             if np.hypot(*(positions[rr] - positions[r])) > self.comm_radius:
                 cnt.out_of_range += 1
                 continue
-            k, j = int(dec.uid_k[r]), int(dec.uid_j[r])
-            b0, b1 = bool(dec.b0[r]), bool(dec.b1[r])
-            ok, b1 = self._check(step, kind, me, to, k, j, b0, b1)
-            if not ok:
+            if self.loss > 0.0 and self._rng.random() < self.loss:
+                cnt.lost += 1
+                continue
+            self._flight.append(_InFlight(step + self.delay, me, to, kind, k, j, b0, b1))
+        inbox = np.zeros((n, self.n_inbox, 7), dtype=np.float32)
+        filled = np.zeros(n, dtype=np.int64)
+        links: list[tuple[int, int, int]] = []
+        while self._flight and self._flight[0].due <= step:
+            m = self._flight.popleft()
+            rr = row_of.get(m.to)
+            if rr is None:  # the recipient left while the message was in flight
+                cnt.lost += 1
+                continue
+            if not self._valid(m):
                 cnt.malformed += 1
                 continue
-            att = self.open.get(k)
-            if att is not None and kind != MsgType.REQUEST:
-                att.messages += 1
-            if kind == MsgType.REPLY:
-                self._close(to, me, b0, b1)
             if filled[rr] >= self.n_inbox:
                 cnt.inbox_overflow += 1
                 continue
-            inbox[rr, filled[rr]] = (1.0, float(kind), me, k, j, float(b0), float(b1))
+            inbox[rr, filled[rr]] = (1.0, float(m.kind), m.sender, m.uid_k, m.uid_j,
+                                     float(m.b0), float(m.b1))
             filled[rr] += 1
             cnt.delivered += 1
-            links.append((r, rr, int(kind)))
+            sr = row_of.get(m.sender, -1)
+            if sr >= 0:
+                links.append((sr, rr, int(m.kind)))
         return CommsStep(inbox=inbox, sent=sent,
                          links=np.asarray(links, dtype=np.int64).reshape(-1, 3))
 
-    def _check(self, step: int, kind: MsgType, me: int, to: int, k: int, j: int,
-               b0: bool, b1: bool) -> tuple[bool, bool]:
-        """Protocol checks; returns (valid, b1 after the referee)."""
-        n_slots = self.assigned.size
-        if kind == MsgType.REQUEST:
-            if k != me or self.assigned[me] >= 0:
-                return False, b1
-            prev = self.open.pop(me, None)
-            if prev is not None:
-                prev.outcome = "abandoned"
-                self.closed.append(prev)
-            c = int(self.assigned[to])
-            self.open[me] = Attempt(me, c, int(self.counts()[c]) if c >= 0 else 0, step)
-            return True, b1
-        if not (0 <= k < n_slots and 0 <= j < n_slots):
-            return False, b1
-        if kind == MsgType.RING:
-            c = self.assigned[me]
-            return bool(c >= 0 and self.assigned[to] == c), b1
-        # reply: from j to k; "on curve" replies need an admitted sender
-        if k != to or (b0 and self.assigned[me] < 0) or (b1 and not b0):
-            return False, b1
-        c = int(self.assigned[me])
-        if b1 and (self.assigned[to] >= 0 or self.counts()[c] >= self.capacities[c]):
-            self.counters.referee_rejected += 1
-            return True, False
-        return True, b1
+    # ------------------------------------------------------------------ exchanges
+    def _valid(self, m: _InFlight) -> bool:
+        """Check message `m` on arrival against the exchange rules and apply it (see the module
+        docstring); False: malformed, nothing changed."""
+        if m.kind == MsgType.REQUEST:
+            return self._request(m)
+        if m.kind == MsgType.REPLY:
+            return self._reply(m)
+        return self._ring(m)
 
-    def _close(self, k: int, j: int, b0: bool, b1: bool) -> None:
-        c = int(self.assigned[j])
-        if b0 and b1:
-            self.assigned[k] = c
-        elif b0:
-            self.refused[k, c] = True
+    def _request(self, m: _InFlight) -> bool:
+        if (m.uid_k, m.uid_j, m.b0, m.b1) != (m.sender, -1, False, False):
+            return False
+        if self.assigned[m.sender] >= 0:
+            return False
+        self._end(m.sender, "abandoned")
+        c = int(self.assigned[m.to])
+        n_on = int(self.counts()[c]) if c >= 0 else 0
+        self.open[m.sender] = Attempt(m.sender, c, n_on, self._step, uid_j=m.to, holder=m.to)
+        return True
+
+    def _reply(self, m: _InFlight) -> bool:
+        att = self.open.get(m.to)
+        if att is None or att.uid_j != m.sender or m.uid_k != m.to or m.uid_j != m.sender:
+            return False
+        if m.b1 and not m.b0 and self.protocol != "safe":
+            return False
+        c = att.curve
+        if m.b0 and (c < 0 or self.assigned[m.sender] != c):
+            return False
+        admit = m.b0 and m.b1
+        if admit and self.referee and self.counts()[c] >= self.capacities[c]:
+            self.counters.referee_overrides += 1
+            m.b1 = admit = False
+        att.messages += 1
+        if admit:
+            self.assigned[m.to] = c
+        elif m.b0:
+            self.refused[m.to, c] = True
+        self._end(m.to, "admitted" if admit else ("refused" if m.b0 else
+                                                   ("busy" if m.b1 else "not_on_curve")))
+        return True
+
+    def _ring(self, m: _InFlight) -> bool:
+        att = self.open.get(m.uid_k)
+        if att is None or att.curve < 0 or m.b1 or m.sender != att.holder:
+            return False
+        if self.assigned[m.sender] != att.curve or self.assigned[m.to] != att.curve:
+            return False
+        if self.protocol == "paper":
+            ok = m.uid_j == att.uid_j
+        else:
+            ok = m.uid_j == att.rings
+        if not ok:
+            return False
+        att.rings += 1
+        att.messages += 1
+        att.holder = m.to
+        return True
+
+    def _end(self, k: int, outcome: str) -> None:
+        """Close robot k's open attempt, if any, with `outcome`."""
         att = self.open.pop(k, None)
         if att is not None:
-            att.outcome = "admitted" if (b0 and b1) else ("refused" if b0 else "not_on_curve")
-            self.closed.append(att)
+            self._record(att, outcome)
+
+    def _record(self, att: Attempt, outcome: str) -> None:
+        att.outcome = outcome
+        att.end_step = self._step
+        self.closed.append(att)
+        self.counters.outcomes[outcome] += 1
 
     def _claim(self, step: int, r: int, me: int, positions: NDArray, slots: NDArray,
                c: int, distance: float) -> None:
-        counts = self.counts()
         valid = (
             self.assigned[me] < 0
             and 0 <= c < self.capacities.size
             and abs(distance) <= self.claim_tolerance
-            and counts[c] < self.capacities[c]
         )
+        counts = self.counts()
+        if valid and self.protocol == "safe":  # nobody to ask: the curve must be empty
+            valid = counts[c] == 0
         if valid:
             on_c = self.assigned[slots] == c
             d = np.hypot(*(positions[on_c] - positions[r]).T) if on_c.any() else np.zeros(0)
@@ -189,5 +307,9 @@ class MessageBus:
         if not valid:
             self.counters.malformed += 1
             return
+        if self.referee and counts[c] >= self.capacities[c]:
+            self.counters.referee_overrides += 1
+            return
+        self._end(me, "abandoned")
         self.assigned[me] = c
-        self.closed.append(Attempt(me, c, int(counts[c]), step, 1, "claimed"))
+        self._record(Attempt(me, c, int(counts[c]), step, 1), "claimed")

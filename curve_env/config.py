@@ -9,6 +9,8 @@ from typing import Any
 from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
+PROTOCOLS = ("safe", "paper")
+"""admission protocols (`curve_env.comms`)"""
 RENDER_MODES = (None, "human", "rgb_array")
 MAX_FILL = 0.35
 """largest fraction of the arena that robots (padded by SPAWN_PAD) may cover: random placement
@@ -93,6 +95,15 @@ class EnvConfig:
     """resample every curve to this many points (the paper uses 400); 0 keeps the native one"""
     claim_tolerance: float = 0.05
     """how close to its target curve a robot must be to claim a place [m]"""
+    protocol: str = "safe"
+    """admission exchanges the message bus vouches for: 'safe' (a counting ring token,
+    `docs/admission.md`) or 'paper' (Algorithms 1 and 2 as printed); the reference policy follows it"""
+    referee: bool = True
+    """the bus never lets a curve hold more than N robots (overrides counted); False: the protocol alone"""
+    message_loss: float = 0.0
+    """probability that a radio message is lost (from the env's seeded generator)"""
+    message_delay: int = 0
+    """control steps a radio message spends in flight beyond the next observation"""
     reward: RewardWeights = field(default_factory=RewardWeights)
     """reward term weights"""
 
@@ -156,6 +167,13 @@ class EnvConfig:
         _positive("comm_radius", self.comm_radius)
         _positive("sensing_radius", self.sensing_radius)
         _positive("claim_tolerance", self.claim_tolerance)
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if not isinstance(self.referee, bool):
+            raise ValueError(f"referee must be True or False, got {self.referee!r}")
+        if not _is_real(self.message_loss) or not 0.0 <= self.message_loss < 1.0:
+            raise ValueError(f"message_loss must be a probability in [0, 1), got {self.message_loss!r}")
+        _int("message_delay", self.message_delay, 0)
         if not self.preview_distances:
             raise ValueError("preview_distances must hold at least one arc length [m]")
         for i, d in enumerate(self.preview_distances):

@@ -175,7 +175,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                             actuation=cfg.actuation)
         n_slots = max(cfg.max_robots, 1)
         self._bus = MessageBus(n_slots, self.capacities, cfg.comm_radius, cfg.n_inbox,
-                               cfg.claim_tolerance)
+                               cfg.claim_tolerance, protocol=cfg.protocol, referee=cfg.referee,
+                               loss=cfg.message_loss, delay=cfg.message_delay, rng=self._rng)
         self._hint = np.zeros((n_slots, len(self.curves)))
         self._hinted = np.zeros(n_slots, dtype=bool)
         self._target = np.full(n_slots, -1, dtype=np.int64)
@@ -302,7 +303,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
 
     @property
     def admission_attempts(self) -> list:
-        """Closed admission attempts (`curve_env.comms.Attempt`), oldest first."""
+        """Closed admission attempts (`curve_env.comms.Attempt`), oldest first: the last
+        `curve_env.comms.MAX_CLOSED`; `message_counters.outcomes` counts all."""
         return list(self._bus.closed)
 
     @property

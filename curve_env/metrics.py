@@ -34,9 +34,10 @@ Keys of `compute` (SI units)
 | `refused` | robots alive at the end that are admitted nowhere |
 | `refusals` | curve name -> admission attempts that curve refused |
 | `messages_total` | messages sent during the episode |
+| `referee_overrides` | grants and claims beyond a curve's N the env's referee turned into refusals (config `referee`) |
 | `messages_per_admission_max` | most messages of one admission attempt that ended admitted or refused |
 | `messages_per_admission_ratio_max` | the same attempt-wise, over 2n (n = robots on the curve at the request); <= 1 is the paper's bound |
-| `admission_outcomes` | outcome -> attempts (admitted, refused, not_on_curve, claimed, abandoned, left) |
+| `admission_outcomes` | outcome -> attempts (admitted, refused, not_on_curve, busy, claimed, abandoned, left) among the last `curve_env.comms.MAX_CLOSED` |
 | `return_mean` | mean over robots of the sum of their rewards (steps after reset) |
 | `reward_terms` | term name -> mean over robots of the sum of that (unweighted) term |
 | `robots`, `steps`, `seconds`, `settle` | robots seen, control steps, episode length [s], settling time [s] |
@@ -221,6 +222,7 @@ def compute(recorder: EpisodeRecorder, env, settle: float,
         "refusals": {n: sum(1 for a in attempts if a.outcome == "refused" and a.curve == i)
                      for i, n in enumerate(names)},
         "messages_total": int(env.message_counters.sent),
+        "referee_overrides": int(env.message_counters.referee_overrides),
         "messages_per_admission_max": max((int(a.messages) for a in closed), default=None),
         "messages_per_admission_ratio_max": max(
             (a.messages / (2.0 * a.n_on_curve) for a in bounded), default=None),

@@ -25,9 +25,16 @@ TWO_CURVES = [
 CASES = {
     "two curves, refusals and retries": ({"curves": TWO_CURVES, "n_robots": 12}, "epuck", 1, 700),
     "two curves, paper protocol, leave and join": (
-        {"curves": TWO_CURVES, "n_robots": 12,
+        {"curves": TWO_CURVES, "n_robots": 12, "protocol": "paper",
          "schedule": [{"t": 8, "remove": 2}, {"t": 12, "add": 2}]},
         get("epuck", protocol="paper"), 2, 400),
+    "two curves, short protocol": (
+        {"curves": TWO_CURVES, "n_robots": 12, "protocol": "paper"},
+        get("epuck", protocol="short"), 1, 500),
+    "safe protocol, lossy delayed radio, joins and leaves": (
+        {"curves": TWO_CURVES, "n_robots": 12, "message_loss": 0.2, "message_delay": 2,
+         "referee": False, "schedule": [{"t": 6, "remove": 2}, {"t": 9, "add": 3}]},
+        get("epuck", hop_timeout=0.2), 4, 500),
     "circle full, joins and leaves": (
         {"curves": "circle", "n_robots": 12,
          "schedule": [{"t": 3, "add": 2}, {"t": 6, "remove": 2}, {"t": 9, "add": 1}]},

@@ -1,0 +1,182 @@
+"""Admission without the referee: over-grants, false refusals, messages and liveness per protocol.
+
+    python -m benchmarks.admission                  # both tables, 100 episodes per protocol
+    python -m benchmarks.admission --episodes 20 --radio-episodes 10
+
+Scenario (seeded, referee off): two disjoint circles of capacities N = 5 and 4, 12 robots at
+reset, two random leavers at 8 s and 3 simultaneous joiners at 10 s, 2 more leavers at 16 s and
+2 joiners at 18 s; 30 s episodes. Definitions (`docs/admission.md`):
+
+over-grant
+    an admission (reply [1, 1] or claim) after which its curve holds more than N robots;
+false refusal
+    a refusal ([1, 0]) of curve c while c held fewer than N robots during the whole attempt,
+    from the request's arrival to the refusal ("room when the request began", and no other
+    robot filled it meanwhile);
+messages per admission
+    the attempt's request, valid ring messages and reply, over 2 n (n = robots on the curve when
+    the request arrived; the paper's bound is 1);
+undecided
+    robots alive at the end neither admitted nor refused by every curve;
+time to admission
+    from a robot's first observation to its admission [s].
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from baselines import ReferencePolicy
+from baselines.presets import get
+from curve_env.env import CurveTrackingEnv
+
+TWO_CURVES = [
+    {"type": "builtin", "name": "circle", "params": {"center": [0.5, 0.75], "radius": 0.35},
+     "spacing": 0.43},
+    {"type": "builtin", "name": "circle", "params": {"center": [1.5, 0.75], "radius": 0.3},
+     "spacing": 0.47},
+]
+"""two disjoint circles with capacities N1 = 5 and N2 = 4"""
+SCHEDULE = [{"t": 8, "remove": 2}, {"t": 10, "add": 3}, {"t": 16, "remove": 2},
+            {"t": 18, "add": 2}]
+"""joins and leaves, joiners arriving together"""
+SECONDS = 30.0
+"""episode length [s]"""
+
+
+@dataclass
+class Tally:
+    """Totals over episodes of one setting."""
+
+    episodes: int = 0
+    episodes_over: int = 0
+    admissions: int = 0
+    over_grants: int = 0
+    refusals: int = 0
+    false_refusals: int = 0
+    undecided: int = 0
+    robots: int = 0
+    ratios: list = field(default_factory=list)
+    waits: list = field(default_factory=list)
+    overrides: int = 0
+
+
+def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay: int = 0,
+            referee: bool = False, seconds: float = SECONDS) -> None:
+    """Run one seeded episode of the scenario and add its figures to `tally`."""
+    env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, schedule=SCHEDULE,
+                           max_cycles=round(seconds / 0.05), protocol=env_protocol(protocol),
+                           referee=referee, message_loss=loss, message_delay=delay)
+    # a hop takes the radio's delay plus the step the robot reads it in
+    preset = get("epuck", protocol=protocol, hop_timeout=0.05 * (delay + 1))
+    policy = ReferencePolicy(env, preset)
+    obs, _ = env.reset(seed=seed)
+    policy.reset()
+    caps = env.capacities
+    loads = [np.zeros(len(caps), dtype=np.int64)]  # robots per curve after each step
+    first_seen: dict[int, int] = {int(s): 0 for s in env.record.slots}
+    admitted_at: dict[int, int] = {}
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+        rec = env.record
+        a = rec.assigned
+        loads.append(np.bincount(a[a >= 0], minlength=len(caps)))
+        for s, c in zip(rec.slots.tolist(), a.tolist()):
+            first_seen.setdefault(s, env._cycle)
+            if c >= 0 and s not in admitted_at:
+                admitted_at[s] = env._cycle
+    loads = np.asarray(loads)
+    over_any = False
+    for att in env.admission_attempts:
+        if att.outcome in ("admitted", "claimed"):
+            tally.admissions += 1
+            if loads[att.end_step, att.curve] > caps[att.curve]:
+                tally.over_grants += 1
+                over_any = True
+            if att.outcome == "admitted":
+                tally.ratios.append(att.messages / (2.0 * max(att.n_on_curve, 1)))
+        elif att.outcome == "refused":
+            tally.refusals += 1
+            window = loads[att.start_step:att.end_step + 1, att.curve]
+            if window.max() < caps[att.curve]:
+                tally.false_refusals += 1
+    over_any |= bool((loads > caps).any())
+    tally.episodes += 1
+    tally.episodes_over += over_any
+    bus = env._bus
+    alive = env.record.slots
+    undecided = (bus.assigned[alive] < 0) & ~bus.refused[alive].all(axis=1)
+    tally.undecided += int(undecided.sum())
+    tally.robots += int(alive.size)
+    dt = env.cfg.control_dt
+    tally.waits += [(admitted_at[s] - first_seen[s]) * dt for s in admitted_at]
+    tally.overrides += env.message_counters.referee_overrides
+    env.close()
+
+
+def env_protocol(protocol: str) -> str:
+    """The env's protocol (the bus rules) for a preset protocol."""
+    return "safe" if protocol == "safe" else "paper"
+
+
+def rates(episodes: int, seed0: int = 0) -> list[tuple]:
+    rows = []
+    for protocol in ("safe", "paper"):
+        t = Tally()
+        for seed in range(seed0, seed0 + episodes):
+            episode(seed, protocol, t)
+        rows.append((protocol, t))
+    return rows
+
+
+def radio(episodes: int, seed0: int = 1000) -> list[tuple]:
+    rows = []
+    for loss, delay in [(0.0, 0), (0.1, 0), (0.3, 0), (0.0, 1), (0.0, 3), (0.0, 5), (0.1, 3),
+                        (0.3, 5)]:
+        t = Tally()
+        for seed in range(seed0, seed0 + episodes):
+            episode(seed, "safe", t, loss=loss, delay=delay)
+        rows.append((loss, delay, t))
+    return rows
+
+
+def _mean(x) -> str:
+    return f"{np.mean(x):.2f}" if len(x) else "-"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per protocol")
+    parser.add_argument("--radio-episodes", type=int, default=20,
+                        help="episodes per (loss, delay) setting of the safe protocol")
+    args = parser.parse_args()
+    if args.episodes < 1 or args.radio_episodes < 0:
+        raise ValueError("--episodes must be >= 1 and --radio-episodes >= 0")
+    t0 = time.perf_counter()
+    print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
+          "joins and leaves\n")
+    print("| protocol | episodes | episodes over N | over-grants / admissions | "
+          "false refusals / refusals | max msgs / 2n | undecided / robots |")
+    print("|---|---|---|---|---|---|---|")
+    for protocol, t in rates(args.episodes):
+        print(f"| {protocol} | {t.episodes} | {t.episodes_over} | {t.over_grants} / {t.admissions} "
+              f"| {t.false_refusals} / {t.refusals} | {max(t.ratios, default=0):.2f} "
+              f"| {t.undecided} / {t.robots} |")
+    if args.radio_episodes:
+        print("\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps)\n")
+        print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
+              "msgs / 2n mean (max) | mean time to admission [s] |")
+        print("|---|---|---|---|---|---|---|")
+        for loss, delay, t in radio(args.radio_episodes):
+            print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
+                  f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
+                  f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} |")
+    print(f"\n({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()

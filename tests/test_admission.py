@@ -1,0 +1,226 @@
+"""Admission you can trust: exchanges the message bus vouches for, forged messages that change
+nothing, the safe protocol without the referee, and the radio's config keys.
+
+Bus tests drive `curve_env.comms.MessageBus` directly with decoded actions, so every message is
+exactly the one written; episode tests run `benchmarks.admission`'s scenario (two curves, joins
+and leaves, simultaneous joiners) with the referee off.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from benchmarks.admission import Tally, episode
+from curve_env.comms import MAX_CLOSED, MessageBus
+from curve_env.env import CurveTrackingEnv
+from curve_env.spaces import DecodedActions, MsgType
+
+R, K, J, I, A = 0, 1, 2, 3, 4
+"""slots: R a requester, K another requester, J and I admitted to curve 0, A admitted to curve 1"""
+POS = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0], [0.2, 0.1]])
+
+
+def bus(protocol: str = "safe", referee: bool = False) -> MessageBus:
+    b = MessageBus(5, np.array([3, 3]), comm_radius=0.5, n_inbox=8, claim_tolerance=0.05,
+                   protocol=protocol, referee=referee)
+    b.assigned[[J, I, A]] = [0, 0, 1]
+    return b
+
+
+def send(b: MessageBus, step: int, *msgs, pos: np.ndarray = POS):
+    """One bus step in which each (sender, type, to, uid_k, uid_j, b0, b1) is sent by robots at
+    `pos` (every robot's target is curve 0, at distance 0); returns the inbox (5, B, 7)."""
+    n = POS.shape[0]
+    z = np.zeros(n, dtype=np.int64)
+    dec = DecodedActions(motion=np.zeros((n, 2)), target=z.copy(), msg_type=z.copy(),
+                         to=z - 1, uid_k=z - 1, uid_j=z - 1, b0=np.zeros(n, bool),
+                         b1=np.zeros(n, bool))
+    for sender, kind, to, k, j, b0, b1 in msgs:
+        dec.msg_type[sender], dec.to[sender] = int(kind), to
+        dec.uid_k[sender], dec.uid_j[sender] = k, j
+        dec.b0[sender], dec.b1[sender] = b0, b1
+    return b.step(step, np.arange(n), pos, dec, z.copy(), np.zeros(n)).inbox
+
+
+def state(b: MessageBus):
+    """Everything admission changes: assignment, refusals, open attempts and their counts."""
+    opened = {k: (a.uid_j, a.holder, a.rings, a.messages) for k, a in b.open.items()}
+    return (b.assigned.tolist(), b.refused.tolist(), opened,
+            [(a.uid_k, a.outcome, a.messages) for a in b.closed])
+
+
+# ---------------------------------------------------------------------- the known exploits
+def test_an_unsolicited_reply_with_a_forged_uid_j_admits_nobody():
+    b = bus()
+    send(b, 1, (J, MsgType.REPLY, R, R, I, True, True))  # J claims to be I
+    send(b, 2, (J, MsgType.REPLY, R, R, J, True, True))  # J as itself, but R never asked
+    assert b.assigned[R] == -1 and b.counters.malformed == 2 and not b.closed
+
+
+def test_a_third_robot_cannot_refuse_an_open_attempt():
+    b = bus()
+    send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))
+    send(b, 2, (I, MsgType.REPLY, R, R, I, True, False))
+    assert R in b.open and not b.refused[R].any() and b.counters.malformed == 1
+    send(b, 3, (J, MsgType.REPLY, R, R, J, True, False))  # the asked robot may
+    assert R not in b.open and b.refused[R, 0] and b.closed[-1].outcome == "refused"
+
+
+@pytest.mark.parametrize("protocol", ["safe", "paper"])
+def test_forged_rings_do_not_inflate_another_robots_attempt(protocol):
+    b = bus(protocol)
+    send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))
+    for step in range(2, 52):  # I was never handed the token; A is on another curve
+        send(b, step, (I, MsgType.RING, J, R, J if protocol == "paper" else 0, False, False),
+             (A, MsgType.RING, I, R, J, False, False))
+    assert b.open[R].messages == 1 and b.open[R].rings == 0 and b.counters.malformed == 100
+    send(b, 60, (J, MsgType.RING, I, R, J if protocol == "paper" else 0, False, False))
+    assert b.open[R].messages == 2 and b.open[R].holder == I
+
+
+def test_a_flooding_robot_keeps_attempt_memory_bounded():
+    b = bus()
+    for step in range(2000):
+        for _ in range(3):  # 6,000 requests: each abandons the last
+            send(b, step, (R, MsgType.REQUEST, J, R, -1, False, False))
+    assert len(b.open) == 1 and len(b.closed) == MAX_CLOSED
+    assert b.counters.outcomes["abandoned"] == 6000 - 1
+
+
+# ---------------------------------------------------------------------- every forgery
+UIDS = (-1, R, K, J, I, A)
+
+
+def forgeries():
+    """Every (sender, type, to, uid_k, uid_j, b0, b1) over the five robots and uid -1 that is
+    not valid in the state `bus()` is in after R's request to J (J has not passed the token on):
+    only J's answer to R, J's first ring message to I and a request by R or K are valid."""
+    for sender, kind, to, k, j, b0, b1 in itertools.product(
+            (R, K, J, I, A), (MsgType.REPLY, MsgType.RING, MsgType.CLAIM, MsgType.REQUEST),
+            UIDS, UIDS, UIDS, (False, True), (False, True)):
+        valid = {
+            MsgType.REPLY: sender == J and to == R and k == R and j == J,  # J may answer R
+            MsgType.RING: sender == J and k == R and j == 0 and to == I and not b1,
+            MsgType.REQUEST: (sender in (R, K) and k == sender and j == -1
+                              and not (b0 or b1) and to not in (-1, sender)),
+            MsgType.CLAIM: False,  # curve 0 holds robots within range of every claimer
+        }[kind]
+        if not valid:
+            yield sender, kind, to, k, j, b0, b1
+
+
+def test_forged_messages_change_nothing():
+    """Each forged REPLY, RING, CLAIM and REQUEST, from admitted and waiting robots alike,
+    leaves assignment, refusals, attempts and message counts as they were."""
+    checked = 0
+    for msg in forgeries():
+        b = bus()
+        send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))
+        before, malformed = state(b), b.counters.malformed
+        inbox = send(b, 2, msg)
+        assert state(b) == before, msg
+        assert inbox[..., 0].sum() == 0, f"{msg} was delivered"
+        assert b.counters.malformed == malformed + 1, msg
+        checked += 1
+    assert checked > 17000
+
+
+def test_the_valid_exchange_still_works_after_forgeries():
+    """The count-carrying ring of the safe protocol, with forgeries mixed in at every step."""
+    b = bus()
+    b.capacities[:] = 3
+    send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))
+    send(b, 2, (J, MsgType.RING, I, R, 0, False, False), (K, MsgType.RING, J, R, 1, False, False))
+    send(b, 3, (I, MsgType.RING, J, R, 1, False, False), (A, MsgType.REPLY, R, R, A, True, True))
+    assert b.open[R].rings == 2 and b.open[R].messages == 3
+    send(b, 4, (J, MsgType.REPLY, R, R, J, True, True), (K, MsgType.CLAIM, -1, -1, -1, False, False))
+    assert b.assigned[R] == 0 and b.assigned[K] == -1
+    assert b.closed[-1].outcome == "admitted" and b.closed[-1].messages == 4
+
+
+def test_safe_claims_need_an_empty_curve():
+    b = bus()
+    b.assigned[:] = -1
+    send(b, 1, (R, MsgType.CLAIM, -1, -1, -1, False, False))
+    assert b.assigned[R] == 0 and b.closed[-1].outcome == "claimed"
+    far = POS.copy()
+    far[K] = (5.0, 0.0)  # nobody admitted within range of K, but curve 0 is not empty
+    for protocol, admitted in (("safe", -1), ("paper", 0)):
+        b = bus(protocol)
+        send(b, 1, (K, MsgType.CLAIM, -1, -1, -1, False, False), pos=far)
+        assert b.assigned[K] == admitted
+
+
+def test_busy_reply_only_in_the_safe_protocol():
+    for protocol, outcome in (("safe", "busy"), ("paper", None)):
+        b = bus(protocol)
+        send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))
+        send(b, 2, (J, MsgType.REPLY, R, R, J, False, True))
+        assert (b.closed[-1].outcome if b.closed else None) == outcome
+        assert not b.refused.any() and b.assigned[R] == -1
+
+
+def test_referee_overrides_a_grant_beyond_n():
+    b = bus(referee=True)
+    b.capacities[:] = 2  # curve 0 full with J and I
+    send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))
+    inbox = send(b, 2, (J, MsgType.REPLY, R, R, J, True, True))
+    assert b.assigned[R] == -1 and b.refused[R, 0]
+    assert b.counters.referee_overrides == b.counters.referee_rejected == 1
+    assert inbox[R, 0, 6] == 0.0  # R reads the refusal
+
+
+# ---------------------------------------------------------------------- radio and config
+@pytest.mark.parametrize("key, value", [
+    ("message_loss", -0.1), ("message_loss", 1.0), ("message_loss", float("nan")),
+    ("message_loss", "0.1"), ("message_delay", -1), ("message_delay", 1.5),
+    ("referee", 1), ("protocol", "short"),
+])
+def test_bad_radio_config_names_the_key(key, value):
+    with pytest.raises(ValueError, match=key):
+        CurveTrackingEnv(**{key: value})
+
+
+def test_delay_holds_messages_and_loss_drops_them_reproducibly():
+    b = MessageBus(5, np.array([3, 3]), 0.5, 8, 0.05, delay=2)
+    b.assigned[[J, I, A]] = [0, 0, 1]
+    assert send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))[J, 0, 0] == 0.0
+    assert send(b, 2)[J, 0, 0] == 0.0
+    assert send(b, 3)[J, 0, 0] == 1.0 and R in b.open
+
+    def lost(seed):
+        b = MessageBus(5, np.array([3, 3]), 0.5, 8, 0.05, loss=0.3,
+                       rng=np.random.default_rng(seed))
+        b.assigned[[J, I, A]] = [0, 0, 1]
+        for step in range(200):
+            send(b, step, (R, MsgType.REQUEST, J, R, -1, False, False))
+        return b.counters.lost
+
+    assert lost(1) == lost(1) and 30 < lost(1) < 90 and lost(1) != lost(2)
+
+
+# ---------------------------------------------------------------------- the safe protocol
+@pytest.mark.parametrize("seed", range(5))
+def test_safe_protocol_without_referee(seed):
+    """Two curves, joins and leaves, three joiners at once, the referee off: never more than N
+    on a curve, no refusal while a curve had room throughout the attempt, <= 2n messages."""
+    t = Tally()
+    episode(seed, "safe", t)
+    print(f"\n[seed {seed}] admissions={t.admissions} refusals={t.refusals} "
+          f"undecided={t.undecided}/{t.robots} max msgs/2n={max(t.ratios, default=0):.2f}")
+    assert t.admissions >= 5
+    assert t.episodes_over == 0 and t.over_grants == 0
+    assert t.false_refusals == 0
+    assert max(t.ratios) <= 1.0
+    assert t.overrides == 0  # the referee is off: nothing counted
+
+
+def test_paper_protocol_over_grants_without_referee():
+    """The measurement can fail: the paper's local gap test puts more than N on a curve."""
+    t = Tally()
+    for seed in range(3):
+        episode(seed, "paper", t)
+    assert t.episodes_over >= 1

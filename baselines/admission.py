@@ -36,7 +36,8 @@ Protocol 'safe' (the default; the requester side is the same): a counting token 
 N = the curve's capacity (robots know their task: its length and u_d), h = `hop_timeout`.
 Admitted robot j, on REQUEST from k
     not on the curve -> [0, 0]; locked (below) -> [0, 1] ("busy": k asks again after
-    (N + 3) h (1 + k mod 3), a back-off that differs between robots); alone on the curve ->
+    (N + 3) h (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP`
+    busy answers tries the next curve as if refused); alone on the curve ->
     reply [1, 1 < N]; else lock and send RING [k, 0, 0] to the robot ahead: uid_j counts the
     ring messages of the pass, b0 marks a token on its way back.
 Ring robot i, on RING [k, h, 0] from a ring neighbour
@@ -68,6 +69,9 @@ from numpy.typing import NDArray
 from baselines.presets import Preset
 from curve_env.spaces import Message, MsgType
 
+BUSY_GIVE_UP = 5
+"""protocol 'safe': after this many busy answers a requester treats the curve as refused by
+itself (not by the curve: no refused flag) and tries the next one; `retry_after` clears it"""
 TRACK, APPROACH, HOLD, CLEAR, STOP = "track", "approach", "hold", "clear", "stop"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
 standoff; move away from every curve; stand still"""
@@ -124,6 +128,7 @@ class RobotProtocol:
     last_claim: float = -1e9
     last_reply: float = -1e9  # time of the last reply received [s]
     busy_until: float = -1e9  # safe: no request before this [s] (j answered busy)
+    busy_count: int = 0  # safe: busy answers since the last give-up
     originated: dict = field(default_factory=dict)  # uid_k -> time this robot started a ring pass
     passed: dict = field(default_factory=dict)  # (uid_k, uid_j) -> time passed on with m = 0
     reservations: list = field(default_factory=list)
@@ -287,12 +292,15 @@ class RobotProtocol:
                 return True
         return False
 
-    def _answer(self, v: View, k: int, n: int) -> None:
-        """j's reply to k, first in the outbox: [1, n < N] for n robots counted, or [0, 1]
-        (busy) for n < 0; anything but a grant unlocks j."""
-        granted = 0 <= n < self._capacity(v)
-        self.outbox.appendleft(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=v.uid, b0=n >= 0,
-                                       b1=granted or n < 0))
+    def _answer(self, v: View, k: int, n: int, spare: int = 0) -> None:
+        """j's reply to k, first in the outbox, for n robots counted (n < 0: none): [1, 1] if
+        n + spare < N, [1, 0] if n >= N, else [0, 1] (busy). `spare` = 1 for a count in two
+        legs, which misses the robots between two gaps out of reach; anything but a grant
+        unlocks j."""
+        granted = 0 <= n and n + spare < self._capacity(v)
+        refused = n >= self._capacity(v)
+        self.outbox.appendleft(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=v.uid,
+                                       b0=granted or refused, b1=not refused))
         self.origin_at = None
         if not granted:
             self.lock_k, self.lock_at = -1, -1e9
@@ -324,7 +332,7 @@ class RobotProtocol:
         if self._reachable(v, behind):
             self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=rings))
         elif rings > 0:  # the one wide gap is behind j: the robots counted ahead, and j
-            self._answer(v, k, 1 + rings // 2)
+            self._answer(v, k, 1 + rings // 2, spare=1)
         else:  # wide gaps on both sides: robots out of reach cannot be counted
             self._answer(v, k, -1)
 
@@ -338,7 +346,8 @@ class RobotProtocol:
             elif self.leg_rings < 0:
                 self._second_leg(v, k, hops + 1)
             else:
-                self._answer(v, k, 1 + self.leg_rings // 2 + (hops + 1 - self.leg_rings) // 2)
+                self._answer(v, k, 1 + self.leg_rings // 2 + (hops + 1 - self.leg_rings) // 2,
+                             spare=1)
             return
         onward = ahead if sender == behind else (behind if sender == ahead else -1)
         if back:
@@ -375,6 +384,9 @@ class RobotProtocol:
         if b1 and not b0:  # safe: busy, ask again after a back-off that differs between robots
             n_cap = self.capacities[c] if c >= 0 else 0
             self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * (1 + v.uid % 3)
+            self.busy_count += 1
+            if self.busy_count >= BUSY_GIVE_UP and c >= 0:  # try the next curve meanwhile
+                self.refused[c], self.busy_count = now, 0
         elif not b0:
             self.off_curve[sender] = now
 

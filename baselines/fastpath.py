@@ -25,13 +25,15 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines.admission import BUSY_GIVE_UP
+
 TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
 
 
 # columns of ProtocolState.ints
 (KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES, LOCK_K,
- ORIGIN, LEG_RINGS) = range(12)
+ ORIGIN, LEG_RINGS, BUSY_N) = range(13)
 # columns of ProtocolState.times [s]
 WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL = range(7)
 PROTOCOL_CODES = ("paper", "short", "safe")
@@ -44,9 +46,9 @@ class ProtocolState:
     """The memory of every robot's admission protocol (`baselines.admission.RobotProtocol`) as
     arrays indexed by uid, for `protocol_step`.
 
-    ints (U, 12): known, waiting for a reply, its j, its curve, retry pending, outbox length,
+    ints (U, 13): known, waiting for a reply, its j, its curve, retry pending, outbox length,
     passed entries, off_curve entries, reservations; safe: locked for, started that pass, ring
-    messages of its leg ahead.
+    messages of its leg ahead, busy answers.
     times (U, 7) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
     no request before (safe). refused (U, C): curve c refused the robot. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
@@ -57,7 +59,7 @@ class ProtocolState:
     """
 
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
-        self.ints = np.zeros((size, 12), dtype=np.int64)
+        self.ints = np.zeros((size, 13), dtype=np.int64)
         self.times = np.zeros((size, 7))
         self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.bool_)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
@@ -179,11 +181,12 @@ def _reachable(o, o_nb, n_nb, me, uid, comm_radius, ahead, gap_a, gap_b):
 
 
 @numba.njit(cache=True)
-def _answer(outbox, ints, times, u, k, me, n, n_cap):
-    """RobotProtocol._answer: j's reply [1, n < N], or [0, 1] (busy) for n < 0."""
-    granted = 0 <= n < n_cap
-    _send_front(outbox, ints, u, MSG_REPLY, k, k, me, 1 if n >= 0 else 0,
-                1 if (granted or n < 0) else 0)
+def _answer(outbox, ints, times, u, k, me, n, n_cap, spare):
+    """RobotProtocol._answer: [1, 1] if n + spare < N, [1, 0] if n >= N, else [0, 1] (busy)."""
+    granted = 0 <= n and n + spare < n_cap
+    refused = n >= n_cap
+    _send_front(outbox, ints, u, MSG_REPLY, k, k, me, 1 if (granted or refused) else 0,
+                0 if refused else 1)
     ints[u, ORIGIN] = 0
     if not granted:
         ints[u, LOCK_K] = -1
@@ -198,7 +201,7 @@ def _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, rings, n_c
     if _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a, gap_b):
         _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 0)
     else:
-        _answer(outbox, ints, times, u, k, me, 1 + rings // 2 if rings > 0 else -1, n_cap)
+        _answer(outbox, ints, times, u, k, me, 1 + rings // 2 if rings > 0 else -1, n_cap, 1)
 
 
 @numba.njit(cache=True)
@@ -349,7 +352,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
                 if ahead < 0 or ahead == me:
-                    _answer(outbox, ints, times, u, k, me, 1, n_cap)
+                    _answer(outbox, ints, times, u, k, me, 1, n_cap, 0)
                     continue
                 t[ORIGIN] = 1
                 times[u, ORIGIN_AT] = now
@@ -365,14 +368,14 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 if t[ORIGIN] != 0 and k == t[LOCK_K]:
                     if not b0:
                         n_seen = j + 1 if t[LEG_RINGS] < 0 and sender == behind else -1
-                        _answer(outbox, ints, times, u, k, me, n_seen, n_cap)
+                        _answer(outbox, ints, times, u, k, me, n_seen, n_cap, 0)
                     elif t[LEG_RINGS] < 0:
                         _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind,
                                     j + 1, n_cap, comm_radius, ahead, gap_a, gap_b)
                     else:
                         lr = t[LEG_RINGS]
                         _answer(outbox, ints, times, u, k, me,
-                                1 + lr // 2 + (j + 1 - lr) // 2, n_cap)
+                                1 + lr // 2 + (j + 1 - lr) // 2, n_cap, 1)
                     continue
                 onward = ahead if sender == behind else (behind if sender == ahead else -1)
                 if b0:
@@ -457,6 +460,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 if b1 and not b0:
                     nc = capacity[c] if c >= 0 else 0
                     times[u, BUSY_UNTIL] = now + (nc + 3) * hop * (1 + me % 3)
+                    t[BUSY_N] += 1
+                    if t[BUSY_N] >= BUSY_GIVE_UP and c >= 0:
+                        refused[u, c] = True
+                        t[BUSY_N] = 0
                 elif not b0:
                     found = False
                     for i in range(t[N_OFF]):
@@ -492,7 +499,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1
         if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > (2 * n_cap + 1) * hop:
-            _answer(outbox, ints, times, u, t[LOCK_K], me, -1, n_cap)  # busy: no token back
+            _answer(outbox, ints, times, u, t[LOCK_K], me, -1, n_cap, 0)  # busy: no token back
         if admitted:
             refused[u, :] = False
             t[WAITING] = 0

@@ -192,8 +192,14 @@ def view(uid=0, admitted=True, gaps=(0.25, 0.25), ring=(1, 2), distance=0.0, nb=
                 ring_uid=np.asarray(ring), neighbours=slots, curves=np.asarray(curves), inbox=box)
 
 
+ALG = get("paper", protocol="paper")
+"""Algorithms 1 and 2 as printed"""
+SHORT = get("epuck", protocol="short")
+
+
 def proto(preset=EPUCK, n_curves=2) -> RobotProtocol:
-    return RobotProtocol(preset, n_curves, claim_tolerance=0.05, control_dt=0.05)
+    return RobotProtocol(preset, n_curves, claim_tolerance=0.05, control_dt=0.05,
+                         capacities=(3,) * n_curves, comm_radius=0.5)
 
 
 def msg(d):
@@ -202,7 +208,7 @@ def msg(d):
 
 
 def test_algorithm_1_grants_when_both_gaps_are_free_and_reserves():
-    p = proto(PAPER)
+    p = proto(ALG)
     d = p.step(view(uid=5, gaps=(0.4, 0.4), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
     assert d.mode == TRACK
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
@@ -212,7 +218,7 @@ def test_algorithm_1_grants_when_both_gaps_are_free_and_reserves():
 
 
 def test_algorithm_1_forwards_along_the_ring_and_answers_when_it_returns():
-    p = proto(PAPER)
+    p = proto(ALG)
     d = p.step(view(uid=5, gaps=(0.6, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
     assert msg(d) == (MsgType.RING, 1, 9, 5, False, False)
     d = p.step(view(uid=5, inbox=[(MsgType.RING, 2, 9, 5, 1, 0)]), 0.5)
@@ -222,14 +228,14 @@ def test_algorithm_1_forwards_along_the_ring_and_answers_when_it_returns():
 
 
 def test_short_protocol_grants_on_either_free_gap():
-    d = proto(EPUCK).step(view(uid=5, gaps=(0.6, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
+    d = proto(SHORT).step(view(uid=5, gaps=(0.6, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
                           0.0)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
 
 
 def test_algorithm_1_alone_and_not_on_the_curve():
     # alone on a curve with N = 1: its gap L = u_d is not free, nobody to ask -> refuse
-    d = proto(PAPER).step(view(uid=5, gaps=(U_D, U_D), ring=(-1, -1),
+    d = proto(ALG).step(view(uid=5, gaps=(U_D, U_D), ring=(-1, -1),
                                inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)
     d = proto().step(view(uid=5, distance=0.1, gaps=(1.0, 1.0),
@@ -238,7 +244,7 @@ def test_algorithm_1_alone_and_not_on_the_curve():
 
 
 def test_algorithm_2():
-    p = proto(PAPER)
+    p = proto(ALG)
     # gap ahead not free: pass on with m = 0
     d = p.step(view(uid=3, gaps=(0.25, 0.25), ring=(4, 2), inbox=[(MsgType.RING, 2, 9, 5, 0, 0)]), 0.0)
     assert msg(d) == (MsgType.RING, 4, 9, 5, False, False)
@@ -249,21 +255,21 @@ def test_algorithm_2():
     d = p.step(view(uid=3, ring=(4, 2), inbox=[(MsgType.RING, 4, 8, 5, 1, 0)]), 0.2)
     assert msg(d) == (MsgType.RING, 2, 8, 5, True, False)
     # free gap ahead: turn back with m = 1
-    q = proto(PAPER)
+    q = proto(ALG)
     d = q.step(view(uid=3, gaps=(0.6, 0.25), ring=(4, 2), inbox=[(MsgType.RING, 2, 9, 5, 0, 0)]), 0.0)
     assert msg(d) == (MsgType.RING, 2, 9, 5, True, False)
     assert len(q.reservations) == 1
 
 
 def test_short_protocol_returns_straight_to_j_in_sight():
-    p = proto(EPUCK)
+    p = proto(SHORT)
     d = p.step(view(uid=3, gaps=(0.6, 0.25), ring=(4, 2), nb=[(5, 0.2, 0.0, 0, 1)],
                     inbox=[(MsgType.RING, 2, 9, 5, 0, 0)]), 0.0)
     assert msg(d) == (MsgType.RING, 5, 9, 5, True, False)
 
 
 def test_one_message_per_step_the_rest_queued():
-    p = proto(PAPER)
+    p = proto(ALG)
     inbox = [(MsgType.REQUEST, 9, 9, -1, 0, 0), (MsgType.REQUEST, 8, 8, -1, 0, 0)]
     d1 = p.step(view(uid=5, gaps=(0.25, 0.25), inbox=inbox), 0.0)
     d2 = p.step(view(uid=5, gaps=(0.25, 0.25)), 0.05)
@@ -311,11 +317,79 @@ def test_requester_asks_again_after_a_timeout():
 
 
 def test_reservation_released_when_the_newcomer_is_a_ring_neighbour():
-    p = proto(PAPER)
+    p = proto(ALG)
     p.step(view(uid=5, gaps=(0.6, 0.6), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
     assert len(p.reservations) == 1
     p.step(view(uid=5, gaps=(0.6, 0.3), ring=(1, 9)), 0.5)
     assert p.reservations == []
+
+
+def test_safe_protocol_counts_the_ring_with_a_token():
+    """j (uid 5, N = 3) starts a pass; ring robot 1 passes it on with the count; back at j from
+    behind after 3 messages: 3 robots, so the curve is full and k = 9 is refused."""
+    j, i = proto(), proto()
+    d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.RING, 1, 9, 0, False, False)
+    d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), 0.05)
+    assert msg(d) == (MsgType.REPLY, 8, 8, 5, False, True)  # locked: busy
+    d = i.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.05)
+    assert msg(d) == (MsgType.RING, 2, 9, 1, False, False)
+    d = i.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 7, 0, 0, 0)]), 0.1)
+    assert d.message.type == MsgType.NONE  # locked for 9: another pass is dropped
+    d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.RING, 2, 9, 2, 0, 0)]), 0.15)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)
+    assert j.lock_k == -1  # a refusal unlocks j
+
+
+def test_safe_protocol_turns_back_at_a_gap_out_of_reach_and_counts_both_legs():
+    j, i = proto(), proto()
+    wide = (0.8, 0.3)  # ring robot 1: its robot ahead (2) is 0.8 m along the curve, not in sight
+    d = i.step(view(uid=1, ring=(2, 5), gaps=wide, inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.RING, 5, 9, 1, True, False)
+    j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
+    assert msg(d) == (MsgType.RING, 3, 9, 2, False, False)  # 1 robot ahead; now behind
+    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 3, 1, 0)]), 0.2)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)  # 1 + 1 + 1 = 3 = N
+
+
+def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
+    j = proto()
+    j.capacities = (4, 4)
+    j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.RING, 2, 9, 2, 0, 0)]), 0.15)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+    assert j.lock_k == 9  # a grant keeps j locked
+    q = proto()
+    q.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    d = q.step(view(uid=5, ring=(1, 2)), (2 * 3 + 1) * EPUCK.hop_timeout + 0.01)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
+
+
+def test_requester_backs_off_after_busy():
+    p = proto()
+    nb = [(4, 0.3, 0.1, 0, 1)]
+    p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), 0.0)
+    p.step(view(uid=7, admitted=False, distance=0.15, nb=nb,
+                inbox=[(MsgType.REPLY, 4, 7, 4, 0, 1)]), 0.1)
+    assert not p.refused and p.off_curve == {}
+    wait = 0.1 + (3 + 3) * EPUCK.hop_timeout * (1 + 7 % 3)
+    later = max(wait, 0.1 + EPUCK.claim_retry)
+    d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), later - 0.01)
+    assert d.message.type == MsgType.NONE
+    d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), later + 0.01)
+    assert msg(d)[:2] == (MsgType.REQUEST, 4)
+
+
+def test_preset_protocol_must_match_the_env():
+    env = CurveTrackingEnv(curves="circle", n_robots=2)
+    assert ReferencePolicy(env).preset.protocol == "safe"
+    assert ReferencePolicy(env, "paper").preset.protocol == "safe"
+    with pytest.raises(ValueError, match="protocol"):
+        ReferencePolicy(env, get("epuck", protocol="paper"))
+    paper_env = CurveTrackingEnv(curves="circle", n_robots=2, protocol="paper")
+    assert ReferencePolicy(paper_env, SHORT).preset.protocol == "short"
+    assert ReferencePolicy(paper_env).preset.protocol == "paper"
 
 
 # ---------------------------------------------------------------------- policy

@@ -12,7 +12,9 @@ Requester k (not admitted)
     nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] (j is
     not on the curve yet: asked again, or another robot, after `claim_retry`, j not for
     `reply_timeout`) or no reply within `reply_timeout` makes it ask again. On its target curve (|distance| < the claim
-    tolerance) with no admitted robot of that curve in sight it sends CLAIM. Refused by every
+    tolerance) with no admitted robot of that curve in sight it sends CLAIM (protocol 'safe':
+    a claim that did not admit it -- the curve is not empty -- makes it wait at the standoff
+    for `reply_timeout`, where robots of the ring pass by and can be asked). Refused by every
     curve, it moves at least `clear_distance` away from all curves, stops, and retries after
     `retry_after` (a leaver may have freed a place).
 Admitted robot j, on REQUEST (Algorithm 1)
@@ -39,23 +41,30 @@ Admitted robot j, on REQUEST from k
     (N + 3) h (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP`
     busy answers tries the next curve as if refused); alone on the curve ->
     reply [1, 1 < N]; else lock and send RING [k, 0, 0] to the robot ahead: uid_j counts the
-    ring messages of the pass, b0 marks a token on its way back.
+    robots the token reached on its way out, b0 marks a token on its way back.
 Ring robot i, on RING [k, h, 0] from a ring neighbour
     locked: drop it (another pass is running, or the token came round twice); else lock and
-    pass RING [k, h + 1, 0] on, away from the sender, if that robot is in sight within the
-    radio's range, else turn it back: RING [k, h + 1, 1] to the sender. A token on its way
-    back ([k, h, 1]) goes on towards j.
+    pass RING [k, h + 1, 0] on, away from the sender, if that robot is within radio range
+    (its arc gap is at most the radius, or it is in the neighbour slots within it), else turn
+    it back: RING [k, h + 1, 1] to the sender. A token on its way back ([k, h, 1]) goes on
+    towards j with its count.
 j, when a leg ends
-    the token came round from behind: the ring holds n = h + 1 robots; it came back from
-    ahead after h + 1 messages: (h + 1) / 2 robots ahead, and the same leg runs behind, after
-    which j knows n. It replies [1, n < N], first in its outbox. A pass not over within
-    (2 N + 1) h, or with nobody in reach either side, ends in [0, 1] (busy).
+    the token came round from behind: the ring holds n = h + 1 robots, j replies [1, n < N];
+    it came back from ahead with h: h robots ahead, and the same leg runs behind, back with
+    h' >= h: n = 1 + h' robots, but robots between two gaps out of reach are missed. b1 marks
+    a token that passed a gap below u_d (1 - gap_margin); if none did and (n - 1) such gaps plus
+    two gaps beyond the radio's range exceed the curve's length N u_d, there is one wide gap
+    and the count is exact; else j grants only if n + 1 < N. It refuses if n >= N, else
+    answers busy. Replies go first in the
+    outbox. A pass not over within (2 N + 1) h, or with nobody in reach on either side, ends
+    in [0, 1] (busy).
 Locks
     a robot that passes or starts a token is locked for (2 N + 3) h, a pass plus a reply; anything
     but a grant unlocks j. Two passes that both end are then more than that apart at every
     robot, so the later one counts the earlier one's newcomer: admissions on one curve are
-    serial and the count is exact, if the ring keeps its order during a pass and has at most
-    one gap wider than the radio reaches (`docs/admission.md`).
+    serial; a count is exact if the ring keeps its order during a pass and, in two legs, has at
+    most one gap the radio does not bridge (a grant in two legs keeps one place spare, so it
+    over-grants only if two robots hide between such gaps; `docs/admission.md`).
 """
 
 from __future__ import annotations
@@ -137,7 +146,7 @@ class RobotProtocol:
     lock_k: int = -1  # safe: the attempt this robot is locked for
     lock_at: float = -1e9  # safe: when it locked [s]
     origin_at: float | None = None  # safe: when it started the pass of lock_k [s], None: not its pass
-    leg_rings: int = -1  # safe: ring messages of the leg ahead, -1 while it runs
+    leg_rings: int = -1  # safe: robots counted by the leg ahead, -1 while it runs
     comm_radius: float = 0.5  # the radio's range [m] (protocol 'safe')
 
     @property
@@ -187,7 +196,7 @@ class RobotProtocol:
                 (self._safe_request if safe else self._on_request)(v, now, k)
             elif kind == MsgType.RING:
                 if safe:
-                    self._safe_ring(v, now, sender, k, j, b0)
+                    self._safe_ring(v, now, sender, k, j, b0, b1)
                 else:
                     self._on_ring(v, now, k, j, b0)
             elif kind == MsgType.REPLY:
@@ -320,23 +329,38 @@ class RobotProtocol:
             return
         self.origin_at, self.leg_rings = now, -1
         if self._reachable(v, ahead):
-            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))
+            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0,
+                               b1=self._tight(v, float(v.ring_gap[0]))))
         else:
-            self._second_leg(v, k, 0)
+            self._second_leg(v, k, 0, False)
 
-    def _second_leg(self, v: View, k: int, rings: int) -> None:
-        """The leg ahead ended after `rings` ring messages (rings / 2 robots): count the robots
-        behind."""
-        self.leg_rings = rings
+    def _tight(self, v: View, gap: float) -> bool:
+        """Whether an arc gap [m] is below u_d (1 - gap_margin): the ring is not settled there."""
+        return gap < v.spacing * (1.0 - self.preset.gap_margin)
+
+    def _two_leg_spare(self, v: View, n: int, tight: bool) -> int:
+        """Places a two-leg count of n keeps spare: 0 if the gaps it passed were all settled and
+        so long that a second gap out of reach (> the radio's range) cannot fit on the curve,
+        else 1 (robots between two such gaps are not counted)."""
+        length = self._capacity(v) * v.spacing
+        settled = (n - 1) * v.spacing * (1.0 - self.preset.gap_margin)
+        return 0 if not tight and settled + 2.0 * self.comm_radius > length else 1
+
+    def _second_leg(self, v: View, k: int, ahead_n: int, tight: bool) -> None:
+        """The leg ahead ended after `ahead_n` robots (`tight`: it passed an unsettled gap):
+        count the robots behind."""
+        self.leg_rings = ahead_n
         behind = int(v.ring_uid[1])
         if self._reachable(v, behind):
-            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=rings))
-        elif rings > 0:  # the one wide gap is behind j: the robots counted ahead, and j
-            self._answer(v, k, 1 + rings // 2, spare=1)
+            tight = tight or self._tight(v, float(v.ring_gap[1]))
+            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n, b1=tight))
+        elif ahead_n > 0:  # the one wide gap is behind j: the robots counted ahead, and j
+            self._answer(v, k, 1 + ahead_n, spare=self._two_leg_spare(v, 1 + ahead_n, tight))
         else:  # wide gaps on both sides: robots out of reach cannot be counted
             self._answer(v, k, -1)
 
-    def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int, back: bool) -> None:
+    def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int, back: bool,
+                   tight: bool) -> None:
         if not v.admitted:
             return
         ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
@@ -344,23 +368,26 @@ class RobotProtocol:
             if not back:  # round the whole ring ahead: hops + 1 robots (else the ring changed)
                 self._answer(v, k, hops + 1 if self.leg_rings < 0 and sender == behind else -1)
             elif self.leg_rings < 0:
-                self._second_leg(v, k, hops + 1)
+                self._second_leg(v, k, hops, tight)
             else:
-                self._answer(v, k, 1 + self.leg_rings // 2 + (hops + 1 - self.leg_rings) // 2,
-                             spare=1)
+                self._answer(v, k, 1 + hops, spare=self._two_leg_spare(v, 1 + hops, tight))
             return
         onward = ahead if sender == behind else (behind if sender == ahead else -1)
         if back:
             if k == self.lock_k and onward >= 0:
-                self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1, b0=True))
+                self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops, b0=True,
+                                   b1=tight))
             return
         if self._locked(v, now) or onward < 0:
             return
         self.lock_k, self.lock_at = k, now
         if self._reachable(v, onward):
-            self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1))
+            gap = float(v.ring_gap[0] if onward == ahead else v.ring_gap[1])
+            self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1,
+                               b1=tight or self._tight(v, gap)))
         else:  # the end of this leg: back to j
-            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True))
+            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True,
+                               b1=tight))
 
     def _back_to(self, v: View, j: int, behind: int) -> int:
         """Where a message with m = 1 goes: straight to j when j is in this robot's neighbour
@@ -413,6 +440,8 @@ class RobotProtocol:
             return Decision(c, Message(MsgType.REQUEST, to=j, uid_k=v.uid), HOLD)
         if self._admitted_near(v, c, np.inf) >= 0:  # an admitted robot of c in sight
             return Decision(c, msg, HOLD)
+        if self.protocol == "safe" and now - self.last_claim < self.preset.reply_timeout:
+            return Decision(c, msg, HOLD)  # the claim found c taken: wait for a ring robot
         if (abs(v.distance) < 0.8 * self.claim_tolerance and msg.type == MsgType.NONE
                 and now - self.last_claim >= self.preset.claim_retry):
             self.last_claim = now

@@ -48,7 +48,7 @@ class ProtocolState:
 
     ints (U, 13): known, waiting for a reply, its j, its curve, retry pending, outbox length,
     passed entries, off_curve entries, reservations; safe: locked for, started that pass, ring
-    messages of its leg ahead, busy answers.
+    robots counted by its leg ahead, busy answers.
     times (U, 7) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
     no request before (safe). refused (U, C): curve c refused the robot. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
@@ -194,14 +194,25 @@ def _answer(outbox, ints, times, u, k, me, n, n_cap, spare):
 
 
 @numba.njit(cache=True)
-def _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, rings, n_cap, comm_radius,
-                ahead, gap_a, gap_b):
-    """RobotProtocol._second_leg: count the robots behind after `rings` messages ahead."""
+def _two_leg_spare(n, tight, n_cap, spacing, margin, comm_radius):
+    """RobotProtocol._two_leg_spare."""
+    settled = (n - 1) * spacing * (1.0 - margin)
+    return 0 if (not tight) and settled + 2.0 * comm_radius > n_cap * spacing else 1
+
+
+@numba.njit(cache=True)
+def _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, rings, tight, n_cap,
+                comm_radius, ahead, gap_a, gap_b, spacing, margin):
+    """RobotProtocol._second_leg: count the robots behind after `rings` robots ahead."""
     ints[u, LEG_RINGS] = rings
     if _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a, gap_b):
-        _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 0)
+        tight = tight or gap_b < spacing * (1.0 - margin)
+        _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 1 if tight else 0)
+    elif rings > 0:
+        _answer(outbox, ints, times, u, k, me, 1 + rings, n_cap,
+                _two_leg_spare(1 + rings, tight, n_cap, spacing, margin, comm_radius))
     else:
-        _answer(outbox, ints, times, u, k, me, 1 + rings // 2 if rings > 0 else -1, n_cap, 1)
+        _answer(outbox, ints, times, u, k, me, -1, n_cap, 0)
 
 
 @numba.njit(cache=True)
@@ -358,10 +369,11 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 times[u, ORIGIN_AT] = now
                 t[LEG_RINGS] = -1
                 if _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
-                    _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
+                    _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0,
+                          1 if gap_a < spacing * (1.0 - margin) else 0)
                 else:
                     _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, 0,
-                                n_cap, comm_radius, ahead, gap_a, gap_b)
+                                False, n_cap, comm_radius, ahead, gap_a, gap_b, spacing, margin)
             elif safe and kind == MSG_RING:  # RobotProtocol._safe_ring
                 if not admitted:
                     continue
@@ -371,25 +383,27 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                         _answer(outbox, ints, times, u, k, me, n_seen, n_cap, 0)
                     elif t[LEG_RINGS] < 0:
                         _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind,
-                                    j + 1, n_cap, comm_radius, ahead, gap_a, gap_b)
+                                    j, b1, n_cap, comm_radius, ahead, gap_a, gap_b, spacing,
+                                    margin)
                     else:
-                        lr = t[LEG_RINGS]
-                        _answer(outbox, ints, times, u, k, me,
-                                1 + lr // 2 + (j + 1 - lr) // 2, n_cap, 1)
+                        _answer(outbox, ints, times, u, k, me, 1 + j, n_cap,
+                                _two_leg_spare(1 + j, b1, n_cap, spacing, margin, comm_radius))
                     continue
                 onward = ahead if sender == behind else (behind if sender == ahead else -1)
                 if b0:
                     if k == t[LOCK_K] and onward >= 0:
-                        _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 1, 0)
+                        _send(outbox, ints, u, MSG_RING, onward, k, j, 1, 1 if b1 else 0)
                     continue
                 if now - times[u, LOCK_AT] < (2 * n_cap + 3) * hop or onward < 0:
                     continue
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
                 if _reachable(o, o_nb, n_nb, me, onward, comm_radius, ahead, gap_a, gap_b):
-                    _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 0, 0)
+                    gap = gap_a if onward == ahead else gap_b
+                    tight = b1 or gap < spacing * (1.0 - margin)
+                    _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 0, 1 if tight else 0)
                 else:
-                    _send(outbox, ints, u, MSG_RING, sender, k, j + 1, 1, 0)
+                    _send(outbox, ints, u, MSG_RING, sender, k, j + 1, 1, 1 if b1 else 0)
             elif kind == MSG_REQUEST:  # Algorithm 1
                 if not admitted or abs(distance) > claim_tol:
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
@@ -559,6 +573,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             msg[r, 2] = me
             continue
         if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0) >= 0:
+            mode[r] = HOLD
+            continue
+        if safe and now - times[u, LAST_CLAIM] < reply_timeout:
             mode[r] = HOLD
             continue
         if (abs(distance) < 0.8 * claim_tol and none

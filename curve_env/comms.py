@@ -21,11 +21,12 @@ and it changes nothing)
     attempt; bits (1, x) need j admitted to the attempt's curve. (1, 1) admits k, (1, 0)
     refuses k for that curve, (0, 0) closes the attempt ("not on the curve"), (0, 1) too
     (protocol 'safe': "busy, ask again"; malformed under 'paper').
-    RING (uid_k = k, bit b1 = 0) belongs to k's open attempt and follows its chain: the sender
+    RING (uid_k = k) belongs to k's open attempt and follows its chain: the sender
     is the robot the last ring message of the attempt went to (j for the first), sender and
-    recipient are admitted to the attempt's curve. Protocol 'paper': uid_j = j (Algorithm 2,
-    m = b0). Protocol 'safe': uid_j = the ring messages of the attempt before this one (the
-    token's count), b0 = on its way back.
+    recipient are admitted to the attempt's curve. Protocol 'paper': uid_j = j, b0 = m
+    (Algorithm 2), b1 = 0. Protocol 'safe': uid_j = the token's count, the robots it reached
+    on its way out before this message (each message out, b0 = 0, adds one; on its way back,
+    b0 = 1, it keeps its count); b1 is the protocol's (an unsettled gap passed).
     CLAIM (all fields none) admits a robot not admitted that is within `claim_tolerance` of its
     target curve with no robot admitted to that curve within the communication radius; under
     'safe' the curve must also be empty (the first robot has nobody to ask; any later one
@@ -71,6 +72,8 @@ class Attempt:
     """the robot the attempt's last ring message went to (j before the first)"""
     rings: int = 0
     """valid ring messages of the attempt"""
+    count: int = 0
+    """protocol 'safe': the robots the attempt's token has reached on its way out"""
     end_step: int = -1
 
 
@@ -263,16 +266,18 @@ class MessageBus:
 
     def _ring(self, m: _InFlight) -> bool:
         att = self.open.get(m.uid_k)
-        if att is None or att.curve < 0 or m.b1 or m.sender != att.holder:
+        if att is None or att.curve < 0 or m.sender != att.holder:
             return False
         if self.assigned[m.sender] != att.curve or self.assigned[m.to] != att.curve:
             return False
         if self.protocol == "paper":
-            ok = m.uid_j == att.uid_j
+            ok = m.uid_j == att.uid_j and not m.b1
         else:
-            ok = m.uid_j == att.rings
+            ok = m.uid_j == att.count
         if not ok:
             return False
+        if self.protocol == "safe" and not m.b0:
+            att.count += 1
         att.rings += 1
         att.messages += 1
         att.holder = m.to

@@ -103,7 +103,7 @@ def forgeries():
             UIDS, UIDS, UIDS, (False, True), (False, True)):
         valid = {
             MsgType.REPLY: sender == J and to == R and k == R and j == J,  # J may answer R
-            MsgType.RING: sender == J and k == R and j == 0 and to == I and not b1,
+            MsgType.RING: sender == J and k == R and j == 0 and to == I,
             MsgType.REQUEST: (sender in (R, K) and k == sender and j == -1
                               and not (b0 or b1) and to not in (-1, sender)),
             MsgType.CLAIM: False,  # curve 0 holds robots within range of every claimer
@@ -224,3 +224,23 @@ def test_paper_protocol_over_grants_without_referee():
     for seed in range(3):
         episode(seed, "paper", t)
     assert t.episodes_over >= 1
+
+
+@pytest.mark.parametrize("scenario", ["two curves", "join and leave"])
+def test_referee_never_steps_in_with_the_default_protocol(scenario):
+    """The claims' scenarios (`tests/test_claims.py`) with the referee on: the safe protocol
+    alone keeps every curve at N, so the referee overrides nothing."""
+    from tests.test_claims import TWO_CURVES as CLAIM_CURVES
+    from tests.test_claims import capacity, run
+
+    if scenario == "two curves":
+        m = run({"curves": CLAIM_CURVES, "n_robots": 12}, seconds=60.0, seed=1, settle=30.0)
+    else:
+        n = capacity("circle") - 1
+        m = run({"curves": "circle", "n_robots": n,
+                 "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]},
+                seconds=75.0, seed=5, settle=55.0)
+    print(f"\n[{scenario}] admitted={m['admitted']} refused={m['refused']} "
+          f"referee overrides={m['referee_overrides']}")
+    assert m["referee_overrides"] == 0
+    assert max(m["load_max"][i] - c for i, c in enumerate(m["capacities"])) <= 0

@@ -348,9 +348,9 @@ def test_safe_protocol_turns_back_at_a_gap_out_of_reach_and_counts_both_legs():
     assert msg(d) == (MsgType.RING, 5, 9, 1, True, False)
     j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
     d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
-    assert msg(d) == (MsgType.RING, 3, 9, 2, False, False)  # 1 robot ahead; now behind
-    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 3, 1, 0)]), 0.2)
-    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)  # 1 + 1 + 1 = 3 = N
+    assert msg(d) == (MsgType.RING, 3, 9, 1, False, False)  # 1 robot ahead; now behind
+    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 2, 1, 0)]), 0.2)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)  # j + 1 ahead + 1 behind = N
 
 
 def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():

@@ -55,8 +55,7 @@ j, when a leg ends
     a token that passed a gap below u_d (1 - gap_margin); if none did and (n - 1) such gaps plus
     two gaps beyond the radio's range exceed the curve's length N u_d, there is one wide gap
     and the count is exact; else j grants only if n + 1 < N. It refuses if n >= N, else
-    answers busy. Replies go first in the
-    outbox. A pass not over within (2 N + 1) h, or with nobody in reach on either side, ends
+    answers busy. Replies go first in the outbox. A pass not over within (2 N + 1) h, or with nobody in reach on either side, ends
     in [0, 1] (busy).
 Locks
     a robot that passes or starts a token is locked for (2 N + 3) h, a pass plus a reply; anything

@@ -12,7 +12,9 @@ Requester k (not admitted)
     nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] (j is
     not on the curve yet: asked again, or another robot, after `claim_retry`, j not for
     `reply_timeout`) or no reply within `reply_timeout` makes it ask again. On its target curve (|distance| < the claim
-    tolerance) with no admitted robot of that curve in sight it sends CLAIM. Refused by every
+    tolerance) with no admitted robot of that curve in sight it sends CLAIM (protocol 'safe':
+    a claim that did not admit it -- the curve is not empty -- makes it wait at the standoff
+    for `reply_timeout`, where robots of the ring pass by and can be asked). Refused by every
     curve, it moves at least `clear_distance` away from all curves, stops, and retries after
     `retry_after` (a leaver may have freed a place).
 Admitted robot j, on REQUEST (Algorithm 1)
@@ -29,7 +31,39 @@ Ring robot i, on RING [k, j, m] (Algorithm 2)
 Reservations
     a robot that grants a place ([1, 1] in Algorithm 1, m = 1 in Algorithm 2) counts u_d against
     its gaps until the newcomer is its ring neighbour, its gap has shrunk by u_d / 2, or
-    `reserve_timeout`, so concurrent requests do not over-admit.
+    `reserve_timeout`, so concurrent requests do not over-admit (not always: the gap test is
+    local, `docs/admission.md` measures it).
+
+Protocol 'safe' (the default; the requester side is the same): a counting token with locks,
+N = the curve's capacity (robots know their task: its length and u_d), h = `hop_timeout`.
+Admitted robot j, on REQUEST from k
+    not on the curve -> [0, 0]; locked (below) -> [0, 1] ("busy": k asks again after
+    (N + 3) h (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP`
+    busy answers tries the next curve as if refused); alone on the curve ->
+    reply [1, 1 < N]; else lock and send RING [k, 0, 0] to the robot ahead: uid_j counts the
+    robots the token reached on its way out, b0 marks a token on its way back.
+Ring robot i, on RING [k, h, 0] from a ring neighbour
+    locked: drop it (another pass is running, or the token came round twice); else lock and
+    pass RING [k, h + 1, 0] on, away from the sender, if that robot is within radio range
+    (its arc gap is at most the radius, or it is in the neighbour slots within it), else turn
+    it back: RING [k, h + 1, 1] to the sender. A token on its way back ([k, h, 1]) goes on
+    towards j with its count.
+j, when a leg ends
+    the token came round from behind: the ring holds n = h + 1 robots, j replies [1, n < N];
+    it came back from ahead with h: h robots ahead, and the same leg runs behind, back with
+    h' >= h: n = 1 + h' robots, but robots between two gaps out of reach are missed. b1 marks
+    a token that passed a gap below u_d (1 - gap_margin); if none did and (n - 1) such gaps plus
+    two gaps beyond the radio's range exceed the curve's length N u_d, there is one wide gap
+    and the count is exact; else j grants only if n + 1 < N. It refuses if n >= N, else
+    answers busy. Replies go first in the outbox. A pass not over within (2 N + 1) h, or with nobody in reach on either side, ends
+    in [0, 1] (busy).
+Locks
+    a robot that passes or starts a token is locked for (2 N + 3) h, a pass plus a reply; anything
+    but a grant unlocks j. Two passes that both end are then more than that apart at every
+    robot, so the later one counts the earlier one's newcomer: admissions on one curve are
+    serial; a count is exact if the ring keeps its order during a pass and, in two legs, has at
+    most one gap the radio does not bridge (a grant in two legs keeps one place spare, so it
+    over-grants only if two robots hide between such gaps; `docs/admission.md`).
 """
 
 from __future__ import annotations
@@ -43,6 +77,9 @@ from numpy.typing import NDArray
 from baselines.presets import Preset
 from curve_env.spaces import Message, MsgType
 
+BUSY_GIVE_UP = 5
+"""protocol 'safe': after this many busy answers a requester treats the curve as refused by
+itself (not by the curve: no refused flag) and tries the next one; `retry_after` clears it"""
 TRACK, APPROACH, HOLD, CLEAR, STOP = "track", "approach", "hold", "clear", "stop"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
 standoff; move away from every curve; stand still"""
@@ -98,10 +135,23 @@ class RobotProtocol:
     retry_at: float | None = None  # all refused: when to try again [s]
     last_claim: float = -1e9
     last_reply: float = -1e9  # time of the last reply received [s]
+    busy_until: float = -1e9  # safe: no request before this [s] (j answered busy)
+    busy_count: int = 0  # safe: busy answers since the last give-up
     originated: dict = field(default_factory=dict)  # uid_k -> time this robot started a ring pass
     passed: dict = field(default_factory=dict)  # (uid_k, uid_j) -> time passed on with m = 0
     reservations: list = field(default_factory=list)
     off_curve: dict = field(default_factory=dict)  # uid -> time it replied [0, 0] (not on the curve)
+    capacities: tuple = ()  # N of each curve (protocol 'safe')
+    lock_k: int = -1  # safe: the attempt this robot is locked for
+    lock_at: float = -1e9  # safe: when it locked [s]
+    origin_at: float | None = None  # safe: when it started the pass of lock_k [s], None: not its pass
+    leg_rings: int = -1  # safe: robots counted by the leg ahead, -1 while it runs
+    comm_radius: float = 0.5  # the radio's range [m] (protocol 'safe')
+
+    @property
+    def protocol(self) -> str:
+        """The rules this robot runs: the preset's protocol, 'safe' if it follows the env's."""
+        return self.preset.protocol or "safe"
 
     # ------------------------------------------------------------------ helpers
     def _free(self, gap: float, u_d: float) -> bool:
@@ -140,10 +190,14 @@ class RobotProtocol:
             kind = MsgType(round(row[1]))
             sender, k, j = (round(x) for x in row[2:5])
             b0, b1 = bool(row[5] > 0.5), bool(row[6] > 0.5)
+            safe = self.protocol == "safe"
             if kind == MsgType.REQUEST:
-                self._on_request(v, now, k)
+                (self._safe_request if safe else self._on_request)(v, now, k)
             elif kind == MsgType.RING:
-                self._on_ring(v, now, k, j, b0)
+                if safe:
+                    self._safe_ring(v, now, sender, k, j, b0, b1)
+                else:
+                    self._on_ring(v, now, k, j, b0)
             elif kind == MsgType.REPLY:
                 self._on_reply(v, now, sender, b0, b1)
         self._expire(v, now)
@@ -170,6 +224,8 @@ class RobotProtocol:
         self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
         if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
+        if self.origin_at is not None and now - self.origin_at > self._pass_time(v):
+            self._answer(v, self.lock_k, -1)  # the token did not come back: busy
 
     # ------------------------------------------------------------------ admitted robots
     def _reserve(self, now: float, k: int, gap: float, ahead: bool) -> None:
@@ -219,6 +275,119 @@ class RobotProtocol:
             self.passed[(k, j)] = now
             self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=j, b0=False))
 
+    # ------------------------------------------------------------------ protocol 'safe'
+    def _capacity(self, v: View) -> int:
+        return int(self.capacities[v.assigned])
+
+    def _pass_time(self, v: View) -> float:
+        """How long a pass may take [s]: 2 N + 1 hops (out and back both ways)."""
+        return (2 * self._capacity(v) + 1) * self.preset.hop_timeout
+
+    def _locked(self, v: View, now: float) -> bool:
+        return now - self.lock_at < (2 * self._capacity(v) + 3) * self.preset.hop_timeout
+
+    def _reachable(self, v: View, uid: int) -> bool:
+        """Whether ring neighbour `uid` is within radio range: its arc gap is (the chord is no
+        longer), or it is in this robot's neighbour slots within range."""
+        if uid < 0 or uid == v.uid:
+            return False
+        side = 0 if uid == int(v.ring_uid[0]) else 1
+        if float(v.ring_gap[side]) <= self.comm_radius:
+            return True
+        nb = v.neighbours
+        for row, d in zip(nb.tolist(), np.hypot(nb[:, 1], nb[:, 2]).tolist()):
+            if row[0] > 0.5 and round(row[5]) == uid and d <= self.comm_radius:
+                return True
+        return False
+
+    def _answer(self, v: View, k: int, n: int, spare: int = 0) -> None:
+        """j's reply to k, first in the outbox, for n robots counted (n < 0: none): [1, 1] if
+        n + spare < N, [1, 0] if n >= N, else [0, 1] (busy). `spare` = 1 for a count in two
+        legs, which misses the robots between two gaps out of reach; anything but a grant
+        unlocks j."""
+        granted = 0 <= n and n + spare < self._capacity(v)
+        refused = n >= self._capacity(v)
+        self.outbox.appendleft(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=v.uid,
+                                       b0=granted or refused, b1=not refused))
+        self.origin_at = None
+        if not granted:
+            self.lock_k, self.lock_at = -1, -1e9
+
+    def _safe_request(self, v: View, now: float, k: int) -> None:
+        me = v.uid
+        if not v.admitted or abs(v.distance) > self.claim_tolerance:
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me))
+            return
+        if self._locked(v, now):
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
+            return
+        self.lock_k, self.lock_at = k, now
+        ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
+        if ahead < 0 or ahead == me:
+            self._answer(v, k, 1)
+            return
+        self.origin_at, self.leg_rings = now, -1
+        if self._reachable(v, ahead):
+            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0,
+                               b1=self._tight(v, float(v.ring_gap[0]))))
+        else:
+            self._second_leg(v, k, 0, False)
+
+    def _tight(self, v: View, gap: float) -> bool:
+        """Whether an arc gap [m] is below u_d (1 - gap_margin): the ring is not settled there."""
+        return gap < v.spacing * (1.0 - self.preset.gap_margin)
+
+    def _two_leg_spare(self, v: View, n: int, tight: bool) -> int:
+        """Places a two-leg count of n keeps spare: 0 if the gaps it passed were all settled and
+        so long that a second gap out of reach (> the radio's range) cannot fit on the curve,
+        else 1 (robots between two such gaps are not counted)."""
+        length = self._capacity(v) * v.spacing
+        settled = (n - 1) * v.spacing * (1.0 - self.preset.gap_margin)
+        return 0 if not tight and settled + 2.0 * self.comm_radius > length else 1
+
+    def _second_leg(self, v: View, k: int, ahead_n: int, tight: bool) -> None:
+        """The leg ahead ended after `ahead_n` robots (`tight`: it passed an unsettled gap):
+        count the robots behind."""
+        self.leg_rings = ahead_n
+        behind = int(v.ring_uid[1])
+        if self._reachable(v, behind):
+            tight = tight or self._tight(v, float(v.ring_gap[1]))
+            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n, b1=tight))
+        elif ahead_n > 0:  # the one wide gap is behind j: the robots counted ahead, and j
+            self._answer(v, k, 1 + ahead_n, spare=self._two_leg_spare(v, 1 + ahead_n, tight))
+        else:  # wide gaps on both sides: robots out of reach cannot be counted
+            self._answer(v, k, -1)
+
+    def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int, back: bool,
+                   tight: bool) -> None:
+        if not v.admitted:
+            return
+        ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
+        if self.origin_at is not None and k == self.lock_k:  # j: a leg is over
+            if not back:  # round the whole ring ahead: hops + 1 robots (else the ring changed)
+                self._answer(v, k, hops + 1 if self.leg_rings < 0 and sender == behind else -1)
+            elif self.leg_rings < 0:
+                self._second_leg(v, k, hops, tight)
+            else:
+                self._answer(v, k, 1 + hops, spare=self._two_leg_spare(v, 1 + hops, tight))
+            return
+        onward = ahead if sender == behind else (behind if sender == ahead else -1)
+        if back:
+            if k == self.lock_k and onward >= 0:
+                self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops, b0=True,
+                                   b1=tight))
+            return
+        if self._locked(v, now) or onward < 0:
+            return
+        self.lock_k, self.lock_at = k, now
+        if self._reachable(v, onward):
+            gap = float(v.ring_gap[0] if onward == ahead else v.ring_gap[1])
+            self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1,
+                               b1=tight or self._tight(v, gap)))
+        else:  # the end of this leg: back to j
+            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True,
+                               b1=tight))
+
     def _back_to(self, v: View, j: int, behind: int) -> int:
         """Where a message with m = 1 goes: straight to j when j is in this robot's neighbour
         slots within `request_range` (protocol 'short'), else the ring neighbour behind."""
@@ -238,7 +407,13 @@ class RobotProtocol:
         self.last_reply = now
         if b0 and not b1 and c >= 0:
             self.refused[c] = now
-        if not b0:
+        if b1 and not b0:  # safe: busy, ask again after a back-off that differs between robots
+            n_cap = self.capacities[c] if c >= 0 else 0
+            self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * (1 + v.uid % 3)
+            self.busy_count += 1
+            if self.busy_count >= BUSY_GIVE_UP and c >= 0:  # try the next curve meanwhile
+                self.refused[c], self.busy_count = now, 0
+        elif not b0:
             self.off_curve[sender] = now
 
     def _seek(self, v: View, now: float) -> Decision:
@@ -258,11 +433,14 @@ class RobotProtocol:
         if self.waiting_since is not None:
             return Decision(c, msg, HOLD)
         j = self._admitted_near(v, c, self.preset.request_range, skip=self.off_curve)
-        if j >= 0 and msg.type == MsgType.NONE and now - self.last_reply >= self.preset.claim_retry:
+        if (j >= 0 and msg.type == MsgType.NONE and now - self.last_reply >= self.preset.claim_retry
+                and now >= self.busy_until):
             self.waiting_since, self.waiting_for, self.waiting_curve = now, j, c
             return Decision(c, Message(MsgType.REQUEST, to=j, uid_k=v.uid), HOLD)
         if self._admitted_near(v, c, np.inf) >= 0:  # an admitted robot of c in sight
             return Decision(c, msg, HOLD)
+        if self.protocol == "safe" and now - self.last_claim < self.preset.reply_timeout:
+            return Decision(c, msg, HOLD)  # the claim found c taken: wait for a ring robot
         if (abs(v.distance) < 0.8 * self.claim_tolerance and msg.type == MsgType.NONE
                 and now - self.last_claim >= self.preset.claim_retry):
             self.last_claim = now

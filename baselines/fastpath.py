@@ -3,8 +3,8 @@
 Numba kernels over the batch of observations (n, D), one call per step (`policy_step`):
 
 `protocol_step`
-    `baselines.admission.RobotProtocol.step` (Algorithms 1 and 2, requests, claims, timeouts,
-    reservations) for every robot, its memory held in the arrays of `ProtocolState` instead of
+    `baselines.admission.RobotProtocol.step` (the safe protocol, or Algorithms 1 and 2, requests,
+    claims, timeouts, reservations) for every robot, its memory held in the arrays of `ProtocolState` instead of
     one Python object per robot; the same rules in the same order.
 `motion_actions`
     `ReferencePolicy.motion` and `_encode` fused, row by row: the control laws of
@@ -25,14 +25,19 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines.admission import BUSY_GIVE_UP
+
 TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
 
 
 # columns of ProtocolState.ints
-KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES = range(9)
+(KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES, LOCK_K,
+ ORIGIN, LEG_RINGS, BUSY_N) = range(13)
 # columns of ProtocolState.times [s]
-WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY = range(4)
+WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL = range(7)
+PROTOCOL_CODES = ("paper", "short", "safe")
+"""icfg[C_PROTOCOL] values"""
 # message types (curve_env.spaces.MsgType)
 MSG_NONE, MSG_REQUEST, MSG_REPLY, MSG_RING, MSG_CLAIM = range(5)
 
@@ -41,9 +46,11 @@ class ProtocolState:
     """The memory of every robot's admission protocol (`baselines.admission.RobotProtocol`) as
     arrays indexed by uid, for `protocol_step`.
 
-    ints (U, 9): known, waiting for a reply, its j, its curve, retry pending, outbox length,
-    passed entries, off_curve entries, reservations. times (U, 4) [s]: waiting since, retry at,
-    last claim, last reply. refused (U, C): curve c refused the robot. outbox (U, Q, 6): queued
+    ints (U, 13): known, waiting for a reply, its j, its curve, retry pending, outbox length,
+    passed entries, off_curve entries, reservations; safe: locked for, started that pass, ring
+    robots counted by its leg ahead, busy answers.
+    times (U, 7) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
+    no request before (safe). refused (U, C): curve c refused the robot. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
     passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0. off (U, F) with off_t (U, F) [s]:
     robots that replied "not on the curve". res (U, R, 4): reservations (uid_k, gap0 [m], ahead,
@@ -52,8 +59,8 @@ class ProtocolState:
     """
 
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
-        self.ints = np.zeros((size, 9), dtype=np.int64)
-        self.times = np.zeros((size, 4))
+        self.ints = np.zeros((size, 13), dtype=np.int64)
+        self.times = np.zeros((size, 7))
         self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.bool_)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
         self.passed = np.zeros((size, capacity, 2), dtype=np.int64)
@@ -96,12 +103,12 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
  _STATUS, _INBOX, _FIELD_F, _FIELD_GRAD) = range(len(_FIELDS))
 # icfg: integer configuration of the kernels
 (C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX, C_LAW, C_DYNAMICS, C_UNIT,
- C_HOLONOMIC, C_FEEDFORWARD, C_SHORT, C_OWN_FIELD) = range(13)
+ C_HOLONOMIC, C_FEEDFORWARD, C_PROTOCOL, C_OWN_FIELD) = range(13)
 # fcfg: gains, limits and protocol settings (SI units)
 (F_K, F_K_U, F_K_R, F_B, F_OMEGA, F_D_S, F_YIELD, F_STANDOFF, F_CLEAR_DISTANCE, F_LOOKAHEAD,
  F_NOMINAL_SPEED, F_TOP_SPEED, F_DT, F_MAX_SPEED, F_MAX_OMEGA, F_HALF_AXLE, F_MAX_ACCEL,
  F_CLAIM_TOLERANCE, F_GAP_MARGIN, F_REPLY_TIMEOUT, F_RESERVE_TIMEOUT, F_CLAIM_RETRY,
- F_REQUEST_RANGE, F_RETRY_AFTER) = range(24)
+ F_REQUEST_RANGE, F_RETRY_AFTER, F_HOP_TIMEOUT, F_COMM_RADIUS) = range(26)
 
 
 def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
@@ -117,14 +124,14 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
     icfg[C_UNIT] = ("points", "m", "speed").index(p.omega_unit)
     icfg[C_HOLONOMIC] = policy.actuation == "holonomic"
     icfg[C_FEEDFORWARD] = bool(p.turn_feedforward)
-    icfg[C_SHORT] = p.protocol == "short"
+    icfg[C_PROTOCOL] = PROTOCOL_CODES.index(p.protocol or "safe")
     icfg[C_OWN_FIELD] = p.implicit_field == "f"
     fcfg = np.array([
         p.K, p.K_u, p.K_r, p.b, p.omega, p.d_s, p.yield_distance, p.standoff, p.clear_distance,
         p.lookahead, policy.nominal_speed, policy.top_speed, policy.dt, robot.max_speed,
         robot.max_omega, 0.5 * robot.axle_length, robot.max_accel, policy.claim_tolerance,
         p.gap_margin, p.reply_timeout, p.reserve_timeout, p.claim_retry, p.request_range,
-        p.retry_after], dtype=np.float64)
+        p.retry_after, p.hop_timeout, policy.comm_radius], dtype=np.float64)
     codec = policy.codec
     bins = np.concatenate((codec.bin_centres(codec.n_curves + 1),
                            codec.bin_centres(codec.max_robots + 1)))
@@ -141,6 +148,72 @@ def _send(outbox, ints, u, kind, to, k, j, b0, b1):
     outbox[u, i, 4] = b0
     outbox[u, i, 5] = b1
     ints[u, OUT_N] = i + 1
+
+
+@numba.njit(cache=True)
+def _send_front(outbox, ints, u, kind, to, k, j, b0, b1):
+    """`_send` to the front of the outbox (a safe-protocol answer overtakes queued messages)."""
+    n = ints[u, OUT_N]
+    for i in range(n, 0, -1):
+        for c in range(6):
+            outbox[u, i, c] = outbox[u, i - 1, c]
+    outbox[u, 0, 0] = kind
+    outbox[u, 0, 1] = to
+    outbox[u, 0, 2] = k
+    outbox[u, 0, 3] = j
+    outbox[u, 0, 4] = b0
+    outbox[u, 0, 5] = b1
+    ints[u, OUT_N] = n + 1
+
+
+@numba.njit(cache=True)
+def _reachable(o, o_nb, n_nb, me, uid, comm_radius, ahead, gap_a, gap_b):
+    """RobotProtocol._reachable: ring neighbour uid within radio range (arc gap or slots)."""
+    if uid < 0 or uid == me:
+        return False
+    if (gap_a if uid == ahead else gap_b) <= comm_radius:
+        return True
+    for s in range(n_nb):
+        q = o_nb + 8 * s
+        if (np.float64(o[q]) > 0.5 and np.rint(np.float64(o[q + 5])) == uid
+                and math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2])) <= comm_radius):
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _answer(outbox, ints, times, u, k, me, n, n_cap, spare):
+    """RobotProtocol._answer: [1, 1] if n + spare < N, [1, 0] if n >= N, else [0, 1] (busy)."""
+    granted = 0 <= n and n + spare < n_cap
+    refused = n >= n_cap
+    _send_front(outbox, ints, u, MSG_REPLY, k, k, me, 1 if (granted or refused) else 0,
+                0 if refused else 1)
+    ints[u, ORIGIN] = 0
+    if not granted:
+        ints[u, LOCK_K] = -1
+        times[u, LOCK_AT] = -1e9
+
+
+@numba.njit(cache=True)
+def _two_leg_spare(n, tight, n_cap, spacing, margin, comm_radius):
+    """RobotProtocol._two_leg_spare."""
+    settled = (n - 1) * spacing * (1.0 - margin)
+    return 0 if (not tight) and settled + 2.0 * comm_radius > n_cap * spacing else 1
+
+
+@numba.njit(cache=True)
+def _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, rings, tight, n_cap,
+                comm_radius, ahead, gap_a, gap_b, spacing, margin):
+    """RobotProtocol._second_leg: count the robots behind after `rings` robots ahead."""
+    ints[u, LEG_RINGS] = rings
+    if _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a, gap_b):
+        tight = tight or gap_b < spacing * (1.0 - margin)
+        _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 1 if tight else 0)
+    elif rings > 0:
+        _answer(outbox, ints, times, u, k, me, 1 + rings, n_cap,
+                _two_leg_spare(1 + rings, tight, n_cap, spacing, margin, comm_radius))
+    else:
+        _answer(outbox, ints, times, u, k, me, -1, n_cap, 0)
 
 
 @numba.njit(cache=True)
@@ -200,10 +273,10 @@ def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip):
 
 
 @numba.njit(cache=True)
-def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox, passed,
-                  passed_t, offc, offc_t, res, mode, target, msg):
+def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times, refused, outbox,
+                  passed, passed_t, offc, offc_t, res, mode, target, msg):
     """`RobotProtocol.step` for rows start.. of obs (n, D), writing mode (n,), target (n,) and
-    msg (n, 6); the memory is the `ProtocolState` arrays. Returns -1 when done, the row whose
+    msg (n, 6); capacity (C,) holds each curve's N; the memory is the `ProtocolState` arrays. Returns -1 when done, the row whose
     step could overflow a capacity (nothing of that row changed: grow and call again from it),
     or -2 if a uid is outside the arrays (nothing changed)."""
     # field offsets as locals: loads from `off` inside the loops are not hoisted
@@ -223,7 +296,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
     reply_timeout = fcfg[F_REPLY_TIMEOUT]
     request_range = fcfg[F_REQUEST_RANGE]
     claim_retry = fcfg[F_CLAIM_RETRY]
-    short = icfg[C_SHORT] != 0
+    short = icfg[C_PROTOCOL] == 1
+    safe = icfg[C_PROTOCOL] == 2
+    hop = fcfg[F_HOP_TIMEOUT]
+    comm_radius = fcfg[F_COMM_RADIUS]
     if start == 0:  # robots gone since the last step: forget them
         for r in range(n):
             if uids[r] < 0 or uids[r] >= ints.shape[0]:
@@ -247,9 +323,14 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             times[u, 1] = 0.0
             times[u, LAST_CLAIM] = -1e9
             times[u, LAST_REPLY] = -1e9
+            t[LOCK_K] = -1
+            times[u, LOCK_AT] = -1e9
+            times[u, ORIGIN_AT] = 0.0
+            times[u, BUSY_UNTIL] = -1e9
+            t[LEG_RINGS] = -1
             refused[u, :] = False
-        # each inbox message adds at most one entry to one list
-        if (t[OUT_N] + n_inbox > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
+        # each inbox message adds at most one entry to one list, a pass timeout one reply
+        if (t[OUT_N] + n_inbox + 1 > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
                 or t[N_RES] + n_inbox > cap):
             return r
         me = u
@@ -262,6 +343,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
         gap_b = np.float64(o[o_gap + 1])
         ahead = np.int64(np.rint(np.float64(o[o_ring])))
         behind = np.int64(np.rint(np.float64(o[o_ring + 1])))
+        n_cap = capacity[min(max(assigned, 0), capacity.shape[0] - 1)]  # N of the own curve
         for b in range(n_inbox):
             q = o_inbox + 7 * b
             if np.float64(o[q]) < 0.5:
@@ -272,7 +354,58 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             j = np.int64(np.rint(np.float64(o[q + 4])))
             b0 = np.float64(o[q + 5]) > 0.5
             b1 = np.float64(o[q + 6]) > 0.5
-            if kind == MSG_REQUEST:  # Algorithm 1
+            if safe and kind == MSG_REQUEST:  # RobotProtocol._safe_request
+                if not admitted or abs(distance) > claim_tol:
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
+                    continue
+                if now - times[u, LOCK_AT] < (2 * n_cap + 3) * hop:
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 1)
+                    continue
+                t[LOCK_K] = k
+                times[u, LOCK_AT] = now
+                if ahead < 0 or ahead == me:
+                    _answer(outbox, ints, times, u, k, me, 1, n_cap, 0)
+                    continue
+                t[ORIGIN] = 1
+                times[u, ORIGIN_AT] = now
+                t[LEG_RINGS] = -1
+                if _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
+                    _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0,
+                          1 if gap_a < spacing * (1.0 - margin) else 0)
+                else:
+                    _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, 0,
+                                False, n_cap, comm_radius, ahead, gap_a, gap_b, spacing, margin)
+            elif safe and kind == MSG_RING:  # RobotProtocol._safe_ring
+                if not admitted:
+                    continue
+                if t[ORIGIN] != 0 and k == t[LOCK_K]:
+                    if not b0:
+                        n_seen = j + 1 if t[LEG_RINGS] < 0 and sender == behind else -1
+                        _answer(outbox, ints, times, u, k, me, n_seen, n_cap, 0)
+                    elif t[LEG_RINGS] < 0:
+                        _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind,
+                                    j, b1, n_cap, comm_radius, ahead, gap_a, gap_b, spacing,
+                                    margin)
+                    else:
+                        _answer(outbox, ints, times, u, k, me, 1 + j, n_cap,
+                                _two_leg_spare(1 + j, b1, n_cap, spacing, margin, comm_radius))
+                    continue
+                onward = ahead if sender == behind else (behind if sender == ahead else -1)
+                if b0:
+                    if k == t[LOCK_K] and onward >= 0:
+                        _send(outbox, ints, u, MSG_RING, onward, k, j, 1, 1 if b1 else 0)
+                    continue
+                if now - times[u, LOCK_AT] < (2 * n_cap + 3) * hop or onward < 0:
+                    continue
+                t[LOCK_K] = k
+                times[u, LOCK_AT] = now
+                if _reachable(o, o_nb, n_nb, me, onward, comm_radius, ahead, gap_a, gap_b):
+                    gap = gap_a if onward == ahead else gap_b
+                    tight = b1 or gap < spacing * (1.0 - margin)
+                    _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 0, 1 if tight else 0)
+                else:
+                    _send(outbox, ints, u, MSG_RING, sender, k, j + 1, 1, 1 if b1 else 0)
+            elif kind == MSG_REQUEST:  # Algorithm 1
                 if not admitted or abs(distance) > claim_tol:
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
                     continue
@@ -339,7 +472,14 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
                 times[u, LAST_REPLY] = now
                 if b0 and not b1 and c >= 0:
                     refused[u, c] = True
-                if not b0:
+                if b1 and not b0:
+                    nc = capacity[c] if c >= 0 else 0
+                    times[u, BUSY_UNTIL] = now + (nc + 3) * hop * (1 + me % 3)
+                    t[BUSY_N] += 1
+                    if t[BUSY_N] >= BUSY_GIVE_UP and c >= 0:
+                        refused[u, c] = True
+                        t[BUSY_N] = 0
+                elif not b0:
                     found = False
                     for i in range(t[N_OFF]):
                         if offc[u, i] == sender:
@@ -373,6 +513,8 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             t[WAITING] = 0
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1
+        if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > (2 * n_cap + 1) * hop:
+            _answer(outbox, ints, times, u, t[LOCK_K], me, -1, n_cap, 0)  # busy: no token back
         if admitted:
             refused[u, :] = False
             t[WAITING] = 0
@@ -420,7 +562,8 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             continue
         none = msg[r, 0] == MSG_NONE
         j = _admitted_near(o, o_nb, n_nb, c, request_range, offc[u], t[N_OFF])
-        if j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry:
+        if (j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry
+                and now >= times[u, BUSY_UNTIL]):
             t[WAITING] = 1
             times[u, WAITING_SINCE] = now
             t[WAITING_FOR] = j
@@ -431,6 +574,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, 
             msg[r, 2] = me
             continue
         if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0) >= 0:
+            mode[r] = HOLD
+            continue
+        if safe and now - times[u, LAST_CLAIM] < reply_timeout:
             mode[r] = HOLD
             continue
         if (abs(distance) < 0.8 * claim_tol and none
@@ -641,8 +787,9 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
 
 
 @numba.njit(cache=True)
-def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, curve_info, preview_arc, ints, times,
-                refused, outbox, passed, passed_t, offc, offc_t, res, mode, target, msg):
+def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, curve_info, preview_arc, capacity,
+                ints, times, refused, outbox, passed, passed_t, offc, offc_t, res, mode, target,
+                msg):
     """`protocol_step` then, when it is done, `motion_actions`: (row, actions (n, 9) float32);
     row != -1: more capacity or more uids needed (actions empty), see `protocol_step`. An empty
     `uids` means each robot's own, from the status field of its observation."""
@@ -650,8 +797,8 @@ def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, curve_info, previe
         uids = np.empty(obs.shape[0], dtype=np.int64)
         for r in range(obs.shape[0]):
             uids[r] = np.int64(np.rint(np.float64(obs[r, off[_STATUS] + 1])))
-    row = protocol_step(obs, uids, now, start, off, icfg, fcfg, ints, times, refused, outbox,
-                        passed, passed_t, offc, offc_t, res, mode, target, msg)
+    row = protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times, refused,
+                        outbox, passed, passed_t, offc, offc_t, res, mode, target, msg)
     if row != -1:
         return row, np.empty((0, 9), dtype=np.float32)
     return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info,

@@ -14,6 +14,8 @@ from typing import Any
 from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
+PROTOCOLS = ("safe", "paper")
+"""admission protocols (`curve_env.comms`)"""
 RENDER_MODES = (None, "human", "rgb_array")
 INFO_MODES = ("full", "light", "none")
 DEAD_ACTIONS = ("ignore", "raise")
@@ -66,6 +68,9 @@ spacing <= 1, speed <= (|v| + v_d) / v_max <~ 2.5 * 10 m/s / 1e-5 m/s, collision
 MAX_ROBOTS + 3, message <= 1; see `curve_env.rewards` and `curve_env.robot.PARAM_BOUNDS`), so
 |reward| <= 1e6 * ~3e6 = 3e12: finite, also as float32 (weights are relative: 1e6 spans any
 useful ratio)"""
+MAX_MESSAGE_DELAY = 1000
+"""upper bound of message_delay [control steps]: the bus holds every message in flight, so memory
+grows with delay x messages per step; 1000 steps is 50 s at 20 Hz, beyond any protocol timeout"""
 SCHEDULE_TOLERANCE = 1e-9
 """an event at time t fires at the first control step whose end time >= t - this [s]"""
 
@@ -184,6 +189,18 @@ class EnvConfig:
     MAX_CURVE_RESOLUTION]; 0 keeps the native one"""
     claim_tolerance: float = 0.05
     """how close to its target curve a robot must be to claim a place [m]"""
+    protocol: str = "paper"
+    """admission exchanges the message bus vouches for: 'paper' (Algorithms 1 and 2 as printed,
+    the default) or 'safe' (a counting ring token with locks, `docs/admission.md`: safe without the
+    referee in 99 of 100 measured episodes, but not yet live enough to be the default); the
+    reference policy follows it"""
+    referee: bool = True
+    """the bus never lets a curve hold more than N robots (overrides counted); False: the protocol alone"""
+    message_loss: float = 0.0
+    """probability that a radio message is lost (from the env's seeded generator)"""
+    message_delay: int = 0
+    """control steps a radio message spends in flight beyond the next observation, in [0,
+    MAX_MESSAGE_DELAY]"""
     reward: RewardWeights = field(default_factory=RewardWeights)
     """reward term weights"""
 
@@ -259,6 +276,13 @@ class EnvConfig:
         _positive("comm_radius", self.comm_radius)
         _positive("sensing_radius", self.sensing_radius)
         _positive("claim_tolerance", self.claim_tolerance)
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if not isinstance(self.referee, bool):
+            raise ValueError(f"referee must be True or False, got {self.referee!r}")
+        if not _finite(self.message_loss) or not 0.0 <= self.message_loss < 1.0:
+            raise ValueError(f"message_loss must be a probability in [0, 1), got {self.message_loss!r}")
+        _int("message_delay", self.message_delay, 0, MAX_MESSAGE_DELAY)
         preview = _float_tuple("preview_distances", self.preview_distances)
         if not preview:
             raise ValueError("preview_distances must hold at least one arc length [m]")

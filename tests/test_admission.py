@@ -53,15 +53,17 @@ def state(b: MessageBus):
 
 
 # ---------------------------------------------------------------------- the known exploits
-def test_an_unsolicited_reply_with_a_forged_uid_j_admits_nobody():
-    b = bus()
+@pytest.mark.parametrize("protocol", ["safe", "paper"])
+def test_an_unsolicited_reply_with_a_forged_uid_j_admits_nobody(protocol):
+    b = bus(protocol)
     send(b, 1, (J, MsgType.REPLY, R, R, I, True, True))  # J claims to be I
     send(b, 2, (J, MsgType.REPLY, R, R, J, True, True))  # J as itself, but R never asked
     assert b.assigned[R] == -1 and b.counters.malformed == 2 and not b.closed
 
 
-def test_a_third_robot_cannot_refuse_an_open_attempt():
-    b = bus()
+@pytest.mark.parametrize("protocol", ["safe", "paper"])
+def test_a_third_robot_cannot_refuse_an_open_attempt(protocol):
+    b = bus(protocol)
     send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))
     send(b, 2, (I, MsgType.REPLY, R, R, I, True, False))
     assert R in b.open and not b.refused[R].any() and b.counters.malformed == 1
@@ -81,8 +83,9 @@ def test_forged_rings_do_not_inflate_another_robots_attempt(protocol):
     assert b.open[R].messages == 2 and b.open[R].holder == I
 
 
-def test_a_flooding_robot_keeps_attempt_memory_bounded():
-    b = bus()
+@pytest.mark.parametrize("protocol", ["safe", "paper"])
+def test_a_flooding_robot_keeps_attempt_memory_bounded(protocol):
+    b = bus(protocol)
     for step in range(2000):
         for _ in range(3):  # 6,000 requests: each abandons the last
             send(b, step, (R, MsgType.REQUEST, J, R, -1, False, False))
@@ -227,17 +230,19 @@ def test_paper_protocol_over_grants_without_referee():
 
 
 @pytest.mark.parametrize("scenario", ["two curves", "join and leave"])
-def test_referee_never_steps_in_with_the_default_protocol(scenario):
+def test_referee_never_steps_in_with_the_safe_protocol(scenario):
     """The claims' scenarios (`tests/test_claims.py`) with the referee on: the safe protocol
-    alone keeps every curve at N, so the referee overrides nothing."""
+    alone keeps every curve at N, so the referee overrides nothing (the default, 'paper', needs
+    the referee here: `benchmarks.admission`)."""
     from tests.test_claims import TWO_CURVES as CLAIM_CURVES
     from tests.test_claims import capacity, run
 
     if scenario == "two curves":
-        m = run({"curves": CLAIM_CURVES, "n_robots": 12}, seconds=60.0, seed=1, settle=30.0)
+        m = run({"curves": CLAIM_CURVES, "n_robots": 12, "protocol": "safe"}, seconds=60.0, seed=1,
+                settle=30.0)
     else:
         n = capacity("circle") - 1
-        m = run({"curves": "circle", "n_robots": n,
+        m = run({"curves": "circle", "n_robots": n, "protocol": "safe",
                  "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]},
                 seconds=75.0, seed=5, settle=55.0)
     print(f"\n[{scenario}] admitted={m['admitted']} refused={m['refused']} "

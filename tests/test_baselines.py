@@ -460,14 +460,16 @@ def test_requester_backs_off_after_busy():
 
 
 def test_preset_protocol_must_match_the_env():
-    env = CurveTrackingEnv(curves="circle", n_robots=2)
+    env = CurveTrackingEnv(curves="circle", n_robots=2, protocol="safe")
     assert ReferencePolicy(env).preset.protocol == "safe"
     assert ReferencePolicy(env, "paper").preset.protocol == "safe"
     with pytest.raises(ValueError, match="protocol"):
         ReferencePolicy(env, get("epuck", protocol="paper"))
-    paper_env = CurveTrackingEnv(curves="circle", n_robots=2, protocol="paper")
+    paper_env = CurveTrackingEnv(curves="circle", n_robots=2)  # the default
     assert ReferencePolicy(paper_env, SHORT).preset.protocol == "short"
     assert ReferencePolicy(paper_env).preset.protocol == "paper"
+    with pytest.raises(ValueError, match="protocol"):
+        ReferencePolicy(paper_env, get("epuck", protocol="safe"))
 
 
 # ---------------------------------------------------------------------- policy

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+from curve_env.curves.validate import MAX_VERTICES
 from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
@@ -131,8 +132,11 @@ class EnvConfig:
         _int("n_inbox", self.n_inbox, 1)
         _int("max_curves", self.max_curves, 1)
         _int("curve_resolution", self.curve_resolution, 0)
-        if 0 < self.curve_resolution < 16:
-            raise ValueError(f"curve_resolution must be 0 or >= 16 points, got {self.curve_resolution}")
+        if 0 < self.curve_resolution < 16 or self.curve_resolution > MAX_VERTICES:
+            raise ValueError(
+                f"curve_resolution must be 0 or in [16, {MAX_VERTICES}] points, "
+                f"got {self.curve_resolution}"
+            )
         if self.actuation not in ACTUATIONS:
             raise ValueError(f"actuation must be one of {ACTUATIONS}, got {self.actuation!r}")
         if self.render_mode not in RENDER_MODES:

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from curve_env.curves import validate
-from curve_env.curves.validate import CurveError
+from curve_env.curves.validate import MAX_VERTICES, CurveError
 
 SpeedProfile = str | list | Callable[[NDArray[np.float64]], ArrayLike] | None
 """None, "density", [[u [m], scale], ...] knots (periodic, piecewise linear) or a callable s(u)"""
@@ -70,17 +70,12 @@ class Curve:
         speed_profile: SpeedProfile = None,
         spec: dict[str, Any] | None = None,
     ) -> None:
+        if hasattr(vertices, "__len__"):
+            validate.check_count(len(vertices), f"{name}: points")
         v = np.array(vertices, dtype=np.float64)  # (M, 2)
         validate.check_closed_polyline(v, where=f"{name}: points")
-        if spacing is not None and not (
-            isinstance(spacing, (int, float))
-            and not isinstance(spacing, bool)
-            and math.isfinite(spacing)
-            and spacing > 0
-        ):
-            raise CurveError(
-                f"{name}: spacing must be a positive number of metres, got {spacing!r}"
-            )
+        if spacing is not None and validate.real(spacing, f"{name}: spacing") <= 0:
+            raise CurveError(f"{name}: spacing must be a positive number of metres, got {validate.shown(spacing)}")
         v.setflags(write=False)
         self.name = str(name)
         self.vertices = v
@@ -130,7 +125,7 @@ class Curve:
             if profile != "density":
                 raise CurveError(
                     f"{self.name}: speed_profile must be 'density', a list of [u, scale] knots "
-                    f"or a callable, got {profile!r}"
+                    f"or a callable, got {validate.shown(profile)}"
                 )
             local = 0.5 * (self._seglen + np.roll(self._seglen, 1))  # (M,) [m]
             self._profile_u = self.arc[:-1].copy()
@@ -345,8 +340,8 @@ class Curve:
         With m >= M the current vertices are kept (so a polygon keeps its corners and its
         length) and each segment gets a share of the new vertices proportional to its length.
         """
-        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 3:
-            raise ValueError(f"m must be an integer >= 3, got {m!r}")
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or not 3 <= m <= MAX_VERTICES:
+            raise ValueError(f"m must be an integer in [3, {MAX_VERTICES}], got {validate.shown(m)}")
         if m < self._m:
             u = np.arange(m) * (self.length / m)
         else:

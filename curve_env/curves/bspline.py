@@ -10,7 +10,7 @@ from scipy.interpolate import BSpline, make_interp_spline
 
 from curve_env.curves.base import Curve, SpeedProfile
 from curve_env.curves.parametric import sample
-from curve_env.curves.validate import DUPLICATE_TOL, CurveError, as_points
+from curve_env.curves.validate import DUPLICATE_TOL, CurveError, as_points, shown
 
 
 def bspline(
@@ -32,7 +32,7 @@ def bspline(
         or not isinstance(degree, (int, np.integer))
         or not 1 <= degree <= 5
     ):
-        raise CurveError(f"{name}: degree must be an integer in [1, 5], got {degree!r}")
+        raise CurveError(f"{name}: degree must be an integer in [1, 5], got {shown(degree)}")
     key = "control_points" if points is None else "points"
     where = f"{name}: {key}"
     pts = as_points(control_points if points is None else points, where, min_count=3)  # (n, 2)

@@ -15,7 +15,7 @@ from curve_env.curves.bspline import bspline
 from curve_env.curves.implicit import implicit
 from curve_env.curves.parametric import parametric
 from curve_env.curves.polyline import polyline
-from curve_env.curves.validate import CurveError
+from curve_env.curves.validate import CurveError, real, shown
 
 DEFAULT_SPACING = 0.25
 """target gap u_d between robots [m]; built-ins round it so that L / u_d is an integer"""
@@ -26,17 +26,15 @@ Pair = tuple[float, float]
 
 
 def _number(value: Any, key: str, lo: float = -math.inf, hi: float = math.inf) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise CurveError(f"parameter {key!r} must be a number, got {value!r:.40}")
-    x = float(value)
-    if not (math.isfinite(x) and lo < x < hi):
-        raise CurveError(f"parameter {key!r} must be in ({lo:g}, {hi:g}), got {value!r}")
+    x = real(value, f"parameter {key!r}")
+    if not lo < x < hi:
+        raise CurveError(f"parameter {key!r} must be in ({lo:g}, {hi:g}), got {shown(value)}")
     return x
 
 
 def _pair(value: Any, key: str, positive: bool = False) -> NDArray[np.float64]:
     if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__len__") or len(value) != 2:
-        raise CurveError(f"parameter {key!r} must be a pair [a, b], got {value!r:.40}")
+        raise CurveError(f"parameter {key!r} must be a pair [a, b], got {shown(value)}")
     lo = 0.0 if positive else -1e6
     return np.array([_number(c, key, lo, 1e6) for c in value])
 
@@ -186,7 +184,7 @@ def flower(
         or not isinstance(petals, (int, np.integer))
         or not 1 <= petals <= 64
     ):
-        raise CurveError(f"parameter 'petals' must be an integer in [1, 64], got {petals!r}")
+        raise CurveError(f"parameter 'petals' must be an integer in [1, 64], got {shown(petals)}")
 
     def g(t: NDArray) -> NDArray:
         th = 2 * np.pi * np.asarray(t)
@@ -380,7 +378,7 @@ def parameters(name: str) -> dict[str, Any]:
 
 def _check_name(name: Any) -> str:
     if not isinstance(name, str) or name not in _BUILDERS:
-        raise CurveError(f"unknown built-in curve {name!r}; available: {', '.join(_BUILDERS)}")
+        raise CurveError(f"unknown built-in curve {shown(name)}; available: {', '.join(_BUILDERS)}")
     return name
 
 

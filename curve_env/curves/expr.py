@@ -1,7 +1,8 @@
 """Safe expressions in x and y: an `ast` allow-list compiled to a numpy closure (never eval).
 
 Allowed: numbers, the names x, y and pi, the operators + - * / ** and unary -/+, and calls to
-abs, sqrt, sin, cos, exp, min, max. Anything else raises `CurveError` naming the offending node.
+abs, sqrt, sin, cos, exp, min, max. Anything else raises `CurveError` naming the offending node,
+as do numbers beyond MAX_LITERAL and exponents beyond MAX_EXPONENT that do not depend on x or y.
 """
 
 from __future__ import annotations
@@ -12,10 +13,14 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from curve_env.curves.validate import CurveError
+from curve_env.curves.validate import CurveError, shown
 
 MAX_LENGTH = 10_000
 """longest accepted expression [characters]"""
+MAX_LITERAL = 1e12
+"""largest accepted |number| written in an expression"""
+MAX_EXPONENT = 100.0
+"""largest accepted |exponent| of ** when the exponent does not depend on x or y"""
 
 Fn = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
@@ -84,7 +89,9 @@ def _compile(node: ast.AST, where: str) -> Fn:
     if isinstance(node, ast.Constant):
         value = node.value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _reject(node, where, f"constant {value!r:.30} is not a real number")
+            raise _reject(node, where, f"constant {shown(value)} is not a real number")
+        if isinstance(value, int) and value.bit_length() > 64 or abs(value) > MAX_LITERAL:
+            raise _reject(node, where, f"constant {shown(value)} exceeds {MAX_LITERAL:g}")
         c = float(value)
         return lambda x, y: c
     if isinstance(node, ast.Name):
@@ -101,6 +108,11 @@ def _compile(node: ast.AST, where: str) -> Fn:
         if op is None:
             raise _reject(node, where, f"operator {type(node.op).__name__} (only + - * / **)")
         left, right = _compile(node.left, where), _compile(node.right, where)
+        if op is np.power and not _uses_xy(node.right):
+            with np.errstate(all="ignore"):
+                p = float(right(0.0, 0.0))  # constant float arithmetic: bounded time
+            if not abs(p) <= MAX_EXPONENT:
+                raise _reject(node, where, f"exponent {p:g} is beyond +-{MAX_EXPONENT:g}")
         return lambda x, y: op(left(x, y), right(x, y))
     if isinstance(node, ast.UnaryOp):
         op = _UNARY.get(type(node.op))
@@ -110,8 +122,8 @@ def _compile(node: ast.AST, where: str) -> Fn:
         return lambda x, y: op(operand(x, y))
     if isinstance(node, ast.Call):
         if not isinstance(node.func, ast.Name) or node.func.id not in _CALLS:
-            shown = node.func.id if isinstance(node.func, ast.Name) else type(node.func).__name__
-            raise _reject(node, where, f"call of {shown!r} (only {', '.join(_CALLS)})")
+            called = node.func.id if isinstance(node.func, ast.Name) else type(node.func).__name__
+            raise _reject(node, where, f"call of {called!r} (only {', '.join(_CALLS)})")
         if node.keywords:
             raise _reject(node, where, "keyword arguments")
         fn, least = _CALLS[node.func.id]

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from curve_env.curves.base import Curve, SpeedProfile
 from curve_env.curves.expr import compile_expression
 from curve_env.curves.parametric import MAX_STEP, MAX_VERTICES, SAGITTA
-from curve_env.curves.validate import CurveError, check_coordinates
+from curve_env.curves.validate import CurveError, check_coordinates, real, shown
 
 ARENA_BOUNDS = (0.0, 0.0, 2.0, 1.5)
 """default tracing window xmin, ymin, xmax, ymax [m]"""
@@ -126,7 +126,7 @@ def implicit(
         or not isinstance(resolution, (int, np.integer))
         or not 16 <= resolution <= 2000
     ):
-        raise CurveError(f"{name}: resolution must be an integer in [16, 2000], got {resolution!r}")
+        raise CurveError(f"{name}: resolution must be an integer in [16, 2000], got {shown(resolution)}")
     xmin, ymin, xmax, ymax = box
     cell = max(xmax - xmin, ymax - ymin) / resolution
     xs = np.linspace(xmin, xmax, max(2, round((xmax - xmin) / cell)) + 1)
@@ -177,17 +177,13 @@ def _min_radius(p: NDArray[np.float64]) -> float:
 
 def _bounds(bounds: Any, name: str) -> tuple[float, float, float, float]:
     if isinstance(bounds, (str, bytes, dict)) or not hasattr(bounds, "__len__") or len(bounds) != 4:
-        raise CurveError(f"{name}: bounds must be [xmin, ymin, xmax, ymax], got {bounds!r:.60}")
+        raise CurveError(f"{name}: bounds must be [xmin, ymin, xmax, ymax], got {shown(bounds)}")
     vals = []
     for c in bounds:
-        if (
-            isinstance(c, bool)
-            or not isinstance(c, (int, float, np.integer, np.floating))
-            or not math.isfinite(c)
-            or abs(c) > 1e6
-        ):
-            raise CurveError(f"{name}: bounds entry {c!r:.30} is not a finite number")
-        vals.append(float(c))
+        x = real(c, f"{name}: bounds entry")
+        if abs(x) > 1e6:
+            raise CurveError(f"{name}: bounds entry {shown(c)} exceeds 1e6 m")
+        vals.append(x)
     xmin, ymin, xmax, ymax = vals
     if not (xmin < xmax and ymin < ymax):
         raise CurveError(f"{name}: bounds must have xmin < xmax and ymin < ymax, got {vals}")

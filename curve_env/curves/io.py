@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import csv
-import io as _io
 import json
 import math
 import os
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +14,7 @@ from curve_env.curves import builtin
 from curve_env.curves.base import Curve
 from curve_env.curves.bspline import bspline
 from curve_env.curves.polyline import polyline
-from curve_env.curves.validate import CurveError
+from curve_env.curves.validate import CurveError, check_count, real, shown
 
 MAX_FILE_BYTES = 20_000_000
 """largest curve file read [bytes]"""
@@ -70,15 +70,32 @@ def save(curve: Curve, path: str | os.PathLike) -> None:
 
 
 def _read_text(path: Path) -> str:
+    """The UTF-8 text (a BOM dropped) of regular file `path`, at most MAX_FILE_BYTES long.
+
+    Devices, FIFOs, sockets and directories are refused before they are read: opened without
+    blocking, checked with fstat, and read with a size cap (so a file growing meanwhile cannot
+    exhaust memory either).
+    """
     try:
-        size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
-            raise CurveError(f"{path.name}: file is {size} bytes, more than {MAX_FILE_BYTES}")
-        data = path.read_bytes()
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
     except OSError as exc:
         raise CurveError(f"{path}: cannot read: {exc.strerror or exc}") from exc
     try:
-        text = data.decode("utf-8")
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise CurveError(f"{path}: not a regular file (a device, FIFO, socket or directory)")
+        if info.st_size > MAX_FILE_BYTES:
+            raise CurveError(f"{path.name}: file is {info.st_size} bytes, more than {MAX_FILE_BYTES}")
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise CurveError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    finally:
+        os.close(fd)
+    if len(data) > MAX_FILE_BYTES:
+        raise CurveError(f"{path.name}: file is more than {MAX_FILE_BYTES} bytes")
+    try:
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise CurveError(f"{path.name}: not UTF-8 text (byte {exc.start})") from exc
     if "\x00" in text:
@@ -95,7 +112,7 @@ def _load_file(path: Path) -> Curve:
     text = _read_text(path)
     if suffix == ".json":
         try:
-            spec = json.loads(text, parse_constant=_reject_constant)
+            spec = json.loads(text, parse_constant=_reject_constant, parse_int=_json_int)
         except json.JSONDecodeError as exc:
             raise CurveError(
                 f"{path.name}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}"
@@ -116,23 +133,36 @@ def _reject_constant(name: str) -> float:
     raise CurveError(f"non-finite number {name} in JSON")
 
 
+def _json_int(digits: str) -> int | float:
+    """JSON integers past 18 digits become floats (inf past the float range), so the checks of
+    the key they belong to reject them by name instead of int conversion overflowing."""
+    return int(digits) if len(digits) <= 18 else float(digits)
+
+
 def _read_csv(text: str, where: str) -> list[list[float]]:
-    rows = []
-    for lineno, row in enumerate(csv.reader(_io.StringIO(text)), start=1):
-        cells = [c.strip() for c in row]
-        if not cells or all(c == "" for c in cells):
-            continue
-        if len(cells) != 2:
-            raise CurveError(f"{where}: line {lineno}: expected 2 columns x,y, got {len(cells)}")
-        try:
-            xy = [float(c) for c in cells]
-        except ValueError as exc:
-            if not rows and lineno == 1:
-                continue  # a header line
-            raise CurveError(f"{where}: line {lineno}: not a number: {row!r:.60}") from exc
-        if not all(math.isfinite(c) for c in xy):
-            raise CurveError(f"{where}: line {lineno}: non-finite coordinate {cells}")
-        rows.append(xy)
+    """Rows [x, y] of CSV `text` (LF, CRLF or CR line ends), at most MAX_VERTICES of them."""
+    rows: list[list[float]] = []
+    lines = text.splitlines()
+    check_count(sum(1 for line in lines if line.strip()) - 1, where)  # the first may be a header
+    reader = csv.reader(lines)
+    try:
+        for lineno, row in enumerate(reader, start=1):
+            cells = [c.strip() for c in row]
+            if not cells or all(c == "" for c in cells):
+                continue
+            if len(cells) != 2:
+                raise CurveError(f"{where}: line {lineno}: expected 2 columns x,y, got {len(cells)}")
+            try:
+                xy = [float(c) for c in cells]
+            except ValueError as exc:
+                if not rows and lineno == 1:
+                    continue  # a header line
+                raise CurveError(f"{where}: line {lineno}: not a number: {shown(row)}") from exc
+            if not all(math.isfinite(c) for c in xy):
+                raise CurveError(f"{where}: line {lineno}: non-finite coordinate {shown(cells)}")
+            rows.append(xy)
+    except csv.Error as exc:  # e.g. a field longer than csv.field_size_limit()
+        raise CurveError(f"{where}: line {reader.line_num + 1}: malformed CSV: {exc}") from exc
     return rows
 
 
@@ -140,7 +170,7 @@ def from_spec(spec: dict[str, Any], where: str = "spec", base_dir: Path | None =
     """Build a curve from a spec dict (the JSON format); `where` names the source in errors."""
     kind = spec.get("type")
     if kind not in _KEYS:
-        raise CurveError(f"{where}: 'type' must be one of {sorted(_KEYS)}, got {kind!r:.40}")
+        raise CurveError(f"{where}: 'type' must be one of {sorted(_KEYS)}, got {shown(kind)}")
     allowed = _COMMON | _KEYS[kind] | ({"name"} if kind == "builtin" else set())
     unknown = sorted(str(k) for k in spec if k not in allowed)
     if unknown:
@@ -149,11 +179,11 @@ def from_spec(spec: dict[str, Any], where: str = "spec", base_dir: Path | None =
         )
     if "closed" in spec and spec["closed"] is not True:
         raise CurveError(
-            f"{where}: 'closed' is {spec['closed']!r}: only closed curves are supported"
+            f"{where}: 'closed' is {shown(spec['closed'])}: only closed curves are supported"
         )
     name = spec.get("name", kind if kind != "builtin" else None)
     if not isinstance(name, str) or not name:
-        raise CurveError(f"{where}: 'name' must be a non-empty string, got {name!r:.40}")
+        raise CurveError(f"{where}: 'name' must be a non-empty string, got {shown(name)}")
     common = {"name": name, "spec": spec}
     for key in ("spacing", "speed_profile"):
         if key in spec:
@@ -188,6 +218,11 @@ def _build(
         if not isinstance(params, dict):
             raise CurveError(f"'params' must be an object, got {type(params).__name__}")
         extra = {k: common[k] for k in ("spacing", "speed_profile") if k in common}
+        twice = sorted(set(params) & (set(extra) | {"name"}))
+        if twice:
+            raise CurveError(
+                f"'params' repeats {twice}: give each either at the top level or in 'params'"
+            )
         return builtin.make(common["name"], **params, **extra)
     if kind == "implicit":
         from curve_env.curves.implicit import implicit
@@ -202,7 +237,11 @@ def _build(
     path = Path(file) if base_dir is None or Path(file).is_absolute() else base_dir / file
     scale = spec.get("scale", SVG_SCALE)
     _positive(scale, f"{where}: 'scale'")
-    return svg_curve(_read_text(path), where=path.name, scale=float(scale), **common)
+    try:
+        text = _read_text(path)
+    except CurveError as exc:
+        raise CurveError(f"'path': {exc}") from exc
+    return svg_curve(text, where=path.name, scale=float(scale), **common)
 
 
 def _required(spec: dict[str, Any], key: str, where: str) -> Any:
@@ -212,9 +251,5 @@ def _required(spec: dict[str, Any], key: str, where: str) -> Any:
 
 
 def _positive(value: Any, where: str) -> None:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not (math.isfinite(value) and value > 0)
-    ):
-        raise CurveError(f"{where} must be a positive number of metres, got {value!r:.40}")
+    if real(value, where) <= 0:
+        raise CurveError(f"{where} must be a positive number of metres, got {shown(value)}")

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import math
+import reprlib
 from itertools import chain
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
+
+from curve_env.curves.sweep import first_crossing
 
 if TYPE_CHECKING:
     from curve_env.curves.base import Curve
@@ -21,14 +24,49 @@ NEAR_TOUCH_ARC = 1.6
 """two curve parts closer than a robot diameter count as touching beyond this arc [diameters]"""
 MAX_CHECK_SAMPLES = 1_000_000
 """upper bound on the near-touch resampling size"""
+MAX_VERTICES = 200_000
+"""vertex cap of every curve (user points, sampled SVG paths, resampling, the env's
+curve_resolution), checked before any array work"""
+MAX_PAIRS = 5_000_000
+"""candidate segment pairs the self-intersection check may test (about 1 s, 100 MB)"""
 
 
 class CurveError(ValueError):
     """A curve definition or file is invalid; the message names the defect and where it is."""
 
 
+def shown(value: Any) -> str:
+    """A short repr of user input for error messages (long lists, strings and ints cut)."""
+    try:
+        return reprlib.repr(value)
+    except ValueError:  # an int beyond Python's digit limit for str()
+        return f"an integer of {value.bit_length()} bits"
+
+
+def real(value: Any, where: str) -> float:
+    """`value` as a finite float; bools, non-numbers, NaN, inf and ints beyond the float range
+    raise `CurveError` naming `where`."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise CurveError(f"{where} must be a number, got {shown(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        x = math.inf
+    if not math.isfinite(x):
+        raise CurveError(f"{where} must be a finite number, got {shown(value)}")
+    return x
+
+
+def check_count(n: int, where: str, cap: int = MAX_VERTICES) -> None:
+    """Reject `n` > `cap` points before anything is built from them."""
+    if n > cap:
+        raise CurveError(f"{where}: {n} points, more than the cap of {cap}")
+
+
 def as_points(value: Any, where: str, min_count: int = 3) -> NDArray[np.float64]:
-    """Parse `value` as (n, 2) finite coordinates [m], with n >= `min_count`."""
+    """Parse `value` as (n, 2) finite coordinates [m], with MAX_VERTICES >= n >= `min_count`."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        check_count(len(value), where)
     arr = None
     if not isinstance(value, (str, bytes, dict)):
         try:
@@ -57,10 +95,9 @@ def _diagnose_points(value: Any, where: str) -> None:
         raise CurveError(f"{where}: expected a list of [x, y] pairs, got {type(value).__name__}")
     for i, row in enumerate(value):
         if isinstance(row, (str, bytes, dict)) or not hasattr(row, "__len__") or len(row) != 2:
-            raise CurveError(f"{where}[{i}]: expected an [x, y] pair, got {row!r:.60}")
+            raise CurveError(f"{where}[{i}]: expected an [x, y] pair, got {shown(row)}")
         for c in row:
-            if isinstance(c, bool) or not isinstance(c, (int, float, np.integer, np.floating)):
-                raise CurveError(f"{where}[{i}]: coordinate {c!r:.40} is not a number")
+            real(c, f"{where}[{i}]: coordinate")
 
 
 def check_coordinates(pts: NDArray[np.float64], where: str) -> None:
@@ -83,8 +120,9 @@ def check_closed_polyline(v: NDArray[np.float64], where: str = "points") -> None
     """
     if v.ndim != 2 or v.shape[1] != 2:
         raise CurveError(f"{where}: expected shape (M, 2), got {v.shape}")
-    check_coordinates(v, where)
     m = len(v)
+    check_count(m, where)
+    check_coordinates(v, where)
     if m < 3:
         raise CurveError(f"{where}: a closed curve needs at least 3 points, got {m}")
     seg = np.roll(v, -1, axis=0) - v  # (M, 2)
@@ -113,7 +151,9 @@ def check_closed_polyline(v: NDArray[np.float64], where: str = "points") -> None
 def _check_self_intersection(
     v: NDArray[np.float64], seg: NDArray[np.float64], seglen: NDArray[np.float64], where: str
 ) -> None:
-    """Exact segment-pair test on segments near each other (long segments split into pieces)."""
+    """Exact segment-pair test on segments near each other (long segments split into pieces);
+    when unevenly spaced vertices would make more than MAX_PAIRS candidate pairs, the sweep of
+    `sweep.first_crossing` instead (the same answer in O(M log M) comparisons)."""
     m = len(v)
     piece = max(float(np.median(seglen)), float(seglen.sum()) / 2e5)
     n_pieces = np.ceil(seglen / piece).astype(np.intp)  # (M,)
@@ -121,7 +161,13 @@ def _check_self_intersection(
     first = np.cumsum(n_pieces) - n_pieces
     frac = (np.arange(len(owner)) - first[owner] + 0.5) / n_pieces[owner]
     mid = v[owner] + frac[:, None] * seg[owner]  # (P, 2)
-    pairs = cKDTree(mid).query_pairs(r=piece * (1 + 1e-9), output_type="ndarray")  # (K, 2)
+    r = piece * (1 + 1e-9)
+    if _pair_bound(mid, r) > MAX_PAIRS:
+        found = first_crossing(v)
+        if found is not None:
+            _raise_crossing(v, *found, where)
+        return
+    pairs = cKDTree(mid).query_pairs(r=r, output_type="ndarray")  # (K, 2)
     a, b = owner[pairs[:, 0]], owner[pairs[:, 1]]
     gap = np.abs(a - b)
     keep = (gap > 1) & (gap < m - 1)
@@ -130,11 +176,28 @@ def _check_self_intersection(
     ab = np.unique(np.sort(np.stack([a[keep], b[keep]], axis=1), axis=1), axis=0)  # (K', 2)
     hit = segments_intersect(v[ab[:, 0]], v[(ab[:, 0] + 1) % m], v[ab[:, 1]], v[(ab[:, 1] + 1) % m])
     if hit.any():
-        i, j = ab[int(np.argmax(hit))]
-        raise CurveError(
-            f"{where}: the curve intersects itself (segment {i} from {v[i].tolist()} crosses "
-            f"segment {j} from {v[j].tolist()})"
-        )
+        _raise_crossing(v, *ab[int(np.argmax(hit))], where)
+
+
+def _pair_bound(mid: NDArray[np.float64], r: float) -> int:
+    """Upper bound on the pairs of `mid` (P, 2) [m] closer than `r` [m]: pairs in neighbouring
+    cells of an r-grid, counted in O(P log P) (a neighbour count would cost as much as listing
+    the pairs). With r >= L / 2e5, the grid is at most about 1e5 cells wide."""
+    cell = np.floor((mid - mid.min(axis=0)) / r).astype(np.int64) + 1  # (P, 2)
+    width = int(cell[:, 1].max()) + 2
+    keys, counts = np.unique(cell[:, 0] * width + cell[:, 1], return_counts=True)
+    near = np.zeros(len(keys), dtype=np.int64)  # points in the 3 x 3 cells around each cell
+    for step in (-width - 1, -width, -width + 1, -1, 0, 1, width - 1, width, width + 1):
+        j = np.minimum(np.searchsorted(keys, keys + step), len(keys) - 1)
+        near += np.where(keys[j] == keys + step, counts[j], 0)
+    return int((counts * near).sum() - len(mid)) // 2
+
+
+def _raise_crossing(v: NDArray[np.float64], i: int, j: int, where: str) -> None:
+    raise CurveError(
+        f"{where}: the curve intersects itself (segment {i} from {v[i].tolist()} crosses "
+        f"segment {j} from {v[j].tolist()})"
+    )
 
 
 def segments_intersect(
@@ -163,14 +226,14 @@ def check_for_robots(curve: Curve, arena: tuple[float, float], robot_radius: flo
     Inside the arena with a margin of one robot radius, curvature radius >= robot radius, and no
     two parts of the curve closer than a robot diameter unless they are near along the curve.
     """
-    if not (
-        isinstance(robot_radius, (int, float)) and math.isfinite(robot_radius) and robot_radius > 0
-    ):
-        raise CurveError(f"robot_radius must be a positive number of metres, got {robot_radius!r}")
-    width, height = (float(s) for s in arena)
-    if not (math.isfinite(width) and math.isfinite(height) and width > 0 and height > 0):
-        raise CurveError(f"arena must be (width, height) > 0 [m], got {arena!r}")
-    r = float(robot_radius)
+    r = real(robot_radius, "robot_radius")
+    if r <= 0:
+        raise CurveError(f"robot_radius must be a positive number of metres, got {shown(robot_radius)}")
+    if isinstance(arena, (str, bytes, dict)) or not hasattr(arena, "__len__") or len(arena) != 2:
+        raise CurveError(f"arena must be (width, height) [m], got {shown(arena)}")
+    width, height = (real(s, "arena") for s in arena)
+    if not (width > 0 and height > 0):
+        raise CurveError(f"arena must be (width, height) > 0 [m], got {shown(arena)}")
     xmin, ymin, xmax, ymax = curve.bounds
     for label, ok, value in (
         ("left", xmin >= r, xmin),

@@ -86,7 +86,6 @@ raw_json("top_level_number", "3.5", "object")
 raw_json("deep_nesting", "[" * 100_000 + "]" * 100_000, "json")
 add("latin1.json", '{"type": "circle", "name": "café", "radius": 0.4}'.encode("latin-1"), "utf-8")
 add("utf16.json", '{"type": "circle", "radius": 0.4}'.encode("utf-16"), "utf-8")
-add("bom.json", b"\xef\xbb\xbf" + b'{"type": "circle", "radius": 0.4}', "json")
 add("binary.json", bytes(rng.randrange(256) for _ in range(512)), "utf-8")
 add("nul_bytes.json", b'{"type": "circle"\x00\x00}', "binary")
 raw_json(
@@ -356,6 +355,11 @@ UNSAFE = {
     "no_xy": ("pi - 3", "neither"),
     "too_long": ("x + " * 5000 + "y", "characters"),
     "deep_unary": ("-" * 3000 + "x + y", "nested"),
+    "power_tower": ("(x-1)**2 + (y-0.75)**2 - 0.16 + 10**10**10", "exponent"),
+    "huge_exponent": ("x**1e300 + y", "exponent"),
+    "literal_400_digits": ("x + y - " + "1" * 400, "constant"),
+    "literal_5000_digits": ("x + y - " + "1" * 5000, "digits"),
+    "literal_1e400": ("x + y - 1e400", "constant"),
 }
 for key, (expression, word) in UNSAFE.items():
     spec(f"expr_{key}", word, type="implicit", expression=expression)
@@ -420,6 +424,62 @@ spec(
     type="implicit",
     expression="(x-1)**2 + (y-0.75)**2 - 0.16",
     resolution=100.5,
+)
+
+
+# ---------------------------------------------------------------- huge integers, repeated keys
+BIG = "1" + "0" * 400  # a JSON integer beyond the float range (int -> float overflows)
+LONG = "1" * 5000  # beyond Python's 4300-digit limit for int(str)
+CIRCLE_AT = '{"type": "circle", "radius": @}'
+CIRCLE_SPACING_AT = '{"type": "circle", "radius": 0.4, "spacing": @}'
+raw_json("spacing_huge_int", CIRCLE_SPACING_AT.replace("@", BIG), "spacing")
+raw_json("spacing_5000_digits", CIRCLE_SPACING_AT.replace("@", LONG), "spacing")
+raw_json("radius_huge_int", CIRCLE_AT.replace("@", BIG), "radius")
+raw_json("radius_negative_huge_int", CIRCLE_AT.replace("@", "-" + BIG), "radius")
+raw_json(
+    "builtin_param_huge_int",
+    '{"type": "builtin", "name": "flower", "params": {"amplitude": @}}'.replace("@", BIG),
+    "amplitude",
+)
+raw_json(
+    "ellipse_angle_huge_int",
+    '{"type": "ellipse", "semi_axes": [0.5, 0.3], "angle": @}'.replace("@", BIG),
+    "angle",
+)
+raw_json(
+    "polyline_coordinate_huge_int",
+    '{"type": "polyline", "points": [[@, 0.5], [1.5, 0.5], [1.0, 1.0]]}'.replace("@", BIG),
+    "coordinate",
+)
+raw_json(
+    "implicit_bounds_huge_int",
+    '{"type": "implicit", "expression": "(x-1)**2 + (y-0.75)**2 - 0.16",'
+    ' "bounds": [0, 0, @, 1.5]}'.replace("@", BIG),
+    "bounds",
+)
+raw_json(
+    "speed_profile_huge_int",
+    '{"type": "circle", "radius": 0.4, "speed_profile": [[0, @]]}'.replace("@", BIG),
+    "speed_profile",
+)
+raw_json("degree_5000_digits", json.dumps({"type": "bspline", "points": SQUARE, "degree": 0})
+         .replace('"degree": 0', '"degree": ' + LONG), "degree")
+spec(
+    "builtin_spacing_twice",
+    "spacing",
+    type="builtin",
+    name="circle",
+    spacing=0.2,
+    params={"spacing": 0.3},
+)
+spec("builtin_name_in_params", "name", type="builtin", name="circle", params={"name": "x"})
+spec(
+    "builtin_profile_twice",
+    "speed_profile",
+    type="builtin",
+    name="circle",
+    speed_profile="density",
+    params={"speed_profile": "density"},
 )
 
 
@@ -505,7 +565,45 @@ add(
     svg("M " + " L ".join(f"{x * 1000:g} {1500 - y * 1000:g}" for x, y in NEAR_TOUCH) + " Z"),
     "nearly touches",
 )
+# Each curved segment would need up to the vertex cap: the total is checked before any sampling.
+for kind, seg in (("quad", "Q 100000 100000 200000 0 Q 100000 100000 0 0"),
+                  ("cubic", "C 50000 90000 150000 90000 200000 0 C 150000 90000 50000 90000 0 0"),
+                  ("arc", "A 100000 100000 0 0 1 200000 0 A 100000 100000 0 0 0 0 0")):
+    add(f"svg_{kind}_bomb.svg", svg("M 0 0 " + " ".join([seg] * 200) + " Z"), "vertices")
+SQUARE_D = "M 500 500 L 1500 500 L 1500 1000 L 500 1000 Z"
+add(  # the translation moves it out of the arena: ignoring it would accept a wrong curve
+    "svg_transform_outside.svg",
+    svg(None).replace("<path/>", f'<g transform="translate(5000 0)"><path d="{SQUARE_D}"/></g>'),
+    "arena",
+)
+add(
+    "svg_transform_scaled_outside.svg",
+    svg(None).replace("<path/>", f'<path transform="scale(3)" d="{SQUARE_D}"/>'),
+    "arena",
+)
+add(
+    "svg_transform_invalid.svg",
+    svg(None).replace("<path/>", f'<path transform="rotate(abc)" d="{SQUARE_D}"/>'),
+    "transform",
+)
+add(
+    "svg_transform_singular.svg",
+    svg(None).replace("<path/>", f'<g transform="scale(1 0)"><path d="{SQUARE_D}"/></g>'),
+    "transform",
+)
+add(
+    "svg_css_transform.svg",
+    svg(None).replace("<path/>", f'<path style="transform: rotate(9deg)" d="{SQUARE_D}"/>'),
+    "transform",
+)
+add(
+    "svg_nested_svg.svg",
+    svg(None).replace("<path/>", f'<svg x="3000"><path d="{SQUARE_D}"/></svg>'),
+    "nested",
+)
 spec("svg_spec_missing_file", "cannot read", type="svg", path="does_not_exist.svg")
+spec("svg_spec_directory", "regular file", type="svg", path=".")
+spec("svg_spec_scale_huge_int", "scale", type="svg", path="svg_open.svg", scale=10**400)
 spec("svg_spec_bad_scale", "scale", type="svg", path="svg_open.svg", scale=-1)
 spec("svg_spec_path_number", "path", type="svg", path=3)
 

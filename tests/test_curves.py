@@ -19,6 +19,7 @@ from curve_env.curves.bspline import bspline
 from curve_env.curves.implicit import implicit
 from curve_env.curves.parametric import parametric
 from curve_env.curves.polyline import polyline
+from tests.test_curves_malformed import accordion
 
 FINE = 200_000
 """samples of the true curve used by the brute-force search"""
@@ -501,3 +502,91 @@ def test_track_matches_project_and_rejects_what_project_rejects():
         curve.track(bad, hint)
     with pytest.raises(ValueError, match="hint"):
         curve.track(moved, hint[:-1])
+
+
+# ---------------------------------------------------------------- hostile but valid input
+def test_bom_and_cr_only_files_keep_every_point(tmp_path) -> None:
+    square = [[0.5, 0.5], [1.5, 0.5], [1.5, 1.0], [0.5, 1.0]]
+    body = "".join(f"{x},{y}\n" for x, y in square)
+    for name, data in (
+        ("bom.csv", b"\xef\xbb\xbf" + body.encode()),  # no header: the BOM must not eat row 1
+        ("cr.csv", body.replace("\n", "\r").encode()),
+        ("crlf.csv", ("x,y\r\n" + body.replace("\n", "\r\n")).encode()),
+    ):
+        (tmp_path / name).write_bytes(data)
+        assert np.array_equal(curves.load(tmp_path / name).vertices, square), name
+    (tmp_path / "bom.json").write_bytes(b'\xef\xbb\xbf{"type": "circle", "radius": 0.4}')
+    assert np.isclose(curves.load(tmp_path / "bom.json").length, 0.8 * math.pi, rtol=1e-6)
+
+
+def _svg(body: str) -> str:
+    return f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 2000 1500">{body}</svg>'
+
+
+def test_svg_transforms_of_path_and_ancestors_are_applied(tmp_path) -> None:
+    plain = tmp_path / "plain.svg"
+    plain.write_text(_svg('<path d="M 500 500 L 1500 500 L 1500 1000 L 500 1000 Z"/>'))
+    moved = tmp_path / "moved.svg"  # the same square: unit square, scaled, stretched, shifted
+    moved.write_text(_svg(
+        '<g transform="translate(400 300)"><g transform="scale(2 1)">'
+        '<path transform="translate(50 200) scale(500)" d="M 0 0 L 1 0 L 1 1 L 0 1 Z"/>'
+        "</g></g>"
+    ))
+    assert np.allclose(curves.load(moved).vertices, curves.load(plain).vertices, atol=1e-12)
+    # A circle of radius 100 units stretched 4 x 2: an ellipse with semi-axes 0.4 m, 0.2 m,
+    # still sampled within the sagitta tolerance after the stretch.
+    ellipse = tmp_path / "ellipse.svg"
+    ellipse.write_text(_svg(
+        '<g transform="translate(1000 750) rotate(90) scale(4 2)">'
+        '<path d="M 100 0 A 100 100 0 0 0 -100 0 A 100 100 0 0 0 100 0 Z"/></g>'
+    ))
+    v = curves.load(ellipse).vertices - [1.0, 0.75]
+    # rotate(90) maps (x, y) -> (-y, x): the 0.4 m axis lies along y
+    assert np.abs((v[:, 0] / 0.2) ** 2 + (v[:, 1] / 0.4) ** 2 - 1).max() < 1e-9
+    mids = 0.5 * (v + np.roll(v, -1, axis=0))
+    assert np.abs(np.hypot(mids[:, 0] / 0.2, mids[:, 1] / 0.4) - 1).max() * 0.4 < 2e-7
+
+
+def test_sweep_agrees_with_all_pairs_on_degenerate_polygons() -> None:
+    """Integer-grid polygons (collinear runs, vertical edges, touching vertices) and the
+    accordion that sends `check_closed_polyline` to the sweep: the same verdict as testing every
+    pair of non-adjacent segments."""
+    from curve_env.curves.sweep import first_crossing
+    from curve_env.curves.validate import CurveError, check_closed_polyline, segments_intersect
+
+    rng = np.random.default_rng(7)
+    tested = crossing = 0
+    for _ in range(3000):
+        m = int(rng.integers(3, 10))
+        v = rng.integers(0, 4, (m, 2)).astype(float)
+        try:
+            check_closed_polyline(v)
+        except CurveError as exc:
+            if "intersects" not in str(exc):
+                continue  # duplicate points, fold-back, zero area: rejected before any sweep
+        i, j = np.triu_indices(m, 2)
+        keep = (j - i) < m - 1
+        i, j = i[keep], j[keep]
+        brute = segments_intersect(v[i], v[(i + 1) % m], v[j], v[(j + 1) % m]).any()
+        assert (first_crossing(v) is not None) == brute, v.tolist()
+        tested += 1
+        crossing += brute
+    assert tested > 1000 and 0.2 < crossing / tested < 0.9
+    for crosses in (False, True):
+        v = accordion(5000, 1e-5, crosses)
+        assert (first_crossing(v) is not None) == crosses
+        with pytest.raises(CurveError, match="intersects" if crosses else "zero area"):
+            check_closed_polyline(v)
+
+
+def test_counts_are_capped_before_work() -> None:
+    from curve_env.config import EnvConfig
+    from curve_env.curves.validate import MAX_VERTICES
+
+    with pytest.raises(ValueError, match="curve_resolution"):
+        EnvConfig.from_kwargs(curve_resolution=MAX_VERTICES + 1)
+    assert EnvConfig.from_kwargs(curve_resolution=MAX_VERTICES).curve_resolution == MAX_VERTICES
+    with pytest.raises(ValueError, match="m must be"):
+        curves.make("circle").resample(MAX_VERTICES + 1)
+    with pytest.raises(ValueError, match="cap"):
+        curves.Curve(np.zeros((MAX_VERTICES + 1, 2)))

@@ -92,7 +92,7 @@ def test_malformed_files_raise_value_error(batch: list[str]) -> None:
     _run([str(CORPUS / n) for n in batch], {n: MANIFEST[n] for n in batch})
 
 
-def _accordion(n_lines: int, gap: float, cross: bool) -> np.ndarray:
+def accordion(n_lines: int, gap: float, cross: bool) -> np.ndarray:
     """A closed zigzag of `n_lines` 1.6 m lines `gap` [m] apart (2 n_lines + 2 vertices): so
     unevenly spaced that the neighbour search would test ~n_lines^2 pairs; with `cross`, the
     return leg cuts through the middle lines."""
@@ -144,6 +144,6 @@ def test_hostile_inputs_made_at_test_time(tmp_path: Path) -> None:
     for name, cross, word in (("accordion", False, "area"),
                               ("accordion_crossing", True, "intersects")):
         path = tmp_path / f"{name}.csv"
-        np.savetxt(path, _accordion(20_000, 1e-5, cross), delimiter=",")
+        np.savetxt(path, accordion(20_000, 1e-5, cross), delimiter=",")
         cases[name + ".csv"] = (str(path), word)
     _run([arg for arg, _ in cases.values()], {n: w for n, (_, w) in cases.items()})

@@ -139,6 +139,7 @@ def test_hostile_inputs_made_at_test_time(tmp_path: Path) -> None:
         ("array_1e7", "{'type': 'polyline', 'points': np.zeros((10**7, 2))}", "cap"),
         ("list_1e6", "{'type': 'bspline', 'points': [[1.0, 1.0]] * 10**6}", "cap"),
         ("profile_1e6", "{'type': 'circle', 'speed_profile': [[0, 1]] * 10**6}", "cap"),
+        ("nul_in_path", "{'type': 'svg', 'path': 'a' + chr(0) + '.svg'}", "'path'"),
     ):
         cases[name] = (f"{name}={code}", word)
     for name, cross, word in (("accordion", False, "area"),

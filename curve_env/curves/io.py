@@ -18,6 +18,8 @@ from curve_env.curves.validate import CurveError, check_count, real, shown
 
 MAX_FILE_BYTES = 20_000_000
 """largest curve file read [bytes]"""
+MAX_NAME = 200
+"""longest accepted curve name [characters] (names appear in every error message)"""
 SVG_SCALE = 0.001
 """default SVG scale: one user unit is 1 mm [m / unit]"""
 
@@ -44,6 +46,8 @@ def load(
     """A curve from a `Curve` (returned as is), a built-in name, a spec dict, or a .json / .csv /
     .svg file, checked for robots of `robot_radius` [m] in `arena` (width, height) [m].
 
+    Files (also an svg spec's 'path') must be regular files of at most MAX_FILE_BYTES, and a
+    curve has at most `validate.MAX_VERTICES` points; both are checked before any other work.
     Raises `CurveError` (a ValueError) naming the defect and where it is.
     """
     if isinstance(path_or_spec, Curve):
@@ -78,8 +82,8 @@ def _read_text(path: Path) -> str:
     """
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
-    except OSError as exc:
-        raise CurveError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise CurveError(f"{shown(str(path))}: cannot read: {getattr(exc, 'strerror', None) or exc}") from exc
     try:
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
@@ -182,8 +186,10 @@ def from_spec(spec: dict[str, Any], where: str = "spec", base_dir: Path | None =
             f"{where}: 'closed' is {shown(spec['closed'])}: only closed curves are supported"
         )
     name = spec.get("name", kind if kind != "builtin" else None)
-    if not isinstance(name, str) or not name:
-        raise CurveError(f"{where}: 'name' must be a non-empty string, got {shown(name)}")
+    if not isinstance(name, str) or not 0 < len(name) <= MAX_NAME:
+        raise CurveError(
+            f"{where}: 'name' must be a string of 1 to {MAX_NAME} characters, got {shown(name)}"
+        )
     common = {"name": name, "spec": spec}
     for key in ("spacing", "speed_profile"):
         if key in spec:

@@ -60,8 +60,10 @@ def svg_curve(text: str, *, where: str, scale: float, name: str = "svg", **kwarg
     ends = np.array(
         [[s.start.real, s.start.imag] for s in segments]
         + [[segments[-1].end.real, segments[-1].end.imag]]
-    ) @ lin.T + shift
+    )
     check_coordinates(ends * scale, f"{where}: path point")
+    ends = ends @ lin.T + shift
+    check_coordinates(ends * scale, f"{where}: transformed path point")
     extent = float(np.ptp(ends, axis=0).max())
     gap = float(np.linalg.norm(ends[-1] - ends[0]))
     if gap > 1e-9 * max(extent, 1.0):

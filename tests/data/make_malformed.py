@@ -472,6 +472,7 @@ spec(
     spacing=0.2,
     params={"spacing": 0.3},
 )
+spec("name_too_long", "name", type="circle", name="c" * 1000)
 spec("builtin_name_in_params", "name", type="builtin", name="circle", params={"name": "x"})
 spec(
     "builtin_profile_twice",

@@ -23,7 +23,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from curve_env import curves
 
 finite = st.floats(-3.0, 3.0, allow_nan=False)
-huge = st.one_of(st.integers(-10**400, 10**400), st.sampled_from([10**400, -10**400, 10**5000, 2**63]))
+huge = st.one_of(st.integers(-10**400, 10**400),
+                 st.sampled_from([10**400, -10**400, 10**5000, 2**63]))
 wild = st.one_of(finite, st.floats(allow_nan=True, allow_infinity=True),
                  st.sampled_from([1e300, -1e300, 1e7, 0.0, 5e-324, 1e-300]), huge)
 number = st.one_of(wild, st.integers(-5, 5), st.text(max_size=3), st.none(), st.booleans())

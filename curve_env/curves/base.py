@@ -75,7 +75,8 @@ class Curve:
         v = np.array(vertices, dtype=np.float64)  # (M, 2)
         validate.check_closed_polyline(v, where=f"{name}: points")
         if spacing is not None and validate.real(spacing, f"{name}: spacing") <= 0:
-            raise CurveError(f"{name}: spacing must be a positive number of metres, got {validate.shown(spacing)}")
+            shown = validate.shown(spacing)
+            raise CurveError(f"{name}: spacing must be a positive number of metres, got {shown}")
         v.setflags(write=False)
         self.name = str(name)
         self.vertices = v
@@ -340,8 +341,11 @@ class Curve:
         With m >= M the current vertices are kept (so a polygon keeps its corners and its
         length) and each segment gets a share of the new vertices proportional to its length.
         """
-        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or not 3 <= m <= MAX_VERTICES:
-            raise ValueError(f"m must be an integer in [3, {MAX_VERTICES}], got {validate.shown(m)}")
+        integer = isinstance(m, (int, np.integer)) and not isinstance(m, bool)
+        if not integer or not 3 <= m <= MAX_VERTICES:
+            raise ValueError(
+                f"m must be an integer in [3, {MAX_VERTICES}], got {validate.shown(m)}"
+            )
         if m < self._m:
             u = np.arange(m) * (self.length / m)
         else:

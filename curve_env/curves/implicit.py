@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from curve_env.curves.base import Curve, SpeedProfile
 from curve_env.curves.expr import compile_expression
-from curve_env.curves.parametric import MAX_STEP, MAX_VERTICES, SAGITTA
+from curve_env.curves.parametric import MAX_SAMPLES, MAX_STEP, SAGITTA
 from curve_env.curves.validate import CurveError, check_coordinates, real, shown
 
 ARENA_BOUNDS = (0.0, 0.0, 2.0, 1.5)
@@ -126,7 +126,9 @@ def implicit(
         or not isinstance(resolution, (int, np.integer))
         or not 16 <= resolution <= 2000
     ):
-        raise CurveError(f"{name}: resolution must be an integer in [16, 2000], got {shown(resolution)}")
+        raise CurveError(
+            f"{name}: resolution must be an integer in [16, 2000], got {shown(resolution)}"
+        )
     xmin, ymin, xmax, ymax = box
     cell = max(xmax - xmin, ymax - ymin) / resolution
     xs = np.linspace(xmin, xmax, max(2, round((xmax - xmin) / cell)) + 1)
@@ -158,7 +160,7 @@ def implicit(
     for _ in range(2):
         length = float(np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1).sum())
         h = min(MAX_STEP, math.sqrt(8.0 * SAGITTA * _min_radius(p)))
-        m = max(64, min(MAX_VERTICES, math.ceil(length / h)))
+        m = max(64, min(MAX_SAMPLES, math.ceil(length / h)))
         p = _newton(f, _resample(p, m), step, name)
     return ImplicitCurve(p, f, name=name, spacing=spacing, speed_profile=speed_profile, spec=spec)
 

@@ -83,13 +83,16 @@ def _read_text(path: Path) -> str:
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
     except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
-        raise CurveError(f"{shown(str(path))}: cannot read: {getattr(exc, 'strerror', None) or exc}") from exc
+        why = getattr(exc, "strerror", None) or exc
+        raise CurveError(f"{shown(str(path))}: cannot read: {why}") from exc
     try:
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
             raise CurveError(f"{path}: not a regular file (a device, FIFO, socket or directory)")
         if info.st_size > MAX_FILE_BYTES:
-            raise CurveError(f"{path.name}: file is {info.st_size} bytes, more than {MAX_FILE_BYTES}")
+            raise CurveError(
+                f"{path.name}: file is {info.st_size} bytes, more than {MAX_FILE_BYTES}"
+            )
         with os.fdopen(fd, "rb", closefd=False) as f:
             data = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
@@ -155,7 +158,9 @@ def _read_csv(text: str, where: str) -> list[list[float]]:
             if not cells or all(c == "" for c in cells):
                 continue
             if len(cells) != 2:
-                raise CurveError(f"{where}: line {lineno}: expected 2 columns x,y, got {len(cells)}")
+                raise CurveError(
+                    f"{where}: line {lineno}: expected 2 columns x,y, got {len(cells)}"
+                )
             try:
                 xy = [float(c) for c in cells]
             except ValueError as exc:

@@ -16,8 +16,8 @@ SAGITTA = 1e-7
 """largest gap between the sampled polyline and the true curve [m]"""
 MAX_STEP = 1e-3
 """largest vertex spacing of a sampled smooth curve [m]"""
-MAX_VERTICES = 100_000
-"""vertex cap for sampled smooth curves"""
+MAX_SAMPLES = 100_000
+"""vertex cap for sampled smooth curves (below the cap of every curve, validate.MAX_VERTICES)"""
 _DENSE = 8192
 """first-pass samples used to measure arc length and curvature"""
 
@@ -57,7 +57,7 @@ def sample(g: Callable, where: str) -> NDArray[np.float64]:
     if not length > 0:
         raise CurveError(f"{where}: the curve has zero length")
     h = min(MAX_STEP, math.sqrt(8.0 * SAGITTA / max(_max_curvature(p), 1e-12)))
-    m = max(64, min(MAX_VERTICES, math.ceil(length / h)))
+    m = max(64, min(MAX_SAMPLES, math.ceil(length / h)))
     target = np.arange(m) * (length / m)
     t1 = np.interp(target, arc, t0)
     p1 = evaluate(g, t1, where)  # (M, 2)

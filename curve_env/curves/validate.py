@@ -27,8 +27,9 @@ MAX_CHECK_SAMPLES = 1_000_000
 MAX_VERTICES = 200_000
 """vertex cap of every curve (user points, sampled SVG paths, resampling, the env's
 curve_resolution), checked before any array work"""
-MAX_PAIRS = 5_000_000
-"""candidate segment pairs the self-intersection check may test (about 1 s, 100 MB)"""
+MAX_PAIRS = 200_000
+"""candidate segment pairs the neighbour search of the self-intersection check may test (about
+0.5 s, 15 MB); beyond, the sweep (0.2 to 0.4 s at MAX_VERTICES) is faster"""
 
 
 class CurveError(ValueError):
@@ -39,8 +40,10 @@ def shown(value: Any) -> str:
     """A short repr of user input for error messages (long lists, strings and ints cut)."""
     try:
         return reprlib.repr(value)
-    except ValueError:  # an int beyond Python's digit limit for str()
-        return f"an integer of {value.bit_length()} bits"
+    except ValueError:  # an int beyond Python's digit limit for str(), maybe inside a list
+        if isinstance(value, int):
+            return f"an integer of {value.bit_length()} bits"
+        return f"a {type(value).__name__} holding an integer too long to print"
 
 
 def real(value: Any, where: str) -> float:
@@ -228,7 +231,9 @@ def check_for_robots(curve: Curve, arena: tuple[float, float], robot_radius: flo
     """
     r = real(robot_radius, "robot_radius")
     if r <= 0:
-        raise CurveError(f"robot_radius must be a positive number of metres, got {shown(robot_radius)}")
+        raise CurveError(
+            f"robot_radius must be a positive number of metres, got {shown(robot_radius)}"
+        )
     if isinstance(arena, (str, bytes, dict)) or not hasattr(arena, "__len__") or len(arena) != 2:
         raise CurveError(f"arena must be (width, height) [m], got {shown(arena)}")
     width, height = (real(s, "arena") for s in arena)

@@ -133,6 +133,10 @@ def test_hostile_inputs_made_at_test_time(tmp_path: Path) -> None:
         json.dumps({"type": "polyline", "points": [[1, 1]] * (MAX_VERTICES + 1)})
     )
     cases["points.json"] = (str(tmp_path / "points.json"), "cap")
+    (tmp_path / "lists.json").write_text(  # millions of objects before any key is seen
+        '{"type": "polyline", "points": [' + ",".join(["[]"] * 3_000_000) + "]}"
+    )
+    cases["lists.json"] = (str(tmp_path / "lists.json"), "arrays")
     (tmp_path / "field.csv").write_text("0.5,0.5\n" + "1" * 200_000 + ",1\n1.0,1.0\n")
     cases["field.csv"] = (str(tmp_path / "field.csv"), "csv")
     for name, code, word in (

@@ -14,10 +14,12 @@ from curve_env.curves import builtin
 from curve_env.curves.base import Curve
 from curve_env.curves.bspline import bspline
 from curve_env.curves.polyline import polyline
-from curve_env.curves.validate import CurveError, check_count, real, shown
+from curve_env.curves.validate import MAX_VERTICES, CurveError, check_count, real, shown
 
 MAX_FILE_BYTES = 20_000_000
 """largest curve file read [bytes]"""
+MAX_JSON_NESTS = 2 * MAX_VERTICES + 1000
+"""most '[' and '{' in a JSON file: one per point and per speed-profile knot, and a few more"""
 MAX_NAME = 200
 """longest accepted curve name [characters] (names appear in every error message)"""
 SVG_SCALE = 0.001
@@ -118,6 +120,12 @@ def _load_file(path: Path) -> Curve:
         raise CurveError(f"{path.name}: unknown file type {suffix!r}; expected .json, .csv or .svg")
     text = _read_text(path)
     if suffix == ".json":
+        nests = text.count("[") + text.count("{")
+        if nests > MAX_JSON_NESTS:  # counted before parsing builds that many Python objects
+            raise CurveError(
+                f"{path.name}: {nests} JSON arrays/objects, more than {MAX_JSON_NESTS} "
+                f"(curves have at most {MAX_VERTICES} points)"
+            )
         try:
             spec = json.loads(text, parse_constant=_reject_constant, parse_int=_json_int)
         except json.JSONDecodeError as exc:

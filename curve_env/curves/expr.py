@@ -2,7 +2,8 @@
 
 Allowed: numbers, the names x, y and pi, the operators + - * / ** and unary -/+, and calls to
 abs, sqrt, sin, cos, exp, min, max. Anything else raises `CurveError` naming the offending node,
-as do numbers beyond MAX_LITERAL and exponents beyond MAX_EXPONENT that do not depend on x or y.
+as do more than MAX_OPERATIONS operations, numbers beyond MAX_LITERAL and exponents beyond
+MAX_EXPONENT that do not depend on x or y.
 """
 
 from __future__ import annotations
@@ -19,6 +20,9 @@ MAX_LENGTH = 10_000
 """longest accepted expression [characters]"""
 MAX_LITERAL = 1e12
 """largest accepted |number| written in an expression"""
+MAX_OPERATIONS = 200
+"""most operators and calls in an expression: an implicit curve evaluates it on up to 4e6 grid
+points, each operation costing about 10 ms there"""
 MAX_EXPONENT = 100.0
 """largest accepted |exponent| of ** when the exponent does not depend on x or y"""
 
@@ -46,7 +50,8 @@ _CONSTANTS = {"pi": np.pi}
 
 
 def compile_expression(text: str, where: str = "expression") -> Fn:
-    """Compile `text`, an expression in x and y, to f(x, y) over numpy arrays (broadcasting)."""
+    """Compile `text`, an expression in x and y, to f(x, y) over numpy arrays (broadcasting);
+    `f.operations` counts its operators and calls (the cost of one evaluation)."""
     if not isinstance(text, str):
         raise CurveError(f"{where}: expected a string, got {type(text).__name__}")
     if not text.strip():
@@ -57,6 +62,11 @@ def compile_expression(text: str, where: str = "expression") -> Fn:
         )
     try:
         tree = ast.parse(text.strip(), mode="eval")
+        n_ops = sum(isinstance(n, (ast.BinOp, ast.UnaryOp, ast.Call)) for n in ast.walk(tree))
+        if n_ops > MAX_OPERATIONS:
+            raise CurveError(
+                f"{where}: the expression has {n_ops} operations, more than {MAX_OPERATIONS}"
+            )
         fn = _compile(tree.body, where)
     except SyntaxError as exc:
         raise CurveError(f"{where}: syntax error at column {exc.offset}: {exc.msg}") from exc
@@ -72,6 +82,7 @@ def compile_expression(text: str, where: str = "expression") -> Fn:
                 np.float64
             )
 
+    f.operations = n_ops  # type: ignore[attr-defined]
     return f
 
 

@@ -20,6 +20,9 @@ ARENA_BOUNDS = (0.0, 0.0, 2.0, 1.5)
 DEFAULT_RESOLUTION = 400
 """default grid cells along the longer side of the tracing window"""
 _NEWTON_STEPS = 6
+MAX_GRID_WORK = 150_000_000
+"""most (grid points x expression operations) for tracing an expression (measured: up to
+3.3 s for a 200-operation expression with sines at resolution 1000)"""
 
 
 class ImplicitCurve(Curve):
@@ -133,6 +136,13 @@ def implicit(
     cell = max(xmax - xmin, ymax - ymin) / resolution
     xs = np.linspace(xmin, xmax, max(2, round((xmax - xmin) / cell)) + 1)
     ys = np.linspace(ymin, ymax, max(2, round((ymax - ymin) / cell)) + 1)
+    work = getattr(f, "operations", 0) * xs.size * ys.size
+    if work > MAX_GRID_WORK:
+        raise CurveError(
+            f"{name}: resolution {resolution} gives {xs.size * ys.size} grid points, times "
+            f"{f.operations} operations of the expression: more than {MAX_GRID_WORK:.3g}; "
+            "lower the resolution or simplify the expression"
+        )
     gx, gy = np.meshgrid(xs, ys)
     z = _call(f, gx, gy)  # (ny, nx)
     bad = ~np.isfinite(z)

@@ -360,6 +360,7 @@ UNSAFE = {
     "literal_400_digits": ("x + y - " + "1" * 400, "constant"),
     "literal_5000_digits": ("x + y - " + "1" * 5000, "digits"),
     "literal_1e400": ("x + y - 1e400", "constant"),
+    "many_operations": ("(x-1)**2 + (y-0.75)**2 - 0.16" + " + 0*sin(x)" * 880, "operations"),
 }
 for key, (expression, word) in UNSAFE.items():
     spec(f"expr_{key}", word, type="implicit", expression=expression)
@@ -417,6 +418,13 @@ spec(
     type="implicit",
     expression="(x-1)**2 + (y-0.75)**2 - 0.16",
     resolution=10**9,
+)
+spec(
+    "implicit_resolution_too_costly",
+    "resolution",
+    type="implicit",
+    expression="(x-1)**2 + (y-0.75)**2 - 0.16" + " + 0*sin(x)" * 50,
+    resolution=2000,
 )
 spec(
     "implicit_resolution_float",

@@ -590,3 +590,19 @@ def test_counts_are_capped_before_work() -> None:
         curves.make("circle").resample(MAX_VERTICES + 1)
     with pytest.raises(ValueError, match="cap"):
         curves.Curve(np.zeros((MAX_VERTICES + 1, 2)))
+
+
+@pytest.mark.parametrize("gap", [0.02, 0.05, 0.065, 0.08, 0.12])
+def test_near_touch_reports_the_gap_between_arms(gap: float) -> None:
+    """A U whose arms are `gap` [m] apart: rejected, naming about that gap, below a robot
+    diameter (0.07 m); accepted above (the bounded nearest-neighbour search finds the pair)."""
+    y = 0.71
+    c = polyline([[0.3, 0.3], [1.7, 0.3], [1.7, y], [0.6, y], [0.6, y + gap], [1.7, y + gap],
+                  [1.7, 1.2], [0.3, 1.2]])
+    if gap >= 0.07:
+        c.check_for_robots(arena=(2.0, 1.5), robot_radius=0.035)
+        return
+    with pytest.raises(curves.CurveError, match="nearly touches") as err:
+        c.check_for_robots(arena=(2.0, 1.5), robot_radius=0.035)
+    found = float(str(err.value).split(" m apart")[0].rsplit(" ", 1)[-1])
+    assert gap - 1e-9 <= found <= math.hypot(gap, 0.07 / 8) + 1e-9

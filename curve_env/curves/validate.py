@@ -24,6 +24,8 @@ NEAR_TOUCH_ARC = 1.6
 """two curve parts closer than a robot diameter count as touching beyond this arc [diameters]"""
 MAX_CHECK_SAMPLES = 1_000_000
 """upper bound on the near-touch resampling size"""
+_CHUNK = 65_536
+"""points per nearest-neighbour query of the near-touch check"""
 MAX_VERTICES = 200_000
 """vertex cap of every curve (user points, sampled SVG paths, resampling, the env's
 curve_resolution), checked before any array work"""
@@ -268,19 +270,29 @@ def check_for_robots(curve: Curve, arena: tuple[float, float], robot_radius: flo
         )
     du = curve.length / n
     pts = curve.point(np.arange(n) * du)  # (n, 2)
-    pairs = cKDTree(pts).query_pairs(r=diameter, output_type="ndarray")  # (K, 2)
-    if len(pairs) == 0:
-        return
-    gap = np.abs(pairs[:, 0] - pairs[:, 1])
-    ring = np.minimum(gap, n - gap) * du
-    close = ring > NEAR_TOUCH_ARC * diameter
-    if close.any():
-        dist = np.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=1)
-        k = int(np.argmin(np.where(close, dist, np.inf)))
-        i, j = pairs[k]
+    # Samples within NEAR_TOUCH_ARC * diameter along the ring are fewer than k - 1, so the k
+    # nearest samples of each point hold its nearest far-along-the-ring sample if that is within
+    # a diameter: O(n k) memory per chunk, however many parts of the curve crowd together.
+    k = 2 * math.floor(NEAR_TOUCH_ARC * diameter / du) + 3
+    tree = cKDTree(pts)
+    reach = float(np.nextafter(diameter, np.inf))
+    best = (math.inf, -1, -1)
+    for lo in range(0, n, _CHUNK):
+        dist, idx = tree.query(pts[lo : lo + _CHUNK], k=min(k, n), distance_upper_bound=reach)
+        dist, idx = dist.reshape(len(dist), -1), idx.reshape(len(idx), -1)  # (c, k)
+        own = np.arange(lo, lo + len(dist))[:, None]
+        gap = np.abs(np.where(idx < n, idx, own) - own)
+        far = np.minimum(gap, n - gap) * du > NEAR_TOUCH_ARC * diameter
+        if far.any():
+            flat = int(np.argmin(np.where(far, dist, np.inf)))
+            row, col = divmod(flat, dist.shape[1])
+            if dist[row, col] < best[0]:
+                best = (float(dist[row, col]), lo + row, int(idx[row, col]))
+    if best[1] >= 0:
+        gap_m, i, j = best[0], min(best[1:]), max(best[1:])
         raise CurveError(
             f"curve {curve.name!r} nearly touches itself: "
             f"u={i * du:.4g} m {pts[i].round(4).tolist()} "
-            f"and u={j * du:.4g} m {pts[j].round(4).tolist()} are {dist[k]:.4g} m apart, less "
+            f"and u={j * du:.4g} m {pts[j].round(4).tolist()} are {gap_m:.4g} m apart, less "
             f"than a robot diameter {diameter:g} m"
         )

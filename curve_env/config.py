@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+from curve_env.curves.validate import MAX_VERTICES
 from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
@@ -56,8 +57,9 @@ MAX_PREVIEW = 64
 MAX_CURVES = 64
 """upper bound of max_curves: 5 observation floats each, and every robot is projected onto
 every curve each step"""
-MAX_CURVE_RESOLUTION = 100_000
-"""upper bound of curve_resolution [points]: curves are stored and searched per vertex"""
+MAX_CURVE_RESOLUTION = MAX_VERTICES
+"""upper bound of curve_resolution [points]: the curves' own vertex cap
+(`curve_env.curves.validate.MAX_VERTICES`, checked before any array is built)"""
 MAX_SCHEDULE_EVENTS = 10_000
 """upper bound of len(schedule): validated as a whole at construction, O(events + names)"""
 MAX_ARENA_SIDE = 1000.0

@@ -1,7 +1,9 @@
 """Safe expressions in x and y: an `ast` allow-list compiled to a numpy closure (never eval).
 
 Allowed: numbers, the names x, y and pi, the operators + - * / ** and unary -/+, and calls to
-abs, sqrt, sin, cos, exp, min, max. Anything else raises `CurveError` naming the offending node.
+abs, sqrt, sin, cos, exp, min, max. Anything else raises `CurveError` naming the offending node,
+as do more than MAX_OPERATIONS operations, numbers beyond MAX_LITERAL and exponents beyond
+MAX_EXPONENT that do not depend on x or y.
 """
 
 from __future__ import annotations
@@ -12,10 +14,17 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from curve_env.curves.validate import CurveError
+from curve_env.curves.validate import CurveError, shown
 
 MAX_LENGTH = 10_000
 """longest accepted expression [characters]"""
+MAX_LITERAL = 1e12
+"""largest accepted |number| written in an expression"""
+MAX_OPERATIONS = 200
+"""most operators and calls in an expression: an implicit curve evaluates it on up to 4e6 grid
+points, each operation costing about 10 ms there"""
+MAX_EXPONENT = 100.0
+"""largest accepted |exponent| of ** when the exponent does not depend on x or y"""
 
 Fn = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
@@ -41,7 +50,8 @@ _CONSTANTS = {"pi": np.pi}
 
 
 def compile_expression(text: str, where: str = "expression") -> Fn:
-    """Compile `text`, an expression in x and y, to f(x, y) over numpy arrays (broadcasting)."""
+    """Compile `text`, an expression in x and y, to f(x, y) over numpy arrays (broadcasting);
+    `f.operations` counts its operators and calls (the cost of one evaluation)."""
     if not isinstance(text, str):
         raise CurveError(f"{where}: expected a string, got {type(text).__name__}")
     if not text.strip():
@@ -52,6 +62,11 @@ def compile_expression(text: str, where: str = "expression") -> Fn:
         )
     try:
         tree = ast.parse(text.strip(), mode="eval")
+        n_ops = sum(isinstance(n, (ast.BinOp, ast.UnaryOp, ast.Call)) for n in ast.walk(tree))
+        if n_ops > MAX_OPERATIONS:
+            raise CurveError(
+                f"{where}: the expression has {n_ops} operations, more than {MAX_OPERATIONS}"
+            )
         fn = _compile(tree.body, where)
     except SyntaxError as exc:
         raise CurveError(f"{where}: syntax error at column {exc.offset}: {exc.msg}") from exc
@@ -67,6 +82,7 @@ def compile_expression(text: str, where: str = "expression") -> Fn:
                 np.float64
             )
 
+    f.operations = n_ops  # type: ignore[attr-defined]
     return f
 
 
@@ -84,7 +100,9 @@ def _compile(node: ast.AST, where: str) -> Fn:
     if isinstance(node, ast.Constant):
         value = node.value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _reject(node, where, f"constant {value!r:.30} is not a real number")
+            raise _reject(node, where, f"constant {shown(value)} is not a real number")
+        if isinstance(value, int) and value.bit_length() > 64 or abs(value) > MAX_LITERAL:
+            raise _reject(node, where, f"constant {shown(value)} exceeds {MAX_LITERAL:g}")
         c = float(value)
         return lambda x, y: c
     if isinstance(node, ast.Name):
@@ -101,6 +119,11 @@ def _compile(node: ast.AST, where: str) -> Fn:
         if op is None:
             raise _reject(node, where, f"operator {type(node.op).__name__} (only + - * / **)")
         left, right = _compile(node.left, where), _compile(node.right, where)
+        if op is np.power and not _uses_xy(node.right):
+            with np.errstate(all="ignore"):
+                p = float(right(0.0, 0.0))  # constant float arithmetic: bounded time
+            if not abs(p) <= MAX_EXPONENT:
+                raise _reject(node, where, f"exponent {p:g} is beyond +-{MAX_EXPONENT:g}")
         return lambda x, y: op(left(x, y), right(x, y))
     if isinstance(node, ast.UnaryOp):
         op = _UNARY.get(type(node.op))
@@ -110,8 +133,8 @@ def _compile(node: ast.AST, where: str) -> Fn:
         return lambda x, y: op(operand(x, y))
     if isinstance(node, ast.Call):
         if not isinstance(node.func, ast.Name) or node.func.id not in _CALLS:
-            shown = node.func.id if isinstance(node.func, ast.Name) else type(node.func).__name__
-            raise _reject(node, where, f"call of {shown!r} (only {', '.join(_CALLS)})")
+            called = node.func.id if isinstance(node.func, ast.Name) else type(node.func).__name__
+            raise _reject(node, where, f"call of {called!r} (only {', '.join(_CALLS)})")
         if node.keywords:
             raise _reject(node, where, "keyword arguments")
         fn, least = _CALLS[node.func.id]

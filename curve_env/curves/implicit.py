@@ -12,14 +12,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from curve_env.curves.base import Curve, SpeedProfile
 from curve_env.curves.expr import compile_expression
-from curve_env.curves.parametric import MAX_STEP, MAX_VERTICES, SAGITTA
-from curve_env.curves.validate import CurveError, check_coordinates
+from curve_env.curves.parametric import MAX_SAMPLES, MAX_STEP, SAGITTA
+from curve_env.curves.validate import CurveError, check_coordinates, real, shown
 
 ARENA_BOUNDS = (0.0, 0.0, 2.0, 1.5)
 """default tracing window xmin, ymin, xmax, ymax [m]"""
 DEFAULT_RESOLUTION = 400
 """default grid cells along the longer side of the tracing window"""
 _NEWTON_STEPS = 6
+MAX_GRID_WORK = 150_000_000
+"""most (grid points x expression operations) for tracing an expression (measured: up to
+3.3 s for a 200-operation expression with sines at resolution 1000)"""
 
 
 class ImplicitCurve(Curve):
@@ -126,11 +129,20 @@ def implicit(
         or not isinstance(resolution, (int, np.integer))
         or not 16 <= resolution <= 2000
     ):
-        raise CurveError(f"{name}: resolution must be an integer in [16, 2000], got {resolution!r}")
+        raise CurveError(
+            f"{name}: resolution must be an integer in [16, 2000], got {shown(resolution)}"
+        )
     xmin, ymin, xmax, ymax = box
     cell = max(xmax - xmin, ymax - ymin) / resolution
     xs = np.linspace(xmin, xmax, max(2, round((xmax - xmin) / cell)) + 1)
     ys = np.linspace(ymin, ymax, max(2, round((ymax - ymin) / cell)) + 1)
+    work = getattr(f, "operations", 0) * xs.size * ys.size
+    if work > MAX_GRID_WORK:
+        raise CurveError(
+            f"{name}: resolution {resolution} gives {xs.size * ys.size} grid points, times "
+            f"{f.operations} operations of the expression: more than {MAX_GRID_WORK:.3g}; "
+            "lower the resolution or simplify the expression"
+        )
     gx, gy = np.meshgrid(xs, ys)
     z = _call(f, gx, gy)  # (ny, nx)
     bad = ~np.isfinite(z)
@@ -158,7 +170,7 @@ def implicit(
     for _ in range(2):
         length = float(np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1).sum())
         h = min(MAX_STEP, math.sqrt(8.0 * SAGITTA * _min_radius(p)))
-        m = max(64, min(MAX_VERTICES, math.ceil(length / h)))
+        m = max(64, min(MAX_SAMPLES, math.ceil(length / h)))
         p = _newton(f, _resample(p, m), step, name)
     return ImplicitCurve(p, f, name=name, spacing=spacing, speed_profile=speed_profile, spec=spec)
 
@@ -177,17 +189,13 @@ def _min_radius(p: NDArray[np.float64]) -> float:
 
 def _bounds(bounds: Any, name: str) -> tuple[float, float, float, float]:
     if isinstance(bounds, (str, bytes, dict)) or not hasattr(bounds, "__len__") or len(bounds) != 4:
-        raise CurveError(f"{name}: bounds must be [xmin, ymin, xmax, ymax], got {bounds!r:.60}")
+        raise CurveError(f"{name}: bounds must be [xmin, ymin, xmax, ymax], got {shown(bounds)}")
     vals = []
     for c in bounds:
-        if (
-            isinstance(c, bool)
-            or not isinstance(c, (int, float, np.integer, np.floating))
-            or not math.isfinite(c)
-            or abs(c) > 1e6
-        ):
-            raise CurveError(f"{name}: bounds entry {c!r:.30} is not a finite number")
-        vals.append(float(c))
+        x = real(c, f"{name}: bounds entry")
+        if abs(x) > 1e6:
+            raise CurveError(f"{name}: bounds entry {shown(c)} exceeds 1e6 m")
+        vals.append(x)
     xmin, ymin, xmax, ymax = vals
     if not (xmin < xmax and ymin < ymax):
         raise CurveError(f"{name}: bounds must have xmin < xmax and ymin < ymax, got {vals}")

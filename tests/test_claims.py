@@ -303,14 +303,21 @@ def test_admission_two_curves():
     check_tracking(m)
 
 
+CLEAR_TIME = 5.0
+"""time a refused robot has to move `clear_distance` (0.2 m) away from the curves [s]"""
+
+
 def test_refused_robots_wait_clear_and_a_leaver_frees_a_slot():
     """Refused robots wait clear of both (full) curves, stopped; when an admitted robot of the
-    preferred curve leaves at 40 s, a waiting robot takes its place (it retries every 20 s)."""
+    preferred curve leaves at 40 s, a waiting robot takes its place (it retries every 20 s).
+    A robot waits from CLEAR_TIME after its last refusal until it retries (`retry_after`); while
+    it retries it approaches a curve again to ask."""
     env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, max_cycles=round(75.0 / 0.05))
     policy = ReferencePolicy(env)
     obs, _ = env.reset(seed=1)
     policy.reset()
     removed, closest, refill = None, np.inf, None
+    refused_at, seen, n_waited = np.full(env.cfg.max_robots, -np.inf), 0, 0
     while env.agents:
         obs, *_ = env.step(policy(obs))
         rec = env.record
@@ -321,17 +328,27 @@ def test_refused_robots_wait_clear_and_a_leaver_frees_a_slot():
             env.remove_robots([removed])
         if removed is not None and refill is None and counts[0] == 5 and rec.time > 40.1:
             refill = rec.time
-        waiting = rec.assigned < 0
-        if rec.time >= 15.0 and waiting.any():
+        attempts = env.admission_attempts
+        for att in attempts[seen:]:
+            if att.outcome == "refused":
+                refused_at[att.uid_k] = rec.time
+        seen = len(attempts)
+        since = rec.time - refused_at[rec.slots]
+        everywhere = env._bus.refused[rec.slots].all(axis=1)
+        waiting = ((rec.assigned < 0) & everywhere & (since >= CLEAR_TIME)
+                   & (since < EPUCK.retry_after))
+        if waiting.any():
+            n_waited += 1
             d = np.stack([np.abs(c.project(rec.position[waiting]).distance) for c in env.curves])
             closest = min(closest, float(d.min()))
     rec = env.record
     waiting = rec.assigned < 0
     speed = np.hypot(*rec.velocity[waiting].T)
-    print(f"\n[leaver] refused robots never closer than {1e3 * closest:.0f} mm to a curve after 15 s; "
+    print(f"\n[leaver] refused robots, while waiting, never closer than {1e3 * closest:.0f} mm to "
+          "a curve; "
           f"{removed} left at 40 s, curve refilled at {refill:.1f} s; final waiting speeds "
           f"{np.round(speed, 3).tolist()} m/s")
-    assert closest >= 0.1
+    assert n_waited > 100 and closest >= 0.1
     assert refill is not None and refill < 40.0 + EPUCK.retry_after + 10.0
     assert np.bincount(rec.assigned[rec.assigned >= 0], minlength=2).tolist() == [5, 4]
     assert waiting.sum() == 2

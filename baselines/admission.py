@@ -322,7 +322,7 @@ class RobotProtocol:
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
             return
         self.lock_k, self.lock_at = k, now
-        ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
+        ahead = int(v.ring_uid[0])
         if ahead < 0 or ahead == me:
             self._answer(v, k, 1)
             return

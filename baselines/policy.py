@@ -256,7 +256,8 @@ class ReferencePolicy:
 def _with_protocol(preset: Preset, env_protocol: str) -> Preset:
     """`preset` with its protocol resolved against the env's (`Preset.protocol`)."""
     if preset.protocol is None:
-        return replace(preset, protocol=env_protocol)
+        return replace(preset, protocol=preset.paper_variant if env_protocol == "paper"
+                       else env_protocol)
     if BUS_RULES[preset.protocol] != env_protocol:
         raise ValueError(f"protocol {preset.protocol!r} of preset {preset.name!r} needs the env's "
                          f"protocol={BUS_RULES[preset.protocol]!r}, got {env_protocol!r}")

@@ -62,11 +62,15 @@ class Preset:
     request_range: float = 0.35
     """a waiting robot requests admission from an admitted robot closer than this [m]"""
     protocol: str | None = None
-    """None: the env's `protocol` ('safe' by default, `docs/admission.md`); 'safe': a counting
+    """None: follow the env's `protocol` ('paper' by default: then `paper_variant`; 'safe':
+    'safe', `docs/admission.md`); 'safe': a counting
     ring token with locks (never above N, no false refusal); 'paper': Algorithms 1 and 2 as
     printed; 'short': the paper's answers with fewer messages -- Algorithm 1 grants if either gap
     is free, and a message turned back (m = 1) goes straight to j when j is in sight. 'paper' and
     'short' need the env's protocol='paper', 'safe' its protocol='safe'"""
+    paper_variant: str = "short"
+    """the protocol a preset that follows the env runs when the env's protocol is 'paper':
+    'short' (fewer messages, what the e-puck preset always ran) or 'paper' (the paper preset)"""
     hop_timeout: float = 0.05
     """protocol 'safe': the longest one ring hop may take (radio delay plus a control step) [s];
     a pass of a ring of N may take (N + 1) hops, a robot that passed it stays locked (N + 3)"""
@@ -95,9 +99,11 @@ class Preset:
             raise ValueError(f"omega_unit must be one of {OMEGA_UNITS}, got {self.omega_unit!r}")
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if self.paper_variant not in ("paper", "short"):
+            raise ValueError(f"paper_variant must be 'paper' or 'short', got {self.paper_variant!r}")
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("name", "law", "implicit_field", "dynamics", "omega_unit",
+            if f.name in ("name", "law", "implicit_field", "dynamics", "omega_unit", "paper_variant",
                           "turn_feedforward", "protocol"):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -108,7 +114,7 @@ class Preset:
 
 PAPER = Preset(
     name="paper", law="parametric", dynamics="acceleration", K=100.0, K_u=500.0, K_r=500.0,
-    b=15.0, omega=5.0, omega_unit="points", d_s=0.1,
+    b=15.0, omega=5.0, omega_unit="points", d_s=0.1, paper_variant="paper",
 )
 """The paper's parameters (Section V): K=100, K_u=K_r=500, b=15, omega=5 points (curves of 400
 points, env `curve_resolution=400`), for holonomic point masses (env `actuation="holonomic"`).

@@ -467,7 +467,8 @@ def test_preset_protocol_must_match_the_env():
         ReferencePolicy(env, get("epuck", protocol="paper"))
     paper_env = CurveTrackingEnv(curves="circle", n_robots=2)  # the default
     assert ReferencePolicy(paper_env, SHORT).preset.protocol == "short"
-    assert ReferencePolicy(paper_env).preset.protocol == "paper"
+    assert ReferencePolicy(paper_env).preset.protocol == "short"  # EPUCK's paper_variant
+    assert ReferencePolicy(paper_env, "paper").preset.protocol == "paper"
     with pytest.raises(ValueError, match="protocol"):
         ReferencePolicy(paper_env, get("epuck", protocol="safe"))
 

@@ -590,6 +590,18 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
 
 
 @numba.njit(cache=True)
+def _outward_normal(cpx, cpy, dist, tx, ty):  # pragma: no cover
+    """`controller.outward_normal` of one robot: the unit normal pointing out of the enclosed
+    region, from the closest point (cpx, cpy) relative to the robot [m], the signed distance
+    `dist` [m] and the unit tangent (tx, ty); on the curve, the tangent turned right."""
+    norm = math.hypot(cpx, cpy)
+    sgn = (1.0 if dist > 0.0 else (-1.0 if dist < 0.0 else 0.0)) / max(norm, 1e-12)
+    if norm > 1e-6 and dist != 0.0:
+        return -cpx * sgn, -cpy * sgn
+    return ty, -tx
+
+
+@numba.njit(cache=True)
 def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, preview_arc):
     """(n, 9) float32 actions: `ReferencePolicy.motion` and `_encode` for each row.
 
@@ -676,12 +688,7 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
                 gx, gy = np.float64(o[o_field_grad]), np.float64(o[o_field_grad + 1])
             else:  # outward_normal
                 fv = dist
-                norm = math.hypot(cpx, cpy)
-                sgn = (1.0 if dist > 0.0 else (-1.0 if dist < 0.0 else 0.0)) / max(norm, 1e-12)
-                if norm > 1e-6 and dist != 0.0:
-                    gx, gy = -cpx * sgn, -cpy * sgn
-                else:
-                    gx, gy = ty, -tx
+                gx, gy = _outward_normal(cpx, cpy, dist, tx, ty)
             norm = math.hypot(gx, gy)
             scale = omega_t * curve_info[ci, 1] / (norm if norm > 0.0 else np.inf)
             ax = -2.0 * K * fv * gx + scale * -gy
@@ -720,12 +727,7 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
                 gx_ = K * np.float64(o[q + 2]) * w
                 gy_ = K * np.float64(o[q + 3]) * w
             else:  # standoff_attraction
-                norm = math.hypot(cpx, cpy)
-                sgn = (1.0 if dist > 0.0 else (-1.0 if dist < 0.0 else 0.0)) / max(norm, 1e-12)
-                if norm > 1e-6 and dist != 0.0:
-                    nx, ny = -cpx * sgn, -cpy * sgn
-                else:
-                    nx, ny = ty, -tx
+                nx, ny = _outward_normal(cpx, cpy, dist, tx, ty)
                 side = -1.0 if dist < 0.0 else 1.0
                 gx_ = K * (cpx + side * standoff * nx)
                 gy_ = K * (cpy + side * standoff * ny)

@@ -312,6 +312,9 @@ def test_foreign_zip_needs_trust_in_the_python_api(run, tmp_path):
                          ids=lambda p: p.name)
 def test_committed_models_load_safely_with_the_actions_of_sb3_load(run_dir):
     safe = ModelPolicy(run_dir / "model.zip")
+    if np.lib.NumpyVersion(np.__version__) < "2.0.0":
+        pytest.skip("the committed models were pickled under numpy 2: SB3's own load (the "
+                    "trusted path this compares with) needs numpy >= 2")
     reference = PPO.load(run_dir / "model.zip", device="cpu")
     # recorded before config.json held the architecture: the observation bounds are not known
     assert safe.model.observation_space.shape == reference.observation_space.shape

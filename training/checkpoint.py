@@ -222,41 +222,133 @@ def restore_log(model, state: dict[str, Any]) -> None:
 
 
 # -------------------------------------------------------------------------- log files
-def truncate_csv(path: Path, column: str, last: int) -> None:
-    """Drop the rows of a CSV log written after timestep `last` (from a killed segment)."""
+def _complete_lines(path: Path) -> str:
+    """The text of `path` up to its last newline: a row a kill cut short is not a row."""
+    data = path.read_bytes()
+    return data[:data.rfind(b"\n") + 1].decode()
+
+
+def read_csv_log(path: Path) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of a CSV log: only complete lines, only rows as wide as the header."""
     if not path.is_file():
-        return
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows or column not in rows[0]:
-        return
-    i = rows[0].index(column)
-    keep = [rows[0]] + [r for r in rows[1:] if len(r) > i and r[i] and float(r[i]) <= last]
+        return [], []
+    rows = list(csv.reader(io.StringIO(_complete_lines(path), newline="")))
+    if not rows:
+        return [], []
+    return rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
+
+
+def truncate_csv(path: Path, column: str, last: int) -> list[str]:
+    """Drop the rows of a CSV log written after timestep `last` (from a killed segment), and
+    any row a kill cut short; returns the header (the columns the log keeps)."""
+    header, rows = read_csv_log(path)
+    if column not in header:
+        return header
+    i = header.index(column)
+
+    def kept(r: list[str]) -> bool:
+        try:
+            return float(r[i]) <= last
+        except ValueError:  # empty or not a number: not a row of a checkpointed rollout
+            return False
+
+    _write_csv_atomic(path, header, [r for r in rows if kept(r)])
+    return header
+
+
+def _write_csv_atomic(path: Path, header: list[str], rows: list[list[str]]) -> None:
     out = io.StringIO()
-    csv.writer(out, lineterminator="\n").writerows(keep)
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(header)
+    w.writerows(rows)
     _write_atomic(path, out.getvalue().encode())
+
+
+def _csv_log_class():
+    from stable_baselines3.common.logger import (
+        Figure,
+        FormatUnsupportedError,
+        HParam,
+        Image,
+        KVWriter,
+        Video,
+        filter_excluded_keys,
+    )
+
+    class CSVLog(KVWriter):
+        """progress.csv, as SB3's CSVOutputFormat writes it, but safe to kill at any moment.
+
+        SB3 rewrites the file in place (from offset 0, without truncating) whenever a key is
+        new, in the order of a set, and appends through a buffered text file. Here a row is one
+        `os.write` to an O_APPEND descriptor (a kill leaves at most one cut-short last line,
+        which `read_csv_log` ignores), and a new column rewrites the file to a temporary one
+        that replaces it atomically (a kill leaves the old file or the new one, whole); new
+        columns are added in sorted order. `keys`: the columns of an existing file to append to.
+        """
+
+        def __init__(self, path: Path, keys: list[str] | None = None) -> None:
+            self.path = Path(path)
+            self.keys = list(keys) if keys is not None else []
+            if keys is None:  # a new log
+                _write_atomic(self.path, b"")
+            self.fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+
+        def write(self, key_values: dict[str, Any], key_excluded: dict[str, tuple[str, ...]],
+                  step: int = 0) -> None:
+            key_values = filter_excluded_keys(key_values, key_excluded, "csv")
+            for value in key_values.values():
+                for kind, name in ((Video, "video"), (Figure, "figure"), (Image, "image"),
+                                   (HParam, "hparam")):
+                    if isinstance(value, kind):
+                        raise FormatUnsupportedError(["csv"], name)
+            extra = sorted(key_values.keys() - set(self.keys))
+            if extra:
+                header, rows = read_csv_log(self.path)
+                if header != self.keys:
+                    raise RuntimeError(f"{str(self.path)!r} changed under its logger")
+                self.keys += extra
+                _write_csv_atomic(self.path, self.keys, [r + [""] * len(extra) for r in rows])
+                os.close(self.fd)
+                self.fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+            out = io.StringIO()
+            csv.writer(out, lineterminator="\n").writerow(
+                ["" if key_values.get(k) is None else str(key_values[k]) for k in self.keys])
+            data = out.getvalue().encode()
+            while data:
+                data = data[os.write(self.fd, data):]
+
+        def close(self) -> None:
+            if self.fd >= 0:
+                os.close(self.fd)
+                self.fd = -1
+
+    return CSVLog
+
+
+def csv_log(path: Path, keys: list[str] | None = None):
+    """A progress.csv writer for an SB3 Logger (`_csv_log_class`): a new file, or with `keys`,
+    the header of an existing one to append to."""
+    return _csv_log_class()(path, keys)
+
+
+def new_logger(run_dir: Path, stdout: bool):
+    """The SB3 logger of a new run: progress.csv (`_csv_log_class`), TensorBoard, stdout."""
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger, TensorBoardOutputFormat
+
+    formats = [csv_log(run_dir / "progress.csv"), TensorBoardOutputFormat(str(run_dir))]
+    if stdout:
+        import sys
+
+        formats.append(HumanOutputFormat(sys.stdout))
+    return Logger(str(run_dir), formats)
 
 
 def resumed_logger(run_dir: Path, steps: int, stdout: bool):
     """An SB3 logger that appends to progress.csv and continues TensorBoard in `run_dir`;
     TensorBoard hides the events after `steps` that a killed segment left behind (the rows of
-    progress.csv after `steps` are dropped)."""
-    from stable_baselines3.common.logger import (
-        CSVOutputFormat,
-        HumanOutputFormat,
-        Logger,
-        TensorBoardOutputFormat,
-    )
+    progress.csv after `steps` are dropped, and so is a row a kill cut short)."""
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger, TensorBoardOutputFormat
     from torch.utils.tensorboard import SummaryWriter
-
-    class AppendCSV(CSVOutputFormat):
-        def __init__(self, filename: Path) -> None:
-            exists = filename.is_file()
-            self.file = filename.open("r+" if exists else "w+")
-            header = self.file.readline().strip() if exists else ""
-            self.file.seek(0, os.SEEK_END)
-            self.keys = next(csv.reader([header])) if header else []
-            self.separator, self.quotechar = ",", '"'
 
     class PurgingTensorBoard(TensorBoardOutputFormat):
         def __init__(self, folder: Path) -> None:
@@ -264,8 +356,8 @@ def resumed_logger(run_dir: Path, steps: int, stdout: bool):
             self._is_closed = False
 
     progress = run_dir / "progress.csv"
-    truncate_csv(progress, "time/total_timesteps", steps)
-    formats = [AppendCSV(progress), PurgingTensorBoard(run_dir)]
+    header = truncate_csv(progress, "time/total_timesteps", steps) if progress.is_file() else None
+    formats = [csv_log(progress, header), PurgingTensorBoard(run_dir)]
     if stdout:
         import sys
 

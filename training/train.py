@@ -50,7 +50,6 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.logger import configure
 
 from curve_env import rewards
 from curve_env.env import REWARD_INFO_KEYS
@@ -603,7 +602,7 @@ def prepare(given: dict[str, Any], argv: list[str] | None = None) -> Run:
         config["policy"] = policy_spec(model)
         config["argv"] = list(sys.argv[1:] if argv is None else argv)
         (run_dir / "config.json").write_text(json.dumps(config, indent=1, default=str))
-        model.set_logger(configure(str(run_dir), ["csv", "tensorboard"] + stdout))
+        model.set_logger(checkpoint.new_logger(run_dir, bool(stdout)))
     else:
         start = int(state["num_timesteps"])
         checkpoint.restore(model, state_path, state)

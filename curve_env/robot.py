@@ -9,7 +9,6 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-
 PARAM_BOUNDS: dict[str, tuple[float, float]] = {
     "radius": (0.005, 0.5),
     "mass": (1e-3, 1e3),

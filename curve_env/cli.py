@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from curve_env import files
 from curve_env.config import ACTUATIONS, EnvConfig
 
 PRESETS = ("epuck", "paper")
@@ -301,21 +302,9 @@ def format_table(metrics: dict) -> str:
 
 
 def read_text(path: Path, what: str) -> str:
-    """The UTF-8 text of `path`, a regular file of at most MAX_FILE_BYTES; ValueError naming
-    `what` otherwise (a FIFO or device would block or never end)."""
-    try:
-        if not path.is_file():
-            raise ValueError(f"{what}: {'not a regular file' if path.exists() else 'no such file'}")
-        with path.open("rb") as f:
-            data = f.read(MAX_FILE_BYTES + 1)
-    except OSError as err:
-        raise ValueError(f"{what}: cannot read: {err.strerror or err}") from None
-    if len(data) > MAX_FILE_BYTES:
-        raise ValueError(f"{what}: larger than {MAX_FILE_BYTES} bytes")
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise ValueError(f"{what}: not UTF-8 text (byte {err.start})") from None
+    """The UTF-8 text of `path`, a regular file of at most MAX_FILE_BYTES (`curve_env.files`);
+    ValueError naming `what` otherwise (a FIFO or device would block or never end)."""
+    return files.read_text(path, MAX_FILE_BYTES, what)
 
 
 def read_mapping(path: Path, what: str) -> dict[str, Any]:

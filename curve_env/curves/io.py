@@ -6,10 +6,10 @@ import csv
 import json
 import math
 import os
-import stat
 from pathlib import Path
 from typing import Any
 
+from curve_env import files
 from curve_env.curves import builtin
 from curve_env.curves.base import Curve
 from curve_env.curves.bspline import bspline
@@ -76,37 +76,12 @@ def save(curve: Curve, path: str | os.PathLike) -> None:
 
 
 def _read_text(path: Path) -> str:
-    """The UTF-8 text (a BOM dropped) of regular file `path`, at most MAX_FILE_BYTES long.
-
-    Devices, FIFOs, sockets and directories are refused before they are read: opened without
-    blocking, checked with fstat, and read with a size cap (so a file growing meanwhile cannot
-    exhaust memory either).
-    """
+    """The text of a curve file (`curve_env.files.read_text`: regular files only, at most
+    MAX_FILE_BYTES, UTF-8), neither binary nor empty."""
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
-    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
-        why = getattr(exc, "strerror", None) or exc
-        raise CurveError(f"{shown(str(path))}: cannot read: {why}") from exc
-    try:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise CurveError(f"{path}: not a regular file (a device, FIFO, socket or directory)")
-        if info.st_size > MAX_FILE_BYTES:
-            raise CurveError(
-                f"{path.name}: file is {info.st_size} bytes, more than {MAX_FILE_BYTES}"
-            )
-        with os.fdopen(fd, "rb", closefd=False) as f:
-            data = f.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise CurveError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-    finally:
-        os.close(fd)
-    if len(data) > MAX_FILE_BYTES:
-        raise CurveError(f"{path.name}: file is more than {MAX_FILE_BYTES} bytes")
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise CurveError(f"{path.name}: not UTF-8 text (byte {exc.start})") from exc
+        text = files.read_text(path, MAX_FILE_BYTES, shown(path.name))
+    except ValueError as exc:
+        raise CurveError(str(exc)) from exc
     if "\x00" in text:
         raise CurveError(f"{path.name}: binary data (NUL byte at {text.index(chr(0))})")
     if not text.strip():

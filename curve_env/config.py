@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from curve_env.curves.validate import MAX_VERTICES
+from curve_env.curves.validate import MAX_VERTICES, shown
 from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
@@ -432,15 +432,6 @@ def _finite(x: Any) -> bool:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         return False
     return isinstance(x, int) or math.isfinite(x)
-
-
-def shown(value: Any) -> str:
-    """repr of a bad value for an error message; a huge int by its size (its digits would
-    flood the message, and beyond 4,300 digits Python refuses to print it)."""
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
-        return f"an integer of {value.bit_length()} bits"
-    text = repr(value)
-    return text if len(text) <= 200 else text[:200] + "..."
 
 
 def _int(name: str, value: Any, low: int, high: int) -> None:

@@ -39,12 +39,14 @@ class CurveError(ValueError):
 
 
 def shown(value: Any) -> str:
-    """A short repr of user input for error messages (long lists, strings and ints cut)."""
+    """A short repr of user input for error messages (long lists and strings cut); a huge int
+    by its size (its digits would flood the message, and beyond 4,300 digits Python refuses to
+    print it)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
+        return f"an integer of {value.bit_length()} bits"
     try:
         return reprlib.repr(value)
-    except ValueError:  # an int beyond Python's digit limit for str(), maybe inside a list
-        if isinstance(value, int):
-            return f"an integer of {value.bit_length()} bits"
+    except ValueError:  # an int beyond Python's digit limit for str() inside a list
         return f"a {type(value).__name__} holding an integer too long to print"
 
 

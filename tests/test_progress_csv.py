@@ -109,3 +109,20 @@ def test_truncate_csv_drops_rows_without_the_column_and_returns_the_header(tmp_p
     assert checkpoint.truncate_csv(path, TS, 20) == ["a", TS, "b"]
     assert path.read_text() == "a,time/total_timesteps,b\n1,10,x\n3,20,z\n"
     assert checkpoint.truncate_csv(tmp_path / "none.csv", TS, 5) == []
+
+
+def test_a_resumed_event_file_sorts_after_one_made_in_the_same_second(tmp_path):
+    """TensorBoard reads event files in name order (the creation second, then host and pid): a
+    killed segment's file created in the resume's second, under a pid that sorts later, must
+    still be read first, or the purged events would be shown after the resumed ones."""
+    import socket
+    import time
+
+    killed = tmp_path / f"events.out.tfevents.{int(time.time()):010d}.{socket.gethostname()}.99999999.0"
+    killed.write_bytes(b"")
+    logger = checkpoint.resumed_logger(tmp_path, 0, stdout=False)
+    try:
+        names = sorted(p.name for p in tmp_path.glob("events.out.tfevents.*"))
+        assert len(names) == 2 and names[0] == killed.name
+    finally:
+        logger.close()

@@ -357,12 +357,33 @@ def resumed_logger(run_dir: Path, steps: int, stdout: bool):
 
     progress = run_dir / "progress.csv"
     header = truncate_csv(progress, "time/total_timesteps", steps) if progress.is_file() else None
+    _wait_for_a_later_event_file_name(run_dir)
     formats = [csv_log(progress, header), PurgingTensorBoard(run_dir)]
     if stdout:
         import sys
 
         formats.append(HumanOutputFormat(sys.stdout))
     return Logger(str(run_dir), formats)
+
+
+_EVENT_FILE_RE = re.compile(r"^events\.out\.tfevents\.(\d+)\.")
+
+
+def _wait_for_a_later_event_file_name(run_dir: Path) -> None:
+    """TensorBoard reads a run's event files in the order of their names, which begin with the
+    second they were created in, then host and pid. A resumed segment's file must sort after the
+    killed one's, or TensorBoard applies the purge first and then shows the killed segment's
+    events after the resumed ones: so wait (under 2 s) until the clock is past the newest
+    existing file's second."""
+    import time
+
+    seconds = [int(m.group(1)) for p in run_dir.glob("events.out.tfevents.*")
+               if (m := _EVENT_FILE_RE.match(p.name))]
+    newest = max(seconds, default=-1)
+    if newest - time.time() > 1.0:  # a file from the future (a clock change): waiting would not help
+        return
+    while int(time.time()) <= newest:
+        time.sleep(0.01)
 
 
 def resume_seed(seed: int, steps: int) -> int:

@@ -74,7 +74,7 @@ from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
 from curve_env import neighbours, observations, rewards, targets
-from curve_env.comms import Counters, MessageBus
+from curve_env.comms import CommsStep, Counters, MessageBus
 from curve_env.config import SPAWN_PAD, EnvConfig, shown
 from curve_env.curves import Curve
 from curve_env.physics import World
@@ -551,15 +551,13 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return np.asarray(sorted(leaving), dtype=np.int64) if leaving else _NO_SLOTS
 
     def _project_all(self, slots: NDArray[np.int64], pos: NDArray):
-        """Projection of every robot onto every curve, warm-started from the last step:
-        u (n, C), distance (n, C), point (n, C, 2), tangent (n, C, 2)."""
+        """Projection of every robot onto every curve, warm-started from the last step's u
+        (`_hint`, which the caller updates): u (n, C), distance (n, C), point (n, C, 2),
+        tangent (n, C, 2)."""
         hinted = self._hinted[slots]
         cols = [self._project_curve(curve, ci, slots, pos, hinted)
                 for ci, curve in enumerate(self.curves)]
-        u, d, pt, tg = (np.stack(col, axis=1) for col in zip(*cols))
-        self._hint[slots] = u
-        self._hinted[slots] = True
-        return u, d, pt, tg
+        return tuple(np.stack(col, axis=1) for col in zip(*cols))
 
     def _project_curve(self, curve: Curve, ci: int, slots: NDArray[np.int64], pos: NDArray,
                        hinted: NDArray[np.bool_]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -578,7 +576,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return out
 
     def _observe(self, acted, only=None):
-        """Observe every alive robot; `acted` = (slots, DecodedActions) of this step's actors."""
+        """Observe every alive robot; `acted` = (slots, DecodedActions) of this step's actors.
+
+        Only a step (`acted` given) sends and delivers messages. `reset` and `add_robots`
+        (`acted` None) observe without stepping the bus: nobody has sent anything, and
+        `add_robots` (`only` = the joiners' slots) changes the stored state of no robot but the
+        joiners (their target, last observation) and keeps the last step's `record`."""
         cfg = self.cfg
         st = self._world.live()
         slots = st.slots
@@ -600,10 +603,17 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         assigned_before = self._bus.assigned[slots]
         pre = targets.choose(dec.target, len(self.curves), assigned_before, self._target[slots],
                              d_all)
-        comm = self._bus.step(self._cycle, slots, pos, dec, pre, d_all[rows, pre])
+        if acted is not None:
+            comm = self._bus.step(self._cycle, slots, pos, dec, pre, d_all[rows, pre])
+        else:  # nothing sent: empty inboxes (messages in flight arrive at the next step)
+            comm = CommsStep(inbox=np.zeros((n, cfg.n_inbox, 7), dtype=np.float32),
+                             sent=np.zeros(n, dtype=np.int64), links=np.zeros((0, 3), dtype=np.int64))
         assigned = self._bus.assigned[slots]
         target = np.where(assigned >= 0, assigned, pre)
-        self._target[slots] = target
+        joined = slice(None) if only is None else np.isin(slots, only)
+        self._hint[slots[joined]] = u_all[joined]
+        self._hinted[slots[joined]] = True
+        self._target[slots[joined]] = target[joined]
         u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
         curvature = np.zeros(n)
         speed_scale = np.ones(n)
@@ -634,7 +644,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         obs = observations.build_rows(inp, self.layout, self._obs_low, self._obs_high)
         if cfg.obs_mode == "normalized":
             obs = self.layout.normalize(obs)
-        self._last_obs[slots] = obs
+        self._last_obs[slots[joined]] = obs[joined]
         along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
         contacts = st.robot_contacts + st.wall_contacts
         has_ring = ring_uid[:, 0] >= 0
@@ -643,15 +653,17 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             along, desired, cfg.robot.max_speed, contacts.astype(np.float64),
             comm.sent.astype(np.float64))
         terms = dict(zip(rewards.TERMS, term_arr))
-        self.record = StepRecord(
+        rec = StepRecord(
             time=self._cycle * cfg.control_dt, slots=slots, position=pos, heading=head,
             velocity=vel, target=target, assigned=assigned, u=u, distance=dist,
             along_speed=along, desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
             robot_contacts=st.robot_contacts, wall_contacts=st.wall_contacts,
             reward=total, terms=terms, links=comm.links,
         )
-        keep = rows if only is None else rows[np.isin(slots, only)]
-        obs_d, rew_d, info_d = self._agent_dicts(keep, obs, self.record, term_arr, comm.sent)
+        if only is None:
+            self.record = rec
+        keep = rows[joined]
+        obs_d, rew_d, info_d = self._agent_dicts(keep, obs, rec, term_arr, comm.sent)
         if cfg.obs_mode == "dict":
             obs_d = {a: self.layout.as_dict(o) for a, o in obs_d.items()}
         return obs_d, rew_d, info_d

@@ -209,6 +209,32 @@ def test_joiners_get_fresh_names_and_leavers_terminate_once():
         env.add_robots(1)
 
 
+def test_add_robots_observes_the_joiners_without_stepping_the_bus():
+    """add_robots between two steps delivers no message and changes no other robot's state:
+    the counters, the open attempts, the last step's record and the observation a leaver gets
+    back (its last one, with the REQUEST it received in its inbox) stay as the step left them."""
+    env = make(n_robots=3, max_robots=6, max_cycles=100, comm_radius=3.0, message_delay=1)
+    env.reset(seed=0)
+    idle = env.encode_action([0.0, 0.0])
+    ask = env.encode_action([0.0, 0.0], message=Message(MsgType.REQUEST, to=1, uid_k=0))
+    env.step({"robot_0": ask, "robot_1": idle, "robot_2": idle})  # in flight for one step
+    ask2 = env.encode_action([0.0, 0.0], message=Message(MsgType.REQUEST, to=1, uid_k=2))
+    obs, *_ = env.step({"robot_0": idle, "robot_1": idle, "robot_2": ask2})
+    inbox = env.layout["inbox"]
+    assert obs["robot_1"][inbox].any()  # robot_0's request arrived; robot_2's is in flight
+    counters, record = repr(env.message_counters), env.record
+    opened = dict(env._bus.open)
+    new = env.add_robots(1)
+    assert list(new) == ["robot_3"] and not new["robot_3"][inbox].any()
+    assert repr(env.message_counters) == counters and env.record is record
+    assert env._bus.open == opened
+    env.remove_robots(["robot_1"])
+    out, *_ = env.step({a: idle for a in env.agents if a != "robot_1"})
+    np.testing.assert_array_equal(out["robot_1"], obs["robot_1"])
+    c = env.message_counters  # robot_2's request, due after add_robots, found its recipient gone
+    assert (c.delivered, c.lost) == (1, 1)
+
+
 def test_reward_terms_reported():
     env = make(n_robots=3)
     env.reset(seed=0)

@@ -199,7 +199,7 @@ def test_joiners_get_fresh_names_and_leavers_terminate_once():
     new = env.add_robots(2)
     assert sorted(new) == ["robot_3", "robot_4"]
     env.remove_robots(["robot_0"])
-    obs, rew, term, trunc, info = env.step({a: zero for a in env.agents})
+    obs, _rew, term, _trunc, _info = env.step({a: zero for a in env.agents})
     assert term["robot_0"] is True and "robot_0" not in env.agents
     assert set(obs) == {"robot_0", "robot_1", "robot_2", "robot_3", "robot_4"}
     obs, _rew, term, _trunc, _info = env.step({a: zero for a in env.agents})

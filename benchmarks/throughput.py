@@ -186,7 +186,7 @@ def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
     env._bus.step = timed("comms", env._bus.step)
     env._agent_dicts = timed("dicts", env._agent_dicts)
     modules = {"neighbours": (neighbours, "nearest"), "ring": (neighbours, "ring_rows"),
-               "observations": (observations, "build_rows"), "rewards": (rewards, "compute_rows")}
+               "observations": (observations, "build_rows"), "rewards": (rewards, "compute")}
     saved = {name: getattr(mod, fn) for name, (mod, fn) in modules.items()}
     for name, (mod, fn) in modules.items():
         setattr(mod, fn, timed(name, saved[name]))

@@ -144,7 +144,7 @@ class BatchedStep:
     reward: NDArray[np.float64]
     """(B n,) total reward of the step"""
     terms: dict[str, NDArray[np.float64]]
-    """reward terms {name: (B n,)} in `rewards.TERMS` order"""
+    """reward terms {name: (B n,)} in the config's order (`rewards.RewardWeights`)"""
     truncated: NDArray[np.bool_]
     """(B,) arenas whose episode ended with this step (and that were reset)"""
     final_obs: NDArray[np.float32] | None
@@ -466,11 +466,12 @@ class BatchedSim:
 
     def rewards(self) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
         """Total (B n,) and terms of the last step, `curve_env.rewards.compute`."""
-        return rewards.compute(self.cfg.reward, self._admitted,
-                               self.curve_distance.reshape(self.n_rows), self._spacing,
-                               self.ring_gap, self.has_ring, self.along_speed,
-                               self.desired_speed, self.cfg.robot.max_speed, self.contacts,
-                               self._sent)
+        total, terms = rewards.compute(self.cfg.reward, rewards.RewardInputs(
+            admitted=self._admitted, distance=self.curve_distance.reshape(self.n_rows),
+            spacing=self._spacing, ring_gap=self.ring_gap, has_ring=self.has_ring,
+            along_speed=self.along_speed, desired_speed=self.desired_speed,
+            max_speed=self.cfg.robot.max_speed, contacts=self.contacts, sent=self._sent))
+        return total, dict(zip(self.cfg.reward, terms))
 
 
 # ---------------------------------------------------------------------- compiled kernels

@@ -35,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from curve_env import files
+from curve_env import files, rewards
 from curve_env.config import ACTUATIONS, EnvConfig
+from curve_env.rewards import RewardWeights
 
 PRESETS = ("epuck", "paper")
 POLICIES = ("reference", "zero")
@@ -63,8 +64,15 @@ DERIVED = {"max_cycles": "--seconds", "render_mode": "--render or --video"}
 """env config keys the run sets from its own flags"""
 NESTED = {f.name: type(f.default_factory()) for f in dataclasses.fields(EnvConfig)
           if f.default_factory is not dataclasses.MISSING
-          and dataclasses.is_dataclass(f.default_factory())}
-"""EnvConfig keys holding a dataclass, settable field by field (`robot.radius`)"""
+          and (dataclasses.is_dataclass(f.default_factory())
+               or isinstance(f.default_factory(), RewardWeights))}
+"""EnvConfig keys holding a dataclass or the reward weights, settable field by field
+(`robot.radius`, `reward.distance`)"""
+
+
+def _field_names(cls: type) -> set[str]:
+    """The fields of a NESTED section: a dataclass's, or the registered reward terms."""
+    return set(rewards.registered()) if cls is RewardWeights else {f.name for f in dataclasses.fields(cls)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -260,7 +268,7 @@ def _assign(config: dict[str, Any], key: str, value: Any, source: str) -> None:
     if section not in NESTED:
         raise ValueError(f"{source}: {section!r} has no fields to set ({key!r}); only "
                          f"{', '.join(f'{n}.NAME' for n in NESTED)} do")
-    allowed = {f.name for f in dataclasses.fields(NESTED[section])}
+    allowed = _field_names(NESTED[section])
     if field not in allowed:
         raise ValueError(f"{source}: unknown key {key!r}; {section} has "
                          f"{', '.join(sorted(allowed))}")

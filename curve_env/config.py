@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from curve_env.curves.validate import MAX_VERTICES, shown
+from curve_env.rewards import RewardWeights
 from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
@@ -75,25 +76,6 @@ MAX_MESSAGE_DELAY = 1000
 grows with delay x messages per step; 1000 steps is 50 s at 20 Hz, beyond any protocol timeout"""
 SCHEDULE_TOLERANCE = 1e-9
 """an event at time t fires at the first control step whose end time >= t - this [s]"""
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """Weights of the named reward terms (each term is <= 0; total = sum of weight * term).
-    Each weight is a finite number in [0, MAX_REWARD_WEIGHT]."""
-
-    distance: float = 1.0
-    """|distance to the assigned curve| / spacing scale, for admitted robots"""
-    approach: float = 0.2
-    """|distance to the target curve| [m], for robots not (yet) admitted"""
-    spacing: float = 1.0
-    """shortfall of the smaller ring gap below u_d, over u_d, for admitted robots"""
-    speed: float = 0.5
-    """|along-curve speed - desired speed| / v_max, for admitted robots"""
-    collision: float = 1.0
-    """robot-robot and wall contacts during the step"""
-    message: float = 0.01
-    """messages sent during the step"""
 
 
 @dataclass(frozen=True)
@@ -221,7 +203,10 @@ class EnvConfig:
         if isinstance(kw.get("robot"), dict):
             kw["robot"] = _dataclass_from_dict(RobotParams, kw["robot"], "robot")
         if isinstance(kw.get("reward"), dict):
-            kw["reward"] = _dataclass_from_dict(RewardWeights, kw["reward"], "reward")
+            names = sorted(map(repr, (k for k in kw["reward"] if not isinstance(k, str))))
+            if names:
+                raise ValueError(f"reward has key(s) that are not term names: {', '.join(names)}")
+            kw["reward"] = RewardWeights(**kw["reward"])
         for key in ("arena", "preview_distances"):
             if key in kw:
                 kw[key] = _float_tuple(key, kw[key])
@@ -293,10 +278,9 @@ class EnvConfig:
                              f"{MAX_PREVIEW} allowed")
         for i, d in enumerate(preview):
             _positive(f"preview_distances[{i}]", d)
-        for f in fields(self.reward):
-            w = getattr(self.reward, f.name)
+        for name, w in self.reward.items():
             if not _finite(w) or not 0 <= w <= MAX_REWARD_WEIGHT:
-                raise ValueError(f"reward.{f.name} must be a finite weight in [0, "
+                raise ValueError(f"reward.{name} must be a finite weight in [0, "
                                  f"{MAX_REWARD_WEIGHT:g}], got {shown(w)}")
         if not isinstance(self.curves, tuple) or not self.curves:
             raise ValueError("curves must name at least one curve")

@@ -31,14 +31,16 @@ same row with every element in [-1, 1] (`ObsLayout.normalize`; the settled curve
 Rewards
 -------
 Named terms times `reward` weights (`curve_env.rewards`), each reported per robot as the flat
-info key `reward_<term>` (`REWARD_INFO_KEYS`): distance to the assigned curve, approach (robots
-not admitted), spacing below u_d, speed error along the curve, collisions and messages.
+info key `reward_<term>` (`env.reward_terms`): distance to the assigned curve, approach (robots
+not admitted), spacing below u_d, speed error along the curve, collisions and messages, and any
+term registered with `curve_env.rewards.term` (one function, its weight looked up by name).
 
 Infos
 -----
 Flat numbers only, the same keys for every agent and step (so tensor-based clients such as
-torchrl can stack them): `INFO_KEYS` with `infos="full"`, `LIGHT_INFO_KEYS` with "light", none
-with "none" (`curve_env.config.EnvConfig.infos` says what each key holds).
+torchrl can stack them): `env.info_keys` (`INFO_KEYS` with `infos="full"`, `LIGHT_INFO_KEYS`
+with "light" for the built-in terms, none with "none"; `curve_env.config.EnvConfig.infos` says
+what each key holds).
 
 Episode End
 -----------
@@ -101,14 +103,23 @@ _NO_SLOTS.setflags(write=False)
 STATE_FIELDS = 8
 """per slot in `state()`: alive, x, y, cos heading, sin heading, vx, vy, assigned curve"""
 REWARD_INFO_KEYS = tuple(f"reward_{t}" for t in rewards.TERMS)
-"""info keys of the unweighted reward terms, in `rewards.TERMS` order"""
+"""info keys of the built-in unweighted reward terms, in `rewards.TERMS` order (an env's own,
+with the terms its config weighs, are `env.info_keys`)"""
 TRACKING_INFO_KEYS = ("u", "distance", "along_speed", "target", "assigned", "robot_contacts",
                       "wall_contacts", "messages_sent")
 """info keys beyond the reward terms with `infos="full"` (`EnvConfig.infos` gives their units)"""
 INFO_KEYS = (*REWARD_INFO_KEYS, *TRACKING_INFO_KEYS, "left")
-"""every agent's info keys with `infos="full"`"""
+"""every agent's info keys with `infos="full"` and the built-in reward terms"""
 LIGHT_INFO_KEYS = (*REWARD_INFO_KEYS, "left")
-"""every agent's info keys with `infos="light"`"""
+"""every agent's info keys with `infos="light"` and the built-in reward terms"""
+
+
+def info_keys(terms: tuple[str, ...], infos: str) -> tuple[str, ...]:
+    """Every agent's info keys for reward `terms` and an `infos` mode ("full", "light", "none")."""
+    if infos == "none":
+        return ()
+    reward_keys = tuple(f"reward_{t}" for t in terms)
+    return (*reward_keys, *TRACKING_INFO_KEYS, "left") if infos == "full" else (*reward_keys, "left")
 
 
 @dataclass(frozen=True)
@@ -172,7 +183,10 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._preview = np.asarray(cfg.preview_distances, dtype=np.float64)
         self._obs_low = self.layout.low.astype(np.float64)
         self._obs_high = self.layout.high.astype(np.float64)
-        self._weights = rewards.weight_array(cfg.reward)
+        self.reward_terms: tuple[str, ...] = tuple(cfg.reward)
+        """the reward terms this env weighs and reports (`reward_<term>` infos), in order"""
+        self.info_keys = info_keys(self.reward_terms, cfg.infos)
+        """every agent's info keys (the same each step)"""
         never = cfg.max_cycles + 1
         self._fire_steps = [cfg.fire_step(e.t) or never for e in cfg.schedule]
         """control step at which each schedule event fires (max_cycles + 1: never)"""
@@ -648,11 +662,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
         contacts = st.robot_contacts + st.wall_contacts
         has_ring = ring_uid[:, 0] >= 0
-        total, term_arr = rewards.compute_rows(
-            self._weights, admitted & (target == assigned), dist, spacing, ring_gap, has_ring,
-            along, desired, cfg.robot.max_speed, contacts.astype(np.float64),
-            comm.sent.astype(np.float64))
-        terms = dict(zip(rewards.TERMS, term_arr))
+        total, term_arr = rewards.compute(cfg.reward, rewards.RewardInputs(
+            admitted=admitted & (target == assigned), distance=dist, spacing=spacing,
+            ring_gap=ring_gap, has_ring=has_ring, along_speed=along, desired_speed=desired,
+            max_speed=cfg.robot.max_speed, contacts=contacts.astype(np.float64),
+            sent=comm.sent.astype(np.float64)))
+        terms = dict(zip(self.reward_terms, term_arr))
         rec = StepRecord(
             time=self._cycle * cfg.control_dt, slots=slots, position=pos, heading=head,
             velocity=vel, target=target, assigned=assigned, u=u, distance=dist,
@@ -689,7 +704,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                          rec.assigned[keep].tolist(), rec.robot_contacts[keep].tolist(),
                          rec.wall_contacts[keep].tolist(), sent[keep].tolist()]
             cols.append(repeat(False))  # left: only a departure row has it True
-            keys = INFO_KEYS if mode == "full" else LIGHT_INFO_KEYS
+            keys = self.info_keys
             info_d = {a: dict(zip(keys, row)) for a, row in zip(names, zip(*cols))}
         return obs_d, rew_d, info_d
 
@@ -698,11 +713,11 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         mode = self.cfg.infos
         if mode == "none":
             return {}
-        idle = (0.0,) * len(REWARD_INFO_KEYS)
+        idle = (0.0,) * len(self.reward_terms)
         if mode == "light":
-            return dict(zip(LIGHT_INFO_KEYS, (*idle, True)))
+            return dict(zip(self.info_keys, (*idle, True)))
         r = int(np.searchsorted(prev.slots, slot))  # slots are ascending
-        return dict(zip(INFO_KEYS, (*idle, float(prev.u[r]), float(prev.distance[r]),
+        return dict(zip(self.info_keys, (*idle, float(prev.u[r]), float(prev.distance[r]),
                                     float(prev.along_speed[r]), int(prev.target[r]),
                                     int(prev.assigned[r]), 0, 0, 0, True)))
 

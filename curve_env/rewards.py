@@ -1,89 +1,205 @@
-"""Rewards: named terms (each <= 0) times configured weights; a pure function of arrays."""
+"""Rewards: named terms (each <= 0) times configured weights; pure functions of arrays.
+
+A term is one registered function of `RewardInputs` returning (n,) values <= 0, with its default
+weight, declared in one place (`term`):
+
+    @rewards.term("heading", weight=0.0)
+    def heading(x: rewards.RewardInputs) -> NDArray:
+        '''-|sin(heading error)|, for admitted robots'''
+        ...
+
+Its weight is then looked up by name: `reward={"heading": 0.5}` in the env config (a
+`RewardWeights`), and the env reports it as the info key `reward_heading`. The built-in terms
+are `TERMS`; a config takes the terms registered when it is built.
+"""
 
 from __future__ import annotations
 
-import numba
+import math
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-from curve_env.config import RewardWeights
-
-TERMS = ("distance", "approach", "spacing", "speed", "collision", "message")
 DISTANCE_SCALE = 0.1
 """distance [m] at which the distance term reaches -1"""
 APPROACH_CLIP = 2.0
 """largest distance [m] the approach term counts"""
 
 
-def compute(
-    weights: RewardWeights,
-    admitted: NDArray[np.bool_],
-    distance: NDArray,
-    spacing: NDArray,
-    ring_gap: NDArray,
-    has_ring: NDArray[np.bool_],
-    along_speed: NDArray,
-    desired_speed: NDArray,
-    max_speed: float,
-    contacts: NDArray,
-    sent: NDArray,
-) -> tuple[NDArray, dict[str, NDArray]]:
-    """Per-robot reward (n,) and its terms {name: (n,)}.
+@dataclass(frozen=True)
+class RewardInputs:
+    """What the terms read, one row per robot (float64 and bool arrays)."""
 
-    admitted (n,): robot admitted to its target curve; distance (n,) signed distance to it [m];
-    spacing (n,) u_d [m]; ring_gap (n, 2) gaps ahead/behind [m]; has_ring (n,) another admitted
-    robot on that curve; along_speed (n,) velocity along the tangent [m/s]; desired_speed (n,)
-    [m/s]; contacts (n,) contacts this step; sent (n,) messages sent this step.
-    """
-    weights_arr = weight_array(weights)
-    gap = np.asarray(ring_gap, dtype=np.float64)
-    total, rows = _compute(
-        weights_arr, np.asarray(admitted, dtype=np.bool_), np.asarray(distance, dtype=np.float64),
-        np.asarray(spacing, dtype=np.float64), gap[:, 0].copy(), gap[:, 1].copy(),
-        np.asarray(has_ring, dtype=np.bool_), np.asarray(along_speed, dtype=np.float64),
-        np.asarray(desired_speed, dtype=np.float64), float(max_speed),
-        np.asarray(contacts, dtype=np.float64), np.asarray(sent, dtype=np.float64),
-    )
-    return total, dict(zip(TERMS, rows))
+    admitted: NDArray[np.bool_]
+    """(n,) admitted to its target curve"""
+    distance: NDArray[np.float64]
+    """(n,) signed distance to the target curve [m]"""
+    spacing: NDArray[np.float64]
+    """(n,) the target curve's spacing u_d [m]"""
+    ring_gap: NDArray[np.float64]
+    """(n, 2) arc gaps to the ring neighbours ahead and behind [m]"""
+    has_ring: NDArray[np.bool_]
+    """(n,) another admitted robot is on that curve"""
+    along_speed: NDArray[np.float64]
+    """(n,) velocity along the curve's tangent [m/s]"""
+    desired_speed: NDArray[np.float64]
+    """(n,) desired speed there [m/s]"""
+    max_speed: float
+    """the robot's top speed [m/s]"""
+    contacts: NDArray[np.float64]
+    """(n,) robot and wall contacts during the step"""
+    sent: NDArray[np.float64]
+    """(n,) messages sent during the step"""
 
 
-def compute_rows(weights: NDArray[np.float64], admitted: NDArray[np.bool_], distance: NDArray,
-                 spacing: NDArray, ring_gap: NDArray, has_ring: NDArray[np.bool_],
-                 along_speed: NDArray, desired_speed: NDArray, max_speed: float,
-                 contacts: NDArray, sent: NDArray) -> tuple[NDArray, NDArray]:
-    """`compute` for the env's own float64 arrays, `weights` (len(TERMS),) in TERMS order:
-    total (n,) and terms (len(TERMS), n)."""
-    return _compute(weights, admitted, distance, spacing, ring_gap[:, 0], ring_gap[:, 1],
-                    has_ring, along_speed, desired_speed, max_speed, contacts, sent)
+@dataclass(frozen=True)
+class Term:
+    """A registered reward term."""
+
+    name: str
+    fn: Callable[[RewardInputs], NDArray[np.float64]]
+    weight: float
+    """default weight"""
+    doc: str
 
 
-def weight_array(weights: RewardWeights) -> NDArray[np.float64]:
-    """The weights in TERMS order."""
-    return np.array([getattr(weights, name) for name in TERMS], dtype=np.float64)
+_REGISTRY: dict[str, Term] = {}
 
 
-@numba.njit(cache=True)
-def _compute(weights, admitted, distance, spacing, gap_ahead, gap_behind, has_ring, along_speed,
-             desired_speed, max_speed, contacts, sent):  # pragma: no cover
-    """Total (n,) and terms (len(TERMS), n) in TERMS order, each operation as in numpy form:
-    distance -adm min(|d|, 1) / DISTANCE_SCALE, approach -(1 - adm) min(|d|, APPROACH_CLIP),
-    spacing -adm has_ring max(0, u_d - min gap) / u_d, speed -adm |v - v_d| / v_max,
-    collision -contacts, message -sent; total = sum of weight * term in TERMS order."""
-    n = distance.shape[0]
-    terms = np.empty((6, n))
-    total = np.empty(n)
-    for r in range(n):
-        adm = 1.0 if admitted[r] else 0.0
-        absd = abs(distance[r])
-        shortfall = max(0.0, spacing[r] - min(gap_ahead[r], gap_behind[r])) / spacing[r]
-        terms[0, r] = -adm * min(absd, 1.0) / DISTANCE_SCALE
-        terms[1, r] = -(1.0 - adm) * min(absd, APPROACH_CLIP)
-        terms[2, r] = -adm * (1.0 if has_ring[r] else 0.0) * shortfall
-        terms[3, r] = -adm * abs(along_speed[r] - desired_speed[r]) / max_speed
-        terms[4, r] = -contacts[r]
-        terms[5, r] = -sent[r]
-        acc = 0.0
-        for t in range(6):
-            acc += weights[t] * terms[t, r]
-        total[r] = acc
+def term(name: str, weight: float) -> Callable:
+    """Register the decorated function `fn(RewardInputs) -> (n,) <= 0` as the term `name`
+    (an identifier, not taken) with default `weight` (finite, >= 0)."""
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"a reward term's name must be an identifier, got {name!r}")
+    if name in _REGISTRY:
+        raise ValueError(f"reward term {name!r} is already registered")
+    if (isinstance(weight, bool) or not isinstance(weight, (int, float))
+            or not math.isfinite(weight) or weight < 0):
+        raise ValueError(f"reward term {name!r}: weight must be a finite number >= 0, got {weight!r}")
+
+    def register(fn: Callable[[RewardInputs], NDArray[np.float64]]):
+        _REGISTRY[name] = Term(name, fn, float(weight), " ".join((fn.__doc__ or "").split()))
+        return fn
+
+    return register
+
+
+def registered() -> tuple[str, ...]:
+    """Names of the registered terms, in registration order."""
+    return tuple(_REGISTRY)
+
+
+def describe(name: str) -> str:
+    """The docstring of term `name`."""
+    return _REGISTRY[name].doc
+
+
+class RewardWeights(Mapping):
+    """Weights of the reward terms by name (total = sum of weight * term): every term registered
+    when it is built, each at its default weight unless given. `weights.distance` and
+    `weights["distance"]` read one. Unknown names raise ValueError naming them; `EnvConfig`
+    checks that each weight is finite and in [0, MAX_REWARD_WEIGHT]."""
+
+    __slots__ = ("_w",)
+
+    def __init__(self, **weights: Any) -> None:
+        unknown = sorted(set(weights) - _REGISTRY.keys(), key=str)
+        if unknown:
+            raise ValueError(f"reward has unknown key(s) {unknown}; allowed: {sorted(_REGISTRY)}")
+        object.__setattr__(self, "_w", {n: weights.get(n, t.weight) for n, t in _REGISTRY.items()})
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self._w[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("RewardWeights is immutable")
+
+    def __getitem__(self, name: str) -> Any:
+        return self._w[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._w)
+
+    def __len__(self) -> int:
+        return len(self._w)
+
+    def __hash__(self) -> int:
+        return hash(tuple(self._w.items()))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, RewardWeights) and self._w == other._w
+
+    def __repr__(self) -> str:
+        return f"RewardWeights({', '.join(f'{k}={v!r}' for k, v in self._w.items())})"
+
+    def __reduce__(self):
+        return (_weights, (dict(self._w),))
+
+
+def _weights(values: dict) -> RewardWeights:
+    return RewardWeights(**values)
+
+
+def compute(weights: RewardWeights, x: RewardInputs) -> tuple[NDArray, NDArray]:
+    """Total (n,) and the unweighted terms (len(weights), n) in the order of `weights`; the total
+    adds weight * term in that order."""
+    n = x.distance.shape[0]
+    terms = np.empty((len(weights), n))
+    total = np.zeros(n)
+    for i, (name, w) in enumerate(weights.items()):
+        terms[i] = _REGISTRY[name].fn(x)
+        total = total + w * terms[i]
     return total, terms
+
+
+# ------------------------------------------------------------------------ built-in terms
+def _admitted(x: RewardInputs) -> NDArray[np.float64]:
+    return x.admitted.astype(np.float64)
+
+
+@term("distance", weight=1.0)
+def distance(x: RewardInputs) -> NDArray[np.float64]:
+    """-min(|distance to the assigned curve|, 1 m) / DISTANCE_SCALE, for admitted robots"""
+    return -_admitted(x) * np.minimum(np.abs(x.distance), 1.0) / DISTANCE_SCALE
+
+
+@term("approach", weight=0.2)
+def approach(x: RewardInputs) -> NDArray[np.float64]:
+    """-min(|distance to the target curve|, APPROACH_CLIP) [m], for robots not (yet) admitted"""
+    return -(1.0 - _admitted(x)) * np.minimum(np.abs(x.distance), APPROACH_CLIP)
+
+
+@term("spacing", weight=1.0)
+def spacing(x: RewardInputs) -> NDArray[np.float64]:
+    """-shortfall of the smaller ring gap below u_d, over u_d, for admitted robots with a ring"""
+    gap = np.minimum(x.ring_gap[:, 0], x.ring_gap[:, 1])
+    shortfall = np.maximum(0.0, x.spacing - gap) / x.spacing
+    return -_admitted(x) * x.has_ring.astype(np.float64) * shortfall
+
+
+@term("speed", weight=0.5)
+def speed(x: RewardInputs) -> NDArray[np.float64]:
+    """-|along-curve speed - desired speed| / v_max, for admitted robots"""
+    return -_admitted(x) * np.abs(x.along_speed - x.desired_speed) / x.max_speed
+
+
+@term("collision", weight=1.0)
+def collision(x: RewardInputs) -> NDArray[np.float64]:
+    """-robot-robot and wall contacts during the step"""
+    return -x.contacts
+
+
+@term("message", weight=0.01)
+def message(x: RewardInputs) -> NDArray[np.float64]:
+    """-messages sent during the step"""
+    return -x.sent
+
+
+TERMS = registered()
+"""the built-in terms, in their order"""

@@ -87,7 +87,7 @@ class EnvArgs:
     max_cycles: int | None = None
     """control steps per training episode"""
     reward: list[str] | None = None
-    """reward weight override NAME=VALUE (repeatable; names in curve_env.config.RewardWeights)"""
+    """reward weight override NAME=VALUE (repeatable; names: the registered terms, curve_env.rewards)"""
     learn_comms: bool | None = None
     """the policy also drives the communication part (full Box(9) action)"""
     residual: bool | None = None

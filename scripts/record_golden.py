@@ -140,9 +140,10 @@ COUNTER_KEYS = tuple(
     for k in ([None] if f.default_factory is dataclasses.MISSING else f.default_factory())
 )
 """the numbers of `Counters`: its int fields, then each count of its dict fields"""
-FIELDS = ("agents", "obs_slots", "obs", "reward", "terminated", "truncated", "info", "slots",
-          "position", "heading", "velocity", "counters")
-"""what each step stores (the module docstring's table)"""
+FIELDS = ("agents", "slots", "position", "heading", "velocity", "obs_slots", "obs", "info",
+          "reward", "terminated", "truncated", "counters")
+"""what each step stores (the module docstring's table), the physics state before what is
+computed from it"""
 
 
 def check_pinned(name: str, scenario: dict[str, Any]) -> None:

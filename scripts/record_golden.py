@@ -264,8 +264,14 @@ def load_npz(path: Path) -> dict[str, NDArray]:
         return {k: z[k] for k in z.files}
 
 
+CODE_DIRS = ("curve_env", "baselines")
+"""the code a golden records (the env and the reference policy)"""
+
+
 def versions() -> dict[str, Any]:
-    """The versions and the commit the goldens are recorded at."""
+    """The versions the goldens are recorded with, and the code's commit: the last one that
+    changed `CODE_DIRS` (so re-recording at a commit that changed other files only gives the
+    same bytes), and whether they hold uncommitted changes."""
     def git(*args: str) -> str:
         return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
                               check=True).stdout.strip()
@@ -274,8 +280,8 @@ def versions() -> dict[str, Any]:
         "python": platform.python_version(), "machine": platform.machine(),
         "numpy": np.__version__, "pymunk": pymunk.version, "numba": numba.__version__,
         "physics_compiled_path": compiled_path_status()[0],
-        "curve_env_commit": git("rev-parse", "HEAD"),
-        "curve_env_dirty": bool(git("status", "--porcelain", "--", "curve_env", "baselines")),
+        "curve_env_commit": git("log", "-1", "--format=%H", "--", *CODE_DIRS),
+        "curve_env_dirty": bool(git("status", "--porcelain", "--", *CODE_DIRS)),
     }
 
 

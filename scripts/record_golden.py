@@ -155,7 +155,8 @@ def check_pinned(name: str, scenario: dict[str, Any]) -> None:
     if preset is not None:
         wanted.append(("preset", Preset, preset))
     for where, cls, given in wanted:
-        missing = sorted({f.name for f in dataclasses.fields(cls)} - set(given))
+        names = set(RewardWeights()) if cls is RewardWeights else {f.name for f in dataclasses.fields(cls)}
+        missing = sorted(names - set(given))
         if missing:
             raise ValueError(f"scenario {name!r}: {where} leaves {missing} to their defaults; "
                              "write every key out")

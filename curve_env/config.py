@@ -186,7 +186,10 @@ class EnvConfig:
     """control steps a radio message spends in flight beyond the next observation, in [0,
     MAX_MESSAGE_DELAY]"""
     reward: RewardWeights = field(default_factory=RewardWeights)
-    """reward term weights"""
+    """reward term weights by name (`curve_env.rewards`: the registered terms)"""
+    task: type | None = None
+    """the scenario: a `curve_env.scenario.CurveTask` subclass (None: `CurveTask`, the paper's task),
+    which owns spawning, the curves, the observation layout, the rewards and the referee"""
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> EnvConfig:
@@ -282,6 +285,12 @@ class EnvConfig:
             if not _finite(w) or not 0 <= w <= MAX_REWARD_WEIGHT:
                 raise ValueError(f"reward.{name} must be a finite weight in [0, "
                                  f"{MAX_REWARD_WEIGHT:g}], got {shown(w)}")
+        if self.task is not None:
+            from curve_env.scenario import CurveTask
+
+            if not (isinstance(self.task, type) and issubclass(self.task, CurveTask)):
+                raise ValueError(f"task must be None or a subclass of curve_env.scenario.CurveTask, "
+                                 f"got {shown(self.task)}")
         if not isinstance(self.curves, tuple) or not self.curves:
             raise ValueError("curves must name at least one curve")
         if len(self.curves) > self.max_curves:

@@ -77,25 +77,21 @@ from pettingzoo import ParallelEnv
 
 from curve_env import neighbours, observations, rewards, targets
 from curve_env.comms import CommsStep, Counters, MessageBus
-from curve_env.config import SPAWN_PAD, EnvConfig, shown
+from curve_env.config import EnvConfig, shown
 from curve_env.curves import Curve
 from curve_env.physics import World
 from curve_env.robot import wheel_limit
+from curve_env.scenario import SPAWN_CLEARANCE, SPAWN_ROUNDS, CurveTask  # noqa: F401 (old home of the SPAWN_ names)
 from curve_env.spaces import (
     ACTION_DIM,
     ActionCodec,
     DecodedActions,
     Message,
     MsgType,
-    ObsLayout,
     action_space,
 )
-from curve_env.tasks import field_at, load_tasks
+from curve_env.tasks import field_at
 
-SPAWN_CLEARANCE = 2 * SPAWN_PAD
-"""free space between spawned robots and any other robot [m] (the fit check's padding)"""
-SPAWN_ROUNDS = 200
-"""rounds of 64 random candidate poses a spawn tries at least (plus 2 per robot placed)"""
 ADD_CHUNK = 256
 """robots handed to the World per call (its overlap check is O(k * n) in memory)"""
 _NO_SLOTS = np.zeros(0, dtype=np.int64)
@@ -162,7 +158,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self.cfg = cfg
         self.render_mode = cfg.render_mode
         self.max_cycles = cfg.max_cycles
-        tasks = load_tasks(cfg.curves, cfg)
+        self.task = (cfg.task or CurveTask)(cfg)
+        """the scenario (`curve_env.scenario`): spawning, curves, layout, observation, rewards, referee"""
+        tasks = self.task.tasks
         self.curves: tuple[Curve, ...] = tasks.curves
         self.lengths, self.capacities, self.spacings = tasks.lengths, tasks.capacities, tasks.spacings
         self.fields = tasks.fields  # each implicit curve's own f (None for other kinds)
@@ -173,7 +171,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             )
         self.possible_agents = [f"robot_{i}" for i in range(cfg.max_robots)]
         self._slot_of = {a: i for i, a in enumerate(self.possible_agents)}
-        self.layout = ObsLayout.for_config(cfg, tasks)
+        self.layout = self.task.layout
         self.codec = ActionCodec(n_curves=cfg.max_curves, max_robots=max(cfg.max_robots, 1))
         self._obs_space = self.layout.space(cfg.obs_mode)
         self._act_space = action_space()
@@ -181,9 +179,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             -4.0, 4.0, shape=(max(cfg.max_robots, 1) * STATE_FIELDS,), dtype=np.float32
         )
         self._preview = np.asarray(cfg.preview_distances, dtype=np.float64)
-        self._obs_low = self.layout.low.astype(np.float64)
-        self._obs_high = self.layout.high.astype(np.float64)
-        self.reward_terms: tuple[str, ...] = tuple(cfg.reward)
+        self.reward_terms: tuple[str, ...] = self.task.reward_terms
         """the reward terms this env weighs and reports (`reward_<term>` infos), in order"""
         self.info_keys = info_keys(self.reward_terms, cfg.infos)
         """every agent's info keys (the same each step)"""
@@ -240,7 +236,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                             actuation=cfg.actuation)
         n_slots = max(cfg.max_robots, 1)
         self._bus = MessageBus(n_slots, self.capacities, cfg.comm_radius, cfg.n_inbox,
-                               cfg.claim_tolerance, protocol=cfg.protocol, referee=cfg.referee,
+                               cfg.claim_tolerance, protocol=cfg.protocol, referee=self.task.referee,
                                loss=cfg.message_loss, delay=cfg.message_delay, rng=self._rng)
         self._hint = np.zeros((n_slots, len(self.curves)))
         self._hinted = np.zeros(n_slots, dtype=bool)
@@ -485,32 +481,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return acc
 
     def _find_poses(self, k: int) -> NDArray:
-        """Up to k random positions (m, 2) [m], m <= k, clear of the robots in the world and of
-        each other by SPAWN_CLEARANCE and SPAWN_PAD from the walls; fewer only if the search
-        (SPAWN_ROUNDS + 2 k rounds of 64 candidates) finds no more."""
-        if k == 0:
-            return np.zeros((0, 2))
-        placed = self._world.live().position
-        r = self.cfg.robot.radius
-        w, h = self.cfg.arena
-        min_d = 2 * r + SPAWN_CLEARANCE
-        new = np.empty((k, 2))
-        m = 0
-        for _ in range(SPAWN_ROUNDS + 2 * k):
-            cand = self._rng.uniform((r + SPAWN_PAD, r + SPAWN_PAD),
-                                     (w - r - SPAWN_PAD, h - r - SPAWN_PAD), size=(64, 2))
-            clear = np.ones(len(cand), dtype=bool)
-            if placed.size:
-                d = np.hypot(cand[:, None, 0] - placed[None, :, 0],
-                             cand[:, None, 1] - placed[None, :, 1])
-                clear = d.min(axis=1) >= min_d
-            for p in cand[clear]:
-                if m == 0 or np.min(np.hypot(*(new[:m] - p).T)) >= min_d:
-                    new[m] = p
-                    m += 1
-                    if m == k:
-                        return new
-        return new[:m]
+        """Up to k clear positions (m, 2) [m] for robots joining now (`CurveTask.spawn`)."""
+        return self.task.spawn(self._rng, self._world.live().position, k)
 
     def _admit(self, slots: NDArray[np.int64], positions: NDArray) -> None:
         """Put robots into empty `slots` (k,) ascending at `positions` (k, 2) [m], at rest with
@@ -518,9 +490,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         k = slots.size
         if k == 0:
             return
-        headings = self._rng.uniform(-np.pi, np.pi, size=k)
-        if self.cfg.actuation == "holonomic":
-            headings = np.zeros(k)
+        headings = self.task.headings(self._rng, k)
         for i in range(0, k, ADD_CHUNK):
             self._world.add(slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK],
                             headings[i:i + ADD_CHUNK])
@@ -655,14 +625,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             curve_point=pt_all, refused=self._bus.refused[slots], inbox=comm.inbox,
             implicit_f=field_f, implicit_grad=field_grad,
         )
-        obs = observations.build_rows(inp, self.layout, self._obs_low, self._obs_high)
-        if cfg.obs_mode == "normalized":
-            obs = self.layout.normalize(obs)
+        obs = self.task.observe(inp)
         self._last_obs[slots[joined]] = obs[joined]
         along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
         contacts = st.robot_contacts + st.wall_contacts
         has_ring = ring_uid[:, 0] >= 0
-        total, term_arr = rewards.compute(cfg.reward, rewards.RewardInputs(
+        total, term_arr = self.task.reward(rewards.RewardInputs(
             admitted=admitted & (target == assigned), distance=dist, spacing=spacing,
             ring_gap=ring_gap, has_ring=has_ring, along_speed=along, desired_speed=desired,
             max_speed=cfg.robot.max_speed, contacts=contacts.astype(np.float64),

@@ -81,7 +81,7 @@ BASE = {
     "comm_radius": 0.5, "sensing_radius": 0.5, "n_neighbours": 6,
     "preview_distances": [0.02, 0.05, 0.1, 0.2], "n_inbox": 4, "obs_mode": "raw",
     "max_curves": 4, "curve_resolution": 256, "claim_tolerance": 0.05, "protocol": "paper",
-    "referee": True, "message_loss": 0.0, "message_delay": 0, "reward": REWARD,
+    "referee": True, "message_loss": 0.0, "message_delay": 0, "reward": REWARD, "task": None,
     "actuation": "unicycle", "schedule": [],
 }
 """the env settings every scenario shares unless it says otherwise: 20 Hz control [s] with 16

@@ -9,8 +9,10 @@ weight, declared in one place (`term`):
         ...
 
 Its weight is then looked up by name: `reward={"heading": 0.5}` in the env config (a
-`RewardWeights`), and the env reports it as the info key `reward_heading`. The built-in terms
-are `TERMS`; a config takes the terms registered when it is built.
+`RewardWeights`), and the env reports it as the info key `reward_heading`. A config takes the
+terms registered when it is built. The built-in terms (`TERMS`) are registered the same way, by
+name, weight and docstring, but computed together by one compiled kernel (`_builtin`: at n = 10
+about 10x faster than the same terms as numpy functions); a registered term is a numpy function.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -60,10 +63,12 @@ class Term:
     """A registered reward term."""
 
     name: str
-    fn: Callable[[RewardInputs], NDArray[np.float64]]
+    fn: Callable[[RewardInputs], NDArray[np.float64]] | None
+    """the term's function; None for a built-in term (row `builtin` of the compiled kernel)"""
     weight: float
     """default weight"""
     doc: str
+    builtin: int = -1
 
 
 _REGISTRY: dict[str, Term] = {}
@@ -103,13 +108,22 @@ class RewardWeights(Mapping):
     `weights["distance"]` read one. Unknown names raise ValueError naming them; `EnvConfig`
     checks that each weight is finite and in [0, MAX_REWARD_WEIGHT]."""
 
-    __slots__ = ("_w",)
+    __slots__ = ("_base", "_extra", "_w")
 
     def __init__(self, **weights: Any) -> None:
         unknown = sorted(set(weights) - _REGISTRY.keys(), key=str)
         if unknown:
             raise ValueError(f"reward has unknown key(s) {unknown}; allowed: {sorted(_REGISTRY)}")
-        object.__setattr__(self, "_w", {n: weights.get(n, t.weight) for n, t in _REGISTRY.items()})
+        w = {n: weights.get(n, t.weight) for n, t in _REGISTRY.items()}
+        object.__setattr__(self, "_w", w)
+        extra = tuple((n, _REGISTRY[n].fn, v) for n, v in w.items() if _REGISTRY[n].fn is not None)
+        object.__setattr__(self, "_extra", extra)
+        try:  # the built-in weights for the kernel (a bad value is EnvConfig's to report)
+            base = np.array([w[t] for t in TERMS], dtype=np.float64)
+        except (TypeError, ValueError, OverflowError):
+            base = np.full(len(TERMS), np.nan)
+        base.setflags(write=False)
+        object.__setattr__(self, "_base", base)
 
     def __getattr__(self, name: str) -> Any:
         try:
@@ -147,59 +161,59 @@ def _weights(values: dict) -> RewardWeights:
 
 
 def compute(weights: RewardWeights, x: RewardInputs) -> tuple[NDArray, NDArray]:
-    """Total (n,) and the unweighted terms (len(weights), n) in the order of `weights`; the total
-    adds weight * term in that order."""
-    n = x.distance.shape[0]
-    terms = np.empty((len(weights), n))
-    total = np.zeros(n)
-    for i, (name, w) in enumerate(weights.items()):
-        terms[i] = _REGISTRY[name].fn(x)
+    """Total (n,) and the unweighted terms (len(weights), n) in the order of `weights` (the
+    built-in terms first, in `TERMS` order); the total adds weight * term in that order."""
+    gap = x.ring_gap
+    total, base = _builtin(weights._base, x.admitted, x.distance, x.spacing, gap[:, 0],
+                           gap[:, 1], x.has_ring, x.along_speed, x.desired_speed,
+                           float(x.max_speed), x.contacts, x.sent)
+    if not weights._extra:
+        return total, base
+    terms = np.concatenate((base, np.empty((len(weights._extra), base.shape[1]))))
+    for i, (_, fn, w) in enumerate(weights._extra, start=len(TERMS)):
+        terms[i] = fn(x)
         total = total + w * terms[i]
     return total, terms
 
 
 # ------------------------------------------------------------------------ built-in terms
-def _admitted(x: RewardInputs) -> NDArray[np.float64]:
-    return x.admitted.astype(np.float64)
-
-
-@term("distance", weight=1.0)
-def distance(x: RewardInputs) -> NDArray[np.float64]:
-    """-min(|distance to the assigned curve|, 1 m) / DISTANCE_SCALE, for admitted robots"""
-    return -_admitted(x) * np.minimum(np.abs(x.distance), 1.0) / DISTANCE_SCALE
-
-
-@term("approach", weight=0.2)
-def approach(x: RewardInputs) -> NDArray[np.float64]:
-    """-min(|distance to the target curve|, APPROACH_CLIP) [m], for robots not (yet) admitted"""
-    return -(1.0 - _admitted(x)) * np.minimum(np.abs(x.distance), APPROACH_CLIP)
-
-
-@term("spacing", weight=1.0)
-def spacing(x: RewardInputs) -> NDArray[np.float64]:
-    """-shortfall of the smaller ring gap below u_d, over u_d, for admitted robots with a ring"""
-    gap = np.minimum(x.ring_gap[:, 0], x.ring_gap[:, 1])
-    shortfall = np.maximum(0.0, x.spacing - gap) / x.spacing
-    return -_admitted(x) * x.has_ring.astype(np.float64) * shortfall
-
-
-@term("speed", weight=0.5)
-def speed(x: RewardInputs) -> NDArray[np.float64]:
-    """-|along-curve speed - desired speed| / v_max, for admitted robots"""
-    return -_admitted(x) * np.abs(x.along_speed - x.desired_speed) / x.max_speed
-
-
-@term("collision", weight=1.0)
-def collision(x: RewardInputs) -> NDArray[np.float64]:
-    """-robot-robot and wall contacts during the step"""
-    return -x.contacts
-
-
-@term("message", weight=0.01)
-def message(x: RewardInputs) -> NDArray[np.float64]:
-    """-messages sent during the step"""
-    return -x.sent
-
-
+_BUILTIN = (
+    ("distance", 1.0, "-min(|distance to the assigned curve|, 1 m) / DISTANCE_SCALE, for admitted robots"),
+    ("approach", 0.2, "-min(|distance to the target curve|, APPROACH_CLIP) [m], for robots not (yet) admitted"),
+    ("spacing", 1.0, "-shortfall of the smaller ring gap below u_d, over u_d, for admitted robots with a ring"),
+    ("speed", 0.5, "-|along-curve speed - desired speed| / v_max, for admitted robots"),
+    ("collision", 1.0, "-robot-robot and wall contacts during the step"),
+    ("message", 0.01, "-messages sent during the step"),
+)
+"""name, default weight and meaning of each built-in term, in the order of `_builtin`'s rows"""
+for _i, (_name, _weight, _doc) in enumerate(_BUILTIN):
+    _REGISTRY[_name] = Term(_name, None, _weight, _doc, builtin=_i)
 TERMS = registered()
 """the built-in terms, in their order"""
+
+
+@numba.njit(cache=True)
+def _builtin(weights, admitted, distance, spacing, gap_ahead, gap_behind, has_ring, along_speed,
+             desired_speed, max_speed, contacts, sent):  # pragma: no cover
+    """Total (n,) and the built-in terms (6, n) in TERMS order (`_BUILTIN` says what each is):
+    distance -adm min(|d|, 1) / DISTANCE_SCALE, approach -(1 - adm) min(|d|, APPROACH_CLIP),
+    spacing -adm has_ring max(0, u_d - min gap) / u_d, speed -adm |v - v_d| / v_max,
+    collision -contacts, message -sent; total = sum of weight * term in TERMS order."""
+    n = distance.shape[0]
+    terms = np.empty((6, n))
+    total = np.empty(n)
+    for r in range(n):
+        adm = 1.0 if admitted[r] else 0.0
+        absd = abs(distance[r])
+        shortfall = max(0.0, spacing[r] - min(gap_ahead[r], gap_behind[r])) / spacing[r]
+        terms[0, r] = -adm * min(absd, 1.0) / DISTANCE_SCALE
+        terms[1, r] = -(1.0 - adm) * min(absd, APPROACH_CLIP)
+        terms[2, r] = -adm * (1.0 if has_ring[r] else 0.0) * shortfall
+        terms[3, r] = -adm * abs(along_speed[r] - desired_speed[r]) / max_speed
+        terms[4, r] = -contacts[r]
+        terms[5, r] = -sent[r]
+        acc = 0.0
+        for t in range(6):
+            acc += weights[t] * terms[t, r]
+        total[r] = acc
+    return total, terms

@@ -50,8 +50,8 @@ def jam_actions(env, obs, rng):
 def unclipped_episode(env: CurveTrackingEnv, policy, seed: int) -> np.ndarray:
     """All observation rows of one episode with the env's clipping switched off; `policy` is
     a ReferencePolicy or a function (env, obs, rng) -> actions."""
-    env._obs_low[:] = -np.inf
-    env._obs_high[:] = np.inf
+    env.task._low[:] = -np.inf  # the task clips the rows it builds
+    env.task._high[:] = np.inf
     obs, _ = env.reset(seed=seed)
     if isinstance(policy, ReferencePolicy):
         policy.reset()

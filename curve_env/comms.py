@@ -125,7 +125,11 @@ class MessageBus:
     def __init__(self, n_slots: int, capacities: NDArray[np.int64], comm_radius: float,
                  n_inbox: int, claim_tolerance: float, *, protocol: str = "safe",
                  referee: bool = True, loss: float = 0.0, delay: int = 0,
-                 rng: np.random.Generator | None = None) -> None:
+                 rng: np.random.Generator | list[np.random.Generator] | None = None,
+                 rng_slots: int = 0) -> None:
+        # rng_slots > 0: `rng` is a list (one generator per arena of rng_slots slots, read
+        # when a message is sent, so its owner may replace an arena's generator in the list)
+        # and slot s's messages draw from rng[s // rng_slots]
         if protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         if loss > 0.0 and rng is None:
@@ -139,6 +143,7 @@ class MessageBus:
         self.loss = float(loss)
         self.delay = int(delay)
         self._rng = rng
+        self._rng_slots = int(rng_slots)
         self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
         self.refused = np.zeros((n_slots, self.capacities.size), dtype=bool)  # (S, C)
         self.counters = Counters()
@@ -157,6 +162,17 @@ class MessageBus:
         for s in np.asarray(slots, dtype=np.int64):
             self.assigned[s] = -1
             self._end(int(s), "left")
+
+    def forget(self, slots: NDArray[np.int64]) -> None:
+        """Slots start afresh (an arena's new episode): not admitted, never refused, no open
+        attempt (dropped uncounted), no message in flight from or to them."""
+        gone = set(np.asarray(slots, dtype=np.int64).tolist())
+        self.assigned[slots] = -1
+        self.refused[slots] = False
+        for s in gone & self.open.keys():
+            del self.open[s]
+        if self._flight:
+            self._flight = deque(m for m in self._flight if m.sender not in gone and m.to not in gone)
 
     def step(self, step: int, slots: NDArray[np.int64], positions: NDArray,
              dec: DecodedActions, target: NDArray[np.int64],
@@ -192,7 +208,8 @@ class MessageBus:
             if np.hypot(*(positions[rr] - positions[r])) > self.comm_radius:
                 cnt.out_of_range += 1
                 continue
-            if self.loss > 0.0 and self._rng.random() < self.loss:
+            rng = self._rng[me // self._rng_slots] if self._rng_slots else self._rng
+            if self.loss > 0.0 and rng.random() < self.loss:
                 cnt.lost += 1
                 continue
             self._flight.append(_InFlight(step + self.delay, me, to, kind, k, j, b0, b1))
@@ -318,3 +335,11 @@ class MessageBus:
         self._end(me, "abandoned")
         self.assigned[me] = c
         self._record(Attempt(me, c, int(counts[c]), step, 1), "claimed")
+
+
+def uid_j_names_robot(kind: NDArray[np.int64], protocol: str) -> NDArray[np.bool_]:
+    """Whether the uid_j field of messages of type `kind` (n,) names a robot (REQUEST, REPLY;
+    RING under 'paper'), rather than carrying a count (RING under 'safe')."""
+    kind = np.asarray(kind)
+    names = (kind == MsgType.REQUEST) | (kind == MsgType.REPLY)
+    return names | (kind == MsgType.RING) if protocol == "paper" else names

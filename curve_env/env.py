@@ -75,27 +75,19 @@ from gymnasium.utils import EzPickle, seeding
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from curve_env import neighbours, observations, rewards, targets
-from curve_env.comms import CommsStep, Counters, MessageBus
+from curve_env import rewards
+from curve_env.comms import Counters, MessageBus
 from curve_env.config import EnvConfig, shown
 from curve_env.curves import Curve
 from curve_env.physics import World
-from curve_env.robot import wheel_limit
+from curve_env.pipeline import Measured, Observed, Pipeline
+from curve_env.robot import drive_commands
 from curve_env.scenario import SPAWN_CLEARANCE, SPAWN_ROUNDS, CurveTask  # noqa: F401 (old home of the SPAWN_ names)
-from curve_env.spaces import (
-    ACTION_DIM,
-    ActionCodec,
-    DecodedActions,
-    Message,
-    MsgType,
-    action_space,
-)
-from curve_env.tasks import field_at
+from curve_env.schedule import NO_SLOTS, SchedulePlan, ScheduleRun
+from curve_env.spaces import ACTION_DIM, ActionCodec, Message, action_space
 
 ADD_CHUNK = 256
 """robots handed to the World per call (its overlap check is O(k * n) in memory)"""
-_NO_SLOTS = np.zeros(0, dtype=np.int64)
-_NO_SLOTS.setflags(write=False)
 STATE_FIELDS = 8
 """per slot in `state()`: alive, x, y, cos heading, sin heading, vx, vy, assigned curve"""
 REWARD_INFO_KEYS = tuple(f"reward_{t}" for t in rewards.TERMS)
@@ -183,18 +175,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         """the reward terms this env weighs and reports (`reward_<term>` infos), in order"""
         self.info_keys = info_keys(self.reward_terms, cfg.infos)
         """every agent's info keys (the same each step)"""
-        never = cfg.max_cycles + 1
-        self._fire_steps = [cfg.fire_step(e.t) or never for e in cfg.schedule]
-        """control step at which each schedule event fires (max_cycles + 1: never)"""
-        self._join_base = np.cumsum([cfg.n_robots] + [e.add for e in cfg.schedule]).tolist()
-        """slot of each event's first joiner; the last entry is add_robots' first slot"""
-        self._named_at = {self._slot_of[n]: i for i, e in enumerate(cfg.schedule)
-                          if isinstance(e.remove, tuple) and self._fire_steps[i] < never
-                          for n in e.remove}
-        """slot -> index of the schedule event (one that fires) that removes it by name"""
+        self._plan = SchedulePlan.for_config(cfg)
+        """the schedule as control steps and slots (`curve_env.schedule`)"""
         self.agents: list[str] = []
         self._world: World | None = None
         self._bus: MessageBus | None = None
+        self._pipe: Pipeline | None = None
         self._ended = False
         self._renderer = None
         self._rng: np.random.Generator | None = None
@@ -234,20 +220,12 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._world = World(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
                             control_dt=cfg.control_dt, substeps=cfg.substeps,
                             actuation=cfg.actuation)
-        n_slots = max(cfg.max_robots, 1)
-        self._bus = MessageBus(n_slots, self.capacities, cfg.comm_radius, cfg.n_inbox,
-                               cfg.claim_tolerance, protocol=cfg.protocol, referee=self.task.referee,
-                               loss=cfg.message_loss, delay=cfg.message_delay, rng=self._rng)
-        self._hint = np.zeros((n_slots, len(self.curves)))
-        self._hinted = np.zeros(n_slots, dtype=bool)
-        self._target = np.full(n_slots, -1, dtype=np.int64)
-        self._last_obs = np.zeros((n_slots, self.layout.size), dtype=np.float32)
-        self._next_slot = self._join_base[-1]  # add_robots' next name
+        self._pipe = Pipeline(self.task, 1, [self._rng])
+        self._bus = self._pipe.bus
+        self._next_slot = self._plan.join_base[-1]  # add_robots' next name
         self._cycle = 0
         self._ended = False
-        self._event_i = 0  # the next schedule event
-        self._reserved = dict(self._named_at)  # slots a not yet fired event removes by name
-        self._waiting: list[int] = []  # scheduled joiners' slots still without a clear pose
+        self._schedule = ScheduleRun(self._plan)
         self._pending_leave: list[int] = []
         self.agents = []
         slots = np.arange(cfg.n_robots, dtype=np.int64)
@@ -272,14 +250,14 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             self._bus.leave(np.asarray(leavers, dtype=np.int64))
         slots = self._world.slots  # == the acting robots' slots, ascending
         dec = self.codec.decode(act)
-        self._world.step_live(self._commands(dec.motion))
+        self._world.step_live(drive_commands(dec.motion, self.cfg.robot, self.cfg.actuation))
         self._cycle += 1
         scheduled_leavers = self._apply_schedule()
         prev = self.record  # the leavers' last step
         obs, rew, infos = self._observe((slots, dec))
         for s in leavers:
             name = self.possible_agents[s]
-            obs[name] = self._obs_out(self._last_obs[s].copy())
+            obs[name] = self._obs_out(self._pipe.last_obs[s].copy())
             rew[name] = 0.0
             infos[name] = self._departure_info(s, prev)
         gone = (set(leavers) | {int(s) for s in scheduled_leavers}
@@ -322,7 +300,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                 "left (names are never reused in an episode, and the schedule's joiners keep "
                 "theirs)")
         k = int(k)
-        present = self._world.slots.size + len(self._waiting)
+        present = self._world.slots.size + len(self._schedule.waiting)
         if present + k > self.cfg.fit_capacity():
             raise ValueError(
                 f"add_robots({k}): {present + k} robots would not fit in the arena (at most "
@@ -355,9 +333,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             if name not in alive or slot in self._pending_leave or slot in slots:
                 raise ValueError(f"remove_robots: agent {name!r} is not alive (or is given "
                                  "twice, or already leaves at the next step)")
-            if slot in self._reserved:
+            if slot in self._schedule.reserved:
                 raise ValueError(
-                    f"remove_robots: agent {name!r} is removed by schedule[{self._reserved[slot]}]"
+                    f"remove_robots: agent {name!r} is removed by schedule[{self._schedule.reserved[slot]}]"
                     " (a scheduled removal by name always finds its robot)")
             slots.append(slot)
         self._pending_leave.extend(slots)
@@ -468,18 +446,6 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             out[r] = a
         return out
 
-    def _commands(self, motion: NDArray) -> NDArray:
-        """World commands (n, 2) of the acting robots from their motion actions (n, 2)."""
-        robot = self.cfg.robot
-        if self.cfg.actuation == "unicycle":
-            v, w = wheel_limit(motion[:, 0] * robot.max_speed, motion[:, 1] * robot.max_omega, robot)
-            return np.stack((v, w), axis=1)
-        acc = motion * robot.max_accel
-        norm = np.hypot(acc[:, 0], acc[:, 1])
-        over = norm > robot.max_accel
-        acc[over] *= (robot.max_accel / norm[over])[:, None]
-        return acc
-
     def _find_poses(self, k: int) -> NDArray:
         """Up to k clear positions (m, 2) [m] for robots joining now (`CurveTask.spawn`)."""
         return self.task.spawn(self._rng, self._world.live().position, k)
@@ -494,70 +460,24 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         for i in range(0, k, ADD_CHUNK):
             self._world.add(slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK],
                             headings[i:i + ADD_CHUNK])
-        self._hinted[slots] = False
+        self._pipe.joined(slots)
         self.agents = sorted(self.agents + [self.possible_agents[s] for s in slots],
                              key=self._slot_of.__getitem__)
 
-    def _place_waiting(self) -> None:
-        """Admit the waiting scheduled joiners, in order, as far as clear poses are found."""
-        poses = self._find_poses(len(self._waiting))
+    def _place(self, slots: NDArray[np.int64]) -> int:
+        """Admit the first of `slots` (scheduled joiners) as far as clear poses are found;
+        returns how many."""
+        poses = self._find_poses(slots.size)
         if len(poses):
-            self._admit(np.asarray(self._waiting[:len(poses)], dtype=np.int64), poses)
-            del self._waiting[:len(poses)]
+            self._admit(slots[:len(poses)], poses)
+        return len(poses)
 
     def _apply_schedule(self) -> NDArray[np.int64]:
         """Run the schedule's events due at this step (`ScheduleEvent` gives the semantics):
         admit joiners, return the slots of the leavers (still in the world)."""
-        if self._waiting:
-            self._place_waiting()
-        events, fire = self.cfg.schedule, self._fire_steps
-        leaving: list[int] = []
-        while self._event_i < len(events) and fire[self._event_i] <= self._cycle:
-            i, ev = self._event_i, events[self._event_i]
-            self._event_i += 1
-            if isinstance(ev.remove, tuple):
-                for name in ev.remove:
-                    slot = self._slot_of[name]
-                    del self._reserved[slot]
-                    if slot in self._waiting:
-                        self._waiting.remove(slot)  # never placed: its join is cancelled
-                    else:
-                        leaving.append(slot)
-            elif ev.remove:
-                gone = set(leaving)
-                alive = [s for s in self._world.slots.tolist()
-                         if s not in gone and s not in self._reserved]
-                k = min(ev.remove, len(alive))
-                leaving += [int(s) for s in self._rng.choice(alive, size=k, replace=False)]
-            if ev.add:
-                self._waiting.extend(range(self._join_base[i], self._join_base[i + 1]))
-                self._place_waiting()
-        return np.asarray(sorted(leaving), dtype=np.int64) if leaving else _NO_SLOTS
-
-    def _project_all(self, slots: NDArray[np.int64], pos: NDArray):
-        """Projection of every robot onto every curve, warm-started from the last step's u
-        (`_hint`, which the caller updates): u (n, C), distance (n, C), point (n, C, 2),
-        tangent (n, C, 2)."""
-        hinted = self._hinted[slots]
-        cols = [self._project_curve(curve, ci, slots, pos, hinted)
-                for ci, curve in enumerate(self.curves)]
-        return tuple(np.stack(col, axis=1) for col in zip(*cols))
-
-    def _project_curve(self, curve: Curve, ci: int, slots: NDArray[np.int64], pos: NDArray,
-                       hinted: NDArray[np.bool_]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        """(u, distance, point, tangent) of every row on curve `ci`: rows with a hint tracked
-        from their last u, the others (joiners, the first step) by the global search."""
-        if hinted.all():
-            return curve.track(pos, self._hint[slots, ci])
-        fresh = curve.project(pos[~hinted])
-        if not hinted.any():
-            return fresh.u, fresh.distance, fresh.point, fresh.tangent
-        n = slots.size
-        out = (np.empty(n), np.empty(n), np.empty((n, 2)), np.empty((n, 2)))
-        tracked = curve.track(pos[hinted], self._hint[slots[hinted], ci])
-        for arr, t, f in zip(out, tracked, (fresh.u, fresh.distance, fresh.point, fresh.tangent)):
-            arr[hinted], arr[~hinted] = t, f
-        return out
+        if not self._schedule.pending(self._cycle):
+            return NO_SLOTS
+        return self._schedule.apply(self._cycle, self._rng, lambda: self._world.slots, self._place)
 
     def _observe(self, acted, only=None):
         """Observe every alive robot; `acted` = (slots, DecodedActions) of this step's actors.
@@ -566,88 +486,26 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         (`acted` None) observe without stepping the bus: nobody has sent anything, and
         `add_robots` (`only` = the joiners' slots) changes the stored state of no robot but the
         joiners (their target, last observation) and keeps the last step's `record`."""
-        cfg = self.cfg
         st = self._world.live()
+        out: Observed = self._pipe.observe(Measured.of(np.zeros(1, dtype=np.int64), [st]),
+                                           self._cycle, acted, only)
         slots = st.slots
-        n = slots.size
-        pos, head, vel = st.position, st.heading, st.velocity
-        u_all, d_all, pt_all, tg_all = self._project_all(slots, pos)
-        rows = np.arange(n)
-        if acted is not None and np.array_equal(acted[0], slots):
-            dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
-        elif acted is not None:
-            dec = _default_decoded(n)
-            row_of = np.full(max(cfg.max_robots, 1), -1, dtype=np.int64)
-            row_of[slots] = rows
-            ar = row_of[acted[0]]
-            keep = ar >= 0
-            dec = _scatter_decoded(dec, ar[keep], acted[1], keep)
-        else:
-            dec = _default_decoded(n)
-        assigned_before = self._bus.assigned[slots]
-        pre = targets.choose(dec.target, len(self.curves), assigned_before, self._target[slots],
-                             d_all)
-        if acted is not None:
-            comm = self._bus.step(self._cycle, slots, pos, dec, pre, d_all[rows, pre])
-        else:  # nothing sent: empty inboxes (messages in flight arrive at the next step)
-            comm = CommsStep(inbox=np.zeros((n, cfg.n_inbox, 7), dtype=np.float32),
-                             sent=np.zeros(n, dtype=np.int64), links=np.zeros((0, 3), dtype=np.int64))
-        assigned = self._bus.assigned[slots]
-        target = np.where(assigned >= 0, assigned, pre)
-        joined = slice(None) if only is None else np.isin(slots, only)
-        self._hint[slots[joined]] = u_all[joined]
-        self._hinted[slots[joined]] = True
-        self._target[slots[joined]] = target[joined]
-        u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
-        curvature = np.zeros(n)
-        speed_scale = np.ones(n)
-        preview = np.zeros((n, self._preview.size, 2))
-        for ci, curve in enumerate(self.curves):
-            m = target == ci
-            if m.all():
-                m = slice(None)  # every robot on this curve: views instead of masked copies
-            elif not m.any():
-                continue
-            curvature[m], preview[m] = curve.curvature_and_points(u[m], self._preview)
-            speed_scale[m] = curve.speed_scale(u[m])
-        admitted = assigned >= 0
-        ring_uid, ring_gap = neighbours.ring_rows(target, u, admitted, self.lengths, slots)
-        nb_rows, _ = neighbours.nearest(pos, cfg.n_neighbours, cfg.sensing_radius)
-        desired = cfg.desired_speed * speed_scale
-        spacing = self.spacings[target]
-        field_f, field_grad = field_at(self.fields, target, pos)
-        inp = observations.ObsInputs(
-            uid=slots, position=pos, heading=head, velocity=vel,
-            angular_velocity=st.angular_velocity, target=target, assigned=assigned,
-            distance=dist, point=point, tangent=tangent, curvature=curvature,
-            desired_speed=desired, spacing=spacing, ring_gap=ring_gap,
-            ring_uid=ring_uid, preview=preview, neighbour_rows=nb_rows, curve_distance=d_all,
-            curve_point=pt_all, refused=self._bus.refused[slots], inbox=comm.inbox,
-            implicit_f=field_f, implicit_grad=field_grad,
-        )
-        obs = self.task.observe(inp)
-        self._last_obs[slots[joined]] = obs[joined]
-        along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
-        contacts = st.robot_contacts + st.wall_contacts
-        has_ring = ring_uid[:, 0] >= 0
-        total, term_arr = self.task.reward(rewards.RewardInputs(
-            admitted=admitted & (target == assigned), distance=dist, spacing=spacing,
-            ring_gap=ring_gap, has_ring=has_ring, along_speed=along, desired_speed=desired,
-            max_speed=cfg.robot.max_speed, contacts=contacts.astype(np.float64),
-            sent=comm.sent.astype(np.float64)))
-        terms = dict(zip(self.reward_terms, term_arr))
+        terms = dict(zip(self.reward_terms, out.terms))
         rec = StepRecord(
-            time=self._cycle * cfg.control_dt, slots=slots, position=pos, heading=head,
-            velocity=vel, target=target, assigned=assigned, u=u, distance=dist,
-            along_speed=along, desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
+            time=self._cycle * self.cfg.control_dt, slots=slots, position=st.position,
+            heading=st.heading, velocity=st.velocity, target=out.target, assigned=out.assigned,
+            u=out.u, distance=out.distance, along_speed=out.along_speed,
+            desired_speed=out.desired_speed, ring_gap=out.ring_gap, has_ring=out.has_ring,
             robot_contacts=st.robot_contacts, wall_contacts=st.wall_contacts,
-            reward=total, terms=terms, links=comm.links,
+            reward=out.reward, terms=terms, links=out.links,
         )
         if only is None:
             self.record = rec
-        keep = rows[joined]
-        obs_d, rew_d, info_d = self._agent_dicts(keep, obs, rec, term_arr, comm.sent)
-        if cfg.obs_mode == "dict":
+            keep = np.arange(slots.size)
+        else:
+            keep = np.flatnonzero(np.isin(slots, only))
+        obs_d, rew_d, info_d = self._agent_dicts(keep, out.obs, rec, out.terms, out.sent)
+        if self.cfg.obs_mode == "dict":
             obs_d = {a: self.layout.as_dict(o) for a, o in obs_d.items()}
         return obs_d, rew_d, info_d
 
@@ -689,21 +547,3 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                                     float(prev.along_speed[r]), int(prev.target[r]),
                                     int(prev.assigned[r]), 0, 0, 0, True)))
 
-
-def _default_decoded(n: int) -> DecodedActions:
-    """Decoded 'do nothing' actions for n robots (joiners act from the next step on)."""
-    z = np.zeros(n, dtype=np.int64)
-    f = np.zeros(n, dtype=bool)
-    return DecodedActions(motion=np.zeros((n, 2)), target=z - 1, msg_type=z + int(MsgType.NONE),
-                          to=z - 1, uid_k=z - 1, uid_j=z - 1, b0=f, b1=f.copy())
-
-
-def _scatter_decoded(base: DecodedActions, rows: NDArray, dec: DecodedActions,
-                     keep: NDArray) -> DecodedActions:
-    """`base` with rows `rows` replaced by the kept entries of `dec`."""
-    out = {}
-    for name in base.__dataclass_fields__:
-        arr = getattr(base, name).copy()
-        arr[rows] = getattr(dec, name)[keep]
-        out[name] = arr
-    return DecodedActions(**out)

@@ -185,3 +185,50 @@ def _ring(target, u, admitted, lengths):  # pragma: no cover
             gap_a[r] = (u[a_row] - u[r]) % length
             gap_b[r] = (u[r] - u[b_row]) % length
     return ahead, behind, gap_a, gap_b
+
+
+def nearest_grouped(positions: NDArray[np.float64], starts: NDArray[np.int64], k: int,
+                    radius: float) -> NDArray[np.int64]:
+    """`nearest` within each group of rows (an arena): group g is rows starts[g]:starts[g + 1]
+    of `positions` (n, 2) [m] (float64, C-contiguous), `starts` (G + 1,) ascending. Returns
+    the neighbours' rows (n, k) (indices into all n rows, -1 where absent), each group's rows
+    exactly those `nearest` gives it alone: no robot sees another group's."""
+    return _grouped_nearest(positions, starts, int(k), float(radius))
+
+
+@numba.njit(cache=True)
+def _grouped_nearest(p, starts, k, radius):  # pragma: no cover
+    out = np.full((p.shape[0], k), -1, dtype=np.int64)
+    for g in range(starts.shape[0] - 1):
+        a, b = starts[g], starts[g + 1]
+        if b - a <= 1:
+            continue
+        rows, _ = _grid_nearest(p[a:b], k, radius)
+        for i in range(b - a):
+            for q in range(k):
+                if rows[i, q] >= 0:
+                    out[a + i, q] = rows[i, q] + a
+    return out
+
+
+def ring_rows_grouped(target: NDArray[np.int64], u: NDArray[np.float64],
+                      admitted: NDArray[np.bool_], lengths: NDArray[np.float64],
+                      uid: NDArray[np.int64], starts: NDArray[np.int64]
+                      ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """`ring_rows` within each group of rows (an arena, rows starts[g]:starts[g + 1]): rings
+    are made of one group's robots only, `target` (n,) indexes the group's curves `lengths`
+    (C,) [m], `uid` (n,) names each row within its group."""
+    return _grouped_ring(target, u, admitted, lengths, uid, starts)
+
+
+@numba.njit(cache=True)
+def _grouped_ring(target, u, admitted, lengths, uid, starts):  # pragma: no cover
+    n = target.shape[0]
+    ring_uid = np.empty((n, 2), dtype=np.int64)
+    ring_gap = np.empty((n, 2))
+    for g in range(starts.shape[0] - 1):
+        a, b = starts[g], starts[g + 1]
+        if b > a:
+            ring_uid[a:b], ring_gap[a:b] = _ring_uid(target[a:b], u[a:b], admitted[a:b],
+                                                     lengths, uid[a:b])
+    return ring_uid, ring_gap

@@ -120,3 +120,17 @@ def _wheel_limit(v, omega, max_speed, half_axle):  # pragma: no cover
     for i in range(v.shape[0]):
         v_out[i], omega_out[i] = wheel_limit_one(v[i], omega[i], max_speed, half_axle)
     return v_out, omega_out
+
+
+def drive_commands(motion: NDArray, robot: RobotParams, actuation: str) -> NDArray:
+    """Physics commands (n, 2) from normalised motion actions (n, 2) in [-1, 1]: unicycle
+    (v [m/s], omega [rad/s]) scaled so neither wheel exceeds its limit, holonomic (ax, ay)
+    [m/s^2] with |a| <= max_accel."""
+    if actuation == "unicycle":
+        v, w = wheel_limit(motion[:, 0] * robot.max_speed, motion[:, 1] * robot.max_omega, robot)
+        return np.stack((v, w), axis=1)
+    acc = motion * robot.max_accel
+    norm = np.hypot(acc[:, 0], acc[:, 1])
+    over = norm > robot.max_accel
+    acc[over] *= (robot.max_accel / norm[over])[:, None]
+    return acc

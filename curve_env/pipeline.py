@@ -1,0 +1,306 @@
+"""The measure -> communicate -> observe -> reward phases of a step, over the robots of B arenas.
+
+One implementation for every front end: `CurveTrackingEnv` runs it with B = 1 arena,
+`curve_env.batched_env.BatchedCurveEnv` with B arenas. Rows are the alive robots of every arena,
+arena-major, slots ascending within an arena; a robot's global row is arena * S + slot (S slots
+per arena). Arenas never see each other, without a loop over arenas in Python:
+
+- neighbours (sensing) and rings are searched within each arena's rows by compiled kernels
+  (`neighbours.nearest_grouped`, `neighbours.ring_rows_grouped`);
+- one `MessageBus` carries every arena's messages over B * S slots and B * C curves (arena b's
+  curve c is b * C + c): the uids in actions (local slots) become global rows before the bus
+  and the inbox's uids local again after it, so a message only ever reaches, and a claim only
+  ever counts, robots of its own arena (the bus compares positions of those only, so local
+  positions are enough);
+- observations use local positions and local uids, as a single arena does.
+
+The per-robot memory between steps (projection hints, target curves, last observations) is held
+here, indexed by global row. Message loss draws from each arena's own generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from curve_env import neighbours, observations, rewards, targets
+from curve_env.comms import CommsStep, MessageBus, uid_j_names_robot
+from curve_env.curves import Curve
+from curve_env.physics import LiveState
+from curve_env.scenario import CurveTask
+from curve_env.spaces import DecodedActions, MsgType
+from curve_env.tasks import field_at
+
+
+@dataclass(frozen=True)
+class Measured:
+    """The robots' state after the physics step; rows = alive robots, arena-major."""
+
+    arena: NDArray[np.int64]  # (n,) arena of each row
+    slot: NDArray[np.int64]  # (n,) slot (local uid) of each row, ascending within an arena
+    position: NDArray[np.float64]  # (n, 2) arena frame [m]
+    heading: NDArray[np.float64]  # (n,) [rad]
+    velocity: NDArray[np.float64]  # (n, 2) [m/s]
+    angular_velocity: NDArray[np.float64]  # (n,) [rad/s]
+    robot_contacts: NDArray[np.int64]  # (n,) during the step
+    wall_contacts: NDArray[np.int64]  # (n,)
+
+    @classmethod
+    def of(cls, arenas: NDArray[np.int64], lives: list[LiveState]) -> Measured:
+        """The rows of the worlds' live states `lives`, one per arena of `arenas` (ascending)."""
+        if len(lives) == 1:
+            st = lives[0]
+            return cls(arena=np.full(st.slots.size, int(arenas[0]), dtype=np.int64),
+                       slot=st.slots, position=st.position, heading=st.heading,
+                       velocity=st.velocity, angular_velocity=st.angular_velocity,
+                       robot_contacts=st.robot_contacts, wall_contacts=st.wall_contacts)
+        sizes = [st.slots.size for st in lives]
+        return cls(
+            arena=np.repeat(np.asarray(arenas, dtype=np.int64), sizes),
+            slot=np.concatenate([st.slots for st in lives]),
+            position=np.concatenate([st.position for st in lives]),
+            heading=np.concatenate([st.heading for st in lives]),
+            velocity=np.concatenate([st.velocity for st in lives]),
+            angular_velocity=np.concatenate([st.angular_velocity for st in lives]),
+            robot_contacts=np.concatenate([st.robot_contacts for st in lives]),
+            wall_contacts=np.concatenate([st.wall_contacts for st in lives]),
+        )
+
+
+@dataclass(frozen=True)
+class Observed:
+    """What the phases produced for the rows of a `Measured`."""
+
+    rows: NDArray[np.int64]  # (n,) global rows
+    obs: NDArray[np.float32]  # (n, D)
+    reward: NDArray[np.float64]  # (n,)
+    terms: NDArray[np.float64]  # (T, n) unweighted, in the task's `reward_terms` order
+    target: NDArray[np.int64]  # (n,) target curve (local index)
+    assigned: NDArray[np.int64]  # (n,) admitted curve (local index), -1 none
+    u: NDArray[np.float64]  # (n,) arc length on the target curve [m]
+    distance: NDArray[np.float64]  # (n,) signed distance to it [m]
+    along_speed: NDArray[np.float64]  # (n,) [m/s]
+    desired_speed: NDArray[np.float64]  # (n,) [m/s]
+    ring_gap: NDArray[np.float64]  # (n, 2) [m]
+    has_ring: NDArray[np.bool_]  # (n,)
+    sent: NDArray[np.int64]  # (n,) messages sent this step
+    links: NDArray[np.int64]  # (m, 3) sender row, receiver row, message type
+
+
+class Pipeline:
+    """The step's phases after physics for B arenas of S slots each (one task, one bus)."""
+
+    def __init__(self, task: CurveTask, n_arenas: int, rngs: list[np.random.Generator]) -> None:
+        """`rngs` holds each arena's generator (message loss draws from it); the caller may
+        replace an arena's entry in that list when the arena starts a new episode."""
+        cfg = task.cfg
+        self.task = task
+        self.cfg = cfg
+        self.n_arenas = int(n_arenas)
+        self.n_slots = max(cfg.max_robots, 1)
+        tasks = task.tasks
+        self.curves: tuple[Curve, ...] = tasks.curves
+        self.n_curves = len(self.curves)
+        self.lengths, self.spacings, self.fields = tasks.lengths, tasks.spacings, tasks.fields
+        self.reward_terms = task.reward_terms
+        self._preview = np.asarray(cfg.preview_distances, dtype=np.float64)
+        rows = self.n_arenas * self.n_slots
+        self.bus = MessageBus(rows, np.tile(tasks.capacities, self.n_arenas), cfg.comm_radius,
+                              cfg.n_inbox, cfg.claim_tolerance, protocol=cfg.protocol,
+                              referee=task.referee, loss=cfg.message_loss,
+                              delay=cfg.message_delay, rng=rngs, rng_slots=self.n_slots)
+        """every arena's messages and admission state: slot = global row, curve = b * C + c"""
+        self.hint = np.zeros((rows, self.n_curves))
+        """each row's last arc length on every curve [m] (projection warm start)"""
+        self.hinted = np.zeros(rows, dtype=bool)
+        self.target = np.full(rows, -1, dtype=np.int64)
+        """each row's last target curve (local index), -1 none"""
+        self.last_obs = np.zeros((rows, task.layout.size), dtype=np.float32)
+        """each row's last observation"""
+
+    # ------------------------------------------------------------------ memory
+    def joined(self, rows: NDArray[np.int64]) -> None:
+        """Robots put into `rows` now: their projections start with a global search."""
+        self.hinted[rows] = False
+
+    def restart(self, arenas: NDArray[np.int64]) -> None:
+        """Arenas start a new episode: their rows forget everything (bus state included)."""
+        rows = (np.asarray(arenas, dtype=np.int64)[:, None] * self.n_slots
+                + np.arange(self.n_slots)).reshape(-1)
+        self.hint[rows] = 0.0
+        self.hinted[rows] = False
+        self.target[rows] = -1
+        self.last_obs[rows] = 0.0
+        self.bus.forget(rows)
+
+    def assigned_local(self, rows: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(n,) the curve (local index) each of global `rows` is admitted to, -1 none."""
+        a = self.bus.assigned[rows]
+        return np.where(a >= 0, a - (rows // self.n_slots) * self.n_curves, -1)
+
+    def refused_local(self, rows: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(n, C) each of global `rows` was refused by that curve (local indices)."""
+        if self.n_arenas == 1:
+            return self.bus.refused[rows]
+        cols = (rows // self.n_slots)[:, None] * self.n_curves + np.arange(self.n_curves)
+        return self.bus.refused[rows[:, None], cols]
+
+    # ------------------------------------------------------------------ phases
+    def observe(self, m: Measured, cycle: int,
+                acted: tuple[NDArray[np.int64], DecodedActions] | None,
+                only: NDArray[np.int64] | None = None) -> Observed:
+        """Measure, communicate, observe and reward every row of `m` at control step `cycle`;
+        `acted` = (global rows, DecodedActions with local uids) of this step's actors.
+
+        Only a step (`acted` given) sends and delivers messages; without it (an episode's
+        start, robots added) the inboxes are empty. The rows' memory (hints, targets, last
+        observations) is updated for every row, or for the global rows `only` if given."""
+        cfg = self.cfg
+        S, C = self.n_slots, self.n_curves
+        rows = m.arena * S + m.slot
+        n = rows.size
+        pos, head, vel = m.position, m.heading, m.velocity
+        base = m.arena * S  # (n,) the arena's first global row
+        shifted = bool(base.any())
+        starts = np.searchsorted(m.arena, np.arange(self.n_arenas + 1)).astype(np.int64)
+        u_all, d_all, pt_all, tg_all = self._project_all(rows, pos)
+        if acted is not None and np.array_equal(acted[0], rows):
+            dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
+        elif acted is not None:
+            row_of = np.full(self.n_arenas * S, -1, dtype=np.int64)
+            row_of[rows] = np.arange(n)
+            ar = row_of[acted[0]]
+            keep = ar >= 0
+            dec = _scatter_decoded(_default_decoded(n), ar[keep], acted[1], keep)
+        else:
+            dec = _default_decoded(n)
+        curve_base = m.arena * C
+        assigned_before = self.assigned_local(rows)
+        pre = targets.choose(dec.target, C, assigned_before, self.target[rows], d_all)
+        if acted is not None:
+            comm = self.bus.step(cycle, rows, pos, _uids_global(dec, base, cfg.protocol)
+                                 if shifted else dec,
+                                 pre + curve_base if shifted else pre, d_all[np.arange(n), pre])
+            if shifted:
+                _inbox_local(comm.inbox, base, cfg.protocol)
+        else:  # nothing sent: empty inboxes (messages in flight arrive at the next step)
+            comm = CommsStep(inbox=np.zeros((n, cfg.n_inbox, 7), dtype=np.float32),
+                             sent=np.zeros(n, dtype=np.int64), links=np.zeros((0, 3), dtype=np.int64))
+        assigned = self.assigned_local(rows)
+        target = np.where(assigned >= 0, assigned, pre)
+        joined = slice(None) if only is None else np.isin(rows, only)
+        self.hint[rows[joined]] = u_all[joined]
+        self.hinted[rows[joined]] = True
+        self.target[rows[joined]] = target[joined]
+        u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
+        curvature = np.zeros(n)
+        speed_scale = np.ones(n)
+        preview = np.zeros((n, self._preview.size, 2))
+        for ci, curve in enumerate(self.curves):
+            sel = target == ci
+            if sel.all():
+                sel = slice(None)  # every robot on this curve: views instead of masked copies
+            elif not sel.any():
+                continue
+            curvature[sel], preview[sel] = curve.curvature_and_points(u[sel], self._preview)
+            speed_scale[sel] = curve.speed_scale(u[sel])
+        admitted = assigned >= 0
+        ring_uid, ring_gap = neighbours.ring_rows_grouped(target, u, admitted, self.lengths,
+                                                          m.slot, starts)
+        nb_rows = neighbours.nearest_grouped(np.ascontiguousarray(pos, dtype=np.float64),
+                                             starts, cfg.n_neighbours, cfg.sensing_radius)
+        desired = cfg.desired_speed * speed_scale
+        spacing = self.spacings[target]
+        field_f, field_grad = field_at(self.fields, target, pos)
+        inp = observations.ObsInputs(
+            uid=m.slot, position=pos, heading=head, velocity=vel,
+            angular_velocity=m.angular_velocity, target=target, assigned=assigned,
+            distance=dist, point=point, tangent=tangent, curvature=curvature,
+            desired_speed=desired, spacing=spacing, ring_gap=ring_gap,
+            ring_uid=ring_uid, preview=preview, neighbour_rows=nb_rows, curve_distance=d_all,
+            curve_point=pt_all, refused=self.refused_local(rows), inbox=comm.inbox,
+            implicit_f=field_f, implicit_grad=field_grad,
+        )
+        obs = self.task.observe(inp)
+        self.last_obs[rows[joined]] = obs[joined]
+        along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
+        contacts = m.robot_contacts + m.wall_contacts
+        has_ring = ring_uid[:, 0] >= 0
+        total, term_arr = self.task.reward(rewards.RewardInputs(
+            admitted=admitted & (target == assigned), distance=dist, spacing=spacing,
+            ring_gap=ring_gap, has_ring=has_ring, along_speed=along, desired_speed=desired,
+            max_speed=cfg.robot.max_speed, contacts=contacts.astype(np.float64),
+            sent=comm.sent.astype(np.float64)))
+        return Observed(rows=rows, obs=obs, reward=total, terms=term_arr, target=target,
+                        assigned=assigned, u=u, distance=dist, along_speed=along,
+                        desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
+                        sent=comm.sent, links=comm.links)
+
+    def _project_all(self, rows: NDArray[np.int64], pos: NDArray):
+        """Projection of every row onto every curve, warm-started from the last step's u
+        (`hint`, which `observe` updates): u (n, C), distance (n, C), point (n, C, 2),
+        tangent (n, C, 2)."""
+        hinted = self.hinted[rows]
+        cols = [self._project_curve(curve, ci, rows, pos, hinted)
+                for ci, curve in enumerate(self.curves)]
+        return tuple(np.stack(col, axis=1) for col in zip(*cols))
+
+    def _project_curve(self, curve: Curve, ci: int, rows: NDArray[np.int64], pos: NDArray,
+                       hinted: NDArray[np.bool_]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """(u, distance, point, tangent) of every row on curve `ci`: rows with a hint tracked
+        from their last u, the others (joiners, an episode's first step) by the global search."""
+        if hinted.all():
+            return curve.track(pos, self.hint[rows, ci])
+        fresh = curve.project(pos[~hinted])
+        if not hinted.any():
+            return fresh.u, fresh.distance, fresh.point, fresh.tangent
+        n = rows.size
+        out = (np.empty(n), np.empty(n), np.empty((n, 2)), np.empty((n, 2)))
+        tracked = curve.track(pos[hinted], self.hint[rows[hinted], ci])
+        for arr, t, f in zip(out, tracked, (fresh.u, fresh.distance, fresh.point, fresh.tangent)):
+            arr[hinted], arr[~hinted] = t, f
+        return out
+
+
+def _uids_global(dec: DecodedActions, base: NDArray[np.int64], protocol: str) -> DecodedActions:
+    """`dec` with the uids it names (local slots) as global rows (`base` (n,): each row's
+    arena's first row); -1 (none) and counts stay as they are."""
+    names_j = uid_j_names_robot(dec.msg_type, protocol) & (dec.uid_j >= 0)
+    return replace(dec, to=np.where(dec.to >= 0, dec.to + base, dec.to),
+                   uid_k=np.where(dec.uid_k >= 0, dec.uid_k + base, dec.uid_k),
+                   uid_j=np.where(names_j, dec.uid_j + base, dec.uid_j))
+
+
+def _inbox_local(inbox: NDArray[np.float32], base: NDArray[np.int64], protocol: str) -> None:
+    """Turn the global rows the delivered messages in `inbox` (n, K, 7) name back into local
+    slots, in place (sender, uid_k, and uid_j where it names a robot)."""
+    present = inbox[..., 0] > 0.0
+    if not present.any():
+        return
+    b = base.astype(np.float32)[:, None]
+    kind = np.rint(inbox[..., 1]).astype(np.int64)
+    inbox[..., 2] -= np.where(present, b, np.float32(0.0))
+    inbox[..., 3] -= np.where(present & (inbox[..., 3] >= 0), b, np.float32(0.0))
+    names_j = present & uid_j_names_robot(kind, protocol) & (inbox[..., 4] >= 0)
+    inbox[..., 4] -= np.where(names_j, b, np.float32(0.0))
+
+
+def _default_decoded(n: int) -> DecodedActions:
+    """Decoded 'do nothing' actions for n robots (joiners act from the next step on)."""
+    z = np.zeros(n, dtype=np.int64)
+    f = np.zeros(n, dtype=bool)
+    return DecodedActions(motion=np.zeros((n, 2)), target=z - 1, msg_type=z + int(MsgType.NONE),
+                          to=z - 1, uid_k=z - 1, uid_j=z - 1, b0=f, b1=f.copy())
+
+
+def _scatter_decoded(base: DecodedActions, rows: NDArray, dec: DecodedActions,
+                     keep: NDArray) -> DecodedActions:
+    """`base` with rows `rows` replaced by the kept entries of `dec`."""
+    out = {}
+    for name in base.__dataclass_fields__:
+        arr = getattr(base, name).copy()
+        arr[rows] = getattr(dec, name)[keep]
+        out[name] = arr
+    return DecodedActions(**out)

@@ -85,6 +85,7 @@ from curve_env.robot import drive_commands
 from curve_env.scenario import SPAWN_CLEARANCE, SPAWN_ROUNDS, CurveTask  # noqa: F401 (old home of the SPAWN_ names)
 from curve_env.schedule import NO_SLOTS, SchedulePlan, ScheduleRun
 from curve_env.spaces import ACTION_DIM, ActionCodec, Message, action_space
+from curve_env.worlds import make_world
 
 ADD_CHUNK = 256
 """robots handed to the World per call (its overlap check is O(k * n) in memory)"""
@@ -108,6 +109,24 @@ def info_keys(terms: tuple[str, ...], infos: str) -> tuple[str, ...]:
         return ()
     reward_keys = tuple(f"reward_{t}" for t in terms)
     return (*reward_keys, *TRACKING_INFO_KEYS, "left") if infos == "full" else (*reward_keys, "left")
+
+
+def check_seed(seed) -> int | None:
+    """`seed` as an int (or None); ValueError unless None or an integer >= 0."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be None or an integer >= 0, got {shown(seed)}")
+    return int(seed)
+
+
+def check_comm_radius(cfg: EnvConfig, spacings: NDArray[np.float64]) -> None:
+    """The paper's assumption 4: `cfg.comm_radius` [m] at least every curve's spacing u_d [m]."""
+    if cfg.comm_radius < spacings.max():
+        raise ValueError(
+            f"comm_radius {cfg.comm_radius} m is below the spacing u_d "
+            f"{spacings.max():.3f} m (the paper's assumption 4 needs comm_radius >= u_d)"
+        )
 
 
 @dataclass(frozen=True)
@@ -156,11 +175,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self.curves: tuple[Curve, ...] = tasks.curves
         self.lengths, self.capacities, self.spacings = tasks.lengths, tasks.capacities, tasks.spacings
         self.fields = tasks.fields  # each implicit curve's own f (None for other kinds)
-        if cfg.comm_radius < self.spacings.max():
-            raise ValueError(
-                f"comm_radius {cfg.comm_radius} m is below the spacing u_d "
-                f"{self.spacings.max():.3f} m (the paper's assumption 4 needs comm_radius >= u_d)"
-            )
+        check_comm_radius(cfg, self.spacings)
         self.possible_agents = [f"robot_{i}" for i in range(cfg.max_robots)]
         self._slot_of = {a: i for i, a in enumerate(self.possible_agents)}
         self.layout = self.task.layout
@@ -206,10 +221,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode; `seed` an integer >= 0 (None: keep the generator, or draw one
         from the OS on the first reset). `options` (None or a dict) is ignored: the env has none."""
-        if seed is not None:
-            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"seed must be None or an integer >= 0, got {shown(seed)}")
-            seed = int(seed)
+        seed = check_seed(seed)
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options must be None or a dict, got {shown(options)}")
         if seed is not None or self._rng is None:
@@ -217,9 +229,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         cfg = self.cfg
         if self._world is not None:
             self._world.close()
-        self._world = World(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
-                            control_dt=cfg.control_dt, substeps=cfg.substeps,
-                            actuation=cfg.actuation)
+        self._world = make_world(cfg)
         self._pipe = Pipeline(self.task, 1, [self._rng])
         self._bus = self._pipe.bus
         self._next_slot = self._plan.join_base[-1]  # add_robots' next name

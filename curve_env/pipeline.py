@@ -86,6 +86,8 @@ class Observed:
     ring_gap: NDArray[np.float64]  # (n, 2) [m]
     has_ring: NDArray[np.bool_]  # (n,)
     sent: NDArray[np.int64]  # (n,) messages sent this step
+    robot_contacts: NDArray[np.int64]  # (n,) during the step
+    wall_contacts: NDArray[np.int64]  # (n,)
     links: NDArray[np.int64]  # (m, 3) sender row, receiver row, message type
 
 
@@ -236,7 +238,8 @@ class Pipeline:
         return Observed(rows=rows, obs=obs, reward=total, terms=term_arr, target=target,
                         assigned=assigned, u=u, distance=dist, along_speed=along,
                         desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
-                        sent=comm.sent, links=comm.links)
+                        sent=comm.sent, robot_contacts=m.robot_contacts,
+                        wall_contacts=m.wall_contacts, links=comm.links)
 
     def _project_all(self, rows: NDArray[np.int64], pos: NDArray):
         """Projection of every row onto every curve, warm-started from the last step's u

@@ -1,0 +1,318 @@
+"""B arenas of the whole curve-tracking task in one env: (B, S, ...) arrays, no agent dicts.
+
+    import curve_env
+    env = curve_env.batched_env(1024, curves=("circle", "ellipse"), n_robots=10)
+    obs, infos = env.reset(seed=0)                 # obs (B, S, D) float32
+    obs, rew, term, trunc, infos = env.step(actions)   # actions (B, S, 9)
+
+Description
+-----------
+Every arena is a `CurveTrackingEnv` episode of the same config (same curves, robots, admission
+messages, schedule of joins and leaves, unicycle or holonomic actuation), run by the same
+pipeline (`curve_env.pipeline`, with B arenas where the PettingZoo env has one) and the same
+schedule (`curve_env.schedule`). Arena b with seed s gives bitwise the observations, rewards,
+terminations and infos `CurveTrackingEnv(**config).reset(seed=s)` gives when driven by the same
+actions. S = max_robots slots per arena; slot i is the env's `robot_i`.
+
+Action Space
+------------
+(B, S, 9) float, each row the PettingZoo env's action (`curve_env.spaces`; message uids are
+slots of the robot's own arena). Rows of slots not alive are ignored; a NaN or inf in an alive
+row, a wrong shape or a non-numeric array raise ValueError naming `actions`.
+
+Observation Space
+-----------------
+(B, S, D) float32: rows of alive slots as the PettingZoo env's (`obs_mode` "raw" or
+"normalized"), zeros elsewhere. `alive` (B, S) says which slots hold a robot now.
+
+Rewards, Infos
+--------------
+rewards (B, S) float64 (0 where no robot acted). infos: for every key of `info_keys` (the env's
+per-agent keys: `reward_<term>`, and with `infos="full"` u, distance, ..., messages_sent) a
+(B, S) array, plus "alive" (B, S) bool (after the step), "ended" (B,) bool (the arena's episode
+ended at this step and it has started the next one) and, on such a step only, "final_obs"
+(B, S, D) (the ended episodes' last observations; `obs` holds the new episodes' first).
+
+Episode End
+-----------
+A robot that leaves by the schedule has termination True in the step it leaves. Every arena
+truncates after `max_cycles` steps (truncation True for its robots) and starts its next episode
+at once with a new seed, drawn in order from a generator seeded by `reset(seed)`; all arenas
+run in lockstep, so they end together. `arena_seeds` (B,) holds the seeds of the arenas'
+current episodes, `episodes` (B,) how many each has started.
+
+Arguments
+---------
+n_arenas: B >= 1; every other key is `curve_env.config.EnvConfig`'s (render_mode must be None,
+obs_mode "raw" or "normalized"; `add_robots` / `remove_robots` have no batched form).
+Message counters (`message_counters`) are totals over every arena since `reset`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
+
+from curve_env.comms import Counters
+from curve_env.config import EnvConfig, shown
+from curve_env.env import ADD_CHUNK, check_comm_radius, check_seed, info_keys
+from curve_env.pipeline import Observed, Pipeline
+from curve_env.robot import drive_commands
+from curve_env.scenario import CurveTask
+from curve_env.schedule import SchedulePlan, ScheduleRun
+from curve_env.spaces import ACTION_DIM, ActionCodec, action_space
+from curve_env.worlds import WorldStack
+
+MAX_ARENAS = 1 << 16
+"""upper bound of n_arenas (per-arena worlds and per-row arrays of B * S rows)"""
+MAX_ROWS = 1 << 24
+"""upper bound of B * S: the bus writes global rows into float32 inbox fields, exact below 2^24"""
+_INT_INFO = frozenset({"target", "assigned", "robot_contacts", "wall_contacts", "messages_sent"})
+
+
+def batched_env(n_arenas: int, **config) -> BatchedCurveEnv:
+    """`BatchedCurveEnv(n_arenas, **config)`."""
+    return BatchedCurveEnv(n_arenas, **config)
+
+
+class BatchedCurveEnv:
+    """B arenas of the curve-tracking task; see the module docstring for the specification."""
+
+    def __init__(self, n_arenas: int, **config) -> None:
+        if (isinstance(n_arenas, bool) or not isinstance(n_arenas, (int, np.integer))
+                or not 1 <= n_arenas <= MAX_ARENAS):
+            raise ValueError(f"n_arenas must be an integer in [1, {MAX_ARENAS}], got "
+                             f"{shown(n_arenas)}")
+        cfg = EnvConfig.from_kwargs(**config)
+        if cfg.render_mode is not None:
+            raise ValueError(f"render_mode: the batched env does not render, got {cfg.render_mode!r}")
+        if cfg.obs_mode == "dict":
+            raise ValueError("obs_mode: the batched env gives arrays ('raw' or 'normalized'), "
+                             "got 'dict'")
+        self.cfg = cfg
+        self.n_arenas = int(n_arenas)
+        self.n_slots = max(cfg.max_robots, 1)
+        if self.n_arenas * self.n_slots > MAX_ROWS:
+            raise ValueError(f"n_arenas={self.n_arenas} x max_robots={self.n_slots} slots exceeds "
+                             f"{MAX_ROWS} rows")
+        self.max_cycles = cfg.max_cycles
+        self.task = (cfg.task or CurveTask)(cfg)
+        tasks = self.task.tasks
+        self.curves = tasks.curves
+        self.lengths, self.capacities, self.spacings = tasks.lengths, tasks.capacities, tasks.spacings
+        self.fields = tasks.fields
+        check_comm_radius(cfg, self.spacings)
+        self.layout = self.task.layout
+        self.codec = ActionCodec(n_curves=cfg.max_curves, max_robots=self.n_slots)
+        self.single_observation_space = self.layout.space(cfg.obs_mode)
+        self.single_action_space = action_space()
+        self.reward_terms: tuple[str, ...] = self.task.reward_terms
+        self.info_keys = info_keys(self.reward_terms, cfg.infos)
+        """the per-robot info keys, each a (B, S) array in `infos`"""
+        self._plan = SchedulePlan.for_config(cfg)
+        B, S = self.n_arenas, self.n_slots
+        self.alive = np.zeros((B, S), dtype=bool)
+        """(B, S) slots holding a robot now"""
+        self.arena_seeds = np.zeros(B, dtype=np.int64)
+        """(B,) seed of each arena's current episode"""
+        self.episodes = np.zeros(B, dtype=np.int64)
+        """(B,) episodes each arena has started since `reset`"""
+        self.cycle = 0
+        """control steps of the current episodes (every arena's)"""
+        self._physics = WorldStack(cfg, B)
+        self._pipe: Pipeline | None = None
+        self._rngs: list[np.random.Generator] = []
+        self._runs: list[ScheduleRun] = []
+        self._seeder: np.random.Generator | None = None
+
+    # ----------------------------------------------------------------- API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start every arena's episode. `seed` (an integer >= 0; None: from the OS) seeds the
+        generator the arenas' seeds are drawn from; `options={"arena_seeds": (B,) ints >= 0}`
+        gives them instead. Returns (obs (B, S, D), infos)."""
+        seed = check_seed(seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be None or a dict, got {shown(options)}")
+        options = options or {}
+        if options.keys() - {"arena_seeds"}:
+            raise ValueError(f"options: unknown keys {sorted(options.keys() - {'arena_seeds'})}")
+        self._seeder = np.random.default_rng(seed)
+        if "arena_seeds" in options:
+            seeds = [check_seed(s) for s in _seed_list(options["arena_seeds"], self.n_arenas)]
+        else:
+            seeds = self._draw_seeds(self.n_arenas)
+        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self._runs = [ScheduleRun(self._plan) for _ in range(self.n_arenas)]
+        self._pipe = Pipeline(self.task, self.n_arenas, self._rngs)
+        self.episodes[:] = 0
+        self.arena_seeds[:] = seeds
+        self.cycle = 0
+        arenas = np.arange(self.n_arenas, dtype=np.int64)
+        for b in arenas.tolist():
+            self._start(b)
+        out = self._pipe.observe(self._physics.live(), 0, None)
+        obs = np.zeros((self.n_arenas * self.n_slots, self.layout.size), dtype=np.float32)
+        obs[out.rows] = out.obs
+        infos = self._infos(out)
+        infos["alive"] = self.alive.copy()
+        infos["ended"] = np.zeros(self.n_arenas, dtype=bool)
+        return obs.reshape(self.n_arenas, self.n_slots, -1), infos
+
+    def step(self, actions: NDArray):
+        """One control step of every arena; see the module docstring."""
+        if self._pipe is None:
+            raise ValueError("call reset() before step()")
+        B, S = self.n_arenas, self.n_slots
+        act = self._action_rows(actions)
+        dec = self.codec.decode(act)
+        rows = np.flatnonzero(self.alive.reshape(-1))
+        starts = np.searchsorted(rows // S, np.arange(B + 1))
+        cfg = self.cfg
+        self._physics.step(drive_commands(dec.motion, cfg.robot, cfg.actuation), starts)
+        self.cycle += 1
+        leavers = []
+        for b, run in enumerate(self._runs):
+            if run.pending(self.cycle):
+                world = self._physics.worlds[b]
+                gone = run.apply(self.cycle, self._rngs[b], lambda w=world: w.slots,
+                                 lambda slots, b=b: self._place(b, slots))
+                if gone.size:
+                    leavers.append((b, gone))
+        out = self._pipe.observe(self._physics.live(), self.cycle, (rows, dec))
+        obs = np.zeros((B * S, self.layout.size), dtype=np.float32)
+        obs[out.rows] = out.obs
+        reward = np.zeros(B * S)
+        reward[out.rows] = out.reward
+        term = np.zeros(B * S, dtype=bool)
+        for b, gone in leavers:
+            self._physics.worlds[b].remove(gone)
+            self._pipe.bus.leave(b * S + gone)
+            term[b * S + gone] = True
+        infos = self._infos(out)
+        self.alive.reshape(-1)[:] = False
+        self.alive.reshape(-1)[out.rows] = True
+        self.alive.reshape(-1)[term] = False
+        trunc = np.zeros(B * S, dtype=bool)
+        ended = np.zeros(B, dtype=bool)
+        if self.cycle >= self.max_cycles:
+            trunc[out.rows] = ~term[out.rows]
+            ended[:] = True
+            infos["final_obs"] = obs.reshape(B, S, -1).copy()
+            obs = self._restart(np.flatnonzero(ended), obs)
+        infos["alive"] = self.alive.copy()
+        infos["ended"] = ended
+        return (obs.reshape(B, S, -1), reward.reshape(B, S), term.reshape(B, S),
+                trunc.reshape(B, S), infos)
+
+    @property
+    def message_counters(self) -> Counters:
+        """Totals of the message bus over every arena since `reset`."""
+        return Counters() if self._pipe is None else self._pipe.bus.counters
+
+    def assigned(self) -> NDArray[np.int64]:
+        """(B, S) the curve each slot's robot is admitted to, -1 none (or no robot)."""
+        B, S = self.n_arenas, self.n_slots
+        if self._pipe is None:
+            return np.full((B, S), -1, dtype=np.int64)
+        rows = np.arange(B * S)
+        return np.where(self.alive.reshape(-1), self._pipe.assigned_local(rows), -1).reshape(B, S)
+
+    def close(self) -> None:
+        self._physics.close()
+
+    # ------------------------------------------------------------ internals
+    def _draw_seeds(self, k: int) -> list[int]:
+        return self._seeder.integers(0, 2**63 - 1, size=k).tolist()
+
+    def _start(self, b: int) -> None:
+        """Arena b's episode begins: a fresh world with the config's n_robots robots placed
+        by its generator (as `CurveTrackingEnv.reset` does)."""
+        n = self.cfg.n_robots
+        world = self._physics.restart(b)
+        poses = self.task.spawn(self._rngs[b], world.live().position, n)
+        if len(poses) < n:
+            raise ValueError(f"could not place n_robots={n} robots clear of each other in "
+                             f"arena {b} (seed {int(self.arena_seeds[b])})")
+        self._admit(b, np.arange(n, dtype=np.int64), poses)
+        self.episodes[b] += 1
+
+    def _admit(self, b: int, slots: NDArray[np.int64], positions: NDArray) -> None:
+        """Put robots into arena b's empty `slots` (k,) at `positions` (k, 2) [m]."""
+        k = slots.size
+        if k == 0:
+            return
+        headings = self.task.headings(self._rngs[b], k)
+        world = self._physics.worlds[b]
+        for i in range(0, k, ADD_CHUNK):
+            world.add(slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK], headings[i:i + ADD_CHUNK])
+        self._pipe.joined(b * self.n_slots + slots)
+        self.alive[b, slots] = True
+
+    def _place(self, b: int, slots: NDArray[np.int64]) -> int:
+        """Admit the first of `slots` (arena b's scheduled joiners) as far as clear poses are
+        found; returns how many."""
+        poses = self.task.spawn(self._rngs[b], self._physics.worlds[b].live().position, slots.size)
+        if len(poses):
+            self._admit(b, slots[:len(poses)], poses)
+        return len(poses)
+
+    def _restart(self, arenas: NDArray[np.int64], obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Start the next episode of `arenas` with new seeds; `obs` (B * S, D) with their rows
+        replaced by the new episodes' first observations."""
+        seeds = self._draw_seeds(arenas.size)
+        self._pipe.restart(arenas)
+        self.alive[arenas] = False
+        for b, s in zip(arenas.tolist(), seeds):
+            self._rngs[b] = seeding.np_random(s)[0]  # the bus reads the list: same generator
+            self._runs[b] = ScheduleRun(self._plan)
+            self.arena_seeds[b] = s
+            self._start(b)
+        if arenas.size == self.n_arenas:
+            self.cycle = 0
+        out = self._pipe.observe(self._physics.live(arenas), 0, None)
+        S = self.n_slots
+        rows = (arenas[:, None] * S + np.arange(S)).reshape(-1)
+        obs[rows] = 0.0
+        obs[out.rows] = out.obs
+        return obs
+
+    def _action_rows(self, actions) -> NDArray[np.float64]:
+        """The alive slots' actions (n, 9) float64, arena-major, from (B, S, 9)."""
+        B, S = self.n_arenas, self.n_slots
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"actions must be a numeric array (B, S, {ACTION_DIM}): {err}") from None
+        if a.shape != (B, S, ACTION_DIM):
+            raise ValueError(f"actions must have shape ({B}, {S}, {ACTION_DIM}), got {a.shape}")
+        rows = a.reshape(B * S, ACTION_DIM)[self.alive.reshape(-1)]
+        if not np.isfinite(rows).all():
+            bad = np.argwhere(~np.isfinite(a).all(axis=2) & self.alive)[0]
+            raise ValueError(f"actions[{bad[0]}, {bad[1]}] (an alive robot's) contains NaN or inf")
+        return rows
+
+    def _infos(self, out: Observed) -> dict[str, NDArray]:
+        """The per-robot info keys as (B, S) arrays from the rows of `out` (0 elsewhere)."""
+        B, S = self.n_arenas, self.n_slots
+        cols = dict(zip((f"reward_{t}" for t in self.reward_terms), out.terms))
+        if self.cfg.infos == "full":
+            cols.update(u=out.u, distance=out.distance, along_speed=out.along_speed,
+                        target=out.target, assigned=out.assigned,
+                        robot_contacts=out.robot_contacts, wall_contacts=out.wall_contacts,
+                        messages_sent=out.sent)
+        infos: dict[str, NDArray] = {}
+        for key in self.info_keys:
+            if key == "left":  # only remove_robots' leavers (no batched form) have it True
+                infos[key] = np.zeros((B, S), dtype=bool)
+                continue
+            arr = np.zeros(B * S, dtype=np.int64 if key in _INT_INFO else np.float64)
+            arr[out.rows] = cols[key]
+            infos[key] = arr.reshape(B, S)
+        return infos
+
+
+def _seed_list(seeds, n: int) -> list:
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__len__") or len(seeds) != n:
+        raise ValueError(f"options['arena_seeds'] must hold {n} seeds, got {shown(seeds)}")
+    return list(seeds)

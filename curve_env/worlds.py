@@ -1,0 +1,61 @@
+"""The physics of one arena as a config builds it, and of B arenas behind one small interface.
+
+`make_world(cfg)` is the one place a config becomes a physics world (`CurveTrackingEnv.reset`
+and `WorldStack` both call it). `WorldStack` is what the batched env asks of its physics: add
+and remove robots by (arena, slot), step every arena with the commands of its live robots, and
+read the live robots of every arena as one `pipeline.Measured`. Today it steps B `World`
+objects in a loop; a backend that steps all arenas in one call can take its place.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from curve_env.config import EnvConfig
+from curve_env.physics import World
+from curve_env.pipeline import Measured
+
+
+def make_world(cfg: EnvConfig) -> World:
+    """An empty arena of `cfg` (its robot, arena [m], control period [s], substeps, actuation)."""
+    return World(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
+                 control_dt=cfg.control_dt, substeps=cfg.substeps, actuation=cfg.actuation)
+
+
+class WorldStack:
+    """B arenas' physics; arena b holds slots 0 .. S-1."""
+
+    def __init__(self, cfg: EnvConfig, n_arenas: int) -> None:
+        self.cfg = cfg
+        self.n_arenas = int(n_arenas)
+        self.worlds: list[World | None] = [None] * self.n_arenas
+        self._all = np.arange(self.n_arenas, dtype=np.int64)
+
+    def restart(self, b: int) -> World:
+        """Arena b empty again (a fresh world); returns it."""
+        if self.worlds[b] is not None:
+            self.worlds[b].close()
+        self.worlds[b] = make_world(self.cfg)
+        return self.worlds[b]
+
+    def counts(self) -> NDArray[np.int64]:
+        """(B,) live robots in each arena."""
+        return np.array([w.slots.size for w in self.worlds], dtype=np.int64)
+
+    def step(self, commands: NDArray[np.float64], starts: NDArray[np.int64]) -> None:
+        """Step every arena one control period; arena b's live robots (slot order) take the
+        commands rows starts[b]:starts[b + 1] of `commands` (n, 2) (`robot.drive_commands`)."""
+        for b, world in enumerate(self.worlds):
+            world.step_live(commands[starts[b]:starts[b + 1]])
+
+    def live(self, arenas: NDArray[np.int64] | None = None) -> Measured:
+        """The live robots of `arenas` (ascending; default all) as pipeline rows."""
+        arenas = self._all if arenas is None else np.asarray(arenas, dtype=np.int64)
+        return Measured.of(arenas, [self.worlds[b].live() for b in arenas.tolist()])
+
+    def close(self) -> None:
+        for w in self.worlds:
+            if w is not None:
+                w.close()
+        self.worlds = [None] * self.n_arenas

@@ -1,0 +1,208 @@
+"""curve_env.batched_env: B arenas of the whole task, each bitwise a `CurveTrackingEnv` episode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import curve_env
+from baselines import ReferencePolicy
+from curve_env.batched_env import BatchedCurveEnv
+from curve_env.env import CurveTrackingEnv
+from curve_env.spaces import MSG_B1, MSG_TYPE
+
+TWO_CURVES = [
+    {"type": "circle", "name": "left", "center": [0.55, 0.75], "radius": 0.2, "spacing": 0.4},
+    {"type": "circle", "name": "right", "center": [1.5, 0.75], "radius": 0.2, "spacing": 0.4},
+]
+"""two disjoint circles [m] of capacity 3 each"""
+SCHEDULE = [{"t": 3.0, "add": 2}, {"t": 6.0, "remove": 2},
+            {"t": 9.0, "add": 1, "remove": ["robot_0"]}, {"t": 11.0, "remove": ["robot_7"]}]
+"""joins, random leaves and leaves by name"""
+ONE_IN_ONE_OUT = [{"t": 4.0, "add": 1}, {"t": 7.0, "remove": 1}]
+CONFIGS = {
+    "two_curves_schedule": {"curves": TWO_CURVES, "n_robots": 6, "max_robots": 9,
+                            "schedule": SCHEDULE, "max_cycles": 260, "protocol": "paper"},
+    "safe_protocol": {"curves": ["circle"], "n_robots": 6, "max_robots": 7, "max_cycles": 200,
+                      "protocol": "safe", "schedule": ONE_IN_ONE_OUT},
+    "holonomic": {"curves": ["circle"], "n_robots": 5, "max_robots": 6, "max_cycles": 200,
+                  "actuation": "holonomic", "schedule": ONE_IN_ONE_OUT},
+    "lossy_delayed": {"curves": TWO_CURVES, "n_robots": 6, "max_robots": 9, "max_cycles": 200,
+                      "message_loss": 0.3, "message_delay": 2, "schedule": SCHEDULE[:2]},
+}
+"""each run for 3 arenas under the reference policy: every arena's robots exchange ring
+messages and get admitted"""
+
+
+def single_envs(cfg: dict, seeds) -> list[tuple[CurveTrackingEnv, ReferencePolicy, dict]]:
+    """One reset single env, its reference policy and first observations per seed."""
+    out = []
+    for s in seeds:
+        env = CurveTrackingEnv(**cfg)
+        obs, _ = env.reset(seed=int(s))
+        policy = ReferencePolicy(env)
+        out.append((env, policy, obs))
+    return out
+
+
+def messy(actions: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """`actions` (n, 9) with a random fifth of the rows' message fields (type .. b1) random:
+    messages to random uids, most of them malformed, all of them carried by the bus."""
+    out = actions.copy()
+    rows = rng.random(len(out)) < 0.2
+    out[rows, MSG_TYPE:MSG_B1 + 1] = rng.uniform(-1, 1, (rows.sum(), MSG_B1 + 1 - MSG_TYPE))
+    return out
+
+
+def assert_arena_equals(env_out: tuple, benv_out: tuple, b: int, final: bool, keys) -> None:
+    """The single env's step (obs, rew, term, trunc, infos dicts) is arena b of the batched
+    env's (arrays), bitwise; `final`: the episode's last step (observations in final_obs)."""
+    obs, rew, term, trunc, infos = env_out
+    bobs, brew, bterm, btrunc, binfos = benv_out
+    if final:
+        bobs = binfos["final_obs"]
+    slots = sorted(int(a.split("_")[1]) for a in obs)
+    shown = (binfos["alive"][b] | bterm[b]) if not final else (btrunc[b] | bterm[b])
+    assert slots == np.flatnonzero(shown).tolist()
+    for a in obs:
+        i = int(a.split("_")[1])
+        assert obs[a].tobytes() == bobs[b, i].tobytes(), (a, obs[a], bobs[b, i])
+        assert rew[a] == brew[b, i] and np.float64(rew[a]).tobytes() == brew[b, i].tobytes()
+        assert term[a] == bterm[b, i] and trunc[a] == btrunc[b, i]
+        for k in keys:
+            assert infos[a][k] == binfos[k][b, i], (a, k)
+            assert np.asarray(infos[a][k]).dtype.kind == binfos[k].dtype.kind or k == "left"
+
+
+def run_both(cfg: dict, n_arenas: int, seed: int, noise: bool, extra_steps: int = 0):
+    """Drive `batched_env(n_arenas, **cfg)` and one single env per arena (seeded with the
+    arena's seed) with the single envs' reference actions; compare every step. Returns the
+    batched env and the single envs."""
+    benv = curve_env.batched_env(n_arenas, **cfg)
+    bobs, _binfos = benv.reset(seed=seed)
+    singles = single_envs(cfg, benv.arena_seeds)
+    for b, (env, _, obs) in enumerate(singles):
+        for a, o in obs.items():
+            assert o.tobytes() == bobs[b, int(a.split("_")[1])].tobytes()
+    rng = np.random.default_rng(seed)
+    S = benv.n_slots
+    for t in range(cfg["max_cycles"]):
+        actions = np.full((n_arenas, S, 9), np.nan)  # dead slots' NaN must be ignored
+        for b, (env, policy, obs) in enumerate(singles):
+            act = policy(obs)
+            names = list(act)
+            rows = np.array([act[a] for a in names], dtype=np.float64).reshape(-1, 9)
+            if noise:
+                rows = messy(rows, rng)
+            for a, r in zip(names, rows):
+                actions[b, int(a.split("_")[1])] = r
+            singles[b] = (env, policy, dict(zip(names, rows)))
+        bout = benv.step(actions)
+        for b, (env, policy, act) in enumerate(singles):
+            out = env.step(act)
+            assert_arena_equals(out, bout, b, t == cfg["max_cycles"] - 1, env.info_keys)
+            singles[b] = (env, policy, out[0])
+    return benv, singles, bout
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_each_arena_is_the_single_env_bitwise(name):
+    """Every arena, step by step, gives the single env's observations, rewards, terminations,
+    truncations and infos bitwise, under the reference policy with messages made random for a
+    fifth of the robots (message loss and delay draw from each arena's own generator)."""
+    _, singles, _ = run_both(CONFIGS[name], 3, seed=11, noise=True)
+    for env, _, _ in singles:  # the protocol ran: the comparison covered its messages
+        counters = env.message_counters
+        assert counters.by_type["ring"] > 0 and counters.outcomes["admitted"] > 0
+
+
+def test_robots_get_admitted_and_ring_uids_are_local():
+    """The reference policy admits robots onto both curves in every arena (so requests, replies
+    and ring messages crossed the bus), and what each arena observes names its own slots."""
+    benv, singles, _ = run_both(CONFIGS["two_curves_schedule"], 2, seed=5, noise=False)
+    for env, _, _ in singles:
+        outcomes = env.message_counters.outcomes
+        assert outcomes["admitted"] + outcomes["claimed"] > 0
+    total = sum(env.message_counters.outcomes["admitted"] for env, _, _ in singles)
+    assert benv.message_counters.outcomes["admitted"] == total
+    delivered = sum(e.message_counters.delivered for e, _, _ in singles)
+    assert benv.message_counters.delivered == delivered
+
+
+def test_arenas_reset_themselves_at_max_cycles():
+    """After max_cycles every arena truncates, starts over with a new seed drawn from the
+    batched env's generator, and its new episode is the single env's with that seed."""
+    cfg = {"curves": TWO_CURVES, "n_robots": 5, "max_robots": 7, "max_cycles": 8,
+               "schedule": [{"t": 0.2, "add": 2}, {"t": 0.3, "remove": 1}]}
+    benv = curve_env.batched_env(2, **cfg)
+    benv.reset(seed=3)
+    first = benv.arena_seeds.copy()
+    zeros = np.zeros((2, benv.n_slots, 9))
+    for t in range(cfg["max_cycles"]):
+        obs, _rew, _term, trunc, infos = benv.step(zeros)
+        assert infos["ended"].tolist() == [t == cfg["max_cycles"] - 1] * 2
+    assert trunc.any(axis=1).all() and "final_obs" in infos
+    assert (benv.arena_seeds != first).all() and benv.episodes.tolist() == [2, 2]
+    assert benv.cycle == 0 and benv.alive.sum(axis=1).tolist() == [5, 5]
+    envs = [CurveTrackingEnv(**cfg) for _ in range(2)]
+    for b, env in enumerate(envs):
+        env_obs, _ = env.reset(seed=int(benv.arena_seeds[b]))
+        assert sorted(env_obs) == [f"robot_{i}" for i in range(5)]
+        for a, o in env_obs.items():
+            assert o.tobytes() == obs[b, int(a.split("_")[1])].tobytes()
+        assert not obs[b, 5:].any()
+    for _ in range(6):  # the new episodes go on as the single envs' (their schedule included)
+        bout = benv.step(zeros)
+        for b, env in enumerate(envs):
+            assert_arena_equals(env.step({a: np.zeros(9) for a in env.agents}), bout, b, False,
+                                env.info_keys)
+    assert benv.alive.sum(axis=1).tolist() == [6, 6]
+
+
+def test_same_seed_same_episodes():
+    """Two batched envs of the same seed give identical arrays for two whole episodes."""
+    cfg = {"curves": TWO_CURVES, "n_robots": 5, "max_robots": 7, "max_cycles": 12,
+               "schedule": [{"t": 0.2, "add": 2}, {"t": 0.4, "remove": 2}], "message_loss": 0.5}
+    runs = []
+    for _ in range(2):
+        benv = curve_env.batched_env(3, **cfg)
+        rng = np.random.default_rng(0)
+        trace = [benv.reset(seed=9)[0]]
+        for _ in range(2 * cfg["max_cycles"]):
+            obs, rew, term, trunc, infos = benv.step(rng.uniform(-1, 1, (3, benv.n_slots, 9)))
+            trace += [obs, rew, term, trunc] + [infos[k] for k in sorted(infos)]
+        runs.append(trace)
+    assert len(runs[0]) == len(runs[1])
+    for x, y in zip(*runs):
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2", None])
+def test_bad_n_arenas_raises_naming_it(bad):
+    with pytest.raises(ValueError, match="n_arenas"):
+        curve_env.batched_env(bad)
+
+
+def test_bad_actions_raise_naming_them():
+    benv = curve_env.batched_env(2, curves=["circle"], n_robots=3, max_cycles=5)
+    with pytest.raises(ValueError, match="reset"):
+        benv.step(np.zeros((2, 3, 9)))
+    benv.reset(seed=0)
+    for bad in (np.zeros((2, 3, 8)), np.zeros((3, 3, 9)), [["a"]], None):
+        with pytest.raises(ValueError, match="actions"):
+            benv.step(bad)
+    nan = np.zeros((2, 3, 9))
+    nan[1, 2, 4] = np.nan
+    with pytest.raises(ValueError, match=r"actions\[1, 2\]"):
+        benv.step(nan)
+    with pytest.raises(ValueError, match="arena_seeds"):
+        benv.reset(options={"arena_seeds": [1]})
+
+
+def test_options_arena_seeds_give_those_episodes():
+    cfg = {"curves": ["circle"], "n_robots": 4, "max_cycles": 5}
+    benv = BatchedCurveEnv(2, **cfg)
+    obs, _ = benv.reset(options={"arena_seeds": [7, 8]})
+    assert benv.arena_seeds.tolist() == [7, 8]
+    env_obs, _ = CurveTrackingEnv(**cfg).reset(seed=8)
+    assert all(o.tobytes() == obs[1, int(a[6:])].tobytes() for a, o in env_obs.items())

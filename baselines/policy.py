@@ -78,6 +78,9 @@ class ReferencePolicy:
         self._scratch = _scratch(0)
         self._no_uids = np.empty(0, dtype=np.int64)
         self._step = 0
+        self._arenas: list[fastpath.ProtocolState] = []  # a batched env's, one per arena
+        self._arena_steps = np.zeros(0, dtype=np.int64)
+        self._episodes: NDArray[np.int64] | None = None  # the env's `episodes` they belong to
 
     def protocol_uids(self) -> list[int]:
         """uids of the robots whose protocol memory the policy holds (the robots of the last call)."""
@@ -85,8 +88,11 @@ class ReferencePolicy:
             return self._state.uids().tolist()
         return sorted(self._protocols)
 
-    def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
-        """Actions {agent: (9,) float32} for the alive agents among `obs` (leavers are skipped)."""
+    def __call__(self, obs: dict[str, NDArray] | NDArray) -> dict[str, NDArray] | NDArray:
+        """Actions {agent: (9,) float32} for the alive agents among `obs` (leavers are skipped);
+        for a batched env (`curve_env.batched_env`), (B, S, 9) from observations (B, S, D)."""
+        if not isinstance(obs, dict):
+            return self.act_arenas(obs)
         alive = set(getattr(self.env, "agents", obs.keys()))
         names = list(obs)
         if alive.issuperset(names):
@@ -104,6 +110,41 @@ class ReferencePolicy:
         return dict(zip(names, self.act(arr)))
 
     # ------------------------------------------------------------------ batched
+    def act_arenas(self, obs: NDArray) -> NDArray[np.float32]:
+        """(B, S, 9) actions of a batched env's robots (its `alive` slots; zeros elsewhere) from
+        observations (B, S, D). Each arena keeps its own protocol memory (uids are slots of
+        its arena), forgotten when the env starts the arena's next episode (`episodes`); the
+        compiled kernel runs once per arena, so arena b acts as this policy would on the
+        single env of that arena's episode."""
+        env = self.env
+        if not self.fast:
+            raise ValueError("fast: a batched env needs the compiled path (fast=True)")
+        alive = env.alive
+        obs = np.asarray(obs)
+        if obs.shape != alive.shape + (self.layout.size,):
+            raise ValueError(f"obs must have shape {alive.shape + (self.layout.size,)}, got "
+                             f"{obs.shape}")
+        if obs.dtype != np.float32:
+            obs = obs.astype(np.float32)
+        n_arenas = alive.shape[0]
+        if self._episodes is None or len(self._arenas) != n_arenas:
+            self._arenas = [fastpath.ProtocolState(self.codec.max_robots, self.n_curves)
+                            for _ in range(n_arenas)]
+            self._arena_steps = np.zeros(n_arenas, dtype=np.int64)
+            self._episodes = env.episodes.copy()
+        for b in np.flatnonzero(env.episodes != self._episodes).tolist():
+            self._arenas[b] = fastpath.ProtocolState(self.codec.max_robots, self.n_curves)
+            self._arena_steps[b] = 0
+        self._episodes = env.episodes.copy()
+        out = np.zeros(alive.shape + (9,), dtype=np.float32)
+        for b in range(n_arenas):
+            now = self._arena_steps[b] * self.dt
+            self._arena_steps[b] += 1
+            slots = np.flatnonzero(alive[b])
+            if slots.size:
+                out[b, slots] = self._fast(obs[b, slots], self._no_uids, now, self._arenas[b])
+        return out
+
     def act(self, obs: NDArray, uids: NDArray | None = None) -> NDArray[np.float32]:
         """(n, 9) actions for observations (n, D) of the robots with uids (n,) (by default the
         uid in each observation's status field); one call per step."""
@@ -120,10 +161,15 @@ class ReferencePolicy:
             return self._act_per_robot(np.asarray(obs, dtype=np.float64), uids, now)
         if uids is None:
             uids = self._no_uids  # the kernel reads them from the observations
+        return self._fast(obs, uids, now, self._state)
+
+    def _fast(self, obs: NDArray, uids: NDArray[np.int64], now: float,
+              state: fastpath.ProtocolState) -> NDArray[np.float32]:
+        """The compiled protocol, laws and encoding for observations (n, D) with protocol
+        memory `state` at time `now` [s] (`uids` empty: from the observations)."""
         if self._configured is not self.preset:
             self._icfg, self._fcfg, self._bins = fastpath.config(self)
             self._configured = self.preset
-        state = self._state
         n = obs.shape[0]
         if self._scratch[0].shape[0] != n:
             self._scratch = _scratch(n)

@@ -206,3 +206,37 @@ def test_options_arena_seeds_give_those_episodes():
     assert benv.arena_seeds.tolist() == [7, 8]
     env_obs, _ = CurveTrackingEnv(**cfg).reset(seed=8)
     assert all(o.tobytes() == obs[1, int(a[6:])].tobytes() for a, o in env_obs.items())
+
+
+def test_reference_policy_drives_the_batched_env_as_each_single_env():
+    """ReferencePolicy on the batched env ((B, S, D) -> (B, S, 9)) gives each arena the actions
+    it gives that arena's single env, step by step, through the joins and leaves and into the
+    next episode (its protocol memory restarts with the arena); robots get admitted in every
+    arena, and to both curves."""
+    cfg = CONFIGS["two_curves_schedule"]
+    benv = curve_env.batched_env(2, **cfg)
+    policy = ReferencePolicy(benv)
+    obs, _ = benv.reset(seed=21)
+    singles = single_envs(cfg, benv.arena_seeds)
+    admitted = np.zeros((2, 2), dtype=np.int64)
+    for t in range(cfg["max_cycles"] + 40):
+        if t == cfg["max_cycles"]:  # the arenas started over: so do the single envs
+            assert benv.episodes.tolist() == [2, 2]
+            singles = single_envs(cfg, benv.arena_seeds)
+        actions = policy(obs)
+        assert actions.shape == (2, benv.n_slots, 9) and actions.dtype == np.float32
+        assert not actions[~benv.alive].any()
+        for b, (env, single_policy, env_obs) in enumerate(singles):
+            act = single_policy(env_obs)
+            assert sorted(act) == [f"robot_{i}" for i in np.flatnonzero(benv.alive[b])]
+            for a, row in act.items():
+                assert row.tobytes() == actions[b, int(a[6:])].tobytes(), (t, b, a)
+            singles[b] = (env, single_policy, env.step(act)[0])
+        obs, *_ = benv.step(actions)
+        if t == cfg["max_cycles"] - 2:
+            assigned = benv.assigned()
+            admitted = np.stack([(assigned == c).sum(axis=1) for c in range(2)], axis=1)
+            for b, (env, _, _) in enumerate(singles):
+                counts = np.bincount([c for c in env.assigned.values() if c >= 0], minlength=2)
+                assert counts.tolist() == admitted[b].tolist()
+    assert (admitted.sum(axis=1) > 0).all() and (admitted.sum(axis=0) > 0).all(), admitted

@@ -182,10 +182,11 @@ def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
     env._action_array = timed("actions", env._action_array)
     env._world.step_live = timed("physics", env._world.step_live)
     env._world.live = timed("state", env._world.live)
-    env._project_all = timed("projection", env._project_all)
+    env._pipe._project_all = timed("projection", env._pipe._project_all)
     env._bus.step = timed("comms", env._bus.step)
     env._agent_dicts = timed("dicts", env._agent_dicts)
-    modules = {"neighbours": (neighbours, "nearest"), "ring": (neighbours, "ring_rows"),
+    modules = {"neighbours": (neighbours, "nearest_grouped"),
+               "ring": (neighbours, "ring_rows_grouped"),
                "observations": (observations, "build_rows"), "rewards": (rewards, "compute")}
     saved = {name: getattr(mod, fn) for name, (mod, fn) in modules.items()}
     for name, (mod, fn) in modules.items():

@@ -1,0 +1,140 @@
+"""Throughput of the batched env carrying the whole task: robot-steps/s and where the time goes.
+
+    python -m benchmarks.batched_env                  # 1,024 arenas x 10 robots
+    python -m benchmarks.batched_env --arenas 64 --steps 100
+
+Two runs on one core (numba, BLAS and OpenMP threads 1; torch is not imported):
+
+- admission: `ReferencePolicy` drives `curve_env.batched_env(B, ...)` with its admission
+  messages on the default circle, and a schedule that adds 2 robots at 2 s and removes 2 at
+  4 s in every arena (10 robots at reset, 12 slots); robot-steps count the robots alive;
+- motion only: the same arenas without a schedule, driven by seeded random motion actions with
+  no message (drawn before timing), so the figure is the env's alone.
+
+Each run starts from `reset`, steps `--warmup` times untimed (compilation, caches) and then
+`--steps` times timed. The split comes from `perf_counter` timers around the env's phases:
+physics (`WorldStack.step`: B pymunk worlds), reading the worlds' state, the pipeline's
+measure/observe/reward (`Pipeline.observe` less the bus), the message bus (`MessageBus.step`),
+the policy, and the rest of `step` (actions, decoding, the schedule, output arrays). Benchmarks
+print; tests never assert timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np
+
+import curve_env
+from baselines import ReferencePolicy
+from curve_env.spaces import MOTION, ActionCodec, MsgType
+
+ROBOTS = 10
+SCHEDULE = [{"t": 2.0, "add": 2}, {"t": 4.0, "remove": 2}]
+"""every arena: 2 robots join at 2 s, 2 random robots leave at 4 s"""
+ADMISSION = {"curves": ["circle"], "n_robots": ROBOTS, "max_robots": ROBOTS + 2,
+             "schedule": SCHEDULE, "max_cycles": 400}
+MOTION_ONLY = {"curves": ["circle"], "n_robots": ROBOTS, "max_cycles": 400}
+PARTS = ("physics", "state", "pipeline", "bus", "policy")
+
+
+class _Timers:
+    """Seconds spent in each of `PARTS`, from wrappers around the env's objects."""
+
+    def __init__(self) -> None:
+        self.spent = dict.fromkeys(PARTS, 0.0)
+
+    def wrap(self, name: str, fn):
+        def run(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.spent[name] += time.perf_counter() - t0
+        return run
+
+    def install(self, env) -> None:
+        """Time `env`'s physics, state reads, pipeline and bus (call after `reset`)."""
+        physics = env._physics
+        physics.step = self.wrap("physics", physics.step)
+        physics.live = self.wrap("state", physics.live)
+        env._pipe.observe = self.wrap("pipeline", env._pipe.observe)
+        env._pipe.bus.step = self.wrap("bus", env._pipe.bus.step)
+
+    def reset(self) -> None:
+        self.spent = dict.fromkeys(PARTS, 0.0)
+
+
+def run(config: dict, arenas: int, steps: int, warmup: int, policy: bool, seed: int = 0) -> dict:
+    """Robot-steps/s and the split [s per step] of `steps` timed steps."""
+    env = curve_env.batched_env(arenas, **config)
+    obs, _ = env.reset(seed=seed)
+    timers = _Timers()
+    timers.install(env)
+    if policy:
+        act = timers.wrap("policy", ReferencePolicy(env))
+    else:
+        rng = np.random.default_rng(seed)
+        codec = ActionCodec(n_curves=env.cfg.max_curves, max_robots=env.n_slots)
+        pool = []
+        for _ in range(8):
+            a = np.zeros((arenas, env.n_slots, 9), dtype=np.float32)
+            a[..., MOTION] = rng.uniform(-1, 1, (arenas, env.n_slots, 2))
+            flat = a.reshape(-1, 9)
+            flat[:] = codec.encode_many(flat[:, MOTION], np.full(len(flat), -1),
+                                        np.full(len(flat), int(MsgType.NONE)),
+                                        *(np.full(len(flat), -1),) * 3,
+                                        np.zeros(len(flat), bool), np.zeros(len(flat), bool))
+            pool.append(a)
+        count = iter(range(10**12))
+
+        def act(_obs):
+            return pool[next(count) % len(pool)]
+    for _ in range(warmup):
+        obs, *_ = env.step(act(obs))
+    timers.reset()
+    robot_steps = 0
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        robot_steps += int(env.alive.sum())
+        obs, *_ = env.step(act(obs))
+    total = time.perf_counter() - t0
+    counters = env.message_counters
+    env.close()
+    split = {k: v / steps for k, v in timers.spent.items()}
+    split["pipeline"] -= split["bus"]  # the bus runs inside the pipeline's observe
+    split["rest of step"] = total / steps - sum(split.values())
+    return {"rate": robot_steps / total, "env_rate": robot_steps / (total - timers.spent["policy"]),
+            "step": total / steps, "split": split, "sent": counters.sent,
+            "admitted": counters.outcomes["admitted"] + counters.outcomes["claimed"]}
+
+
+def _show(name: str, r: dict) -> None:
+    print(f"{name}: {r['rate']:,.0f} robot-steps/s with the policy, {r['env_rate']:,.0f} env "
+          f"alone; {r['step'] * 1e3:.1f} ms per step; messages sent {r['sent']:,}, "
+          f"admissions {r['admitted']:,}")
+    for part, sec in r["split"].items():
+        print(f"    {part:<13} {sec * 1e3:8.2f} ms  {100 * sec / r['step']:5.1f} %")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--arenas", type=int, default=1024)
+    parser.add_argument("--steps", type=int, default=200, help="timed steps per run")
+    parser.add_argument("--warmup", type=int, default=20, help="untimed steps first")
+    args = parser.parse_args(argv)
+    print(f"{args.arenas} arenas x {ROBOTS} robots, circle, one thread; {args.steps} timed steps "
+          f"after {args.warmup}")
+    _show("admission + joins/leaves, ReferencePolicy",
+          run(ADMISSION, args.arenas, args.steps, args.warmup, policy=True))
+    _show("motion only, random motion actions",
+          run(MOTION_ONLY, args.arenas, args.steps, args.warmup, policy=False))
+
+
+if __name__ == "__main__":
+    main()

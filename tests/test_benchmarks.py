@@ -33,3 +33,14 @@ def test_batched_rate_is_measured():
     from benchmarks import batched
 
     assert batched.vec_env_rate(2, quick=True) > 0
+
+
+def test_batched_env_benchmark_measures_every_part():
+    """The batched env's benchmark runs both settings and splits the step into its parts."""
+    from benchmarks import batched_env
+
+    for config, policy in ((batched_env.ADMISSION, True), (batched_env.MOTION_ONLY, False)):
+        r = batched_env.run(config, 2, steps=3, warmup=1, policy=policy)
+        assert r["rate"] > 0 and set(r["split"]) == {*batched_env.PARTS, "rest of step"}
+        assert (r["split"]["policy"] > 0) == policy and r["split"]["physics"] > 0
+    assert r["sent"] == 0  # motion only: no message

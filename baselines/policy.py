@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from baselines import controller as law
 from baselines import fastpath
 from baselines.admission import APPROACH, CLEAR, HOLD, TRACK, RobotProtocol, View
+from baselines.arenas import ArenaStates, arenas_step
 from baselines.presets import BUS_RULES, Preset, get
 
 
@@ -78,7 +79,7 @@ class ReferencePolicy:
         self._scratch = _scratch(0)
         self._no_uids = np.empty(0, dtype=np.int64)
         self._step = 0
-        self._arenas: list[fastpath.ProtocolState] = []  # a batched env's, one per arena
+        self._arenas: ArenaStates | None = None  # a batched env's, one memory per arena
         self._arena_steps = np.zeros(0, dtype=np.int64)
         self._episodes: NDArray[np.int64] | None = None  # the env's `episodes` they belong to
 
@@ -112,10 +113,10 @@ class ReferencePolicy:
     # ------------------------------------------------------------------ batched
     def act_arenas(self, obs: NDArray) -> NDArray[np.float32]:
         """(B, S, 9) actions of a batched env's robots (its `alive` slots; zeros elsewhere) from
-        observations (B, S, D). Each arena keeps its own protocol memory (uids are slots of
-        its arena), forgotten when the env starts the arena's next episode (`episodes`); the
-        compiled kernel runs once per arena, so arena b acts as this policy would on the
-        single env of that arena's episode."""
+        observations (B, S, D), in one compiled call (`baselines.arenas`). Each arena keeps its
+        own protocol memory (uids are slots of its arena), forgotten when the env starts the
+        arena's next episode (`episodes`), so arena b acts as this policy would on the single
+        env of that arena's episode."""
         env = self.env
         if not self.fast:
             raise ValueError("fast: a batched env needs the compiled path (fast=True)")
@@ -126,24 +127,38 @@ class ReferencePolicy:
                              f"{obs.shape}")
         if obs.dtype != np.float32:
             obs = obs.astype(np.float32)
-        n_arenas = alive.shape[0]
-        if self._episodes is None or len(self._arenas) != n_arenas:
-            self._arenas = [fastpath.ProtocolState(self.codec.max_robots, self.n_curves)
-                            for _ in range(n_arenas)]
+        n_arenas, n_slots = alive.shape
+        if self._episodes is None or self._arena_steps.size != n_arenas:
+            self._arenas = ArenaStates(n_arenas, self.codec.max_robots, self.n_curves)
             self._arena_steps = np.zeros(n_arenas, dtype=np.int64)
+            self._arena_scratch = (np.empty((n_arenas, n_slots), dtype=np.int64),
+                                   np.empty((n_arenas, n_slots), dtype=np.int64),
+                                   np.empty((n_arenas, n_slots, 6), dtype=np.int64))
             self._episodes = env.episodes.copy()
-        for b in np.flatnonzero(env.episodes != self._episodes).tolist():
-            self._arenas[b] = fastpath.ProtocolState(self.codec.max_robots, self.n_curves)
-            self._arena_steps[b] = 0
-        self._episodes = env.episodes.copy()
-        out = np.zeros(alive.shape + (9,), dtype=np.float32)
-        for b in range(n_arenas):
-            now = self._arena_steps[b] * self.dt
-            self._arena_steps[b] += 1
-            slots = np.flatnonzero(alive[b])
-            if slots.size:
-                out[b, slots] = self._fast(obs[b, slots], self._no_uids, now, self._arenas[b])
-        return out
+        fresh = np.flatnonzero(env.episodes != self._episodes)
+        if fresh.size:
+            self._arenas.forget(fresh)
+            self._arena_steps[fresh] = 0
+            self._episodes = env.episodes.copy()
+        if self._configured is not self.preset:
+            self._icfg, self._fcfg, self._bins = fastpath.config(self)
+            self._configured = self.preset
+        now = self._arena_steps * self.dt
+        self._arena_steps += 1
+        st = self._arenas
+        out = np.zeros((n_arenas, n_slots, 9), dtype=np.float32)
+        b = row = 0
+        while True:
+            b, row = arenas_step(
+                obs, alive, now, b, row, self._offsets, self._icfg, self._fcfg, self._bins,
+                self.curve_info, self.preview_arc, self.capacities, st.ints, st.times,
+                st.refused, st.outbox, st.passed, st.passed_t, st.off, st.off_t, st.res,
+                *self._arena_scratch, out)
+            if b == -1:
+                return out
+            if row < 0:
+                raise ValueError(f"arena {b}: a uid outside [0, {self.codec.max_robots})")
+            st.grow(2 * st.capacity)
 
     def act(self, obs: NDArray, uids: NDArray | None = None) -> NDArray[np.float32]:
         """(n, 9) actions for observations (n, D) of the robots with uids (n,) (by default the

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 
 import curve_env
 from baselines import ReferencePolicy
+from baselines import policy as policy_module
+from baselines.arenas import ArenaStates
 from curve_env.batched_env import BatchedCurveEnv
 from curve_env.env import CurveTrackingEnv
 from curve_env.spaces import MSG_B1, MSG_TYPE
@@ -208,11 +212,14 @@ def test_options_arena_seeds_give_those_episodes():
     assert all(o.tobytes() == obs[1, int(a[6:])].tobytes() for a, o in env_obs.items())
 
 
-def test_reference_policy_drives_the_batched_env_as_each_single_env():
+@pytest.mark.parametrize("capacity", [8, 1])
+def test_reference_policy_drives_the_batched_env_as_each_single_env(capacity, monkeypatch):
     """ReferencePolicy on the batched env ((B, S, D) -> (B, S, 9)) gives each arena the actions
     it gives that arena's single env, step by step, through the joins and leaves and into the
     next episode (its protocol memory restarts with the arena); robots get admitted in every
-    arena, and to both curves."""
+    arena, and to both curves. With list capacity 1 the stacked memory grows mid-call (and
+    the call resumes where it stopped), as the single env's does."""
+    monkeypatch.setattr(policy_module, "ArenaStates", partial(ArenaStates, capacity=capacity))
     cfg = CONFIGS["two_curves_schedule"]
     benv = curve_env.batched_env(2, **cfg)
     policy = ReferencePolicy(benv)
@@ -240,3 +247,4 @@ def test_reference_policy_drives_the_batched_env_as_each_single_env():
                 counts = np.bincount([c for c in env.assigned.values() if c >= 0], minlength=2)
                 assert counts.tolist() == admitted[b].tolist()
     assert (admitted.sum(axis=1) > 0).all() and (admitted.sum(axis=0) > 0).all(), admitted
+    assert policy._arenas.capacity > capacity or capacity == 8  # the small memory grew

@@ -268,8 +268,7 @@ class BatchedCurveEnv:
             self._runs[b] = ScheduleRun(self._plan)
             self.arena_seeds[b] = s
             self._start(b)
-        if arenas.size == self.n_arenas:
-            self.cycle = 0
+        self.cycle = 0  # lockstep: every arena ends at max_cycles, so all restart together
         out = self._pipe.observe(self._physics.live(arenas), 0, None)
         S = self.n_slots
         rows = (arenas[:, None] * S + np.arange(S)).reshape(-1)

@@ -151,7 +151,7 @@ def forced_admission_env(cfg: dict, seed: int, pos: np.ndarray, head: np.ndarray
     slots = np.arange(len(pos))
     env._world.remove(slots)
     env._world.add(slots, pos, head)
-    env._hinted[:] = False
+    env._pipe.hinted[:] = False
     env._bus.assigned[:] = 0
     return env
 

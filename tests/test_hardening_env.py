@@ -441,9 +441,9 @@ def test_a_joiner_without_a_clear_pose_waits_and_a_named_removal_cancels_it(monk
 
     monkeypatch.setattr(env, "_find_poses", search)
     obs, *_ = env.step({a: np.zeros(9) for a in env.agents})
-    assert env.agents == ["robot_0", "robot_1"] and env._waiting == [2, 3]
+    assert env.agents == ["robot_0", "robot_1"] and env._schedule.waiting == [2, 3]
     obs, _, term, _, _ = env.step({a: np.zeros(9) for a in env.agents})
-    assert env._waiting == [2] and "robot_3" not in term  # never joined: no termination
+    assert env._schedule.waiting == [2] and "robot_3" not in term  # never joined: no termination
     obs, *_ = env.step({a: np.zeros(9) for a in env.agents})
-    assert env.agents == ["robot_0", "robot_1", "robot_2", "robot_4"] and env._waiting == []
+    assert env.agents == ["robot_0", "robot_1", "robot_2", "robot_4"] and env._schedule.waiting == []
     check_invariants(env, obs, None)

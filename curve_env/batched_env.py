@@ -174,8 +174,7 @@ class BatchedCurveEnv:
         leavers = []
         for b, run in enumerate(self._runs):
             if run.pending(self.cycle):
-                world = self._physics.worlds[b]
-                gone = run.apply(self.cycle, self._rngs[b], lambda w=world: w.slots,
+                gone = run.apply(self.cycle, self._rngs[b], lambda b=b: self._physics.slots(b),
                                  lambda slots, b=b: self._place(b, slots))
                 if gone.size:
                     leavers.append((b, gone))
@@ -186,7 +185,7 @@ class BatchedCurveEnv:
         reward[out.rows] = out.reward
         term = np.zeros(B * S, dtype=bool)
         for b, gone in leavers:
-            self._physics.worlds[b].remove(gone)
+            self._physics.remove(b, gone)
             self._pipe.bus.leave(b * S + gone)
             term[b * S + gone] = True
         infos = self._infos(out)
@@ -229,8 +228,8 @@ class BatchedCurveEnv:
         """Arena b's episode begins: a fresh world with the config's n_robots robots placed
         by its generator (as `CurveTrackingEnv.reset` does)."""
         n = self.cfg.n_robots
-        world = self._physics.restart(b)
-        poses = self.task.spawn(self._rngs[b], world.live().position, n)
+        self._physics.restart(b)
+        poses = self.task.spawn(self._rngs[b], self._physics.positions(b), n)
         if len(poses) < n:
             raise ValueError(f"could not place n_robots={n} robots clear of each other in "
                              f"arena {b} (seed {int(self.arena_seeds[b])})")
@@ -243,16 +242,16 @@ class BatchedCurveEnv:
         if k == 0:
             return
         headings = self.task.headings(self._rngs[b], k)
-        world = self._physics.worlds[b]
         for i in range(0, k, ADD_CHUNK):
-            world.add(slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK], headings[i:i + ADD_CHUNK])
+            self._physics.add(b, slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK],
+                              headings[i:i + ADD_CHUNK])
         self._pipe.joined(b * self.n_slots + slots)
         self.alive[b, slots] = True
 
     def _place(self, b: int, slots: NDArray[np.int64]) -> int:
         """Admit the first of `slots` (arena b's scheduled joiners) as far as clear poses are
         found; returns how many."""
-        poses = self.task.spawn(self._rngs[b], self._physics.worlds[b].live().position, slots.size)
+        poses = self.task.spawn(self._rngs[b], self._physics.positions(b), slots.size)
         if len(poses):
             self._admit(b, slots[:len(poses)], poses)
         return len(poses)

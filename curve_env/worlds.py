@@ -32,16 +32,28 @@ class WorldStack:
         self.worlds: list[World | None] = [None] * self.n_arenas
         self._all = np.arange(self.n_arenas, dtype=np.int64)
 
-    def restart(self, b: int) -> World:
-        """Arena b empty again (a fresh world); returns it."""
+    def restart(self, b: int) -> None:
+        """Arena b empty again (a fresh world)."""
         if self.worlds[b] is not None:
             self.worlds[b].close()
         self.worlds[b] = make_world(self.cfg)
-        return self.worlds[b]
 
-    def counts(self) -> NDArray[np.int64]:
-        """(B,) live robots in each arena."""
-        return np.array([w.slots.size for w in self.worlds], dtype=np.int64)
+    def slots(self, b: int) -> NDArray[np.int64]:
+        """(n,) the occupied slots of arena b, ascending."""
+        return self.worlds[b].slots
+
+    def positions(self, b: int) -> NDArray[np.float64]:
+        """(n, 2) [m] the positions of arena b's robots, slot order."""
+        return self.worlds[b].live().position
+
+    def add(self, b: int, slots: NDArray[np.int64], positions: NDArray, headings: NDArray) -> None:
+        """Robots into arena b's empty `slots` (k,) at `positions` (k, 2) [m], `headings` (k,)
+        [rad], at rest."""
+        self.worlds[b].add(slots, positions, headings)
+
+    def remove(self, b: int, slots: NDArray[np.int64]) -> None:
+        """Take the robots of arena b's `slots` out."""
+        self.worlds[b].remove(slots)
 
     def step(self, commands: NDArray[np.float64], starts: NDArray[np.int64]) -> None:
         """Step every arena one control period; arena b's live robots (slot order) take the

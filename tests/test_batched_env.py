@@ -248,3 +248,34 @@ def test_reference_policy_drives_the_batched_env_as_each_single_env(capacity, mo
                 assert counts.tolist() == admitted[b].tolist()
     assert (admitted.sum(axis=1) > 0).all() and (admitted.sum(axis=0) > 0).all(), admitted
     assert policy._arenas.capacity > capacity or capacity == 8  # the small memory grew
+
+
+@pytest.mark.parametrize("cfg", [
+    {"curves": TWO_CURVES, "n_robots": 4, "max_robots": 7, "max_cycles": 30,
+     "obs_mode": "normalized", "infos": "light",
+     "schedule": [{"t": 0.5, "add": 3}, {"t": 1.0, "remove": ["robot_1"]}]},
+    {"curves": ["circle"], "n_robots": 0, "max_robots": 3, "max_cycles": 20, "infos": "none",
+     "schedule": [{"t": 0.3, "add": 3}]},
+    {"curves": ["circle", "ellipse"], "n_robots": 5, "max_cycles": 25, "actuation": "holonomic",
+     "obs_mode": "normalized"},
+], ids=["normalized_light", "empty_start", "holonomic_normalized"])
+def test_uniform_random_actions_in_other_modes_match_the_single_env(cfg):
+    """Uniformly random actions (random messages to random uids in every field) in the other
+    observation and info modes, and arenas that start empty: every arena is the single env."""
+    n_arenas = 3
+    benv = curve_env.batched_env(n_arenas, **cfg)
+    bobs, _ = benv.reset(seed=1)
+    envs = []
+    for b in range(n_arenas):
+        env = CurveTrackingEnv(**cfg)
+        obs, _ = env.reset(seed=int(benv.arena_seeds[b]))
+        assert all(o.tobytes() == bobs[b, int(a[6:])].tobytes() for a, o in obs.items())
+        envs.append(env)
+    rng = np.random.default_rng(1)
+    for t in range(cfg["max_cycles"]):
+        actions = rng.uniform(-1, 1, (n_arenas, benv.n_slots, 9))
+        bout = benv.step(actions)
+        for b, env in enumerate(envs):
+            out = env.step({a: actions[b, int(a[6:])] for a in env.agents})
+            assert_arena_equals(out, bout, b, t == cfg["max_cycles"] - 1, env.info_keys)
+    assert set(bout[4]) >= {*envs[0].info_keys, "alive", "ended", "final_obs"}

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from baselines import controller as law
 from baselines import fastpath
 from baselines.admission import APPROACH, CLEAR, HOLD, TRACK, RobotProtocol, View
+from baselines.arenas import ArenaStates, arenas_step
 from baselines.presets import BUS_RULES, Preset, get
 
 
@@ -78,6 +79,9 @@ class ReferencePolicy:
         self._scratch = _scratch(0)
         self._no_uids = np.empty(0, dtype=np.int64)
         self._step = 0
+        self._arenas: ArenaStates | None = None  # a batched env's, one memory per arena
+        self._arena_steps = np.zeros(0, dtype=np.int64)
+        self._episodes: NDArray[np.int64] | None = None  # the env's `episodes` they belong to
 
     def protocol_uids(self) -> list[int]:
         """uids of the robots whose protocol memory the policy holds (the robots of the last call)."""
@@ -85,8 +89,11 @@ class ReferencePolicy:
             return self._state.uids().tolist()
         return sorted(self._protocols)
 
-    def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
-        """Actions {agent: (9,) float32} for the alive agents among `obs` (leavers are skipped)."""
+    def __call__(self, obs: dict[str, NDArray] | NDArray) -> dict[str, NDArray] | NDArray:
+        """Actions {agent: (9,) float32} for the alive agents among `obs` (leavers are skipped);
+        for a batched env (`curve_env.batched_env`), (B, S, 9) from observations (B, S, D)."""
+        if not isinstance(obs, dict):
+            return self.act_arenas(obs)
         alive = set(getattr(self.env, "agents", obs.keys()))
         names = list(obs)
         if alive.issuperset(names):
@@ -104,6 +111,55 @@ class ReferencePolicy:
         return dict(zip(names, self.act(arr)))
 
     # ------------------------------------------------------------------ batched
+    def act_arenas(self, obs: NDArray) -> NDArray[np.float32]:
+        """(B, S, 9) actions of a batched env's robots (its `alive` slots; zeros elsewhere) from
+        observations (B, S, D), in one compiled call (`baselines.arenas`). Each arena keeps its
+        own protocol memory (uids are slots of its arena), forgotten when the env starts the
+        arena's next episode (`episodes`), so arena b acts as this policy would on the single
+        env of that arena's episode."""
+        env = self.env
+        if not self.fast:
+            raise ValueError("fast: a batched env needs the compiled path (fast=True)")
+        alive = env.alive
+        obs = np.asarray(obs)
+        if obs.shape != alive.shape + (self.layout.size,):
+            raise ValueError(f"obs must have shape {alive.shape + (self.layout.size,)}, got "
+                             f"{obs.shape}")
+        if obs.dtype != np.float32:
+            obs = obs.astype(np.float32)
+        n_arenas, n_slots = alive.shape
+        if self._episodes is None or self._arena_steps.size != n_arenas:
+            self._arenas = ArenaStates(n_arenas, self.codec.max_robots, self.n_curves)
+            self._arena_steps = np.zeros(n_arenas, dtype=np.int64)
+            self._arena_scratch = (np.empty((n_arenas, n_slots), dtype=np.int64),
+                                   np.empty((n_arenas, n_slots), dtype=np.int64),
+                                   np.empty((n_arenas, n_slots, 6), dtype=np.int64))
+            self._episodes = env.episodes.copy()
+        fresh = np.flatnonzero(env.episodes != self._episodes)
+        if fresh.size:
+            self._arenas.forget(fresh)
+            self._arena_steps[fresh] = 0
+            self._episodes = env.episodes.copy()
+        if self._configured is not self.preset:
+            self._icfg, self._fcfg, self._bins = fastpath.config(self)
+            self._configured = self.preset
+        now = self._arena_steps * self.dt
+        self._arena_steps += 1
+        st = self._arenas
+        out = np.zeros((n_arenas, n_slots, 9), dtype=np.float32)
+        b = row = 0
+        while True:
+            b, row = arenas_step(
+                obs, alive, now, b, row, self._offsets, self._icfg, self._fcfg, self._bins,
+                self.curve_info, self.preview_arc, self.capacities, st.ints, st.times,
+                st.refused, st.outbox, st.passed, st.passed_t, st.off, st.off_t, st.res,
+                *self._arena_scratch, out)
+            if b == -1:
+                return out
+            if row < 0:
+                raise ValueError(f"arena {b}: a uid outside [0, {self.codec.max_robots})")
+            st.grow(2 * st.capacity)
+
     def act(self, obs: NDArray, uids: NDArray | None = None) -> NDArray[np.float32]:
         """(n, 9) actions for observations (n, D) of the robots with uids (n,) (by default the
         uid in each observation's status field); one call per step."""
@@ -120,10 +176,15 @@ class ReferencePolicy:
             return self._act_per_robot(np.asarray(obs, dtype=np.float64), uids, now)
         if uids is None:
             uids = self._no_uids  # the kernel reads them from the observations
+        return self._fast(obs, uids, now, self._state)
+
+    def _fast(self, obs: NDArray, uids: NDArray[np.int64], now: float,
+              state: fastpath.ProtocolState) -> NDArray[np.float32]:
+        """The compiled protocol, laws and encoding for observations (n, D) with protocol
+        memory `state` at time `now` [s] (`uids` empty: from the observations)."""
         if self._configured is not self.preset:
             self._icfg, self._fcfg, self._bins = fastpath.config(self)
             self._configured = self.preset
-        state = self._state
         n = obs.shape[0]
         if self._scratch[0].shape[0] != n:
             self._scratch = _scratch(n)

@@ -10,33 +10,12 @@ in. What differs from `CurveTrackingEnv`:
 
 * every robot is admitted to its arena's curve from the start (no admission protocol, no
   messages, no refusals, no joins or leaves): n must be <= the curve's capacity N = L / u_d;
-* its own rigid-disc physics (below) instead of pymunk;
+* the rigid-disc physics of `curve_env.disc` (below) instead of pymunk;
 * unicycle actuation only; no rendering, no schedule.
 
-Physics (per substep, dt = control_dt / substeps; the order of `curve_env.physics`' pymunk step)
-------------------------------------------------------------------------------------------------
-1. Integrate: x += v dt, theta += w dt with the velocity of the previous substep (pymunk moves
-   bodies before it solves velocities, so the first substep of a step moves with the previous
-   command, here too).
-2. Contacts: pairs closer than 2r + `BROAD_MARGIN` are collected (from a Verlet list of the
-   pairs within 2r + `VERLET_SKIN`, built at the first substep of every control step and rebuilt
-   once a robot has moved far enough to make it incomplete); a pair closer than
-   2r + `CONTACT_TOLERANCE`, or a robot that close to a wall, counts as a contact (distinct
-   robots and distinct walls per robot and control step, like `WorldState.robot_contacts` and
-   `wall_contacts`).
-   `POSITION_ITERATIONS` Gauss-Seidel passes (pairs in index order, then the walls) move each
-   overlapping pair apart by half the overlap each along their centre line and clamp robots
-   into [r, W - r] x [r, H - r]; positions only, like pymunk's split impulse.
-3. Drive: the unicycle command (v, omega), scaled into the wheel limits (`wheel_limit`), gives
-   the target velocity v (cos phi, sin phi), phi = theta + omega dt / 2 (the middle of the next
-   integration interval, as the pymunk world does), and turn rate omega. The robot's velocity
-   moves towards it by at most `DRIVE_ACCEL` dt (norm) and its turn rate by at most
-   `TURN_ACCEL` dt: the force limits of the pymunk world's pivot and gear joints.
-4. Velocity contacts: `VELOCITY_ITERATIONS` passes over the collected pairs (then the walls)
-   remove approaching normal velocity beyond gap / dt (speculative contacts, equal masses,
-   inelastic) and cut the sliding velocity by at most the friction coefficient (0.1, as the
-   pymunk world) times that normal change, so a robot pushing another shares its speed and a
-   robot driven into a wall slides along it.
+Physics: `curve_env.disc.control_step` (its module docstring gives the solver), the kernel the
+env's `physics="disc"` backend (`curve_env.disc_world.DiscWorld`) runs too, imported by name.
+The unicycle command (v, omega), scaled into the wheel limits (`wheel_limit`), drives it.
 
 Without contacts this is the pymunk world's motion operation for operation: tests/test_batched.py
 drives robots with full-speed reversals for 150 steps in both and finds positions, velocities,
@@ -103,35 +82,25 @@ from curve_env.curves.base import (
     _segment_one,
     _window_one,
 )
+from curve_env.disc import (  # noqa: F401  (the solver's constants, re-exported by name)
+    DRIVE_ACCEL,
+    ROBOT_ROBOT_FRICTION,
+    ROBOT_WALL_FRICTION,
+    TURN_ACCEL,
+    control_step,
+    drive_params,
+)
 from curve_env.neighbours import insert_nearest
 from curve_env.robot import wheel_limit_one
 from curve_env.spaces import ObsLayout
 from curve_env.tasks import field_at, load_tasks
 
 MAX_ROBOTS_PER_ARENA = 32
-"""robots per arena the all-pairs kernels accept (contact bit masks are 32 bits wide)"""
-DRIVE_ACCEL = 60.0
-"""largest change of a robot's velocity per second [m/s^2]: curve_env.physics.DRIVE_ACCEL"""
-TURN_ACCEL = 4000.0
-"""largest change of a robot's turn rate per second [rad/s^2]: curve_env.physics.TURN_ACCEL"""
+"""robots per arena the all-pairs kernels accept (contacts and neighbours scan every pair)"""
 SPAWN_CLEARANCE = 0.02
 """free space between spawned robots [m]: curve_env.env.SPAWN_CLEARANCE"""
 SPAWN_MARGIN = 0.01
 """spawned centres keep r + this from the walls [m], as CurveTrackingEnv._spawn"""
-BROAD_MARGIN = 0.005
-"""pairs closer than 2r + this are checked for contact within a substep [m]"""
-ROBOT_ROBOT_FRICTION = 0.1
-"""Coulomb friction coefficient between two robots: curve_env.physics.ROBOT_ROBOT_FRICTION"""
-ROBOT_WALL_FRICTION = 0.1
-"""Coulomb friction coefficient robot-wall: curve_env.physics.ROBOT_WALL_FRICTION"""
-VERLET_SKIN = 0.025
-"""pairs closer than 2r + this are listed once per control step (rebuilt if robots move far)"""
-CONTACT_TOLERANCE = 1e-5
-"""a gap below this counts as a contact [m]"""
-POSITION_ITERATIONS = 8
-"""Gauss-Seidel passes of the overlap projection per substep"""
-VELOCITY_ITERATIONS = 8
-"""passes of the velocity contact solve per substep"""
 
 
 @dataclass
@@ -159,7 +128,8 @@ class BatchedSim:
         env_config: `curve_env.config.EnvConfig` keys (as `CurveTrackingEnv(**env_config)`);
             `n_robots` is n per arena, `curves` must name one curve unless `arena_curves` is
             given. `schedule`, holonomic actuation and rendering are not supported (ValueError);
-            comms settings are unused.
+            comms settings and `physics` are unused (the batched form always runs the disc
+            solver).
         seed: arena b's generator is seeded `seed + b` (None: fresh entropy).
         arena_curves: optional curve specs; arena b tracks `arena_curves[b % len]`.
     """
@@ -305,8 +275,8 @@ class BatchedSim:
                                 0.5 * robot.axle_length])
         dt = self.cfg.control_dt / self.cfg.substeps
         self.dt = dt
-        self._physics = np.array([self.cfg.arena[0], self.cfg.arena[1], dt,
-                                  DRIVE_ACCEL * dt, TURN_ACCEL * dt, self.cfg.sensing_radius])
+        self._physics = drive_params(self.cfg.arena[0], self.cfg.arena[1], dt, False,
+                                     robot.max_accel, robot.holonomic_max_speed)
 
     # ------------------------------------------------------------------ episodes
     def reset(self, seeds: int | Sequence[int | None] | None = None) -> NDArray[np.float32]:
@@ -433,8 +403,8 @@ class BatchedSim:
 
     def _run(self, mask: NDArray[np.bool_], physics: bool) -> None:
         _advance(mask, physics, self.cfg.substeps, self._robot, self._physics,
-                 self.position, self.angle, self.velocity, self.angular_velocity,
-                 self._commands, self.robot_contacts, self.wall_contacts,
+                 self.cfg.sensing_radius, self.position, self.angle, self.velocity,
+                 self.angular_velocity,                 self._commands, self.robot_contacts, self.wall_contacts,
                  self.arena_curve, self._voff, self._arc, self._vx, self._vy, self._sx, self._sy,
                  self._seglen, self._inv_len2, self._vtan, self._dir, self._vcurv, self.lengths,
                  self._orient, self._poff, self._pxp, self._pfp, self._ds, self.cfg.desired_speed,
@@ -496,158 +466,15 @@ def _accept(cand, placed, count, min_d):  # pragma: no cover
 
 
 @numba.njit(cache=True)
-def _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, near, cand, ref,
-                   rbits, wbits):  # pragma: no cover
-    """One control step of arena b (see the module docstring); contact bit masks per robot.
-
-    `near` is a Verlet list: the pairs closer than 2r + `VERLET_SKIN` when it was built at
-    positions `ref`; it holds every pair closer than 2r + `BROAD_MARGIN` until some robot has
-    moved (VERLET_SKIN - BROAD_MARGIN) / 2 from `ref`, when it is rebuilt. `cand` gets the
-    pairs closer than 2r + BROAD_MARGIN in each substep, in index order."""
-    n = pos.shape[1]
-    radius, max_speed, max_omega, half_axle = robot[0], robot[1], robot[2], robot[3]
-    width, height, dt, dv_max, dw_max = phys[0], phys[1], phys[2], phys[3], phys[4]
-    diam = 2.0 * radius
-    diam2 = diam * diam
-    broad2 = (diam + BROAD_MARGIN) ** 2
-    touch2 = (diam + CONTACT_TOLERANCE) ** 2
-    xhi, yhi = width - radius, height - radius
-    half = 0.5 * dt
-    inv_dt = 1.0 / dt
-    skin2 = (diam + VERLET_SKIN) ** 2
-    stale2 = (0.5 * (VERLET_SKIN - BROAD_MARGIN)) ** 2
-    nn = 0
-    for i in range(n):  # a fresh Verlet list at every control step keeps arenas independent
-        ref[i, 0], ref[i, 1] = math.inf, math.inf
-    v_cmd = np.empty(n)
-    w_cmd = np.empty(n)
-    for i in range(n):
-        # the env scales motion into the wheel limits, and the pymunk world once more
+def _arena_commands(b, robot, cmd, out):  # pragma: no cover
+    """Arena b's motion actions in [-1, 1] (clipped) as unicycle commands within the wheel
+    limits (the env scales them once, the pymunk world once more) into `out` (n, 2)."""
+    max_speed, max_omega, half_axle = robot[1], robot[2], robot[3]
+    for i in range(out.shape[0]):
         v = min(max(cmd[b, i, 0], -1.0), 1.0) * max_speed
         w = min(max(cmd[b, i, 1], -1.0), 1.0) * max_omega
         v, w = wheel_limit_one(v, w, max_speed, half_axle)
-        v_cmd[i], w_cmd[i] = wheel_limit_one(v, w, max_speed, half_axle)
-        rbits[i] = 0
-        wbits[i] = 0
-    for _sub in range(substeps):
-        for i in range(n):
-            pos[b, i, 0] = pos[b, i, 0] + vel[b, i, 0] * dt
-            pos[b, i, 1] = pos[b, i, 1] + vel[b, i, 1] * dt
-            ang[b, i] = ang[b, i] + angvel[b, i] * dt
-        moved2 = 0.0
-        for i in range(n):
-            dx, dy = pos[b, i, 0] - ref[i, 0], pos[b, i, 1] - ref[i, 1]
-            moved2 = max(moved2, dx * dx + dy * dy)
-        if moved2 > stale2:
-            nn = 0
-            for i in range(n):
-                ref[i, 0], ref[i, 1] = pos[b, i, 0], pos[b, i, 1]
-            for i in range(n):
-                for j in range(i + 1, n):
-                    dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
-                    if dx * dx + dy * dy < skin2:
-                        near[nn, 0], near[nn, 1] = i, j
-                        nn += 1
-        nc = 0
-        for q in range(nn):
-            i, j = near[q, 0], near[q, 1]
-            dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
-            d2 = dx * dx + dy * dy
-            if d2 < broad2:
-                cand[nc, 0], cand[nc, 1] = i, j
-                nc += 1
-                if d2 < touch2:
-                    rbits[i] |= np.uint32(1) << np.uint32(j)
-                    rbits[j] |= np.uint32(1) << np.uint32(i)
-        for i in range(n):
-            xi, yi = pos[b, i, 0], pos[b, i, 1]
-            if yi - radius < CONTACT_TOLERANCE:
-                wbits[i] |= np.uint32(1)
-            if xhi - xi < CONTACT_TOLERANCE:
-                wbits[i] |= np.uint32(2)
-            if yhi - yi < CONTACT_TOLERANCE:
-                wbits[i] |= np.uint32(4)
-            if xi - radius < CONTACT_TOLERANCE:
-                wbits[i] |= np.uint32(8)
-        # overlap projection: pairs in index order, then the walls
-        for _it in range(POSITION_ITERATIONS if nc else 1):
-            for c in range(nc):
-                i, j = cand[c, 0], cand[c, 1]
-                dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
-                d2 = dx * dx + dy * dy
-                if d2 < diam2:
-                    d = math.sqrt(d2)
-                    if d > 1e-12:
-                        nx, ny = dx / d, dy / d
-                    else:  # coincident centres: a fixed direction keeps it deterministic
-                        nx, ny = 1.0, 0.0
-                    corr = 0.5 * (diam - d)
-                    pos[b, i, 0] -= nx * corr
-                    pos[b, i, 1] -= ny * corr
-                    pos[b, j, 0] += nx * corr
-                    pos[b, j, 1] += ny * corr
-            for i in range(n):
-                pos[b, i, 0] = min(max(pos[b, i, 0], radius), xhi)
-                pos[b, i, 1] = min(max(pos[b, i, 1], radius), yhi)
-        # drive: velocity towards the command, limited like the pymunk world's joints
-        for i in range(n):
-            phi = ang[b, i] + w_cmd[i] * half
-            dvx = v_cmd[i] * math.cos(phi) - vel[b, i, 0]
-            dvy = v_cmd[i] * math.sin(phi) - vel[b, i, 1]
-            norm = math.sqrt(dvx * dvx + dvy * dvy)
-            if norm > dv_max:
-                f = dv_max / norm
-                dvx, dvy = dvx * f, dvy * f
-            vel[b, i, 0] += dvx
-            vel[b, i, 1] += dvy
-            dw = min(max(w_cmd[i] - angvel[b, i], -dw_max), dw_max)
-            angvel[b, i] += dw
-        # velocity contacts: no approach beyond the gap within the next substep
-        for _it in range(VELOCITY_ITERATIONS if nc else 1):
-            for c in range(nc):
-                i, j = cand[c, 0], cand[c, 1]
-                dx, dy = pos[b, j, 0] - pos[b, i, 0], pos[b, j, 1] - pos[b, i, 1]
-                d = math.sqrt(dx * dx + dy * dy)
-                if d > 1e-12:
-                    nx, ny = dx / d, dy / d
-                else:
-                    nx, ny = 1.0, 0.0
-                floor = -max(d - diam, 0.0) * inv_dt
-                vn = (vel[b, j, 0] - vel[b, i, 0]) * nx + (vel[b, j, 1] - vel[b, i, 1]) * ny
-                if vn < floor:
-                    imp = 0.5 * (floor - vn)
-                    # Coulomb friction: the sliding speed drops by at most mu times the push
-                    vt = (vel[b, j, 1] - vel[b, i, 1]) * nx - (vel[b, j, 0] - vel[b, i, 0]) * ny
-                    ft = min(0.5 * abs(vt), ROBOT_ROBOT_FRICTION * imp)
-                    ft = ft if vt > 0.0 else -ft
-                    vel[b, i, 0] += -nx * imp - ny * ft
-                    vel[b, i, 1] += -ny * imp + nx * ft
-                    vel[b, j, 0] += nx * imp + ny * ft
-                    vel[b, j, 1] += ny * imp - nx * ft
-            for i in range(n):
-                x, y = pos[b, i, 0], pos[b, i, 1]
-                vx, vy = vel[b, i, 0], vel[b, i, 1]
-                x_lo, x_hi = (radius - x) * inv_dt, (xhi - x) * inv_dt
-                y_lo, y_hi = (radius - y) * inv_dt, (yhi - y) * inv_dt
-                # friction along a wall: at most mu times the normal velocity it removes
-                push_x = vx - min(max(vx, x_lo), x_hi)
-                push_y = vy - min(max(vy, y_lo), y_hi)
-                if push_y != 0.0:
-                    vx = _towards_zero(vx, ROBOT_WALL_FRICTION * abs(push_y))
-                if push_x != 0.0:
-                    vy = _towards_zero(vy, ROBOT_WALL_FRICTION * abs(push_x))
-                vel[b, i, 0] = min(max(vx, x_lo), x_hi)
-                vel[b, i, 1] = min(max(vy, y_lo), y_hi)
-
-
-@numba.njit(cache=True, inline="always")
-def _towards_zero(v, dv):  # pragma: no cover
-    """v moved towards 0 by dv >= 0, not past it."""
-    if v > dv:
-        return v - dv
-    if v < -dv:
-        return v + dv
-    return 0.0
+        out[i, 0], out[i, 1] = wheel_limit_one(v, w, max_speed, half_axle)
 
 
 @numba.njit(cache=True)
@@ -691,7 +518,7 @@ def _interp(x, xp, fp):  # pragma: no cover
 
 
 @numba.njit(cache=True)
-def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits, robot_contacts,
+def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rc_arena, wc_arena, robot_contacts,
                    wall_contacts, arena_curve, voff, arc_all, vx_all, vy_all, sx_all, sy_all,
                    seglen_all, inv_len2_all, vtan_all, dir_all, vcurv_all, lengths, orient,
                    poff, pxp, pfp, ds, desired, sensing, hint, hinted, heading, u_out, dist_out,
@@ -716,16 +543,7 @@ def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits, rob
         px, py = pos[b, i, 0], pos[b, i, 1]
         wrapped = (ang[b, i] + math.pi) % two_pi - math.pi
         heading[r] = wrapped - two_pi if wrapped >= math.pi else wrapped
-        rc = 0
-        bits = rbits[i]
-        while bits:
-            rc += 1
-            bits &= bits - np.uint32(1)
-        wc = 0
-        bits = wbits[i]
-        while bits:
-            wc += 1
-            bits &= bits - np.uint32(1)
+        rc, wc = rc_arena[i], wc_arena[i]
         robot_contacts[r], wall_contacts[r] = rc, wc
         contacts[r] = float(rc + wc)
         # Curve._projection (curves/base.py _closest), one point
@@ -797,7 +615,8 @@ def _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits, rob
 
 
 @numba.njit(cache=True)
-def _advance(mask, physics, substeps, robot, phys, pos, ang, vel, angvel, cmd, robot_contacts,
+def _advance(mask, physics, substeps, robot, phys, sensing, pos, ang, vel, angvel, cmd,
+             robot_contacts,
              wall_contacts, arena_curve, voff, arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
              direc, vcurv, lengths, orient, poff, pxp, pfp, ds, desired, hint, hinted, heading,
              u_out, dist_out, point_out, tangent_out, curv_out, preview_out, desired_out,
@@ -807,9 +626,14 @@ def _advance(mask, physics, substeps, robot, phys, pos, ang, vel, angvel, cmd, r
     pairs = n * (n - 1) // 2 + 1
     near = np.zeros((pairs, 2), dtype=np.int64)
     cand = np.zeros((pairs, 2), dtype=np.int64)
+    hit = np.zeros(pairs, dtype=np.uint8)
+    log = np.zeros(pairs, dtype=np.int64)
     ref = np.zeros((n, 2))
-    rbits = np.zeros(n, dtype=np.uint32)
-    wbits = np.zeros(n, dtype=np.uint32)
+    wbits = np.zeros(n, dtype=np.uint8)
+    rc = np.zeros(n, dtype=np.int64)
+    wc = np.zeros(n, dtype=np.int64)
+    commands = np.zeros((n, 2))
+    drive = np.zeros((n, 5))
     ring_order = np.zeros(n, dtype=np.int64)
     ring_u = np.zeros(n)
     best = np.zeros(max(nb_rows.shape[1], 1))
@@ -817,14 +641,16 @@ def _advance(mask, physics, substeps, robot, phys, pos, ang, vel, angvel, cmd, r
         if not mask[b]:
             continue
         if physics:
-            _physics_arena(b, substeps, robot, phys, pos, ang, vel, angvel, cmd, near, cand, ref,
-                           rbits, wbits)
+            _arena_commands(b, robot, cmd, commands)
+            near, cand, hit, log = control_step(substeps, robot[0], phys, pos[b], ang[b],
+                                                vel[b], angvel[b], commands, near, cand, hit,
+                                                log, ref, wbits, drive, rc, wc)
         else:
-            rbits[:] = 0
-            wbits[:] = 0
-        _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rbits, wbits,
+            rc[:] = 0
+            wc[:] = 0
+        _measure_arena(b, ring_order, ring_u, best, pos, ang, vel, rc, wc,
                        robot_contacts, wall_contacts, arena_curve, voff, arc, vx, vy, sx, sy,
                        seglen, inv_len2, vtan, direc, vcurv, lengths, orient, poff, pxp, pfp,
-                       ds, desired, phys[5], hint, hinted, heading, u_out, dist_out, point_out,
+                       ds, desired, sensing, hint, hinted, heading, u_out, dist_out, point_out,
                        tangent_out, curv_out, preview_out, desired_out, ring_gap, ring_uid,
                        has_ring, nb_rows, along, contacts)

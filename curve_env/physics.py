@@ -458,7 +458,7 @@ def _append_pair_keys(ids, keys, n_keys, node_ids, node_vals, n_nodes):  # pragm
 
 
 @numba.njit(cache=True)
-def _alive_rows(rec, robot_rows):  # pragma: no cover
+def alive_rows(rec, robot_rows):  # pragma: no cover
     """Rows of the live robots in slot order from records (angle, x, y, vx, vy, w): position
     (n, 2), heading wrapped to [-pi, pi) (n,), velocity (n, 2), angular velocity (n,)."""
     n = robot_rows.shape[0]
@@ -511,6 +511,144 @@ class WorldState(_Bodies):
     """(n_slots,) slot holds a robot"""
 
 
+def check_world_args(robot: RobotParams, n_slots, arena, control_dt, substeps,
+                     actuation) -> tuple[int, tuple[float, float], float, int]:
+    """Validate a world's arguments (see `World`; every backend takes the same): returns
+    (n_slots, (W, H) [m], control_dt [s], substeps); bad values raise ValueError naming them."""
+    if not isinstance(robot, RobotParams):
+        raise ValueError(f"robot must be a RobotParams, got {robot!r}")
+    robot.validate()
+    if isinstance(n_slots, bool) or not isinstance(n_slots, (int, np.integer)) or n_slots < 1:
+        raise ValueError(f"n_slots must be an integer >= 1, got {n_slots!r}")
+    try:
+        width, height = (float(a) for a in arena)
+    except (TypeError, ValueError):
+        raise ValueError(f"arena must be (width, height) [m], got {arena!r}") from None
+    if not all(math.isfinite(a) and a > 2.0 * robot.radius for a in (width, height)):
+        raise ValueError(
+            f"arena sides must be finite and > one robot diameter, got {arena!r}"
+        )
+    if not (isinstance(control_dt, (int, float)) and 0.0 < control_dt <= 1.0):
+        raise ValueError(f"control_dt must be in (0, 1] s, got {control_dt!r}")
+    if (isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer))
+            or substeps < 1):
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    if actuation not in ACTUATIONS:
+        raise ValueError(f"actuation must be one of {ACTUATIONS}, got {actuation!r}")
+    return int(n_slots), (width, height), float(control_dt), int(substeps)
+
+
+def check_slots(slots: ArrayLike, occupied: NDArray[np.bool_], *, alive: bool
+                ) -> NDArray[np.int64]:
+    """`slots` as a 1-d int64 array of distinct slots in range, each occupied (`alive`) or
+    empty (not `alive`) per `occupied` (n_slots,); else ValueError naming the slot."""
+    n_slots = occupied.shape[0]
+    arr = np.asarray(slots)
+    if arr.ndim != 1 or not (arr.size == 0 or np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"slots must be a 1-d integer array, got {slots!r}")
+    arr = arr.astype(np.int64)
+    bad = arr[(arr < 0) | (arr >= n_slots)]
+    if bad.size:
+        raise ValueError(f"slot {int(bad[0])} out of range [0, {n_slots})")
+    if np.unique(arr).size != arr.size:
+        raise ValueError(f"slots contain duplicates: {arr.tolist()}")
+    for s in arr:
+        if bool(occupied[s]) != alive:
+            state = "empty" if alive else "occupied"
+            raise ValueError(f"slot {int(s)} is {state}")
+    return arr
+
+
+def check_new_robots(slots: NDArray[np.int64], positions: ArrayLike, headings: ArrayLike,
+                     radius: float, arena: tuple[float, float], live_positions: NDArray
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Validate robots to add in `slots` (k,) at `positions` (k, 2) [m], `headings` (k,) [rad]
+    against the live robots at `live_positions` (n, 2) [m]: returns them as float arrays; raises
+    ValueError for bad shapes, non-finite values, a robot not fully inside the arena (W, H) or
+    one overlapping another robot."""
+    k = slots.size
+    pos = np.asarray(positions, dtype=np.float64)
+    head = np.asarray(headings, dtype=np.float64)
+    if pos.shape != (k, 2):
+        raise ValueError(f"positions must have shape ({k}, 2), got {pos.shape}")
+    if head.shape != (k,):
+        raise ValueError(f"headings must have shape ({k},), got {head.shape}")
+    r = radius
+    for i, s in enumerate(slots):
+        if not (np.all(np.isfinite(pos[i])) and np.isfinite(head[i])):
+            raise ValueError(f"slot {int(s)}: non-finite pose {pos[i].tolist()}, {head[i]!r}")
+        x, y = pos[i]
+        if not (r <= x <= arena[0] - r and r <= y <= arena[1] - r):
+            raise ValueError(f"slot {int(s)}: robot at {pos[i].tolist()} not inside the arena")
+    if k:  # each new robot against every live robot and every other new one
+        others = np.concatenate([live_positions, pos])
+        d = np.linalg.norm(pos[:, None, :] - others[None, :, :], axis=-1)
+        d[np.arange(k), others.shape[0] - k + np.arange(k)] = np.inf
+        hit = np.flatnonzero(np.any(d < 2.0 * r, axis=1))
+        if hit.size:
+            j = int(hit[-1])
+            raise ValueError(
+                f"slot {int(slots[j])}: robot at {pos[j].tolist()} overlaps another robot"
+            )
+    return pos, head
+
+
+def check_commands(commands: ArrayLike, n_slots: int, live_slots: NDArray[np.int64]
+                   ) -> NDArray[np.float64]:
+    """The rows (n, 2) of the occupied `live_slots` of `commands` (n_slots, 2); ValueError for a
+    bad shape or dtype, or a non-finite row of a robot (naming its slot)."""
+    cmd = np.asarray(commands)
+    if cmd.shape != (n_slots, 2):
+        raise ValueError(f"commands must have shape ({n_slots}, 2), got {cmd.shape}")
+    if not (np.issubdtype(cmd.dtype, np.floating) or np.issubdtype(cmd.dtype, np.integer)):
+        raise ValueError(f"commands must be real numbers, got dtype {cmd.dtype}")
+    live = cmd[live_slots].astype(np.float64)
+    bad = ~np.all(np.isfinite(live), axis=1)
+    if bad.any():
+        s = int(live_slots[np.argmax(bad)])
+        raise ValueError(f"slot {s}: non-finite command {cmd[s].tolist()}")
+    return live
+
+
+def check_live_commands(live: ArrayLike, live_slots: NDArray[np.int64]) -> NDArray[np.float64]:
+    """`live` (n, 2) commands of the occupied `live_slots` as float64; ValueError for a bad
+    shape or a non-finite row (naming its slot)."""
+    live = np.asarray(live, dtype=np.float64)
+    if live.shape != (live_slots.size, 2):
+        raise ValueError(f"live commands must have shape ({live_slots.size}, 2), "
+                         f"got {live.shape}")
+    if not np.isfinite(live).all():
+        row = int(np.flatnonzero(~np.isfinite(live).all(axis=1))[0])
+        raise ValueError(f"slot {int(live_slots[row])}: non-finite command "
+                         f"{live[row].tolist()}")
+    return live
+
+
+def holonomic_dv(accel: NDArray[np.float64], robot: RobotParams, dt: float) -> NDArray[np.float64]:
+    """Velocity change per substep (n, 2) [m/s] of acceleration commands `accel` (n, 2)
+    [m/s^2], their norm clipped at `robot.max_accel`, over dt [s]."""
+    norm = np.linalg.norm(accel, axis=1, keepdims=True)
+    accel = np.where(norm > robot.max_accel,
+                     accel * (robot.max_accel / np.maximum(norm, 1e-300)), accel)
+    return accel * dt
+
+
+def world_state(live: LiveState, n_slots: int, robot_contacts: NDArray[np.int64],
+                wall_contacts: NDArray[np.int64]) -> WorldState:
+    """The `WorldState` over all `n_slots` slots of the live robots `live`, with copies of the
+    per-slot contact counters (n_slots,)."""
+    n, slots = n_slots, live.slots
+    alive = np.zeros(n, dtype=bool)
+    alive[slots] = True
+    position, velocity = np.zeros((n, 2)), np.zeros((n, 2))
+    heading, angular_velocity = np.zeros(n), np.zeros(n)
+    position[slots], velocity[slots] = live.position, live.velocity
+    heading[slots], angular_velocity[slots] = live.heading, live.angular_velocity
+    return WorldState(alive=alive, position=position, heading=heading, velocity=velocity,
+                      angular_velocity=angular_velocity, robot_contacts=robot_contacts.copy(),
+                      wall_contacts=wall_contacts.copy())
+
+
 @dataclass
 class _Robot:
     body: pymunk.Body
@@ -545,34 +683,16 @@ class World:
         actuation: str = "unicycle",
         pymunk_path: str = "auto",
     ) -> None:
-        if not isinstance(robot, RobotParams):
-            raise ValueError(f"robot must be a RobotParams, got {robot!r}")
-        robot.validate()
-        if isinstance(n_slots, bool) or not isinstance(n_slots, (int, np.integer)) or n_slots < 1:
-            raise ValueError(f"n_slots must be an integer >= 1, got {n_slots!r}")
-        try:
-            width, height = (float(a) for a in arena)
-        except (TypeError, ValueError):
-            raise ValueError(f"arena must be (width, height) [m], got {arena!r}") from None
-        if not all(math.isfinite(a) and a > 2.0 * robot.radius for a in (width, height)):
-            raise ValueError(
-                f"arena sides must be finite and > one robot diameter, got {arena!r}"
-            )
-        if not (isinstance(control_dt, (int, float)) and 0.0 < control_dt <= 1.0):
-            raise ValueError(f"control_dt must be in (0, 1] s, got {control_dt!r}")
-        if (isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer))
-                or substeps < 1):
-            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-        if actuation not in ACTUATIONS:
-            raise ValueError(f"actuation must be one of {ACTUATIONS}, got {actuation!r}")
+        n_slots, (width, height), control_dt, substeps = check_world_args(
+            robot, n_slots, arena, control_dt, substeps, actuation)
         if pymunk_path not in PYMUNK_PATHS + (_PROBE,):
             raise ValueError(f"pymunk_path must be one of {PYMUNK_PATHS}, got {pymunk_path!r}")
 
         self.robot = robot
-        self.n_slots = int(n_slots)
+        self.n_slots = n_slots
         self.arena = (width, height)
-        self.control_dt = float(control_dt)
-        self.substeps = int(substeps)
+        self.control_dt = control_dt
+        self.substeps = substeps
         self.dt = self.control_dt / self.substeps
         self.actuation = actuation
         self.compiled = _use_compiled(pymunk_path)
@@ -685,20 +805,9 @@ class World:
         return self._space
 
     def _check_slots(self, slots: ArrayLike, *, alive: bool) -> NDArray[np.int64]:
-        arr = np.asarray(slots)
-        if arr.ndim != 1 or not (arr.size == 0 or np.issubdtype(arr.dtype, np.integer)):
-            raise ValueError(f"slots must be a 1-d integer array, got {slots!r}")
-        arr = arr.astype(np.int64)
-        bad = arr[(arr < 0) | (arr >= self.n_slots)]
-        if bad.size:
-            raise ValueError(f"slot {int(bad[0])} out of range [0, {self.n_slots})")
-        if np.unique(arr).size != arr.size:
-            raise ValueError(f"slots contain duplicates: {arr.tolist()}")
-        for s in arr:
-            if (self._robots[s] is not None) != alive:
-                state = "empty" if alive else "occupied"
-                raise ValueError(f"slot {int(s)} is {state}")
-        return arr
+        occupied = np.zeros(self.n_slots, dtype=bool)
+        occupied[self._slots] = True
+        return check_slots(slots, occupied, alive=alive)
 
     def add(self, slots: ArrayLike, positions: ArrayLike, headings: ArrayLike) -> None:
         """Put robots at rest into empty `slots` (k,) at `positions` (k, 2), `headings` (k,).
@@ -708,31 +817,8 @@ class World:
         """
         space = self._check_open()
         slots = self._check_slots(slots, alive=False)
-        k = slots.size
-        pos = np.asarray(positions, dtype=np.float64)
-        head = np.asarray(headings, dtype=np.float64)
-        if pos.shape != (k, 2):
-            raise ValueError(f"positions must have shape ({k}, 2), got {pos.shape}")
-        if head.shape != (k,):
-            raise ValueError(f"headings must have shape ({k},), got {head.shape}")
-        r = self.robot.radius
-        for i, s in enumerate(slots):
-            if not (np.all(np.isfinite(pos[i])) and np.isfinite(head[i])):
-                raise ValueError(f"slot {int(s)}: non-finite pose {pos[i].tolist()}, {head[i]!r}")
-            x, y = pos[i]
-            if not (r <= x <= self.arena[0] - r and r <= y <= self.arena[1] - r):
-                raise ValueError(f"slot {int(s)}: robot at {pos[i].tolist()} not inside the arena")
-        if k:  # each new robot against every live robot and every other new one
-            others = np.concatenate([self.state().position[self._slots], pos])
-            d = np.linalg.norm(pos[:, None, :] - others[None, :, :], axis=-1)
-            d[np.arange(k), others.shape[0] - k + np.arange(k)] = np.inf
-            hit = np.flatnonzero(np.any(d < 2.0 * r, axis=1))
-            if hit.size:
-                j = int(hit[-1])
-                raise ValueError(
-                    f"slot {int(slots[j])}: robot at {pos[j].tolist()} overlaps another robot"
-                )
-
+        pos, head = check_new_robots(slots, positions, headings, self.robot.radius, self.arena,
+                                     self.live().position)
         order = np.argsort(slots)
         for i in order:
             self._robots[slots[i]] = self._make_robot(space, pos[i], float(head[i]))
@@ -779,17 +865,7 @@ class World:
     # ------------------------------------------------------------------ stepping
 
     def _check_commands(self, commands: ArrayLike) -> NDArray[np.float64]:
-        cmd = np.asarray(commands)
-        if cmd.shape != (self.n_slots, 2):
-            raise ValueError(f"commands must have shape ({self.n_slots}, 2), got {cmd.shape}")
-        if not (np.issubdtype(cmd.dtype, np.floating) or np.issubdtype(cmd.dtype, np.integer)):
-            raise ValueError(f"commands must be real numbers, got dtype {cmd.dtype}")
-        live = cmd[self._slots].astype(np.float64)
-        bad = ~np.all(np.isfinite(live), axis=1)
-        if bad.any():
-            s = int(self._slots[np.argmax(bad)])
-            raise ValueError(f"slot {s}: non-finite command {cmd[s].tolist()}")
-        return live
+        return check_commands(commands, self.n_slots, self._slots)
 
     def step(self, commands: ArrayLike) -> None:
         """Advance one control step with `commands` (n_slots, 2) held for all substeps.
@@ -812,25 +888,14 @@ class World:
         """`step` with commands (n, 2) for the occupied slots only, in `slots` order (same
         units); a non-finite row raises `ValueError` naming its slot, before anything moves."""
         self._check_open()
-        live = np.asarray(live, dtype=np.float64)
-        if live.shape != (self._slots.size, 2):
-            raise ValueError(f"live commands must have shape ({self._slots.size}, 2), "
-                             f"got {live.shape}")
-        if not np.isfinite(live).all():
-            row = int(np.flatnonzero(~np.isfinite(live).all(axis=1))[0])
-            raise ValueError(f"slot {int(self._slots[row])}: non-finite command "
-                             f"{live[row].tolist()}")
+        live = check_live_commands(live, self._slots)
         dt = self.dt
         write = self._write_arr
         unicycle = self.actuation == "unicycle"
         if unicycle:
             v, omega = wheel_limit(live[:, 0], live[:, 1], self.robot)
         else:
-            accel = live
-            norm = np.linalg.norm(accel, axis=1, keepdims=True)
-            accel = np.where(norm > self.robot.max_accel,
-                             accel * (self.robot.max_accel / np.maximum(norm, 1e-300)), accel)
-            dv = accel * dt
+            dv = holonomic_dv(live, self.robot, dt)
             vmax = self.robot.holonomic_max_speed
 
         robot_rows, control_rows = self._rows_i
@@ -926,24 +991,13 @@ class World:
 
     def state(self) -> WorldState:
         """Fresh arrays over all slots (see `WorldState`)."""
-        live = self.live()
-        n, slots = self.n_slots, live.slots
-        alive = np.zeros(n, dtype=bool)
-        alive[slots] = True
-        position, velocity = np.zeros((n, 2)), np.zeros((n, 2))
-        heading, angular_velocity = np.zeros(n), np.zeros(n)
-        position[slots], velocity[slots] = live.position, live.velocity
-        heading[slots], angular_velocity[slots] = live.heading, live.angular_velocity
-        return WorldState(alive=alive, position=position, heading=heading, velocity=velocity,
-                          angular_velocity=angular_velocity,
-                          robot_contacts=self._robot_contacts.copy(),
-                          wall_contacts=self._wall_contacts.copy())
+        return world_state(self.live(), self.n_slots, self._robot_contacts, self._wall_contacts)
 
     def live(self) -> LiveState:
         """The live robots' state, rows in slot order (see `LiveState`); cheaper than `state()`."""
         slots = self._slots.copy()
         if self._space is not None and slots.size:
-            pos, head, vel, angvel = _alive_rows(self._read_state(), self._robot_rows)
+            pos, head, vel, angvel = alive_rows(self._read_state(), self._robot_rows)
         else:
             pos, head, vel, angvel = np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros(0)
             slots = slots[:0]

@@ -15,6 +15,9 @@ from curve_env.curves.validate import MAX_VERTICES, shown
 from curve_env.robot import RobotParams
 
 ACTUATIONS = ("unicycle", "holonomic")
+PHYSICS = ("pymunk", "disc")
+"""physics backends: `curve_env.physics.World` (pymunk, the reference) and
+`curve_env.disc_world.DiscWorld` (the numba disc solver of the batched form)"""
 PROTOCOLS = ("safe", "paper")
 """admission protocols (`curve_env.comms`)"""
 RENDER_MODES = (None, "human", "rgb_array")
@@ -141,6 +144,10 @@ class EnvConfig:
     """control steps before truncation, in [1, MAX_CYCLES]"""
     actuation: str = "unicycle"
     """'unicycle' (v, omega) or 'holonomic' (the paper's point mass, acceleration commands)"""
+    physics: str = "pymunk"
+    """physics backend: 'pymunk' (`curve_env.physics.World`, the reference) or 'disc' (the numba
+    rigid-disc solver, `curve_env.disc_world.DiscWorld`: the same motion without contacts, within
+    about 0.5 mm of pymunk's in contact, several times faster per step)"""
     render_mode: str | None = None
     """None, 'human' or 'rgb_array'"""
     infos: str = "full"
@@ -245,6 +252,8 @@ class EnvConfig:
             raise ValueError(f"curve_resolution must be 0 or >= 16 points, got {self.curve_resolution}")
         if self.actuation not in ACTUATIONS:
             raise ValueError(f"actuation must be one of {ACTUATIONS}, got {self.actuation!r}")
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics must be one of {PHYSICS}, got {shown(self.physics)}")
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
         if self.render_mode not in RENDER_MODES:

@@ -2,9 +2,9 @@
 
 Description
 -----------
-n e-puck-sized disc robots in a walled 2.0 m x 1.5 m arena (pymunk physics) must reach one of
-the closed curves (tasks), move along it at a desired speed, keep an along-curve spacing of at
-least u_d and never collide. A curve of length L takes N = L / u_d robots (u_d is adjusted so N
+n e-puck-sized disc robots in a walled 2.0 m x 1.5 m arena (pymunk physics, or the numba disc
+solver with `physics="disc"`: see Physics below) must reach one of the closed curves (tasks),
+move along it at a desired speed, keep an along-curve spacing of at least u_d and never collide. A curve of length L takes N = L / u_d robots (u_d is adjusted so N
 is whole). Robots choose a curve through admission messages (the paper's Algorithms 1 and 2),
 which are part of their actions. Robots may join and leave during an episode.
 
@@ -53,6 +53,17 @@ Before the first `reset` the read-only properties are well-defined empty values:
 `message_counters` all zero, `admission_attempts` and `assigned` empty, `state()` zeros,
 `snapshot()` no robots, `record` None.
 
+Physics
+-------
+| `physics` | backend | contacts |
+|---|---|---|
+| "pymunk" (default) | `curve_env.physics.World`: pymunk, the reference | pymunk's solver (joints and contacts together, 0.5 mm slop) |
+| "disc" | `curve_env.disc_world.DiscWorld`: the numba disc solver `curve_env.disc` (that of `BatchedSim`) | position projection and speculative velocity contacts; within about 0.5 mm of pymunk's over seconds of contact |
+
+Both carry the whole task (admission messages, schedules, joins and leaves, several curves,
+unicycle and holonomic) through the same interface; without contacts they move the robots
+identically (to within 1e-9 m).
+
 Arguments
 ---------
 See `curve_env.config.EnvConfig` (each field documented with units); unknown keys raise.
@@ -77,6 +88,7 @@ from curve_env import neighbours, observations, rewards, targets
 from curve_env.comms import Counters, MessageBus
 from curve_env.config import SPAWN_PAD, EnvConfig, shown
 from curve_env.curves import Curve
+from curve_env.disc_world import DiscWorld
 from curve_env.physics import World
 from curve_env.robot import wheel_limit
 from curve_env.spaces import (
@@ -183,7 +195,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                           for n in e.remove}
         """slot -> index of the schedule event (one that fires) that removes it by name"""
         self.agents: list[str] = []
-        self._world: World | None = None
+        self._world: World | DiscWorld | None = None
         self._bus: MessageBus | None = None
         self._ended = False
         self._renderer = None
@@ -221,9 +233,10 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         cfg = self.cfg
         if self._world is not None:
             self._world.close()
-        self._world = World(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
-                            control_dt=cfg.control_dt, substeps=cfg.substeps,
-                            actuation=cfg.actuation)
+        backend = World if cfg.physics == "pymunk" else DiscWorld
+        self._world = backend(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
+                              control_dt=cfg.control_dt, substeps=cfg.substeps,
+                              actuation=cfg.actuation)
         n_slots = max(cfg.max_robots, 1)
         self._bus = MessageBus(n_slots, self.capacities, cfg.comm_radius, cfg.n_inbox,
                                cfg.claim_tolerance, protocol=cfg.protocol, referee=cfg.referee,

@@ -97,11 +97,16 @@ class DiscWorld:
         occupied[self._slots] = True
         return occupied
 
-    def _set_rows(self, slots: NDArray[np.int64], rec: NDArray[np.float64]) -> None:
+    def _set_rows(self, slots: NDArray[np.int64], rec: NDArray[np.float64],
+                  drive: NDArray[np.float64]) -> None:
+        """Rows of the robots in `slots` from their records and holonomic drive state (warm
+        starts: kept for robots that stay, as pymunk keeps a joint's impulse), in slot order."""
         order = np.argsort(slots, kind="stable")
         self._slots = slots[order]
         self._rec = np.ascontiguousarray(rec[order])
         n = self._slots.size
+        self._buffers.drive[:] = 0.0
+        self._buffers.drive[:n] = drive[order]
         self._rows = np.arange(n, dtype=np.int64)
         self._rc = np.zeros(n, dtype=np.int64)
         self._wc = np.zeros(n, dtype=np.int64)
@@ -115,7 +120,9 @@ class DiscWorld:
                                      self.live().position)
         new = np.zeros((slots.size, _FIELDS))
         new[:, 0], new[:, 1:3] = head, pos
-        self._set_rows(np.concatenate([self._slots, slots]), np.concatenate([self._rec, new]))
+        n = self._slots.size
+        self._set_rows(np.concatenate([self._slots, slots]), np.concatenate([self._rec, new]),
+                       np.concatenate([self._buffers.drive[:n], np.zeros((slots.size, 5))]))
 
     def remove(self, slots: ArrayLike) -> None:
         """Take the robots in occupied `slots` (k,) out of the world."""
@@ -124,7 +131,8 @@ class DiscWorld:
         keep = ~np.isin(self._slots, slots)
         self._robot_contacts[slots] = 0
         self._wall_contacts[slots] = 0
-        self._set_rows(self._slots[keep], self._rec[keep])
+        self._set_rows(self._slots[keep], self._rec[keep],
+                       self._buffers.drive[: self._slots.size][keep])
 
     @property
     def slots(self) -> NDArray[np.int64]:
@@ -171,6 +179,6 @@ class DiscWorld:
     def close(self) -> None:
         """Drop every robot; idempotent. Afterwards `state()` reports no robots."""
         self._open = False
-        self._set_rows(np.zeros(0, dtype=np.int64), np.zeros((0, _FIELDS)))
+        self._set_rows(np.zeros(0, dtype=np.int64), np.zeros((0, _FIELDS)), np.zeros((0, 5)))
         self._robot_contacts[:] = 0
         self._wall_contacts[:] = 0

@@ -2,6 +2,7 @@
 
     python -m benchmarks.throughput            # full run (about 5 minutes)
     python -m benchmarks.throughput --quick    # fewer steps and repeats (about 1.5 minutes)
+    python -m benchmarks.throughput --backends # section 9 only (about 1 minute)
 
 Prints figures only: medians over repeats in one process, no rendering, a 400-point circle,
 unicycle actuation with the default 16 physics substeps, random in-bounds actions without
@@ -17,7 +18,10 @@ messages. Sections:
    curve_env at the same n: the median of the per-repeat ratios;
 6. peak RSS of a fresh process that steps n = 1000;
 7. the batched form (`training.batched_vec_env.BatchedCurveVecEnv`, 1,024 arenas x 10 robots);
-8. the targets of the performance issue against these figures.
+8. the targets of the performance issue against these figures;
+9. the physics backends (`physics="pymunk"` and `"disc"`) at n = 10 and 100 beside mpe2's
+   simple_spread at N = 10, runs alternating in one process, and the split of a disc step into
+   physics and the rest.
 
 The arena grows with n beyond 100 so the robot density stays that of n = 100 in 2.0 x 1.5 m.
 Benchmarks print; tests never assert timings.
@@ -52,9 +56,10 @@ def _arena_for(n: int) -> tuple[float, float]:
     return (2.0 * scale, 1.5 * scale)
 
 
-def make_env(n: int, resolution: int = 400):
+def make_env(n: int, resolution: int = 400, physics: str = "pymunk"):
     return curve_env.parallel_env(curves="circle", n_robots=n, max_cycles=10**9,
-                                  arena=_arena_for(n), curve_resolution=resolution)
+                                  arena=_arena_for(n), curve_resolution=resolution,
+                                  physics=physics)
 
 
 def _actions(env, rng) -> dict:
@@ -73,8 +78,9 @@ def _steps_for(n: int, base: int) -> int:
 class Runner:
     """One env at size n, stepped in timed runs; optionally the reference computes actions."""
 
-    def __init__(self, n: int, resolution: int = 400, policy: str = "random") -> None:
-        self.env = make_env(n, resolution)
+    def __init__(self, n: int, resolution: int = 400, policy: str = "random",
+                 physics: str = "pymunk") -> None:
+        self.env = make_env(n, resolution, physics)
         self.obs, _ = self.env.reset(seed=0)
         self.acts = _actions(self.env, np.random.default_rng(0))
         self.ref = None
@@ -161,11 +167,11 @@ def dict_floor(n: int, repeats: int, full_infos: bool) -> float:
     return statistics.median(times)
 
 
-def phase_split(n: int, steps: int) -> tuple[float, dict[str, float]]:
+def phase_split(n: int, steps: int, physics: str = "pymunk") -> tuple[float, dict[str, float]]:
     """Mean step time [s] and its split per phase [s], from `perf_counter` timers wrapped
     around each phase's function for this run (no profiler: the split adds up to the step;
     the timers themselves add about 1 us per phase)."""
-    env = make_env(n)
+    env = make_env(n, physics=physics)
     env.reset(seed=0)
     acts = _actions(env, np.random.default_rng(0))
     spent = dict.fromkeys(PHASES, 0.0)
@@ -261,6 +267,44 @@ def mpe2_ratio(n: int, steps: int, repeats: int) -> tuple[float, float, float] |
     return statistics.median(m_rates), statistics.median(o_rates), statistics.median(ratios)
 
 
+def backend_rates(steps: int, repeats: int) -> None:
+    """Print section 9: median env steps/s of physics="pymunk" and "disc" at n = 10 and 100 and
+    of mpe2's simple_spread at N = 10, one repeat of each in turn (noise hits all alike), the
+    median of the per-repeat ratios, and the split of a disc step (physics vs the rest)."""
+    try:
+        mpe = Mpe2(10)
+    except ImportError:
+        mpe = None
+        print("  mpe2 not installed (pip install 'curve_env[bench]'): no mpe2 column")
+    for n in (10, 100):
+        runners = {p: Runner(n, physics=p) for p in ("pymunk", "disc")}
+        k = _steps_for(n, steps)
+        rates: dict[str, list[float]] = {"mpe2": [], "pymunk": [], "disc": []}
+        for _ in range(repeats):
+            if mpe is not None:
+                rates["mpe2"].append(mpe.run(max(10, steps // 2)))
+            for p, r in runners.items():
+                rates[p].append(r.run(k))
+        for r in runners.values():
+            r.close()
+        med = {p: statistics.median(v) for p, v in rates.items() if v}
+        line = (f"  n={n:4d}: pymunk {med['pymunk']:8,.0f} steps/s, disc {med['disc']:8,.0f} "
+                f"steps/s ({n * med['disc']:,.0f} robot-steps/s), disc / pymunk "
+                f"{statistics.median(d / p for d, p in zip(rates['disc'], rates['pymunk'])):.2f}")
+        if mpe is not None:
+            ratio = statistics.median(d / m for d, m in zip(rates["disc"], rates["mpe2"]))
+            line += f"; mpe2 N=10 {med['mpe2']:8,.0f} steps/s, disc / mpe2 {ratio:.2f}"
+        print(line)
+    for n in (10, 100):
+        step, split = phase_split(n, _steps_for(n, steps), physics="disc")
+        phys = split["physics"]
+        print(f"  disc split n={n:4d}: step {step * 1e6:.0f} us, physics {phys * 1e6:.0f} us "
+              f"({100 * phys / step:.0f}%), the rest {(step - phys) * 1e6:.0f} us: "
+              + ", ".join(f"{k} {v * 1e6:.0f}" for k, v in split.items() if k != "physics"))
+    if mpe is not None:
+        mpe.env.close()
+
+
 _RSS_CODE = """
 import sys
 import numpy as np
@@ -298,9 +342,15 @@ def batched_rate(quick: bool) -> float | None:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer steps and repeats")
+    ap.add_argument("--backends", action="store_true", help="section 9 (physics backends) only")
     args = ap.parse_args(argv)
     reps = 3 if args.quick else 7
     base = 200 if args.quick else 800
+    if args.backends:
+        print(f"9. physics backends, env steps/s (median of {reps}), random actions, 400-point "
+              "circle, unicycle, 16 substeps")
+        backend_rates(base, reps)
+        return
     results: dict[str, float] = {}
 
     print(f"1. env steps/s (median of {reps}), random actions, 400-point circle, unicycle, "
@@ -381,6 +431,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"  {name:38s} {value:12,.2f}  {'met' if ok else 'NOT met'}")
     print(f"  pymunk alone caps the step at {1 / floors[10]:,.0f} / {1 / floors[100]:,.0f} / "
           f"{1 / floors[1000]:,.0f} steps/s at n = 10 / 100 / 1000")
+
+    print("\n9. physics backends (physics='pymunk' / 'disc') beside mpe2 simple_spread N = 10")
+    backend_rates(base, reps)
 
 
 if __name__ == "__main__":

@@ -168,17 +168,17 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
             relisted = relisted or n_log > 0
             for i in range(n):
                 ref[i, 0], ref[i, 1] = pos[i, 0], pos[i, 1]
-            for i in range(n):
-                for j in range(i + 1, n):
-                    dx, dy = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1]
-                    if dx * dx + dy * dy < skin2:
-                        if nn == near.shape[0]:
-                            near = _grown(near, nn + 1)
-                            hit = _grown(hit, nn + 1)
-                            cand = _grown(cand, nn + 1)
-                        near[nn, 0], near[nn, 1] = i, j
-                        hit[nn] = 0
-                        nn += 1
+            nn = _relist(pos, near, skin2)
+            while nn < 0:  # the list is full: grow it (arrays are not regrown in hot loops)
+                near = _grown(near, 2 * near.shape[0])
+                nn = _relist(pos, near, skin2)
+            if hit.shape[0] < nn:
+                hit = _grown(hit, nn)
+                cand = _grown(cand, nn)
+            for q in range(nn):
+                hit[q] = 0
+        if log.shape[0] < n_log + nn:  # each listed pair is logged at most once per list
+            log = _grown(log, n_log + nn)
         nc = 0
         if holonomic:
             for i in range(n):
@@ -194,8 +194,6 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
                     drive[i, 4] = drive[j, 4] = 1.0
                 if d2 < touch2 and hit[q] == 0:
                     hit[q] = 1
-                    if n_log == log.shape[0]:
-                        log = _grown(log, n_log + 1)
                     log[n_log] = i * n + j
                     n_log += 1
         walled = False
@@ -304,6 +302,24 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
                 _holonomic_pass(vel, drive, dv_max, False)
     _count(n, log, n_log, relisted, wbits, robot_contacts, wall_contacts)
     return near, cand, hit, log
+
+
+@numba.njit(cache=True)
+def _relist(pos, near, skin2):  # pragma: no cover
+    """Fill `near` with the pairs (i < j, in index order) closer than sqrt(skin2) [m] by an
+    all-pairs scan; returns their number, or -1 if `near` is too small."""
+    n = pos.shape[0]
+    nn = 0
+    cap = near.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx, dy = pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1]
+            if dx * dx + dy * dy < skin2:
+                if nn == cap:
+                    return -1
+                near[nn, 0], near[nn, 1] = i, j
+                nn += 1
+    return nn
 
 
 @numba.njit(cache=True)

@@ -270,7 +270,8 @@ def mpe2_ratio(n: int, steps: int, repeats: int) -> tuple[float, float, float] |
 def backend_rates(steps: int, repeats: int) -> None:
     """Print section 9: median env steps/s of physics="pymunk" and "disc" at n = 10 and 100 and
     of mpe2's simple_spread at N = 10, one repeat of each in turn (noise hits all alike), the
-    median of the per-repeat ratios, and the split of a disc step (physics vs the rest)."""
+    median of the per-repeat ratios, and the split of a step of each backend (physics vs the
+    rest)."""
     try:
         mpe = Mpe2(10)
     except ImportError:
@@ -293,14 +294,16 @@ def backend_rates(steps: int, repeats: int) -> None:
                 f"{statistics.median(d / p for d, p in zip(rates['disc'], rates['pymunk'])):.2f}")
         if mpe is not None:
             ratio = statistics.median(d / m for d, m in zip(rates["disc"], rates["mpe2"]))
-            line += f"; mpe2 N=10 {med['mpe2']:8,.0f} steps/s, disc / mpe2 {ratio:.2f}"
+            line += f"; mpe2 N=10 alongside {med['mpe2']:8,.0f} steps/s, disc / mpe2 {ratio:.2f}"
         print(line)
     for n in (10, 100):
-        step, split = phase_split(n, _steps_for(n, steps), physics="disc")
-        phys = split["physics"]
-        print(f"  disc split n={n:4d}: step {step * 1e6:.0f} us, physics {phys * 1e6:.0f} us "
-              f"({100 * phys / step:.0f}%), the rest {(step - phys) * 1e6:.0f} us: "
-              + ", ".join(f"{k} {v * 1e6:.0f}" for k, v in split.items() if k != "physics"))
+        for physics in ("pymunk", "disc"):
+            step, split = phase_split(n, _steps_for(n, steps), physics=physics)
+            phys = split["physics"]
+            print(f"  {physics:>6} split n={n:4d}: step {step * 1e6:.0f} us, physics "
+                  f"{phys * 1e6:.0f} us ({100 * phys / step:.0f}%), the rest "
+                  f"{(step - phys) * 1e6:.0f} us: "
+                  + ", ".join(f"{k} {v * 1e6:.0f}" for k, v in split.items() if k != "physics"))
     if mpe is not None:
         mpe.env.close()
 

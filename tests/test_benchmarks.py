@@ -33,3 +33,9 @@ def test_batched_rate_is_measured():
     from benchmarks import batched
 
     assert batched.vec_env_rate(2, quick=True) > 0
+
+
+def test_phase_split_of_the_disc_backend_covers_every_phase():
+    _, split = throughput.phase_split(10, 5, physics="disc")
+    assert all(split[p] > 0 for p in throughput.PHASES), split
+    assert throughput.make_env(2, physics="disc").unwrapped.cfg.physics == "disc"

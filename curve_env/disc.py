@@ -27,15 +27,22 @@ substep (dt = control_dt / substeps; the order of `curve_env.physics`' pymunk st
      (norm), the turn rate by at most `TURN_ACCEL` dt (the pivot's and the gear's max_force);
    * holonomic (dv = a dt [m/s], a already clipped at max_accel): target velocity the robot's
      velocity plus dv, its norm clamped at the speed limit; the velocity moves towards it by at
-     most `HOLONOMIC_DRIVE_MARGIN` max_accel dt; no turning (pymunk: infinite moment).
+     most `HOLONOMIC_DRIVE_MARGIN` max_accel dt in all (an accumulated, clamped change, warm
+     started with the last substep's, as pymunk's pivot joint); no turning (pymunk: infinite
+     moment).
 4. Velocity contacts: `VELOCITY_ITERATIONS` passes over the collected pairs (then the walls)
    remove approaching normal velocity beyond gap / dt (speculative contacts, equal masses,
    inelastic) and cut the sliding velocity by at most the friction coefficient times that
    normal change, so a robot pushing another shares its speed and a robot driven into a wall
-   slides along it.
+   slides along it. A holonomic robot that touches a robot or a wall re-applies its drive
+   after each pass, as pymunk solves its joint with its contacts: its drive holds its own
+   velocity against a push with up to the drive's force (pymunk: two holonomic robots pushing
+   each other with saturated drives keep their speed), and presses it into a wall (so the wall
+   friction grows with the drive).
 
 Loops run in a fixed order with fixed iteration counts: the same inputs give bitwise-identical
-outputs. Without contacts this is the pymunk world's motion operation for operation.
+outputs. Without contacts this is the pymunk world's motion operation for operation (unicycle:
+bitwise; holonomic: to about 1e-18 m/s, pymunk's mass round trip).
 """
 
 from __future__ import annotations

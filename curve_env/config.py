@@ -147,7 +147,7 @@ class EnvConfig:
     physics: str = "pymunk"
     """physics backend: 'pymunk' (`curve_env.physics.World`, the reference) or 'disc' (the numba
     rigid-disc solver, `curve_env.disc_world.DiscWorld`: the same motion without contacts, within
-    pymunk's 0.5 mm slop of it in contact; its physics 2-4x cheaper, the env step 1.3-1.9x)"""
+    pymunk's 0.5 mm slop of it in contact; its physics 2-10x cheaper, the env step 1.2-1.9x)"""
     render_mode: str | None = None
     """None, 'human' or 'rgb_array'"""
     infos: str = "full"

@@ -1,6 +1,7 @@
 """Time `World.step` and `World.state` per control step for 10, 100 and 1000 robots.
 
-Run: `python -m benchmarks.physics_bench [--steps 200] [--substeps 16]`. Robots start on a grid
+Run: `python -m benchmarks.physics_bench [--steps 200] [--substeps 16] [--physics disc]`
+(`--physics`: the backend, pymunk's `physics.World` or `disc_world.DiscWorld`). Robots start on a grid
 and drive random in-limit (v, omega) commands. 1000 e-puck discs (3.85 m^2) do not fit in the
 2.0 m x 1.5 m arena, so the arena grows with n to keep about 13% of it covered.
 """
@@ -13,11 +14,15 @@ import time
 
 import numpy as np
 
+from curve_env.disc_world import DiscWorld
 from curve_env.physics import World
 from curve_env.robot import RobotParams, wheel_limit
 
+BACKENDS = {"pymunk": World, "disc": DiscWorld}
 
-def bench(n: int, steps: int, substeps: int, actuation: str, seed: int = 0) -> dict[str, float]:
+
+def bench(n: int, steps: int, substeps: int, actuation: str, seed: int = 0,
+          physics: str = "pymunk") -> dict[str, float]:
     """Mean seconds per control step for `step` and for `state`."""
     params = RobotParams()
     scale = max(1.0, math.sqrt(n / 100.0))
@@ -27,7 +32,8 @@ def bench(n: int, steps: int, substeps: int, actuation: str, seed: int = 0) -> d
     xs, ys = np.meshgrid(np.linspace(0.1, arena[0] - 0.1, cols),
                          np.linspace(0.1, arena[1] - 0.1, rows))
     rng = np.random.default_rng(seed)
-    world = World(params, n_slots=n, arena=arena, substeps=substeps, actuation=actuation)
+    world = BACKENDS[physics](params, n_slots=n, arena=arena, substeps=substeps,
+                              actuation=actuation)
     world.add(np.arange(n), np.stack([xs.ravel(), ys.ravel()], 1)[:n],
               rng.uniform(-np.pi, np.pi, n))
     t_step = t_state = 0.0
@@ -55,13 +61,14 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200, help="control steps per size")
     parser.add_argument("--substeps", type=int, default=16, help="physics substeps per step")
     parser.add_argument("--actuation", default="unicycle", choices=["unicycle", "holonomic"])
+    parser.add_argument("--physics", default="pymunk", choices=list(BACKENDS))
     args = parser.parse_args()
-    print(f"{args.actuation}, {args.substeps} substeps per 50 ms control step")
+    print(f"{args.physics}, {args.actuation}, {args.substeps} substeps per 50 ms control step")
     print(f"{'n':>6} {'step [ms]':>10} {'per substep [us]':>17} {'state [ms]':>11} "
           f"{'x real time':>12}")
     for n in (10, 100, 1000):
         steps = args.steps if n < 1000 else max(20, args.steps // 5)
-        t = bench(n, steps, args.substeps, args.actuation)
+        t = bench(n, steps, args.substeps, args.actuation, physics=args.physics)
         print(f"{n:>6} {t['step'] * 1e3:>10.3f} {t['step'] / args.substeps * 1e6:>17.1f} "
               f"{t['state'] * 1e3:>11.3f} {0.05 / (t['step'] + t['state']):>12.1f}")
 

@@ -19,8 +19,9 @@ once its gap is below `disc.CONTACT_TOLERANCE` (pymunk: once shapes overlap), so
 drift apart by fractions of a millimetre (see the tests for the measured figures).
 
 Limits: the Verlet list is rebuilt every control step by an all-pairs scan, O(n^2) in the
-robots alive (about 5 us at n = 100, 0.5 ms at n = 1000); pymunk's spatial hash scales better
-beyond a few thousand robots.
+robots alive. Measured (`python -m benchmarks.physics_bench --physics disc`, unicycle): a
+control step of 10 / 100 / 1000 robots takes 0.1 / 0.2 / 2.3 ms (pymunk: 0.6 / 3.4 / 15.6 ms);
+beyond 1000 robots it is not measured.
 """
 
 from __future__ import annotations

@@ -146,8 +146,9 @@ class EnvConfig:
     """'unicycle' (v, omega) or 'holonomic' (the paper's point mass, acceleration commands)"""
     physics: str = "pymunk"
     """physics backend: 'pymunk' (`curve_env.physics.World`, the reference) or 'disc' (the numba
-    rigid-disc solver, `curve_env.disc_world.DiscWorld`: the same motion without contacts, within
-    pymunk's 0.5 mm slop of it in contact; its physics 2-10x cheaper, the env step 1.2-1.9x)"""
+    rigid-disc solver, `curve_env.disc_world.DiscWorld`: the same motion without contacts, close
+    to it in contact (tests/test_disc_backend.py); its physics 2-10x cheaper, the env step
+    1.2-1.9x faster)"""
     render_mode: str | None = None
     """None, 'human' or 'rgb_array'"""
     infos: str = "full"

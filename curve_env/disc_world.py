@@ -15,8 +15,11 @@ Against the pymunk world: without contacts the motion is the same operation for 
 (tests/test_disc_backend.py: trajectories equal to within 1e-9 m, unicycle and holonomic).
 Contacts are another solver (position projection plus speculative velocity contacts; pymunk
 solves joints and contacts together with a 0.5 mm slop and friction torques) and count a pair
-once its gap is below `disc.CONTACT_TOLERANCE` (pymunk: once shapes overlap), so jammed runs
-drift apart by fractions of a millimetre (see the tests for the measured figures).
+once its gap is below `disc.CONTACT_TOLERANCE` (pymunk: once shapes overlap). So in contact
+the two drift apart: over 3 s of the tested two-robot contacts by at most 0.5 mm (pymunk's
+slop), 1.35 mm for a unicycle robot turning into a wall; robots jammed in a crowd diverge like
+any two contact solvers (contacts are chaotic), so there only the outcomes compare (the tests
+compare the reference controller's admissions).
 
 Limits: the Verlet list is rebuilt every control step by an all-pairs scan, O(n^2) in the
 robots alive. Measured (`python -m benchmarks.physics_bench --physics disc`, unicycle): a

@@ -2,9 +2,9 @@
 
 Description
 -----------
-n e-puck-sized disc robots in a walled 2.0 m x 1.5 m arena (pymunk physics) must reach one of
-the closed curves (tasks), move along it at a desired speed, keep an along-curve spacing of at
-least u_d and never collide. A curve of length L takes N = L / u_d robots (u_d is adjusted so N
+n e-puck-sized disc robots in a walled 2.0 m x 1.5 m arena (pymunk physics, or the numba disc
+solver with `physics="disc"`: see Physics below) must reach one of the closed curves (tasks),
+move along it at a desired speed, keep an along-curve spacing of at least u_d and never collide. A curve of length L takes N = L / u_d robots (u_d is adjusted so N
 is whole). Robots choose a curve through admission messages (the paper's Algorithms 1 and 2),
 which are part of their actions. Robots may join and leave during an episode.
 
@@ -54,6 +54,17 @@ names after the first n_robots in schedule order, `add_robots` the ones after th
 Before the first `reset` the read-only properties are well-defined empty values:
 `message_counters` all zero, `admission_attempts` and `assigned` empty, `state()` zeros,
 `snapshot()` no robots, `record` None.
+
+Physics
+-------
+| `physics` | backend | contacts |
+|---|---|---|
+| "pymunk" (default) | `curve_env.physics.World`: pymunk, the reference | pymunk's solver (joints and contacts together, 0.5 mm slop) |
+| "disc" | `curve_env.disc_world.DiscWorld`: the numba disc solver `curve_env.disc` (that of `BatchedSim`) | position projection and speculative velocity contacts; within 0.5 mm of pymunk's over 3 s of contact (1.35 mm for a unicycle robot turning into a wall) |
+
+Both carry the whole task (admission messages, schedules, joins and leaves, several curves,
+unicycle and holonomic) through the same interface; without contacts they move the robots
+identically (to within 1e-9 m).
 
 Arguments
 ---------
@@ -193,7 +204,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._plan = SchedulePlan.for_config(cfg)
         """the schedule as control steps and slots (`curve_env.schedule`)"""
         self.agents: list[str] = []
-        self._world: World | None = None
+        self._world: World | None = None  # or a DiscWorld: `worlds.make_world`
         self._bus: MessageBus | None = None
         self._pipe: Pipeline | None = None
         self._ended = False

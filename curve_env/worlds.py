@@ -13,14 +13,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from curve_env.config import EnvConfig
+from curve_env.disc_world import DiscWorld
 from curve_env.physics import World
 from curve_env.pipeline import Measured
 
 
-def make_world(cfg: EnvConfig) -> World:
-    """An empty arena of `cfg` (its robot, arena [m], control period [s], substeps, actuation)."""
-    return World(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
-                 control_dt=cfg.control_dt, substeps=cfg.substeps, actuation=cfg.actuation)
+def make_world(cfg: EnvConfig) -> World | DiscWorld:
+    """An empty arena of `cfg` (its robot, arena [m], control period [s], substeps, actuation)
+    on the backend `cfg.physics` names: pymunk's `World` or the rigid-disc `DiscWorld`."""
+    backend = World if cfg.physics == "pymunk" else DiscWorld
+    return backend(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
+                   control_dt=cfg.control_dt, substeps=cfg.substeps, actuation=cfg.actuation)
 
 
 class WorldStack:

@@ -44,3 +44,9 @@ def test_batched_env_benchmark_measures_every_part():
         assert r["rate"] > 0 and set(r["split"]) == {*batched_env.PARTS, "rest of step"}
         assert (r["split"]["policy"] > 0) == policy and r["split"]["physics"] > 0
     assert r["sent"] == 0  # motion only: no message
+
+
+def test_phase_split_of_the_disc_backend_covers_every_phase():
+    _, split = throughput.phase_split(10, 5, physics="disc")
+    assert all(split[p] > 0 for p in throughput.PHASES), split
+    assert throughput.make_env(2, physics="disc").unwrapped.cfg.physics == "disc"

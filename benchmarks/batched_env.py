@@ -127,13 +127,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--arenas", type=int, default=1024)
     parser.add_argument("--steps", type=int, default=200, help="timed steps per run")
     parser.add_argument("--warmup", type=int, default=20, help="untimed steps first")
+    parser.add_argument("--physics", choices=("pymunk", "disc"), default="pymunk",
+                        help="the arenas' physics backend (config key physics)")
     args = parser.parse_args(argv)
     print(f"{args.arenas} arenas x {ROBOTS} robots, circle, one thread; {args.steps} timed steps "
           f"after {args.warmup}")
+    print(f"physics: {args.physics}")
     _show("admission + joins/leaves, ReferencePolicy",
-          run(ADMISSION, args.arenas, args.steps, args.warmup, policy=True))
+          run({**ADMISSION, "physics": args.physics}, args.arenas, args.steps, args.warmup,
+              policy=True))
     _show("motion only, random motion actions",
-          run(MOTION_ONLY, args.arenas, args.steps, args.warmup, policy=False))
+          run({**MOTION_ONLY, "physics": args.physics}, args.arenas, args.steps, args.warmup,
+              policy=False))
 
 
 if __name__ == "__main__":

@@ -33,6 +33,9 @@ CONFIGS = {
                   "actuation": "holonomic", "schedule": ONE_IN_ONE_OUT},
     "lossy_delayed": {"curves": TWO_CURVES, "n_robots": 6, "max_robots": 9, "max_cycles": 200,
                       "message_loss": 0.3, "message_delay": 2, "schedule": SCHEDULE[:2]},
+    "disc_two_curves_schedule": {"curves": TWO_CURVES, "n_robots": 6, "max_robots": 9,
+                                 "schedule": SCHEDULE, "max_cycles": 260, "protocol": "paper",
+                                 "physics": "disc"},
 }
 """each run for 3 arenas under the reference policy: every arena's robots exchange ring
 messages and get admitted"""

@@ -147,6 +147,7 @@ class RobotProtocol:
     origin_at: float | None = None  # safe: when it started the pass of lock_k [s], None: not its pass
     leg_rings: int = -1  # safe: robots counted by the leg ahead, -1 while it runs
     comm_radius: float = 0.5  # the radio's range [m] (protocol 'safe')
+    gave_up: set = field(default_factory=set)  # safe: curves left after BUSY_GIVE_UP busy answers
 
     @property
     def protocol(self) -> str:
@@ -162,9 +163,14 @@ class RobotProtocol:
         self.outbox.append(msg)
 
     def target_curve(self) -> int:
-        """First curve in preference order that has not refused this robot, -1 if none."""
+        """First curve in preference order that has not refused this robot; if every curve
+        refused it or was given up on (protocol 'safe', `BUSY_GIVE_UP`), the first given up on
+        (ask again rather than wait `retry_after`); -1 if every curve refused it."""
         for c in range(self.n_curves):
             if c not in self.refused:
+                return c
+        for c in range(self.n_curves):
+            if c in self.gave_up:
                 return c
         return -1
 
@@ -203,6 +209,7 @@ class RobotProtocol:
         self._expire(v, now)
         if v.admitted:
             self.refused.clear()
+            self.gave_up.clear()
             self.waiting_since, self.retry_at = None, None
             return Decision(v.assigned, self._pop(), TRACK)
         return self._seek(v, now)
@@ -407,18 +414,21 @@ class RobotProtocol:
         self.last_reply = now
         if b0 and not b1 and c >= 0:
             self.refused[c] = now
+            self.gave_up.discard(c)
         if b1 and not b0:  # safe: busy, ask again after a back-off that differs between robots
             n_cap = self.capacities[c] if c >= 0 else 0
             self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * (1 + v.uid % 3)
             self.busy_count += 1
             if self.busy_count >= BUSY_GIVE_UP and c >= 0:  # try the next curve meanwhile
                 self.refused[c], self.busy_count = now, 0
+                self.gave_up.add(c)
         elif not b0:
             self.off_curve[sender] = now
 
     def _seek(self, v: View, now: float) -> Decision:
         if self.retry_at is not None and now >= self.retry_at:
             self.refused.clear()
+            self.gave_up.clear()
             self.retry_at = None
         c = self.target_curve()
         if c < 0:

@@ -36,6 +36,8 @@ TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
  ORIGIN, LEG_RINGS, BUSY_N) = range(13)
 # columns of ProtocolState.times [s]
 WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL = range(7)
+REFUSED, GAVE_UP = 1, 2
+"""ProtocolState.refused codes: refused by the curve; given up on (`RobotProtocol.gave_up`)"""
 PROTOCOL_CODES = ("paper", "short", "safe")
 """icfg[C_PROTOCOL] values"""
 # message types (curve_env.spaces.MsgType)
@@ -50,7 +52,8 @@ class ProtocolState:
     passed entries, off_curve entries, reservations; safe: locked for, started that pass, ring
     robots counted by its leg ahead, busy answers.
     times (U, 7) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
-    no request before (safe). refused (U, C): curve c refused the robot. outbox (U, Q, 6): queued
+    no request before (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
+    safe, the robot gave it up after BUSY_GIVE_UP busy answers (GAVE_UP), else 0. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
     passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0. off (U, F) with off_t (U, F) [s]:
     robots that replied "not on the curve". res (U, R, 4): reservations (uid_k, gap0 [m], ahead,
@@ -61,7 +64,7 @@ class ProtocolState:
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
         self.ints = np.zeros((size, 13), dtype=np.int64)
         self.times = np.zeros((size, 7))
-        self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.bool_)
+        self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.int8)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
         self.passed = np.zeros((size, capacity, 2), dtype=np.int64)
         self.passed_t = np.zeros((size, capacity))
@@ -252,6 +255,18 @@ def _reserve(res, ints, u, k, gap, ahead, until):
 
 
 @numba.njit(cache=True)
+def _target_curve(refused, u, n_curves):
+    """RobotProtocol.target_curve: the first curve not refused, else the first given up on, -1."""
+    for c in range(n_curves):
+        if refused[u, c] == 0:
+            return c
+    for c in range(n_curves):
+        if refused[u, c] == GAVE_UP:
+            return c
+    return -1
+
+
+@numba.njit(cache=True)
 def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip):
     """RobotProtocol._admitted_near: uid of the nearest admitted robot of `curve` within
     radius, not among skip[:n_skip], -1 if none."""
@@ -328,7 +343,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             times[u, ORIGIN_AT] = 0.0
             times[u, BUSY_UNTIL] = -1e9
             t[LEG_RINGS] = -1
-            refused[u, :] = False
+            refused[u, :] = 0
         # each inbox message adds at most one entry to one list, a pass timeout one reply
         if (t[OUT_N] + n_inbox + 1 > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
                 or t[N_RES] + n_inbox > cap):
@@ -461,23 +476,19 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                     continue
                 c = t[WAITING_CURVE]
                 if c < 0:
-                    c = -1
-                    for ci in range(n_curves):
-                        if not refused[u, ci]:
-                            c = ci
-                            break
+                    c = _target_curve(refused, u, n_curves)
                 t[WAITING] = 0
                 t[WAITING_FOR] = -1
                 t[WAITING_CURVE] = -1
                 times[u, LAST_REPLY] = now
                 if b0 and not b1 and c >= 0:
-                    refused[u, c] = True
+                    refused[u, c] = REFUSED
                 if b1 and not b0:
                     nc = capacity[c] if c >= 0 else 0
                     times[u, BUSY_UNTIL] = now + (nc + 3) * hop * (1 + me % 3)
                     t[BUSY_N] += 1
                     if t[BUSY_N] >= BUSY_GIVE_UP and c >= 0:
-                        refused[u, c] = True
+                        refused[u, c] = GAVE_UP
                         t[BUSY_N] = 0
                 elif not b0:
                     found = False
@@ -516,7 +527,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > (2 * n_cap + 1) * hop:
             _answer(outbox, ints, times, u, t[LOCK_K], me, -1, n_cap, 0)  # busy: no token back
         if admitted:
-            refused[u, :] = False
+            refused[u, :] = 0
             t[WAITING] = 0
             t[RETRY] = 0
             target[r] = assigned
@@ -525,13 +536,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             continue
         # _seek
         if t[RETRY] != 0 and now >= times[u, RETRY_AT]:
-            refused[u, :] = False
+            refused[u, :] = 0
             t[RETRY] = 0
-        c = -1
-        for ci in range(n_curves):
-            if not refused[u, ci]:
-                c = ci
-                break
+        c = _target_curve(refused, u, n_curves)
         if c < 0:
             if t[RETRY] == 0:
                 t[RETRY] = 1

@@ -1,7 +1,7 @@
 """Admission without the referee: over-grants, false refusals, messages and liveness per protocol.
 
     python -m benchmarks.admission                  # both tables, 100 episodes per protocol
-    python -m benchmarks.admission --episodes 20 --radio-episodes 10
+    python -m benchmarks.admission --episodes 20 --radio-episodes 10 --horizon-episodes 0
 
 Scenario (seeded, referee off): two disjoint circles of capacities N = 5 and 4, 12 robots at
 reset, two random leavers at 8 s and 3 simultaneous joiners at 10 s, 2 more leavers at 16 s and
@@ -19,7 +19,10 @@ messages per admission
 undecided
     robots alive at the end neither admitted nor refused by every curve;
 time to admission
-    from a robot's first observation to its admission [s].
+    from a robot's first observation to its admission [s];
+horizon
+    the same scenario run longer (60 s, 120 s: the last joiners, at 18 s, have 42 s and 102 s):
+    undecided robots then are not a matter of the 30 s episode being short.
 """
 
 from __future__ import annotations
@@ -144,6 +147,16 @@ def radio(episodes: int, seed0: int = 1000) -> list[tuple]:
     return rows
 
 
+def horizons(episodes: int, seed0: int = 2000) -> list[tuple]:
+    rows = []
+    for seconds in (30.0, 60.0, 120.0):
+        t = Tally()
+        for seed in range(seed0, seed0 + episodes):
+            episode(seed, "safe", t, seconds=seconds)
+        rows.append((seconds, t))
+    return rows
+
+
 def _mean(x) -> str:
     return f"{np.mean(x):.2f}" if len(x) else "-"
 
@@ -153,9 +166,11 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100, help="episodes per protocol")
     parser.add_argument("--radio-episodes", type=int, default=20,
                         help="episodes per (loss, delay) setting of the safe protocol")
+    parser.add_argument("--horizon-episodes", type=int, default=20,
+                        help="episodes per episode length (30, 60, 120 s) of the safe protocol")
     args = parser.parse_args()
-    if args.episodes < 1 or args.radio_episodes < 0:
-        raise ValueError("--episodes must be >= 1 and --radio-episodes >= 0")
+    if args.episodes < 1 or args.radio_episodes < 0 or args.horizon_episodes < 0:
+        raise ValueError("--episodes must be >= 1, --radio-episodes and --horizon-episodes >= 0")
     t0 = time.perf_counter()
     print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
           "joins and leaves\n")
@@ -175,6 +190,13 @@ def main() -> None:
             print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
                   f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
                   f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} |")
+    if args.horizon_episodes:
+        print("\nprotocol 'safe', longer episodes (the same joins and leaves, the last at 18 s)\n")
+        print("| episode [s] | episodes over N | undecided / robots | false refusals / refusals |")
+        print("|---|---|---|---|")
+        for seconds, t in horizons(args.horizon_episodes):
+            print(f"| {seconds:.0f} | {t.episodes_over} / {t.episodes} | {t.undecided} / {t.robots} "
+                  f"| {t.false_refusals} / {t.refusals} |")
     print(f"\n({time.perf_counter() - t0:.0f} s)")
 
 

@@ -11,7 +11,8 @@ Requester k (not admitted)
     `request_range`, it waits at `standoff` from the curve and sends REQUEST (uid_k = k) to the
     nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] (j is
     not on the curve yet: asked again, or another robot, after `claim_retry`, j not for
-    `reply_timeout`) or no reply within `reply_timeout` makes it ask again. On its target curve (|distance| < the claim
+    `reply_timeout`) or no reply within `reply_timeout` (protocol 'safe': at most (2 N + 5) h, a
+    pass and its messages) makes it ask again. On its target curve (|distance| < the claim
     tolerance) with no admitted robot of that curve in sight it sends CLAIM (protocol 'safe':
     a claim that did not admit it -- the curve is not empty -- makes it wait at the standoff
     for `reply_timeout`, where robots of the ring pass by and can be asked). Refused by every
@@ -217,6 +218,15 @@ class RobotProtocol:
     def _pop(self) -> Message:
         return self.outbox.popleft() if self.outbox else Message()
 
+    def _reply_wait(self) -> float:
+        """How long a requester waits for its reply [s]: `reply_timeout`; protocol 'safe' at most
+        (2 N + 5) h for the curve asked (its request, a pass of at most 2 N + 1 hops and the
+        reply, a hop each, and one more): a lost message costs that, not `reply_timeout`."""
+        if self.protocol != "safe" or self.waiting_curve < 0:
+            return self.preset.reply_timeout
+        n_cap = self.capacities[self.waiting_curve]
+        return min(self.preset.reply_timeout, (2 * n_cap + 5) * self.preset.hop_timeout)
+
     def _expire(self, v: View, now: float) -> None:
         ring = set(v.ring_uid.tolist())
         keep = []
@@ -229,7 +239,7 @@ class RobotProtocol:
         horizon = self.preset.reply_timeout
         self.originated = {k: t for k, t in self.originated.items() if now - t < horizon}
         self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
-        if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
+        if self.waiting_since is not None and now - self.waiting_since > self._reply_wait():
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
         if self.origin_at is not None and now - self.origin_at > self._pass_time(v):
             self._answer(v, self.lock_k, -1)  # the token did not come back: busy

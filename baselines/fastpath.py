@@ -520,7 +520,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 passed_t[u, kept] = passed_t[u, i]
                 kept += 1
         t[N_PASSED] = kept
-        if t[WAITING] != 0 and now - times[u, WAITING_SINCE] > reply_timeout:
+        wait = reply_timeout  # RobotProtocol._reply_wait
+        if safe and t[WAITING_CURVE] >= 0:
+            wait = min(reply_timeout, (2 * capacity[t[WAITING_CURVE]] + 5) * hop)
+        if t[WAITING] != 0 and now - times[u, WAITING_SINCE] > wait:
             t[WAITING] = 0
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1

@@ -40,7 +40,8 @@ N = the curve's capacity (robots know their task: its length and u_d), h = `hop_
 Admitted robot j, on REQUEST from k
     not on the curve -> [0, 0]; locked (below) -> [0, 1] ("busy": k asks again after
     (N + 3) h (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP`
-    busy answers tries the next curve as if refused); alone on the curve ->
+    busy answers tries the next curve as if refused, and the curve it gave up again once every
+    curve has refused it or been given up); alone on the curve ->
     reply [1, 1 < N]; else lock and send RING [k, 0, 0] to the robot ahead: uid_j counts the
     robots the token reached on its way out, b0 marks a token on its way back.
 Ring robot i, on RING [k, h, 0] from a ring neighbour
@@ -80,7 +81,8 @@ from curve_env.spaces import Message, MsgType
 
 BUSY_GIVE_UP = 5
 """protocol 'safe': after this many busy answers a requester treats the curve as refused by
-itself (not by the curve: no refused flag) and tries the next one; `retry_after` clears it"""
+itself (not by the curve: no refused flag) and tries the next one; when no curve is left that
+has not refused it, it asks the first one it gave up again; `retry_after` clears it"""
 TRACK, APPROACH, HOLD, CLEAR, STOP = "track", "approach", "hold", "clear", "stop"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
 standoff; move away from every curve; stand still"""

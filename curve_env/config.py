@@ -193,9 +193,9 @@ class EnvConfig:
     """how close to its target curve a robot must be to claim a place [m]"""
     protocol: str = "paper"
     """admission exchanges the message bus vouches for: 'paper' (Algorithms 1 and 2 as printed,
-    the default) or 'safe' (a counting ring token with locks, `docs/admission.md`: safe without the
-    referee in 99 of 100 measured episodes, but not yet live enough to be the default); the
-    reference policy follows it"""
+    the default) or 'safe' (a counting ring token with locks, `docs/admission.md`: never above N
+    without the referee in 100 measured episodes, but not live enough to be the default: 27 % of
+    the robots undecided after 30 s, 14 % after 120 s); the reference policy follows it"""
     referee: bool = True
     """the bus never lets a curve hold more than N robots (overrides counted); False: the protocol alone"""
     message_loss: float = 0.0

@@ -53,7 +53,10 @@ Ring robot i, on RING [k, h, 0] from a ring neighbour
 j, when a leg ends
     the token came round from behind: the ring holds n = h + 1 robots, j replies [1, n < N];
     it came back from ahead with h: h robots ahead, and the same leg runs behind, back with
-    h' >= h: n = 1 + h' robots, but robots between two gaps out of reach are missed. b1 marks
+    h' >= h: n = 1 + h' robots, but robots between two gaps out of reach are missed. Nobody in
+    reach on either side and the same robot ahead and behind: the ring holds n = 2 robots, and
+    only the one of the lower uid answers on that count (the other answers busy), so the two
+    never grant at once. b1 marks
     a token that passed a gap below u_d (1 - gap_margin); if none did and (n - 1) such gaps plus
     two gaps beyond the radio's range exceed the curve's length N u_d, there is one wide gap
     and the count is exact; else j grants only if n + 1 < N. It refuses if n >= N, else
@@ -374,6 +377,8 @@ class RobotProtocol:
             self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n, b1=tight))
         elif ahead_n > 0:  # the one wide gap is behind j: the robots counted ahead, and j
             self._answer(v, k, 1 + ahead_n, spare=self._two_leg_spare(v, 1 + ahead_n, tight))
+        elif behind == int(v.ring_uid[0]) and v.uid < behind:
+            self._answer(v, k, 2)  # a ring of two out of each other's reach: the lower uid counts
         else:  # wide gaps on both sides: robots out of reach cannot be counted
             self._answer(v, k, -1)
 

@@ -215,6 +215,8 @@ def _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, rings, tig
     elif rings > 0:
         _answer(outbox, ints, times, u, k, me, 1 + rings, n_cap,
                 _two_leg_spare(1 + rings, tight, n_cap, spacing, margin, comm_radius))
+    elif behind == ahead and me < behind:  # a ring of two out of reach: the lower uid counts
+        _answer(outbox, ints, times, u, k, me, 2, n_cap, 0)
     else:
         _answer(outbox, ints, times, u, k, me, -1, n_cap, 0)
 

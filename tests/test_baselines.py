@@ -8,7 +8,16 @@ import pytest
 
 from baselines import EPUCK, PAPER, Preset, ReferencePolicy
 from baselines import controller as law
-from baselines.admission import APPROACH, CLEAR, HOLD, STOP, TRACK, RobotProtocol, View
+from baselines.admission import (
+    APPROACH,
+    BUSY_GIVE_UP,
+    CLEAR,
+    HOLD,
+    STOP,
+    TRACK,
+    RobotProtocol,
+    View,
+)
 from baselines.presets import get, paper_env_config
 from curve_env.env import CurveTrackingEnv
 from curve_env.robot import RobotParams
@@ -546,3 +555,47 @@ def test_policy_skips_leavers_and_handles_joiners(fast):
         assert set(act) == set(env.agents)
         obs, *_ = env.step(act)
     assert len(policy.protocol_uids()) == 3  # the joiner's, not the leaver's
+
+
+def test_safe_protocol_counts_a_ring_of_two_out_of_reach_by_the_lower_uid():
+    """Ring of two (the same robot ahead and behind), 0.9 m apart both ways, nobody in sight:
+    the robot of the lower uid counts n = 2 and grants (N = 3); the other answers busy."""
+    wide = (0.9, 0.9)
+    low, high = proto(), proto()
+    d = low.step(view(uid=2, ring=(6, 6), gaps=wide, inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
+                 0.0)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 2, True, True)
+    d = high.step(view(uid=6, ring=(2, 2), gaps=wide, inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]),
+                  0.0)
+    assert msg(d) == (MsgType.REPLY, 8, 8, 6, False, True)
+    # a ring of three out of reach (robots ahead and behind differ): nobody can count it
+    other = proto()
+    d = other.step(view(uid=2, ring=(6, 7), gaps=wide,
+                        inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 2, False, True)
+
+
+def test_requester_that_gave_every_curve_up_asks_again_and_waits_2n_plus_5_hops():
+    """Five busy answers from curve 0 give it up (curve 1 next); a refusal by curve 1 leaves
+    only the given-up curve 0, which it targets again instead of waiting retry_after. A request
+    not answered within (2 N + 5) h (N = 3) is given up, long before reply_timeout."""
+    p = proto()
+    nb = [(4, 0.3, 0.1, 0, 1)]
+    t = 0.0
+    for _ in range(BUSY_GIVE_UP):
+        p.waiting_since, p.waiting_for, p.waiting_curve = t, 4, 0
+        p.step(view(uid=7, admitted=False, distance=0.15, nb=nb,
+                    inbox=[(MsgType.REPLY, 4, 7, 4, 0, 1)]), t)
+        t += 0.1
+    assert p.gave_up == {0} and 0 in p.refused and p.target_curve() == 1
+    p.waiting_since, p.waiting_for, p.waiting_curve = t, 4, 1
+    p.step(view(uid=7, admitted=False, distance=0.15, nb=nb, obs_target=1,
+                inbox=[(MsgType.REPLY, 4, 7, 4, 1, 0)]), t)
+    assert p.gave_up == {0} and p.target_curve() == 0 and p.retry_at is None
+    q = proto()
+    q.waiting_since, q.waiting_for, q.waiting_curve = 0.0, 4, 0
+    wait = (2 * 3 + 5) * EPUCK.hop_timeout
+    q.step(view(uid=7, admitted=False, distance=0.15), wait - 0.01)
+    assert q.waiting_since == 0.0
+    q.step(view(uid=7, admitted=False, distance=0.15), wait + 0.01)
+    assert q.waiting_since is None and wait + 0.01 < EPUCK.reply_timeout

@@ -193,9 +193,10 @@ class EnvConfig:
     """how close to its target curve a robot must be to claim a place [m]"""
     protocol: str = "paper"
     """admission exchanges the message bus vouches for: 'paper' (Algorithms 1 and 2 as printed,
-    the default) or 'safe' (a counting ring token with locks, `docs/admission.md`: never above N
-    without the referee in 100 measured episodes, but not live enough to be the default: 27 % of
-    the robots undecided after 30 s, 14 % after 120 s); the reference policy follows it"""
+    the default) or 'safe' (a counting ring token with locks, `docs/admission.md`: above N
+    without the referee in 1 of 100 measured episodes, but not live enough to be the default:
+    22 % of the robots undecided after 30 s, and full rings fill too slowly for the claims
+    tests); the reference policy follows it"""
     referee: bool = True
     """the bus never lets a curve hold more than N robots (overrides counted); False: the protocol alone"""
     message_loss: float = 0.0

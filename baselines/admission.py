@@ -35,7 +35,7 @@ Reservations
     `reserve_timeout`, so concurrent requests do not over-admit (not always: the gap test is
     local, `docs/admission.md` measures it).
 
-Protocol 'safe' (the default; the requester side is the same): a counting token with locks,
+Protocol 'safe' (not the env's default; the requester side is the same): a counting token with locks,
 N = the curve's capacity (robots know their task: its length and u_d), h = `hop_timeout`.
 Admitted robot j, on REQUEST from k
     not on the curve -> [0, 0]; locked (below) -> [0, 1] ("busy": k asks again after

@@ -11,7 +11,8 @@ Requester k (not admitted)
     `request_range`, it waits at `standoff` from the curve and sends REQUEST (uid_k = k) to the
     nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] (j is
     not on the curve yet: asked again, or another robot, after `claim_retry`, j not for
-    `reply_timeout`) or no reply within `reply_timeout` makes it ask again. On its target curve (|distance| < the claim
+    `reply_timeout`) or no reply within `reply_timeout` (protocol 'safe': at most (2 N + 5) h, a
+    pass and its messages) makes it ask again. On its target curve (|distance| < the claim
     tolerance) with no admitted robot of that curve in sight it sends CLAIM (protocol 'safe':
     a claim that did not admit it -- the curve is not empty -- makes it wait at the standoff
     for `reply_timeout`, where robots of the ring pass by and can be asked). Refused by every
@@ -34,12 +35,13 @@ Reservations
     `reserve_timeout`, so concurrent requests do not over-admit (not always: the gap test is
     local, `docs/admission.md` measures it).
 
-Protocol 'safe' (the default; the requester side is the same): a counting token with locks,
+Protocol 'safe' (not the env's default; the requester side is the same): a counting token with locks,
 N = the curve's capacity (robots know their task: its length and u_d), h = `hop_timeout`.
 Admitted robot j, on REQUEST from k
     not on the curve -> [0, 0]; locked (below) -> [0, 1] ("busy": k asks again after
     (N + 3) h (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP`
-    busy answers tries the next curve as if refused); alone on the curve ->
+    busy answers tries the next curve as if refused, and the curve it gave up again once every
+    curve has refused it or been given up); alone on the curve ->
     reply [1, 1 < N]; else lock and send RING [k, 0, 0] to the robot ahead: uid_j counts the
     robots the token reached on its way out, b0 marks a token on its way back.
 Ring robot i, on RING [k, h, 0] from a ring neighbour
@@ -51,7 +53,10 @@ Ring robot i, on RING [k, h, 0] from a ring neighbour
 j, when a leg ends
     the token came round from behind: the ring holds n = h + 1 robots, j replies [1, n < N];
     it came back from ahead with h: h robots ahead, and the same leg runs behind, back with
-    h' >= h: n = 1 + h' robots, but robots between two gaps out of reach are missed. b1 marks
+    h' >= h: n = 1 + h' robots, but robots between two gaps out of reach are missed. Nobody in
+    reach on either side and the same robot ahead and behind: the ring holds n = 2 robots, and
+    only the one of the lower uid answers on that count (the other answers busy), so the two
+    never grant at once. b1 marks
     a token that passed a gap below u_d (1 - gap_margin); if none did and (n - 1) such gaps plus
     two gaps beyond the radio's range exceed the curve's length N u_d, there is one wide gap
     and the count is exact; else j grants only if n + 1 < N. It refuses if n >= N, else
@@ -79,7 +84,8 @@ from curve_env.spaces import Message, MsgType
 
 BUSY_GIVE_UP = 5
 """protocol 'safe': after this many busy answers a requester treats the curve as refused by
-itself (not by the curve: no refused flag) and tries the next one; `retry_after` clears it"""
+itself (not by the curve: no refused flag) and tries the next one; when no curve is left that
+has not refused it, it asks the first one it gave up again; `retry_after` clears it"""
 TRACK, APPROACH, HOLD, CLEAR, STOP = "track", "approach", "hold", "clear", "stop"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
 standoff; move away from every curve; stand still"""
@@ -147,6 +153,7 @@ class RobotProtocol:
     origin_at: float | None = None  # safe: when it started the pass of lock_k [s], None: not its pass
     leg_rings: int = -1  # safe: robots counted by the leg ahead, -1 while it runs
     comm_radius: float = 0.5  # the radio's range [m] (protocol 'safe')
+    gave_up: set = field(default_factory=set)  # safe: curves left after BUSY_GIVE_UP busy answers
 
     @property
     def protocol(self) -> str:
@@ -162,9 +169,14 @@ class RobotProtocol:
         self.outbox.append(msg)
 
     def target_curve(self) -> int:
-        """First curve in preference order that has not refused this robot, -1 if none."""
+        """First curve in preference order that has not refused this robot; if every curve
+        refused it or was given up on (protocol 'safe', `BUSY_GIVE_UP`), the first given up on
+        (ask again rather than wait `retry_after`); -1 if every curve refused it."""
         for c in range(self.n_curves):
             if c not in self.refused:
+                return c
+        for c in range(self.n_curves):
+            if c in self.gave_up:
                 return c
         return -1
 
@@ -203,12 +215,22 @@ class RobotProtocol:
         self._expire(v, now)
         if v.admitted:
             self.refused.clear()
+            self.gave_up.clear()
             self.waiting_since, self.retry_at = None, None
             return Decision(v.assigned, self._pop(), TRACK)
         return self._seek(v, now)
 
     def _pop(self) -> Message:
         return self.outbox.popleft() if self.outbox else Message()
+
+    def _reply_wait(self) -> float:
+        """How long a requester waits for its reply [s]: `reply_timeout`; protocol 'safe' at most
+        (2 N + 5) h for the curve asked (its request, a pass of at most 2 N + 1 hops and the
+        reply, a hop each, and one more): a lost message costs that, not `reply_timeout`."""
+        if self.protocol != "safe" or self.waiting_curve < 0:
+            return self.preset.reply_timeout
+        n_cap = self.capacities[self.waiting_curve]
+        return min(self.preset.reply_timeout, (2 * n_cap + 5) * self.preset.hop_timeout)
 
     def _expire(self, v: View, now: float) -> None:
         ring = set(v.ring_uid.tolist())
@@ -222,7 +244,7 @@ class RobotProtocol:
         horizon = self.preset.reply_timeout
         self.originated = {k: t for k, t in self.originated.items() if now - t < horizon}
         self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
-        if self.waiting_since is not None and now - self.waiting_since > self.preset.reply_timeout:
+        if self.waiting_since is not None and now - self.waiting_since > self._reply_wait():
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
         if self.origin_at is not None and now - self.origin_at > self._pass_time(v):
             self._answer(v, self.lock_k, -1)  # the token did not come back: busy
@@ -355,6 +377,8 @@ class RobotProtocol:
             self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n, b1=tight))
         elif ahead_n > 0:  # the one wide gap is behind j: the robots counted ahead, and j
             self._answer(v, k, 1 + ahead_n, spare=self._two_leg_spare(v, 1 + ahead_n, tight))
+        elif behind == int(v.ring_uid[0]) and v.uid < behind:
+            self._answer(v, k, 2)  # a ring of two out of each other's reach: the lower uid counts
         else:  # wide gaps on both sides: robots out of reach cannot be counted
             self._answer(v, k, -1)
 
@@ -407,18 +431,21 @@ class RobotProtocol:
         self.last_reply = now
         if b0 and not b1 and c >= 0:
             self.refused[c] = now
+            self.gave_up.discard(c)
         if b1 and not b0:  # safe: busy, ask again after a back-off that differs between robots
             n_cap = self.capacities[c] if c >= 0 else 0
             self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * (1 + v.uid % 3)
             self.busy_count += 1
             if self.busy_count >= BUSY_GIVE_UP and c >= 0:  # try the next curve meanwhile
                 self.refused[c], self.busy_count = now, 0
+                self.gave_up.add(c)
         elif not b0:
             self.off_curve[sender] = now
 
     def _seek(self, v: View, now: float) -> Decision:
         if self.retry_at is not None and now >= self.retry_at:
             self.refused.clear()
+            self.gave_up.clear()
             self.retry_at = None
         c = self.target_curve()
         if c < 0:

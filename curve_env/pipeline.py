@@ -140,6 +140,8 @@ class Pipeline:
     def assigned_local(self, rows: NDArray[np.int64]) -> NDArray[np.int64]:
         """(n,) the curve (local index) each of global `rows` is admitted to, -1 none."""
         a = self.bus.assigned[rows]
+        if self.n_arenas == 1:  # local = global (and -1 stays -1)
+            return a
         return np.where(a >= 0, a - (rows // self.n_slots) * self.n_curves, -1)
 
     def refused_local(self, rows: NDArray[np.int64]) -> NDArray[np.bool_]:

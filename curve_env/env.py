@@ -196,7 +196,6 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self.state_space = gymnasium.spaces.Box(
             -4.0, 4.0, shape=(max(cfg.max_robots, 1) * STATE_FIELDS,), dtype=np.float32
         )
-        self._preview = np.asarray(cfg.preview_distances, dtype=np.float64)
         self.reward_terms: tuple[str, ...] = self.task.reward_terms
         """the reward terms this env weighs and reports (`reward_<term>` infos), in order"""
         self.info_keys = info_keys(self.reward_terms, cfg.infos)

@@ -64,11 +64,10 @@ class Term:
 
     name: str
     fn: Callable[[RewardInputs], NDArray[np.float64]] | None
-    """the term's function; None for a built-in term (row `builtin` of the compiled kernel)"""
+    """the term's function; None for a built-in term (a row of the compiled kernel `_builtin`)"""
     weight: float
     """default weight"""
     doc: str
-    builtin: int = -1
 
 
 _REGISTRY: dict[str, Term] = {}
@@ -95,11 +94,6 @@ def term(name: str, weight: float) -> Callable:
 def registered() -> tuple[str, ...]:
     """Names of the registered terms, in registration order."""
     return tuple(_REGISTRY)
-
-
-def describe(name: str) -> str:
-    """The docstring of term `name`."""
-    return _REGISTRY[name].doc
 
 
 class RewardWeights(Mapping):
@@ -186,8 +180,8 @@ _BUILTIN = (
     ("message", 0.01, "-messages sent during the step"),
 )
 """name, default weight and meaning of each built-in term, in the order of `_builtin`'s rows"""
-for _i, (_name, _weight, _doc) in enumerate(_BUILTIN):
-    _REGISTRY[_name] = Term(_name, None, _weight, _doc, builtin=_i)
+for _name, _weight, _doc in _BUILTIN:
+    _REGISTRY[_name] = Term(_name, None, _weight, _doc)
 TERMS = registered()
 """the built-in terms, in their order"""
 

@@ -92,13 +92,12 @@ from curve_env.disc import (  # noqa: F401  (the solver's constants, re-exported
 )
 from curve_env.neighbours import insert_nearest
 from curve_env.robot import wheel_limit_one
+from curve_env.scenario import SPAWN_CLEARANCE
 from curve_env.spaces import ObsLayout
 from curve_env.tasks import field_at, load_tasks
 
 MAX_ROBOTS_PER_ARENA = 32
 """robots per arena the all-pairs kernels accept (contacts and neighbours scan every pair)"""
-SPAWN_CLEARANCE = 0.02
-"""free space between spawned robots [m]: curve_env.env.SPAWN_CLEARANCE"""
 SPAWN_MARGIN = 0.01
 """spawned centres keep r + this from the walls [m], as CurveTrackingEnv._spawn"""
 

@@ -93,7 +93,7 @@ from curve_env.curves import Curve
 from curve_env.physics import World
 from curve_env.pipeline import Measured, Observed, Pipeline
 from curve_env.robot import drive_commands
-from curve_env.scenario import SPAWN_CLEARANCE, SPAWN_ROUNDS, CurveTask  # noqa: F401 (old home of the SPAWN_ names)
+from curve_env.scenario import CurveTask
 from curve_env.schedule import NO_SLOTS, SchedulePlan, ScheduleRun
 from curve_env.spaces import ACTION_DIM, ActionCodec, Message, action_space
 from curve_env.worlds import make_world

@@ -40,7 +40,7 @@ def seek(sim: BatchedSim, target: np.ndarray, rng: np.random.Generator) -> np.nd
 
 
 def test_constants_are_the_pymunk_worlds():
-    from curve_env.env import SPAWN_CLEARANCE
+    from curve_env.scenario import SPAWN_CLEARANCE
 
     assert batched.DRIVE_ACCEL == physics.DRIVE_ACCEL
     assert batched.TURN_ACCEL == physics.TURN_ACCEL

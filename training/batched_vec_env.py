@@ -1,138 +1,198 @@
-"""Stable-Baselines3 VecEnv over `curve_env.batched.BatchedSim`: many arenas stepped together.
+"""Stable-Baselines3 VecEnv over `curve_env.batched_env`: B arenas of the whole task stepped together.
 
-`BatchedCurveVecEnv(env_config, n_arenas=B)` is the training form of `CurveVecEnv(env_config,
-obs_mode="motion")` for a fixed robot set: one SB3 index per robot (`num_envs = B * n`, row =
-arena * n + robot, one policy shared by every robot), action `Box(-1, 1, (2,))` = (v / v_max,
-omega / omega_max) (the env's action indices 0..1), and the same observation space and meaning
-(`ObsTransform(..., "motion")` of the env's observation). A policy trained on it is evaluated in
-`CurveTrackingEnv` through `CurveVecEnv` or `training.evaluate` as it is.
+`BatchedCurveVecEnv(env_config, n_arenas=B)` is `CurveVecEnv(env_config, n_envs=B)` with the B
+env copies replaced by the B arenas of one `curve_env.batched_env(B, **env_config)`: one SB3
+index per (arena, slot), `num_envs = B * S` with S = max_robots, index = arena * S + slot, one
+policy shared by every robot. Everything the policy sees and is paid is `CurveVecEnv`'s:
+
+* observations: `ObsTransform` of the env's raw rows (`AdapterOptions.obs_mode`, "motion" by
+  default), zeros for an empty slot;
+* actions: the policy's `Box(-1, 1, (2,))` motion, the admission protocol's message part
+  (indices 2..8) from the comms source (`baselines.ReferencePolicy` on the batched env by
+  default: one compiled call for every arena), or the full `Box(9)` with `learn_comms`, or a
+  residual on the reference's motion (`training.vec_env.compose_actions`);
+* rewards, dones and infos per index as `CurveVecEnv`'s table says: an alive robot gets its
+  reward and the env's info keys (`reward_<term>`, and with `infos="full"` u, distance, ...,
+  `left`) with `active=True`; a leaver's done is a termination (`leave_as_truncation`
+  bootstraps it) with its last observation as `terminal_observation`; the time limit ends every
+  robot with `TimeLimit.truncated=True`; an empty slot gives zeros, reward 0, `active=False`;
+  a joiner ends the empty stretch of its slot (done, `terminal_observation` zeros, `joined`);
+  every robot's end carries `episode` = {r, l, t} as SB3's Monitor writes it.
+
+So a policy trained on one is evaluated on the other as it is. Arena b's first episode is
+seeded `seed + b` (after `VecEnv.seed(s)`: s + b S, index b S's seed), as `CurveVecEnv`'s copy
+b, and with the same actions it is that copy's episode, observation for observation, reward for
+reward and info for info (tests/test_batched_vec_env.py).
 
 How it differs from `CurveVecEnv`
 ---------------------------------
-* physics: `BatchedSim`'s own numba rigid-disc simulator instead of pymunk (the same robot,
-  arena, substeps, drive limits and friction; bitwise the same free motion, contacts
-  within about a millimetre of pymunk's);
-* no admission protocol and no messages: every robot is admitted to its arena's curve from the
-  first step (so n <= the curve's capacity N), the message reward term is always 0 and there is
-  no comms source; the policy sees what an admitted robot of `CurveVecEnv` sees;
-* a fixed robot set: no schedule, joins or leaves, hence no empty slots (`active` is all True);
-* infos are empty dicts except at episode ends; the last step's reward terms are in
-  `last_terms` ({name: (num_envs,)}) instead of `infos[i]["reward_terms"]`.
+* physics: `"disc"` (the numba disc solver) unless `env_config` names `physics`;
+* arenas run in lockstep: every arena truncates at `max_cycles` and starts its next episode at
+  once, with a seed the batched env draws from a generator seeded at `reset` (a copy of
+  `CurveVecEnv` continues its own generator, so only the first episodes are the same); an arena
+  whose robots have all left stays empty (zero observations, no reward, no done) until then,
+  where `CurveVecEnv` resets that copy at once;
+* no rendering, no `add_robots` / `remove_robots`.
 
-Episode end: every arena truncates after `max_cycles` steps; its robots' dones are True with
-`terminal_observation`, `TimeLimit.truncated=True` and `episode` = {r, l, t} as SB3's Monitor
-writes it, and their observation is the first one of the arena's next episode. Seeds: arena b
-is seeded `seed + b` at the first reset (or from `VecEnv.seed(s)`: robot index b * n's seed),
-afterwards it continues its own generator.
+`get_attr`, `set_attr` and `env_method` reach the one batched env (`self.env`) for every index.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
-from typing import Any
+from itertools import repeat
+from typing import Any, Callable
 
 import gymnasium
-import numba
 import numpy as np
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
-from curve_env.batched import BatchedSim
-from curve_env.spaces import FINE_DISTANCE
-from training.vec_env import ObsTransform
+import curve_env
+from curve_env.spaces import ACTION_DIM
+from training.vec_env import AdapterOptions, ObsTransform, compose_actions, make_comms
+
+DEFAULT_PHYSICS = "disc"
+"""the physics backend of batched training when the config names none"""
+_SEED_BOUND = 2**63 - 1
 
 
 class BatchedCurveVecEnv(VecEnv):
-    """B arenas x n robots as one SB3 VecEnv of B n robot indices (see the module docstring).
+    """B arenas x S robot slots as one SB3 VecEnv of B S indices (see the module docstring).
 
     Arguments:
-        env_config: `curve_env.config.EnvConfig` keys (one curve, no schedule, unicycle).
+        env_config: `curve_env.config.EnvConfig` keys (obs_mode must be "raw", the default);
+            physics defaults to `DEFAULT_PHYSICS`.
         n_arenas: B >= 1.
         seed: arena b's first episode is seeded `seed + b` (None: fresh entropy).
-        arena_curves: optional curve specs, arena b tracks `arena_curves[b % len]`.
+        options: `AdapterOptions` (motion action, motion observation, reference comms).
+        comms_factory: builds the comms source from the batched env (default
+            `training.vec_env.make_comms`); it maps (B, S, D) observations to (B, S, 9) actions.
     """
 
     def __init__(self, env_config: dict[str, Any] | None = None, n_arenas: int = 1,
-                 seed: int | None = 0, arena_curves: Sequence[Any] | None = None) -> None:
-        self.sim = BatchedSim(n_arenas, env_config, seed=seed, arena_curves=arena_curves)
-        self.render_mode = None
-        self.n_arenas = self.sim.n_arenas
-        self.n_robots = self.sim.n_robots
-        self.transform = ObsTransform(self.sim.layout, "motion")
-        self._idx = np.asarray(self.transform._idx, dtype=np.int64)
-        self._scale = np.asarray(self.transform._scale, dtype=np.float32)
-        self._d = self.sim.layout["curve_distance"].start
-        act_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        super().__init__(self.sim.n_rows, self.transform.space(), act_space)
-        self._base_seed = seed
+                 seed: int | None = 0, options: AdapterOptions | None = None,
+                 comms_factory: Callable[[Any], Any] | None = None) -> None:
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                                 or seed < 0):
+            raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+        self.options = options or AdapterOptions()
+        self.options.validate()
+        config = {"physics": DEFAULT_PHYSICS, **(env_config or {})}
+        self.env_config = config
+        self.env = curve_env.batched_env(n_arenas, **config)
+        self.n_arenas, self.n_slots = self.env.n_arenas, self.env.n_slots
+        self.transform = ObsTransform.for_env(self.env, self.options.obs_mode)
+        factory = comms_factory or (lambda e: make_comms(e, self.options.comms,
+                                                        self.options.reference_preset))
+        self.comms = factory(self.env) if self.options.needs_base else None
+        act_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(self.options.action_dim,),
+                                         dtype=np.float32)
+        super().__init__(self.n_arenas * self.n_slots, self.transform.space(), act_space)
+        self._base_seed = None if seed is None else int(seed)
+        self._seeder = np.random.default_rng(seed)  # seeds of resets SB3 gives none
         self._seeded = False
-        self._actions: NDArray | None = None
+        self._raw: NDArray[np.float32] | None = None  # (B, S, D) the env's last observations
+        self._active = np.zeros(self.num_envs, dtype=bool)
         self._ep_return = np.zeros(self.num_envs)
         self._ep_length = np.zeros(self.num_envs, dtype=np.int64)
         self._t0 = time.time()
-        self.last_terms: dict[str, NDArray[np.float64]] = {}
+        self._actions: NDArray | None = None
+        self._info_keys = ("active", *self.env.info_keys)
 
     # --------------------------------------------------------------- SB3 VecEnv API
     def reset(self) -> NDArray[np.float32]:
-        n = self.n_robots
-        seeds = [self._seeds[b * n] for b in range(self.n_arenas)]
-        if not self._seeded and self._base_seed is not None:
-            seeds = [self._base_seed + b if s is None else s for b, s in enumerate(seeds)]
+        S = self.n_slots
+        seeds = [self._seeds[b * S] for b in range(self.n_arenas)]
+        if any(s is None for s in seeds):
+            if not self._seeded and self._base_seed is not None:
+                seeds = [self._base_seed + b for b in range(self.n_arenas)]
+            else:
+                seeds = self._seeder.integers(0, _SEED_BOUND, size=self.n_arenas).tolist()
         self._seeded = True
-        obs = self.sim.reset(seeds)
+        raw, _ = self.env.reset(seed=int(seeds[0]), options={"arena_seeds": seeds})
+        if self.comms is not None:
+            self.comms.reset()
         self._reset_seeds()
         self._reset_options()
+        self._raw = raw
+        self._active = self.env.alive.reshape(-1).copy()
         self._ep_return[:] = 0.0
         self._ep_length[:] = 0
-        return self._motion(obs)
+        return self._policy_obs(raw, self._active)
 
     def step_async(self, actions: NDArray) -> None:
-        a = np.asarray(actions)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        try:
+            a = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"actions must be a numeric array: {err}") from None
+        if a.shape != (self.num_envs, self.options.action_dim):
+            raise ValueError(f"actions must have shape ({self.num_envs}, "
+                             f"{self.options.action_dim}), got {a.shape}")
         self._actions = a
 
     def step_wait(self):
-        if self._actions is None:
-            raise ValueError("step_async() must come before step_wait()")
-        res = self.sim.step(self._actions)
+        if self._actions is None or self._raw is None:
+            raise ValueError("reset() and step_async() must come before step_wait()")
+        B, S, N = self.n_arenas, self.n_slots, self.num_envs
+        base = None
+        if self.comms is not None:
+            base = np.asarray(self.comms(self._raw), dtype=np.float64).reshape(N, ACTION_DIM)
+        full = compose_actions(self.options, self._actions, base).astype(np.float32)
         self._actions = None
-        obs = self._motion(res.obs)
-        rewards = res.reward.astype(np.float32)
-        self._ep_return += res.reward
-        self._ep_length += 1
-        self.last_terms = res.terms
-        n = self.n_robots
-        dones = np.repeat(res.truncated, n)
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        if res.final_obs is not None:
-            ended = np.flatnonzero(dones)
-            final = self.transform(res.final_obs[ended])
-            t = round(time.time() - self._t0, 6)
-            for k, i in enumerate(ended.tolist()):
-                infos[i] = {"terminal_observation": final[k], "TimeLimit.truncated": True,
-                            "episode": {"r": float(self._ep_return[i]),
-                                        "l": int(self._ep_length[i]), "t": t}}
-            self._ep_return[ended] = 0.0
-            self._ep_length[ended] = 0
-        return obs, rewards, dones, infos
+        acted = self.env.alive.reshape(-1).copy()
+        raw, rew, term, trunc, env_infos = self.env.step(full.reshape(B, S, ACTION_DIM))
+        term, trunc = term.reshape(-1), trunc.reshape(-1)
+        ended = np.repeat(env_infos["ended"], S)
+        alive = env_infos["alive"].reshape(-1)  # the next episode's where an arena ended
+        last = env_infos["final_obs"] if ended.any() else raw  # this step's observations
+        mapped = self.transform(last.reshape(N, -1))
+        finished = acted & (term | trunc)
+        joined = ~acted & (term | trunc | (alive & ~ended))
+        empty_end = ended & ~acted & ~joined
+
+        rewards = np.where(acted, rew.reshape(-1), 0.0)
+        self._ep_return += rewards
+        self._ep_length += acted
+        obs = np.where((acted & ~finished | joined & alive & ~ended)[:, None], mapped, 0.0)
+        obs = obs.astype(np.float32)
+        dones = finished | joined | empty_end
+        infos = self._infos(acted, env_infos)
+        t = round(time.time() - self._t0, 6)
+        leave_trunc = self.options.leave_as_truncation
+        for i in np.flatnonzero(finished).tolist():
+            infos[i]["terminal_observation"] = mapped[i].copy()
+            infos[i]["TimeLimit.truncated"] = bool(trunc[i] or (leave_trunc and term[i]))
+            infos[i]["episode"] = {"r": float(self._ep_return[i]), "l": int(self._ep_length[i]),
+                                   "t": t}
+        for i in np.flatnonzero(joined).tolist():
+            infos[i] = {"terminal_observation": self.transform.zeros(),
+                        "TimeLimit.truncated": False, "joined": True, "active": True}
+        for i in np.flatnonzero(empty_end).tolist():
+            infos[i]["terminal_observation"] = self.transform.zeros()
+            infos[i]["TimeLimit.truncated"] = True
+        restart = finished | joined | ended
+        self._ep_return[restart] = 0.0
+        self._ep_length[restart] = 0
+        if ended.any():  # the arenas' next episodes begin: their first observations
+            obs[ended] = self._policy_obs(raw, alive)[ended]
+        self._raw = raw
+        self._active = alive.copy()
+        return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
-        """Nothing to release (arrays only)."""
+        self.env.close()
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        if attr_name == "render_mode":
-            return [None for _ in self._get_indices(indices)]
-        value = getattr(self.sim, attr_name)
+        value = None if attr_name == "render_mode" else getattr(self.env, attr_name)
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        setattr(self.sim, attr_name, value)
+        setattr(self.env, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None,
                    **method_kwargs) -> list[Any]:
-        result = getattr(self.sim, method_name)(*method_args, **method_kwargs)
+        result = getattr(self.env, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
@@ -141,22 +201,26 @@ class BatchedCurveVecEnv(VecEnv):
     def get_images(self):
         raise NotImplementedError("BatchedCurveVecEnv does not render; use CurveVecEnv")
 
-    def _motion(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
-        """`self.transform(obs)` (the same float32 operations) without numpy's temporaries."""
-        out = np.empty((obs.shape[0], self.transform.size), dtype=np.float32)
-        _gather_scaled(obs, self._idx, self._scale, out)
-        out[:, -1] = np.tanh(obs[:, self._d] / FINE_DISTANCE)
-        return out
-
+    # ------------------------------------------------------------------ helpers
     @property
     def active(self) -> NDArray[np.bool_]:
-        """(num_envs,) every index always holds a robot."""
-        return np.ones(self.num_envs, dtype=bool)
+        """(num_envs,) which slots hold a robot right now."""
+        return self._active.copy()
 
+    def _policy_obs(self, raw: NDArray[np.float32], alive: NDArray[np.bool_]) -> NDArray[np.float32]:
+        """(num_envs, D') policy inputs of the env's (B, S, D) observations, zeros where no
+        robot is `alive` (num_envs,)."""
+        out = self.transform(raw.reshape(self.num_envs, -1))
+        out[~alive] = 0.0
+        return out
 
-@numba.njit(cache=True)
-def _gather_scaled(obs, idx, scale, out):  # pragma: no cover
-    """out[:, k] = obs[:, idx[k]] * scale[k] in float32, as ObsTransform's fancy indexing."""
-    for r in range(obs.shape[0]):
-        for k in range(idx.shape[0]):
-            out[r, k] = obs[r, idx[k]] * scale[k]
+    def _infos(self, acted: NDArray[np.bool_], env_infos: dict) -> list[dict[str, Any]]:
+        """Per index: `active` and, for the robots that acted, the env's info keys."""
+        rows = np.flatnonzero(acted)
+        out: list[dict[str, Any]] = [{"active": False} for _ in range(self.num_envs)]
+        cols = [repeat(True)] + [env_infos[k].reshape(-1)[rows].tolist()
+                                 for k in self.env.info_keys]
+        keys = self._info_keys
+        for i, vals in zip(rows.tolist(), zip(*cols)):
+            out[i] = dict(zip(keys, vals))
+        return out

@@ -118,9 +118,9 @@ class Args(EnvArgs):
     n_envs: int = 1
     """env copies; SB3 sees n_envs x max_robots envs"""
     batched: int = 0
-    """train on this many arenas of the batched numba form (training.batched_vec_env), not the
-    pymunk env (0: off); one curve, fixed robots, motion obs, no comms (evaluation stays in
-    the pymunk env)"""
+    """train on this many arenas of the batched env (training.batched_vec_env, the whole task,
+    physics 'disc' unless the env config names one) instead of n_envs copies of the env (0:
+    off); same observations, actions and rewards (evaluation stays in the env of the config)"""
     hp: list[str] | None = None
     """algorithm hyperparameter override NAME=VALUE (repeatable, YAML-parsed value)"""
     max_minutes: float = 0.0
@@ -316,12 +316,6 @@ class TrainingMetricsCallback(BaseCallback):
         self._tracked = 0  # robot-steps with tracking facts in their infos
 
     def _on_step(self) -> bool:
-        batched = getattr(self.training_env, "last_terms", None)
-        if batched:  # the batched form keeps the step's terms as arrays, not in infos
-            self._n += len(next(iter(batched.values())))
-            for k, v in batched.items():
-                self._sums[k] = self._sums.get(k, 0.0) + float(v.sum())
-            return True
         for info in self.locals["infos"]:
             if REWARD_INFO_KEYS[0] not in info:  # an empty slot, or infos="none"
                 continue
@@ -508,21 +502,18 @@ class _LivePolicy:
 
 
 def make_vec_env(config: dict[str, Any], seed: int):
-    """The training VecEnv: `CurveVecEnv` over the pymunk env, or with `train.batched` > 0 the
-    batched form `BatchedCurveVecEnv` (same motion observation and action), which has no
-    admission protocol, so the adapter must be the plain motion one."""
+    """The training VecEnv: `CurveVecEnv` over `n_envs` copies of the env, or with
+    `train.batched` > 0 `BatchedCurveVecEnv` over that many arenas of the batched env (the
+    same observations, actions, rewards and infos per robot slot)."""
     train, opts = config["train"], AdapterOptions(**config["adapter"])
     arenas = int(train.get("batched") or 0)
     if arenas < 0:
         raise ValueError(f"batched must be a number of arenas >= 0, got {arenas}")
     if not arenas:
         return CurveVecEnv(config["env"], n_envs=int(train["n_envs"]), seed=seed, options=opts)
-    if opts.learn_comms or opts.residual or opts.obs_mode != "motion":
-        raise ValueError("batched training takes the motion observation and action only "
-                         "(no learn_comms, no residual, obs_mode='motion')")
     from training.batched_vec_env import BatchedCurveVecEnv
 
-    return BatchedCurveVecEnv(config["env"], n_arenas=arenas, seed=seed)
+    return BatchedCurveVecEnv(config["env"], n_arenas=arenas, seed=seed, options=opts)
 
 
 @dataclass
@@ -595,6 +586,7 @@ def prepare(given: dict[str, Any], argv: list[str] | None = None) -> Run:
         run_dir.mkdir(parents=True, exist_ok=True)
         train["run_dir"] = str(run_dir)
         config["env_resolved"] = {"max_robots": getattr(venv, "n_slots", None),
+                                  "physics": venv.env_config.get("physics", "pymunk"),
                                   "num_envs": venv.num_envs,
                                   "observation_dim": int(venv.observation_space.shape[0]),
                                   "action_dim": int(venv.action_space.shape[0])}

@@ -151,16 +151,19 @@ class ObsTransform:
 
 # --------------------------------------------------------------------------- comms sources
 class SilentComms:
-    """A comms source that never sends a message and never chooses a curve (no admissions)."""
+    """A comms source that never sends a message and never chooses a curve (no admissions),
+    for the parallel env (agent dicts) or the batched env ((B, S, D) -> (B, S, 9))."""
 
     def __init__(self, env) -> None:
         self.env = env
-        self._silent = env.encode_action((0.0, 0.0))
+        self._silent = env.codec.encode((0.0, 0.0))
 
     def reset(self) -> None:
         """Nothing to forget."""
 
-    def __call__(self, obs: dict[str, NDArray]) -> dict[str, NDArray]:
+    def __call__(self, obs: dict[str, NDArray] | NDArray) -> dict[str, NDArray] | NDArray:
+        if not isinstance(obs, dict):
+            return np.broadcast_to(self._silent, np.shape(obs)[:-1] + (ACTION_DIM,)).copy()
         return {a: self._silent.copy() for a in obs}
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -270,13 +271,37 @@ def test_every_config_resolves_and_builds(path):
     venv.close()
 
 
-def test_batched_training_logs_terms_and_its_model_drives_the_pymunk_env(tmp_path):
-    run = _train(tmp_path, "ppo", 1200, "--batched", "4", "--hp", "n_steps=32",
-                 "--hp", "batch_size=128", "--hp", "n_epochs=1")
+TWO_CURVES_SCHEDULE = """
+scenario: two_curves_schedule
+env:
+  curves:
+    - {type: builtin, name: circle, params: {center: [0.5, 0.75], radius: 0.35}, spacing: 0.43}
+    - {type: builtin, name: circle, params: {center: [1.5, 0.75], radius: 0.3}, spacing: 0.47}
+  n_robots: 6
+  max_robots: 8
+  max_cycles: 60
+  schedule: [{t: 1.0, add: 2}, {t: 2.0, remove: 2}]
+adapter: {comms: reference}
+"""
+"""two circles (capacities 5 and 4), 2 robots join at 1 s and 2 leave at 2 s"""
+
+
+def test_batched_training_on_two_curves_with_joins_leaves_and_admission(tmp_path):
+    """`--batched 4` runs the whole task: the reference's admission messages, joins and
+    leaves, two curves; its model drives the pymunk env through CurveVecEnv as it is."""
+    config = tmp_path / "two.yaml"
+    config.write_text(TWO_CURVES_SCHEDULE)
+    run = tmp_path / "run"
+    train.main(["--config", str(config), "--batched", "4", "--total-timesteps", "3072",
+                "--hp", "n_steps=32", "--hp", "batch_size=256", "--hp", "n_epochs=1",
+                "--seed", "0", "--run-dir", str(run), "--no-progress-bar"])
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["train"]["batched"] == 4 and cfg["env_resolved"]["num_envs"] == 12
-    header = (run / "progress.csv").read_text().splitlines()[0]
-    assert "reward_terms/distance" in header and "tracking/abs_distance" not in header
+    assert cfg["train"]["batched"] == 4 and cfg["env_resolved"]["num_envs"] == 32
+    assert cfg["env_resolved"]["physics"] == "disc" and "physics" not in cfg["env"]
+    rows = list(csv.DictReader((run / "progress.csv").open()))
+    assert int(rows[-1]["time/total_timesteps"]) >= 3072
+    assert float(rows[-1]["tracking/admitted_fraction"]) > 0  # admissions happened
+    assert float(rows[-1]["rollout/ep_len_mean"]) > 0  # leavers and time limits ended episodes
     venv = CurveVecEnv(cfg["env"], seed=11, options=AdapterOptions(**cfg["adapter"]))
     obs = venv.reset()
     policy = ModelPolicy(run / "model.zip")
@@ -287,9 +312,10 @@ def test_batched_training_logs_terms_and_its_model_drives_the_pymunk_env(tmp_pat
     venv.close()
 
 
-@pytest.mark.parametrize("flag", [("--residual",), ("--obs-mode", "full"),
-                                  ("--learn-comms",)])
-def test_batched_training_refuses_adapters_it_cannot_serve(tmp_path, capsys, flag):
-    with pytest.raises(SystemExit) as exc:
-        _train(tmp_path, "ppo", 64, "--batched", "2", *flag)
-    assert exc.value.code == 2 and "batched training" in capsys.readouterr().err
+@pytest.mark.parametrize("flags", [("--residual",), ("--obs-mode", "full", "--learn-comms")])
+def test_batched_training_takes_the_other_adapters(tmp_path, flags):
+    run = _train(tmp_path, "ppo", 128, "--batched", "2", "--hp", "n_steps=32",
+                 "--hp", "batch_size=64", "--hp", "n_epochs=1", *flags)
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["adapter"]["residual"] == ("--residual" in flags)
+    assert cfg["env_resolved"]["action_dim"] == (9 if "--learn-comms" in flags else 2)

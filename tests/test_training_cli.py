@@ -226,7 +226,7 @@ def test_train_validates_arguments_before_the_run(tmp_path, capsys):
         (["--eval-seconds", "inf"], "--eval-seconds"),
         (["--checkpoint-minutes", "-1"], "--checkpoint-minutes"),
         (["--torch-threads", "0"], "--torch-threads"),
-        (["--batched", "2", "--residual"], "batched training"),
+        (["--batched", "-1"], "--batched"),
         (["--config", str(tmp_path / "missing.yaml")], "--config"),
         (["--config", str(bad_yaml)], "YAML"),
         (["--config", str(unknown_train)], "total_timestep"),

@@ -17,7 +17,9 @@ messages. Sections:
 5. mpe2's `simple_spread` (v4 in mpe2 >= 1.2, v3 before) at n = 3, 10, 30, run alternately with
    curve_env at the same n: the median of the per-repeat ratios;
 6. peak RSS of a fresh process that steps n = 1000;
-7. the batched form (`training.batched_vec_env.BatchedCurveVecEnv`, 1,024 arenas x 10 robots);
+7. batched training's VecEnv (`training.batched_vec_env.BatchedCurveVecEnv` on the batched env,
+   disc physics, the reference's admission messages, 2 joins and 2 leaves per arena; 1,024
+   arenas x 10 robots);
 8. the targets of the performance issue against these figures;
 9. the physics backends (`physics="pymunk"` and `"disc"`) at n = 10 and 100 beside mpe2's
    simple_spread at N = 10, runs alternating in one process, and the split of a disc step into
@@ -334,8 +336,8 @@ def peak_rss_mib(n: int = 1000) -> float:
 
 
 def batched_rate(quick: bool) -> float | None:
-    """Median robot-steps/s of `BatchedCurveVecEnv.step` at 1,024 arenas x 10 robots; None
-    without the training extra (stable-baselines3)."""
+    """Median robot-steps/s of `BatchedCurveVecEnv.step` at 1,024 arenas x 10 robots
+    (`benchmarks.batched`); None without the training extra (stable-baselines3)."""
     try:
         from benchmarks import batched
     except ImportError:
@@ -417,8 +419,8 @@ def main(argv: list[str] | None = None) -> None:
     if vec is None:
         print("\n7. batched VecEnv: needs the training extra (stable-baselines3)")
     else:
-        print(f"\n7. batched VecEnv, 1,024 arenas x 10 robots: {vec:,.0f} robot-steps/s "
-              "(python -m benchmarks.batched for more sizes)")
+        print(f"\n7. batched VecEnv, 1,024 arenas x 10 robots, disc, admission and joins/leaves: "
+              f"{vec:,.0f} robot-steps/s (python -m benchmarks.batched for more sizes)")
 
     print("\n8. targets of the performance issue (one core)")
     rows = [

@@ -197,6 +197,16 @@ def test_bad_actions_raise_naming_them(act):
         vec.step(act)
 
 
+def test_nan_action_of_a_robot_raises_naming_it():
+    """(an infinite one is clipped to the bound, as CurveVecEnv's `compose_actions` does)"""
+    vec = BatchedCurveVecEnv({"n_robots": 3}, n_arenas=2)
+    vec.reset()
+    act = np.zeros((6, 2))
+    act[5, 0] = np.nan  # arena 1, slot 2
+    with pytest.raises(ValueError, match=r"actions\[1, 2\]"):
+        vec.step(act)
+
+
 def test_step_before_reset_raises():
     vec = BatchedCurveVecEnv({"n_robots": 3}, n_arenas=2)
     vec.step_async(np.zeros((6, 2)))

@@ -32,7 +32,8 @@ def test_batched_rate_is_measured():
     pytest.importorskip("stable_baselines3")
     from benchmarks import batched
 
-    assert batched.vec_env_rate(2, quick=True) > 0
+    assert batched.vec_env_rate(2, quick=True, budget=(3, 1)) > 0
+    assert batched.env_rate(2, quick=True, budget=(3, 1)) > 0
 
 
 def test_batched_env_benchmark_measures_every_part():

@@ -31,7 +31,7 @@ float rounding"""
 
 def placed_env(physics: str, actuation: str, pos, head, **config):
     """A parallel env whose robots stand at `pos` (n, 2) [m] with headings `head` (n,) [rad]
-    (written into its world after the reset, as tests/test_batched.py does)."""
+    (written into its world after the reset)."""
     env = curve_env.parallel_env(physics=physics, actuation=actuation, n_robots=len(pos),
                                  max_cycles=10**6, **config)
     env.reset(seed=0)
@@ -177,6 +177,7 @@ def test_contact_free_trajectories_equal_pymunk(actuation):
 CONTACT_CASES = {  # actuation, poses, headings, motion actions held for 3 s
     "push": ("unicycle", [[0.8, 0.75], [0.9, 0.75]], [0.0, 0.0], [[1.0, 0.0], [0.0, 0.0]]),
     "glancing": ("unicycle", [[0.8, 0.75], [1.0, 0.77]], [0.0, 0.0], [[1.0, 0.0], [0.0, 0.0]]),
+    "grazing": ("unicycle", [[0.8, 0.75], [1.0, 0.81]], [0.0, 0.0], [[1.0, 0.0], [0.0, 0.0]]),
     "head-on": ("unicycle", [[0.8, 0.75], [1.0, 0.75]], [0.0, np.pi], [[1.0, 0.0], [1.0, 0.0]]),
     "wall slide": ("unicycle", [[1.0, 0.1], [0.3, 0.75]], [-np.pi / 4, 0.0],
                    [[1.0, 0.0], [0.0, 0.0]]),
@@ -217,7 +218,7 @@ def test_contacts_stay_within_half_a_millimetre_of_pymunk(case):
 def test_turning_into_a_wall_is_the_known_exception():
     """A unicycle robot turning while driven almost straight into a wall drifts furthest from
     pymunk (pymunk's drive presses harder, so its friction holds the robot longer): measured
-    1.35 mm after 3 s, as BatchedSim (the same solver, tests/test_batched.py)."""
+    1.35 mm after 3 s."""
     envs = [placed_env(p, "unicycle", [[0.2, 0.1], [0.3, 0.75]], [-2.5, 0.0])
             for p in ("pymunk", "disc")]
     for _ in range(60):

@@ -11,7 +11,6 @@ import pytest
 
 import curve_env
 from baselines import ReferencePolicy
-from curve_env.batched import BatchedSim
 from curve_env.env import CurveTrackingEnv
 from curve_env.spaces import LENGTH_SCALE, NORMALIZED_DISTANCE, SPEED_MARGIN
 from training.vec_env import ObsTransform
@@ -121,14 +120,15 @@ def test_bounds_follow_the_config():
     assert holo.speed == pytest.approx(SPEED_MARGIN * robot.holonomic_max_speed)
 
 
-def test_batched_form_has_the_envs_bounds():
+def test_batched_env_has_the_envs_bounds():
     cfg = {"curves": "circle", "n_robots": 4}
-    sim = BatchedSim(1, cfg, seed=0)
+    batched = curve_env.batched_env(1, **cfg)
     env = CurveTrackingEnv(**cfg)
-    assert np.array_equal(sim.layout.low, env.layout.low)
-    assert np.array_equal(sim.layout.high, env.layout.high)
+    assert np.array_equal(batched.layout.low, env.layout.low)
+    assert np.array_equal(batched.layout.high, env.layout.high)
+    assert batched.single_observation_space == env.observation_space("robot_0")
     with pytest.raises(ValueError, match="obs_mode"):
-        BatchedSim(1, {**cfg, "obs_mode": "normalized"}, seed=0)
+        curve_env.batched_env(1, **cfg, obs_mode="dict")
 
 
 def rollout(mode: str, seed: int = 3, steps: int = 60):

@@ -6,10 +6,12 @@
 
 One thread (numba, BLAS and OpenMP; torch is not involved), the default circle, 10 robots at
 reset and a schedule that adds 2 at 2 s and removes 2 at 4 s in every arena (12 slots), 400-step
-episodes, so every timed stretch holds joins, leaves and admissions. Two columns:
+episodes, so every timed stretch holds joins, leaves and admissions. Three columns:
 
 - `env.step`: `curve_env.batched_env` driven by seeded uniform random motion actions without
   messages (drawn before timing): the whole task's physics, measure, observe and reward;
+- `env + reference`: the same env driven by `baselines.ReferencePolicy` (its motion and its
+  admission messages, so the message bus works too), the policy's time included;
 - `VecEnv.step`: `training.batched_vec_env.BatchedCurveVecEnv`, what `training.train --batched`
   steps: random policy motion (drawn before timing), the reference policy's admission messages
   (`baselines.ReferencePolicy` on the batched env), the observation transform, dones and the
@@ -33,7 +35,8 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MK
 import numpy as np
 
 import curve_env
-from curve_env.spaces import MOTION, MsgType
+from baselines import ReferencePolicy
+from curve_env.spaces import MsgType
 from training.batched_vec_env import BatchedCurveVecEnv
 
 ROBOTS = 10
@@ -89,6 +92,23 @@ def env_rate(arenas: int, quick: bool, physics: str = "disc", seed: int = 0,
     return rate
 
 
+def reference_rate(arenas: int, quick: bool, physics: str = "disc", seed: int = 0,
+                   budget: tuple[int, int] | None = None) -> float:
+    """Median robot-steps/s of `BatchedCurveEnv.step` driven by `ReferencePolicy` (its time
+    included); `budget` as `env_rate`'s."""
+    steps, repeats = budget or _budget(arenas, quick)
+    env = curve_env.batched_env(arenas, **CONFIG, physics=physics)
+    policy = ReferencePolicy(env)
+    state = {"obs": env.reset(seed=seed)[0]}
+
+    def step(_unused) -> None:
+        state["obs"] = env.step(policy(state["obs"]))[0]
+
+    rate = _rate(step, lambda: int(env.alive.sum()), [None], steps, repeats)
+    env.close()
+    return rate
+
+
 def vec_env_rate(arenas: int, quick: bool, physics: str = "disc", seed: int = 0,
                  budget: tuple[int, int] | None = None) -> float:
     """Median robot-steps/s of `BatchedCurveVecEnv.step` (random policy motion, the
@@ -113,11 +133,12 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     print(f"robot-steps/s, {ROBOTS} robots per arena (+2 join, -2 leave), circle, physics "
           f"{args.physics}, one thread (medians)")
-    print(f"{'arenas':>7} {'env.step':>10} {'VecEnv.step':>12}")
+    print(f"{'arenas':>7} {'env.step':>10} {'env + reference':>16} {'VecEnv.step':>12}")
     for b in args.arenas:
         e = env_rate(b, args.quick, args.physics)
+        r = reference_rate(b, args.quick, args.physics)
         v = vec_env_rate(b, args.quick, args.physics)
-        print(f"{b:>7} {e:>10,.0f} {v:>12,.0f}", flush=True)
+        print(f"{b:>7} {e:>10,.0f} {r:>16,.0f} {v:>12,.0f}", flush=True)
 
 
 if __name__ == "__main__":

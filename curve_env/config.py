@@ -18,7 +18,7 @@ from curve_env.robot import RobotParams
 ACTUATIONS = ("unicycle", "holonomic")
 PHYSICS = ("pymunk", "disc")
 """physics backends: `curve_env.physics.World` (pymunk, the reference) and
-`curve_env.disc_world.DiscWorld` (the numba disc solver of the batched form)"""
+`curve_env.disc_world.DiscWorld` (the numba disc solver, the default of batched training)"""
 PROTOCOLS = ("safe", "paper")
 """admission protocols (`curve_env.comms`)"""
 RENDER_MODES = (None, "human", "rgb_array")

@@ -2,8 +2,8 @@
 
 Description
 -----------
-Shared by name by `curve_env.batched.BatchedSim` (B arenas, one call per arena) and
-`curve_env.disc_world.DiscWorld` (the PettingZoo env's `physics="disc"` backend). Robots are
+Called by `curve_env.disc_world.DiscWorld` (the `physics="disc"` backend of the PettingZoo env
+and, one world per arena, of the batched env). Robots are
 equal discs of radius r in [0, W] x [0, H]; the drive's force limits and the friction
 coefficients are those of `curve_env.physics` (imported from there, not restated). Per
 substep (dt = control_dt / substeps; the order of `curve_env.physics`' pymunk step):

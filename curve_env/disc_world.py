@@ -9,7 +9,7 @@ holonomic (ax, ay) [m/s^2] with the norm clipped at `robot.max_accel`), state re
 (`physics.WorldState`, `physics.LiveState`, headings wrapped to [-pi, pi)) and contact
 counters (distinct robots and walls touched per control step). The argument, slot, pose and
 command checks are `physics`' own functions, so the same bad input raises the same
-`ValueError`. The motion is `curve_env.disc.control_step`, the kernel `BatchedSim` runs.
+`ValueError`. The motion is `curve_env.disc.control_step`.
 
 Against the pymunk world: without contacts the motion is the same operation for operation
 (tests/test_disc_backend.py: trajectories equal to within 1e-9 m, unicycle and holonomic).

@@ -60,7 +60,7 @@ Physics
 | `physics` | backend | contacts |
 |---|---|---|
 | "pymunk" (default) | `curve_env.physics.World`: pymunk, the reference | pymunk's solver (joints and contacts together, 0.5 mm slop) |
-| "disc" | `curve_env.disc_world.DiscWorld`: the numba disc solver `curve_env.disc` (that of `BatchedSim`) | position projection and speculative velocity contacts; within 0.5 mm of pymunk's over 3 s of contact (1.35 mm for a unicycle robot turning into a wall) |
+| "disc" | `curve_env.disc_world.DiscWorld`: the numba disc solver `curve_env.disc` | position projection and speculative velocity contacts; within 0.5 mm of pymunk's over 3 s of contact (1.35 mm for a unicycle robot turning into a wall) |
 
 Both carry the whole task (admission messages, schedules, joins and leaves, several curves,
 unicycle and holonomic) through the same interface; without contacts they move the robots

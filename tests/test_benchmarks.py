@@ -34,6 +34,7 @@ def test_batched_rate_is_measured():
 
     assert batched.vec_env_rate(2, quick=True, budget=(3, 1)) > 0
     assert batched.env_rate(2, quick=True, budget=(3, 1)) > 0
+    assert batched.reference_rate(2, quick=True, budget=(3, 1)) > 0
 
 
 def test_batched_env_benchmark_measures_every_part():

@@ -40,8 +40,9 @@ How it differs from `CurveVecEnv`
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from itertools import repeat
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -217,10 +218,12 @@ class BatchedCurveVecEnv(VecEnv):
     def _infos(self, acted: NDArray[np.bool_], env_infos: dict) -> list[dict[str, Any]]:
         """Per index: `active` and, for the robots that acted, the env's info keys."""
         rows = np.flatnonzero(acted)
+        cols = [repeat(True, rows.size)] + [env_infos[k].reshape(-1)[rows].tolist()
+                                            for k in self.env.info_keys]
+        acting = list(map(dict, map(zip, repeat(self._info_keys), zip(*cols))))
+        if rows.size == self.num_envs:
+            return acting
         out: list[dict[str, Any]] = [{"active": False} for _ in range(self.num_envs)]
-        cols = [repeat(True)] + [env_infos[k].reshape(-1)[rows].tolist()
-                                 for k in self.env.info_keys]
-        keys = self._info_keys
-        for i, vals in zip(rows.tolist(), zip(*cols)):
-            out[i] = dict(zip(keys, vals))
+        for i, info in zip(rows.tolist(), acting):
+            out[i] = info
         return out

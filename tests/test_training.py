@@ -312,6 +312,26 @@ def test_batched_training_on_two_curves_with_joins_leaves_and_admission(tmp_path
     venv.close()
 
 
+def test_batched_training_is_deterministic_and_resumes(tmp_path):
+    """Two runs of one seed learn the same weights; `--resume` continues a batched run."""
+    config = tmp_path / "two.yaml"
+    config.write_text(TWO_CURVES_SCHEDULE)
+    weights = []
+    for name in ("a", "b"):
+        train.main(["--config", str(config), "--batched", "2", "--total-timesteps", "512",
+                    "--hp", "n_steps=16", "--hp", "batch_size=128", "--hp", "n_epochs=1",
+                    "--seed", "3", "--run-dir", str(tmp_path / name), "--no-progress-bar"])
+        weights.append(ModelPolicy(tmp_path / name / "model.zip").model.state_dict())
+    for k, v in weights[0].items():
+        assert torch.equal(v, weights[1][k]), k
+    cfg = json.loads((tmp_path / "a" / "config.json").read_text())
+    cfg["train"]["total_timesteps"] = 1024  # as a run stopped halfway (SIGTERM) would be
+    (tmp_path / "a" / "config.json").write_text(json.dumps(cfg))
+    train.main(["--resume", str(tmp_path / "a"), "--no-progress-bar"])
+    rows = list(csv.DictReader((tmp_path / "a" / "progress.csv").open()))
+    assert int(rows[-1]["time/total_timesteps"]) == 1024
+
+
 @pytest.mark.parametrize("flags", [("--residual",), ("--obs-mode", "full", "--learn-comms")])
 def test_batched_training_takes_the_other_adapters(tmp_path, flags):
     run = _train(tmp_path, "ppo", 128, "--batched", "2", "--hp", "n_steps=32",

@@ -36,19 +36,23 @@ def policy_actions(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
 # ------------------------------------------------------------------- vs CurveVecEnv
 
 
-@pytest.mark.parametrize("physics, options", [
-    ("disc", AdapterOptions(residual=True, residual_scale=0.3)),
-    ("disc", AdapterOptions(leave_as_truncation=True)),
-    ("disc", AdapterOptions(learn_comms=True, obs_mode="full")),
-    ("disc", AdapterOptions(comms="none")),
-    ("pymunk", AdapterOptions(residual=True, residual_scale=0.3)),
-], ids=["residual", "leave_as_truncation", "learn_comms", "silent", "pymunk"])
-def test_first_episodes_are_curve_vec_envs_copies(physics, options):
+RESIDUAL = AdapterOptions(residual=True, residual_scale=0.3)
+
+
+@pytest.mark.parametrize("config, options", [
+    ({"physics": "disc"}, RESIDUAL),
+    ({"physics": "disc"}, AdapterOptions(leave_as_truncation=True)),
+    ({"physics": "disc"}, AdapterOptions(learn_comms=True, obs_mode="full")),
+    ({"physics": "disc"}, AdapterOptions(comms="none")),
+    ({"physics": "disc", "actuation": "holonomic", "infos": "light"}, RESIDUAL),
+    ({"physics": "pymunk"}, RESIDUAL),
+], ids=["residual", "leave_as_truncation", "learn_comms", "silent", "holonomic_light", "pymunk"])
+def test_first_episodes_are_curve_vec_envs_copies(config, options):
     """Arena b and CurveVecEnv's copy b, both seeded 5 + b and given the same policy actions,
     return the same observations, rewards, dones and infos at every index and step of the
     first episode (joins, leaves, two curves, admission messages), and the same rewards, dones
     and infos at its last step."""
-    cfg = {**SCHEDULED, "physics": physics}
+    cfg = {**SCHEDULED, **config}
     ref = CurveVecEnv(cfg, n_envs=2, seed=5, options=options)
     vec = BatchedCurveVecEnv(cfg, n_arenas=2, seed=5, options=options)
     assert vec.num_envs == ref.num_envs == 18
@@ -56,7 +60,7 @@ def test_first_episodes_are_curve_vec_envs_copies(physics, options):
     assert vec.action_space == ref.action_space
     np.testing.assert_array_equal(vec.reset(), ref.reset())
     rng = np.random.default_rng(0)
-    joined = left = 0
+    joined = left = admitted = 0
     for k in range(cfg["max_cycles"]):
         act = policy_actions(rng, vec.num_envs, vec.action_space.shape[0])
         obs_a, rew_a, done_a, info_a = ref.step(act)
@@ -71,12 +75,14 @@ def test_first_episodes_are_curve_vec_envs_copies(physics, options):
             sent = sum(e.message_counters.sent for e in ref.envs)
             assert vec.env.message_counters.sent == sent
         joined += sum(bool(i.get("joined")) for i in info_b)
+        admitted = max(admitted, sum(i.get("assigned", -1) >= 0 for i in info_b))
         left += sum(d and not i.get("joined") and k < cfg["max_cycles"] - 1
                     for d, i in zip(done_b, info_b))
     assert joined == 2 * 3 and left == 2 * 4  # the schedule's joins and leaves, both arenas
     assert done_b.all() and all(i["TimeLimit.truncated"] for i in info_b)
     if options.comms == "reference" and not options.learn_comms:
         assert sent > 0
+        assert admitted > 0 or cfg.get("infos") == "light"  # robots got admitted to curves
     ref.close()
     vec.close()
 

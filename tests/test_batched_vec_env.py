@@ -37,6 +37,8 @@ def policy_actions(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
 
 
 RESIDUAL = AdapterOptions(residual=True, residual_scale=0.3)
+AT_THE_END = [{"t": 1.0, "add": 1, "remove": 1}, {"t": 2.0, "add": 2, "remove": ["robot_1"]}]
+"""joins and leaves in one step, the last ones at the time limit (40 steps of 0.05 s)"""
 
 
 @pytest.mark.parametrize("config, options", [
@@ -46,7 +48,9 @@ RESIDUAL = AdapterOptions(residual=True, residual_scale=0.3)
     ({"physics": "disc"}, AdapterOptions(comms="none")),
     ({"physics": "disc", "actuation": "holonomic", "infos": "light"}, RESIDUAL),
     ({"physics": "pymunk"}, RESIDUAL),
-], ids=["residual", "leave_as_truncation", "learn_comms", "silent", "holonomic_light", "pymunk"])
+    ({"physics": "disc", "max_cycles": 40, "schedule": AT_THE_END}, RESIDUAL),
+], ids=["residual", "leave_as_truncation", "learn_comms", "silent", "holonomic_light", "pymunk",
+        "events_at_the_end"])
 def test_first_episodes_are_curve_vec_envs_copies(config, options):
     """Arena b and CurveVecEnv's copy b, both seeded 5 + b and given the same policy actions,
     return the same observations, rewards, dones and infos at every index and step of the
@@ -78,8 +82,12 @@ def test_first_episodes_are_curve_vec_envs_copies(config, options):
         admitted = max(admitted, sum(i.get("assigned", -1) >= 0 for i in info_b))
         left += sum(d and not i.get("joined") and k < cfg["max_cycles"] - 1
                     for d, i in zip(done_b, info_b))
-    assert joined == 2 * 3 and left == 2 * 4  # the schedule's joins and leaves, both arenas
-    assert done_b.all() and all(i["TimeLimit.truncated"] for i in info_b)
+    assert done_b.all()  # the time limit ends every index's stretch
+    if cfg["schedule"] is SCHEDULE:  # its joins and leaves in both arenas
+        assert joined == 2 * 3 and left == 2 * 4
+        assert all(i["TimeLimit.truncated"] for i in info_b)
+    else:  # the last step's leaver ends by termination, its joiners' empty stretches end
+        assert sum(not i["TimeLimit.truncated"] for i in info_b) == 2 * 3
     if options.comms == "reference" and not options.learn_comms:
         assert sent > 0
         assert admitted > 0 or cfg.get("infos") == "light"  # robots got admitted to curves

@@ -58,6 +58,7 @@ from curve_env.physics import (
     ROBOT_ROBOT_FRICTION,
     ROBOT_WALL_FRICTION,
     TURN_ACCEL,
+    holonomic_target,
 )
 
 __all__ = ["BROAD_MARGIN", "CONTACT_TOLERANCE", "DRIVE_ACCEL", "HOLONOMIC_DRIVE_MARGIN",
@@ -242,13 +243,8 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
         # drive: velocity towards the command, limited like the pymunk world's joints
         if holonomic:
             for i in range(n):
-                tx = vel[i, 0] + cmd[i, 0]
-                ty = vel[i, 1] + cmd[i, 1]
-                speed = math.sqrt(tx * tx + ty * ty)
-                if speed > vmax:
-                    f = vmax / max(speed, 1e-300)
-                    tx, ty = tx * f, ty * f
-                drive[i, 0], drive[i, 1] = tx, ty
+                drive[i, 0], drive[i, 1] = holonomic_target(vel[i, 0], vel[i, 1], cmd[i, 0],
+                                                            cmd[i, 1], vmax)
                 # warm start with the last substep's change, as pymunk's cached joint impulse
                 vel[i, 0] += drive[i, 2]
                 vel[i, 1] += drive[i, 3]

@@ -370,6 +370,19 @@ def _unicycle_substep(rec, write, robot_rows, control_rows, v, omega, dt):  # pr
 
 
 @numba.njit(cache=True)
+def holonomic_target(vx, vy, dvx, dvy, vmax):  # pragma: no cover
+    """A holonomic drive's target velocity [m/s]: the robot's velocity (vx, vy) plus the
+    substep's change (dvx, dvy), its norm clamped at `vmax` [m/s] (both backends' kernels)."""
+    x = vx + dvx
+    y = vy + dvy
+    speed = math.sqrt(x * x + y * y)
+    if speed > vmax:
+        f = vmax / max(speed, 1e-300)
+        x, y = x * f, y * f
+    return x, y
+
+
+@numba.njit(cache=True)
 def _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax):  # pragma: no cover
     """Fill `write` like `_unicycle_substep`; control bodies get the robot's velocity plus
     `dv` (robots, 2), its norm clamped at `vmax`, and no turn rate."""
@@ -379,12 +392,7 @@ def _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax):  # pragm
         write[i, 2] = rec[i, 3]
     for j in range(robot_rows.shape[0]):
         r, c = robot_rows[j], control_rows[j]
-        x = rec[r, 1] + dv[j, 0]
-        y = rec[r, 2] + dv[j, 1]
-        speed = math.sqrt(x * x + y * y)
-        if speed > vmax:
-            f = vmax / max(speed, 1e-300)
-            x, y = x * f, y * f
+        x, y = holonomic_target(rec[r, 1], rec[r, 2], dv[j, 0], dv[j, 1], vmax)
         write[c, 0] = x
         write[c, 1] = y
         write[c, 2] = 0.0

@@ -3,7 +3,8 @@
 Description
 -----------
 Shared by name by `curve_env.batched.BatchedSim` (B arenas, one call per arena) and
-`curve_env.disc_world.DiscWorld` (the PettingZoo env's `physics="disc"` backend). Robots are
+`curve_env.disc_world.DiscStack` (B arenas in one call, `arena_steps`: the batched env's and,
+with B = 1 as `DiscWorld`, the PettingZoo env's `physics="disc"` backend). Robots are
 equal discs of radius r in [0, W] x [0, H]; the drive's force limits and the friction
 coefficients are those of `curve_env.physics` (imported from there, not restated). Per
 substep (dt = control_dt / substeps; the order of `curve_env.physics`' pymunk step):
@@ -63,7 +64,8 @@ from curve_env.physics import (
 
 __all__ = ["BROAD_MARGIN", "CONTACT_TOLERANCE", "DRIVE_ACCEL", "HOLONOMIC_DRIVE_MARGIN",
            "POSITION_ITERATIONS", "ROBOT_ROBOT_FRICTION", "ROBOT_WALL_FRICTION", "TURN_ACCEL",
-           "VELOCITY_ITERATIONS", "VERLET_SKIN", "Buffers", "control_step", "drive_params"]
+           "VELOCITY_ITERATIONS", "VERLET_SKIN", "Buffers", "arena_steps", "control_step",
+           "drive_params"]
 
 BROAD_MARGIN = 0.005
 """pairs closer than 2r + this are checked for contact within a substep [m]"""
@@ -105,6 +107,14 @@ class Buffers:
         self.near, self.cand, self.hit, self.log = control_step(
             substeps, radius, phys, pos, ang, vel, angvel, cmd, self.near, self.cand, self.hit,
             self.log, self.ref, self.wbits, self.drive, robot_contacts, wall_contacts)
+
+    def step_arenas(self, substeps, radius, phys, rec, drive, rows, starts, cmd, robot_contacts,
+                    wall_contacts) -> None:
+        """`arena_steps` on these buffers (n: the most robots of one arena; `drive` is the
+        caller's, per slot), keeping what it grew."""
+        self.near, self.cand, self.hit, self.log = arena_steps(
+            substeps, radius, phys, rec, drive, rows, starts, cmd, self.near, self.cand,
+            self.hit, self.log, self.ref, self.wbits, robot_contacts, wall_contacts)
 
 
 @numba.njit(cache=True)
@@ -304,6 +314,51 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
             if holonomic and passes > 1:
                 _holonomic_pass(vel, drive, dv_max, False)
     _count(n, log, n_log, relisted, wbits, robot_contacts, wall_contacts)
+    return near, cand, hit, log
+
+
+@numba.njit(cache=True)
+def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, cand, hit, log, ref,
+                wbits, robot_contacts, wall_contacts):  # pragma: no cover
+    """`control_step` of every arena in one call, over records kept per slot.
+
+    rec (m, 6) (angle [rad], x, y [m], vx, vy [m/s], w [rad/s]) and drive (m, 5) (see
+    `control_step`) of m slots; arena b's robots are the slots rows[starts[b]:starts[b + 1]]
+    (ascending), stepped with commands cmd[starts[b]:starts[b + 1]] (units of `control_step`).
+    Each arena's robots are gathered into compact rows, stepped by `control_step` (the work
+    arrays near .. wbits shared: each control step starts them afresh) and written back, so an
+    arena gives bitwise what `control_step` gives it alone. robot_contacts, wall_contacts (m,)
+    get the counts of the stepped slots. Returns (near, cand, hit, log), grown as needed."""
+    n_arenas = starts.shape[0] - 1
+    k_max = 0
+    for b in range(n_arenas):
+        k_max = max(k_max, starts[b + 1] - starts[b])
+    loc = np.empty((k_max, 6))
+    loc_drive = np.empty((k_max, 5))
+    rc = np.empty(k_max, dtype=np.int64)
+    wc = np.empty(k_max, dtype=np.int64)
+    for b in range(n_arenas):
+        lo = starts[b]
+        k = starts[b + 1] - lo
+        if k == 0:
+            continue
+        for j in range(k):
+            r = rows[lo + j]
+            for f in range(6):
+                loc[j, f] = rec[r, f]
+            for f in range(5):
+                loc_drive[j, f] = drive[r, f]
+        near, cand, hit, log = control_step(
+            substeps, radius, phys, loc[:k, 1:3], loc[:k, 0], loc[:k, 3:5], loc[:k, 5],
+            cmd[lo:lo + k], near, cand, hit, log, ref, wbits, loc_drive[:k], rc[:k], wc[:k])
+        for j in range(k):
+            r = rows[lo + j]
+            for f in range(6):
+                rec[r, f] = loc[j, f]
+            for f in range(5):
+                drive[r, f] = loc_drive[j, f]
+            robot_contacts[r] = rc[j]
+            wall_contacts[r] = wc[j]
     return near, cand, hit, log
 
 

@@ -1,15 +1,22 @@
-"""The disc physics backend: `physics.World`'s interface on the numba rigid-disc solver.
+"""The disc physics backend: B arenas on the numba disc solver, and `physics.World`'s interface.
 
 Description
 -----------
-`DiscWorld` is what `CurveTrackingEnv(physics="disc")` steps instead of the pymunk
-`physics.World`: the same constructor arguments, slot semantics (`add`, `remove`, `slots`),
+`DiscStack` holds B arenas x S robot slots as arrays (one record per slot) and steps every
+arena's live robots in one compiled call (`curve_env.disc.arena_steps`); it is what the batched
+env steps for `physics="disc"`, with `worlds.WorldStack`'s interface (arena-indexed `add`,
+`remove`, `restart`, `slots`, `positions`, `step` over the live rows, `live` as
+`pipeline.Measured`). Each arena gives bitwise what it gives alone.
+
+`DiscWorld` is DiscStack's B = 1 view and what `CurveTrackingEnv(physics="disc")` steps
+instead of the pymunk `physics.World`: the same constructor arguments, slot semantics (`add`, `remove`, `slots`),
 stepping (`step`, `step_live`: unicycle (v [m/s], omega [rad/s]) scaled into the wheel limits,
 holonomic (ax, ay) [m/s^2] with the norm clipped at `robot.max_accel`), state records
 (`physics.WorldState`, `physics.LiveState`, headings wrapped to [-pi, pi)) and contact
 counters (distinct robots and walls touched per control step). The argument, slot, pose and
 command checks are `physics`' own functions, so the same bad input raises the same
-`ValueError`. The motion is `curve_env.disc.control_step`, the kernel `BatchedSim` runs.
+`ValueError`. The motion is `curve_env.disc.control_step`, the kernel `BatchedSim` runs, one
+call of it per arena inside `disc.arena_steps`.
 
 Against the pymunk world: without contacts the motion is the same operation for operation
 (tests/test_disc_backend.py: trajectories equal to within 1e-9 m, unicycle and holonomic).
@@ -45,15 +52,152 @@ from curve_env.physics import (
     holonomic_dv,
     world_state,
 )
+from curve_env.pipeline import Measured
 from curve_env.robot import RobotParams, wheel_limit
 
 _FIELDS = 6
 """columns of a robot record: angle [rad], x, y [m], vx, vy [m/s], w [rad/s] (pymunk.batch's
 order, so `physics.alive_rows` reads them)"""
+_DRIVE = 5
+"""columns of a robot's holonomic drive state (`disc.control_step`'s `drive`)"""
+
+
+class DiscStack:
+    """B arenas of S slots on the disc solver; see the module docstring.
+
+    Arguments are those of `physics.World` (robot, n_slots = S, arena [m], control_dt [s],
+    substeps, actuation), validated by the same function, and n_arenas = B >= 1. Global slot
+    b * S + s is arena b's slot s; the live robots' rows are arena-major, slots ascending.
+    """
+
+    def __init__(
+        self,
+        robot: RobotParams,
+        *,
+        n_arenas: int,
+        n_slots: int,
+        arena: tuple[float, float] = (2.0, 1.5),
+        control_dt: float = 0.05,
+        substeps: int = 16,
+        actuation: str = "unicycle",
+    ) -> None:
+        n_slots, (width, height), control_dt, substeps = check_world_args(
+            robot, n_slots, arena, control_dt, substeps, actuation)
+        if isinstance(n_arenas, bool) or not isinstance(n_arenas, (int, np.integer)) or n_arenas < 1:
+            raise ValueError(f"n_arenas must be an integer >= 1, got {n_arenas!r}")
+        self.robot = robot
+        self.n_arenas = int(n_arenas)
+        self.n_slots = n_slots
+        self.arena = (width, height)
+        self.control_dt = control_dt
+        self.substeps = substeps
+        self.dt = control_dt / substeps
+        self.actuation = actuation
+        self._phys = drive_params(width, height, self.dt, actuation == "holonomic",
+                                  robot.max_accel, robot.holonomic_max_speed)
+        m = self.n_arenas * n_slots
+        self._buffers = Buffers(n_slots)
+        """the kernel's work arrays, for one arena at a time"""
+        self._rec = np.zeros((m, _FIELDS))
+        self._drive = np.zeros((m, _DRIVE))
+        self._occupied = np.zeros(m, dtype=bool)
+        self._robot_contacts = np.zeros(m, dtype=np.int64)
+        self._wall_contacts = np.zeros(m, dtype=np.int64)
+        self._rows: NDArray[np.int64] | None = None  # the live global slots, None: stale
+        self._starts = np.zeros(self.n_arenas + 1, dtype=np.int64)
+
+    # ------------------------------------------------------------------ structure
+
+    def _arena_slots(self, b: int) -> slice:
+        return slice(b * self.n_slots, (b + 1) * self.n_slots)
+
+    def _live_rows(self) -> NDArray[np.int64]:
+        """(n,) the live global slots, ascending; arena b's are rows[starts[b]:starts[b + 1]]."""
+        if self._rows is None:
+            self._rows = np.flatnonzero(self._occupied)
+            self._starts = np.searchsorted(self._rows, np.arange(self.n_arenas + 1)
+                                           * self.n_slots).astype(np.int64)
+        return self._rows
+
+    def restart(self, b: int) -> None:
+        """Arena b empty again, its contact counters zero."""
+        sl = self._arena_slots(b)
+        self._occupied[sl] = False
+        self._robot_contacts[sl] = 0
+        self._wall_contacts[sl] = 0
+        self._rows = None
+
+    def slots(self, b: int) -> NDArray[np.int64]:
+        """(n,) the occupied slots of arena b, ascending."""
+        return np.flatnonzero(self._occupied[self._arena_slots(b)])
+
+    def positions(self, b: int) -> NDArray[np.float64]:
+        """(n, 2) [m] the positions of arena b's robots, slot order."""
+        return self._rec[b * self.n_slots + self.slots(b), 1:3].copy()
+
+    def add(self, b: int, slots: ArrayLike, positions: ArrayLike, headings: ArrayLike) -> None:
+        """Robots at rest into arena b's empty `slots` (k,) at `positions` (k, 2) [m],
+        `headings` (k,) [rad]; the checks and errors of `physics.World.add`."""
+        slots = check_slots(slots, self._occupied[self._arena_slots(b)], alive=False)
+        pos, head = check_new_robots(slots, positions, headings, self.robot.radius, self.arena,
+                                     self.positions(b))
+        rows = b * self.n_slots + slots
+        self._rec[rows] = 0.0
+        self._rec[rows, 0], self._rec[rows, 1:3] = head, pos
+        self._drive[rows] = 0.0  # the warm start of a new robot's drive
+        self._occupied[rows] = True
+        self._rows = None
+
+    def remove(self, b: int, slots: ArrayLike) -> None:
+        """Take the robots in arena b's occupied `slots` (k,) out."""
+        slots = check_slots(slots, self._occupied[self._arena_slots(b)], alive=True)
+        rows = b * self.n_slots + slots
+        self._occupied[rows] = False
+        self._robot_contacts[rows] = 0
+        self._wall_contacts[rows] = 0
+        self._rows = None
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, commands: ArrayLike) -> None:
+        """Step every arena one control period with `commands` (n, 2) for the live robots,
+        row order (units of `physics.World.step`: unicycle (v [m/s], omega [rad/s]) scaled
+        into the wheel limits, holonomic (ax, ay) [m/s^2] with the norm clipped at
+        `robot.max_accel`); a non-finite row raises ValueError naming its slot."""
+        rows = self._live_rows()
+        live = check_live_commands(commands, rows % self.n_slots)
+        if self.actuation == "unicycle":
+            v, omega = wheel_limit(live[:, 0], live[:, 1], self.robot)
+            cmd = np.stack((v, omega), axis=1)
+        else:
+            cmd = holonomic_dv(live, self.robot, self.dt)
+        self._buffers.step_arenas(self.substeps, self.robot.radius, self._phys, self._rec,
+                                  self._drive, rows, self._starts, cmd, self._robot_contacts,
+                                  self._wall_contacts)
+
+    # ------------------------------------------------------------------ reading
+
+    def live(self, arenas: NDArray[np.int64] | None = None) -> Measured:
+        """The live robots of `arenas` (ascending; default all) as pipeline rows."""
+        rows = self._live_rows()
+        if arenas is not None:
+            arenas = np.asarray(arenas, dtype=np.int64)
+            rows = rows[np.isin(rows // self.n_slots, arenas)]
+        pos, head, vel, angvel = alive_rows(self._rec, rows)
+        return Measured(arena=rows // self.n_slots, slot=rows % self.n_slots, position=pos,
+                        heading=head, velocity=vel, angular_velocity=angvel,
+                        robot_contacts=self._robot_contacts[rows],
+                        wall_contacts=self._wall_contacts[rows])
+
+    def close(self) -> None:
+        """Every arena empty."""
+        for b in range(self.n_arenas):
+            self.restart(b)
 
 
 class DiscWorld:
-    """Disc robots in a walled arena on the numba disc solver; see the module docstring.
+    """Disc robots in one walled arena: `DiscStack` with B = 1 behind `physics.World`'s
+    interface; see the module docstring.
 
     Arguments are those of `physics.World` (robot, n_slots, arena [m], control_dt [s],
     substeps, actuation), validated by the same function; there is no `pymunk_path`.
@@ -69,120 +213,67 @@ class DiscWorld:
         substeps: int = 16,
         actuation: str = "unicycle",
     ) -> None:
-        n_slots, (width, height), control_dt, substeps = check_world_args(
-            robot, n_slots, arena, control_dt, substeps, actuation)
-        self.robot = robot
-        self.n_slots = n_slots
-        self.arena = (width, height)
-        self.control_dt = control_dt
-        self.substeps = substeps
-        self.dt = control_dt / substeps
-        self.actuation = actuation
-        self._phys = drive_params(width, height, self.dt, actuation == "holonomic",
-                                  robot.max_accel, robot.holonomic_max_speed)
-        self._buffers = Buffers(n_slots)
+        self._stack = DiscStack(robot, n_arenas=1, n_slots=n_slots, arena=arena,
+                                control_dt=control_dt, substeps=substeps, actuation=actuation)
+        st = self._stack
+        self.robot, self.n_slots, self.arena = st.robot, st.n_slots, st.arena
+        self.control_dt, self.substeps, self.dt = st.control_dt, st.substeps, st.dt
+        self.actuation = st.actuation
         self._open = True
-        self._slots = np.zeros(0, dtype=np.int64)
-        self._rec = np.zeros((0, _FIELDS))
-        self._rows = np.zeros(0, dtype=np.int64)
-        self._robot_contacts = np.zeros(n_slots, dtype=np.int64)
-        self._wall_contacts = np.zeros(n_slots, dtype=np.int64)
-        self._rc = np.zeros(0, dtype=np.int64)
-        self._wc = np.zeros(0, dtype=np.int64)
 
-    # ------------------------------------------------------------------ structure
+    @property
+    def _buffers(self) -> Buffers:
+        """the solver's work arrays (a test swaps in small ones to exercise their growth)"""
+        return self._stack._buffers
+
+    @_buffers.setter
+    def _buffers(self, buffers: Buffers) -> None:
+        self._stack._buffers = buffers
 
     def _check_open(self) -> None:
         if not self._open:
             raise RuntimeError("World is closed")
 
-    def _occupied(self) -> NDArray[np.bool_]:
-        occupied = np.zeros(self.n_slots, dtype=bool)
-        occupied[self._slots] = True
-        return occupied
-
-    def _set_rows(self, slots: NDArray[np.int64], rec: NDArray[np.float64],
-                  drive: NDArray[np.float64]) -> None:
-        """Rows of the robots in `slots` from their records and holonomic drive state (warm
-        starts: kept for robots that stay, as pymunk keeps a joint's impulse), in slot order."""
-        order = np.argsort(slots, kind="stable")
-        self._slots = slots[order]
-        self._rec = np.ascontiguousarray(rec[order])
-        n = self._slots.size
-        self._buffers.drive[:] = 0.0
-        self._buffers.drive[:n] = drive[order]
-        self._rows = np.arange(n, dtype=np.int64)
-        self._rc = np.zeros(n, dtype=np.int64)
-        self._wc = np.zeros(n, dtype=np.int64)
-
     def add(self, slots: ArrayLike, positions: ArrayLike, headings: ArrayLike) -> None:
         """Put robots at rest into empty `slots` (k,) at `positions` (k, 2) [m], `headings`
         (k,) [rad]; the checks and errors of `physics.World.add`."""
         self._check_open()
-        slots = check_slots(slots, self._occupied(), alive=False)
-        pos, head = check_new_robots(slots, positions, headings, self.robot.radius, self.arena,
-                                     self.live().position)
-        new = np.zeros((slots.size, _FIELDS))
-        new[:, 0], new[:, 1:3] = head, pos
-        n = self._slots.size
-        self._set_rows(np.concatenate([self._slots, slots]), np.concatenate([self._rec, new]),
-                       np.concatenate([self._buffers.drive[:n], np.zeros((slots.size, 5))]))
+        self._stack.add(0, slots, positions, headings)
 
     def remove(self, slots: ArrayLike) -> None:
         """Take the robots in occupied `slots` (k,) out of the world."""
         self._check_open()
-        slots = check_slots(slots, self._occupied(), alive=True)
-        keep = ~np.isin(self._slots, slots)
-        self._robot_contacts[slots] = 0
-        self._wall_contacts[slots] = 0
-        self._set_rows(self._slots[keep], self._rec[keep],
-                       self._buffers.drive[: self._slots.size][keep])
+        self._stack.remove(0, slots)
 
     @property
     def slots(self) -> NDArray[np.int64]:
         """(n,) the occupied slots, ascending (a copy)."""
-        return self._slots.copy()
-
-    # ------------------------------------------------------------------ stepping
+        return self._stack.slots(0)
 
     def step(self, commands: ArrayLike) -> None:
         """Advance one control step with `commands` (n_slots, 2) held for all substeps (units
         and checks of `physics.World.step`; rows of empty slots are ignored)."""
         self._check_open()
-        self.step_live(check_commands(commands, self.n_slots, self._slots))
+        self.step_live(check_commands(commands, self.n_slots, self.slots))
 
     def step_live(self, live: NDArray[np.float64]) -> None:
         """`step` with commands (n, 2) for the occupied slots only, in `slots` order."""
         self._check_open()
-        live = check_live_commands(live, self._slots)
-        if self.actuation == "unicycle":
-            v, omega = wheel_limit(live[:, 0], live[:, 1], self.robot)
-            cmd = np.stack((v, omega), axis=1)
-        else:
-            cmd = holonomic_dv(live, self.robot, self.dt)
-        rec = self._rec
-        self._buffers.step(self.substeps, self.robot.radius, self._phys, rec[:, 1:3], rec[:, 0],
-                           rec[:, 3:5], rec[:, 5], cmd, self._rc, self._wc)
-        self._robot_contacts[self._slots] = self._rc
-        self._wall_contacts[self._slots] = self._wc
-
-    # ------------------------------------------------------------------ reading
+        self._stack.step(live)
 
     def state(self) -> WorldState:
         """Fresh arrays over all slots (see `physics.WorldState`)."""
-        return world_state(self.live(), self.n_slots, self._robot_contacts, self._wall_contacts)
+        st = self._stack
+        return world_state(self.live(), self.n_slots, st._robot_contacts, st._wall_contacts)
 
     def live(self) -> LiveState:
         """The live robots' state, rows in slot order (see `physics.LiveState`)."""
-        slots = self._slots.copy()
-        pos, head, vel, angvel = alive_rows(self._rec, self._rows)
-        return LiveState(slots=slots, position=pos, heading=head, velocity=vel,
-                         angular_velocity=angvel, robot_contacts=self._robot_contacts[slots],
-                         wall_contacts=self._wall_contacts[slots])
+        m = self._stack.live()
+        return LiveState(slots=m.slot, position=m.position, heading=m.heading,
+                         velocity=m.velocity, angular_velocity=m.angular_velocity,
+                         robot_contacts=m.robot_contacts, wall_contacts=m.wall_contacts)
 
     def close(self) -> None:
         """Drop every robot; idempotent. Afterwards `state()` reports no robots."""
         self._open = False
-        self._set_rows(np.zeros(0, dtype=np.int64), np.zeros((0, _FIELDS)), np.zeros((0, 5)))
-        self._robot_contacts[:] = 0
-        self._wall_contacts[:] = 0
+        self._stack.close()

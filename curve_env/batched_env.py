@@ -50,19 +50,21 @@ Message counters (`message_counters`) are totals over every arena since `reset`.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
 from curve_env.comms import Counters
 from curve_env.config import EnvConfig, shown
-from curve_env.env import ADD_CHUNK, check_comm_radius, check_seed, info_keys
+from curve_env.env import check_comm_radius, check_seed, info_keys
 from curve_env.pipeline import Observed, Pipeline
 from curve_env.robot import drive_commands
 from curve_env.scenario import CurveTask
 from curve_env.schedule import SchedulePlan, ScheduleRun
 from curve_env.spaces import ACTION_DIM, ActionCodec, action_space
-from curve_env.worlds import WorldStack
+from curve_env.worlds import add_robots, make_stack
 
 MAX_ARENAS = 1 << 16
 """upper bound of n_arenas (per-arena worlds and per-row arrays of B * S rows)"""
@@ -120,7 +122,7 @@ class BatchedCurveEnv:
         """(B,) episodes each arena has started since `reset`"""
         self.cycle = 0
         """control steps of the current episodes (every arena's)"""
-        self._physics = WorldStack(cfg, B)
+        self._physics = make_stack(cfg, B)
         self._pipe: Pipeline | None = None
         self._rngs: list[np.random.Generator] = []
         self._runs: list[ScheduleRun] = []
@@ -167,9 +169,8 @@ class BatchedCurveEnv:
         act = self._action_rows(actions)
         dec = self.codec.decode(act)
         rows = np.flatnonzero(self.alive.reshape(-1))
-        starts = np.searchsorted(rows // S, np.arange(B + 1))
         cfg = self.cfg
-        self._physics.step(drive_commands(dec.motion, cfg.robot, cfg.actuation), starts)
+        self._physics.step(drive_commands(dec.motion, cfg.robot, cfg.actuation))
         self.cycle += 1
         leavers = []
         for b, run in enumerate(self._runs):
@@ -242,9 +243,7 @@ class BatchedCurveEnv:
         if k == 0:
             return
         headings = self.task.headings(self._rngs[b], k)
-        for i in range(0, k, ADD_CHUNK):
-            self._physics.add(b, slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK],
-                              headings[i:i + ADD_CHUNK])
+        add_robots(partial(self._physics.add, b), slots, positions, headings)
         self._pipe.joined(b * self.n_slots + slots)
         self.alive[b, slots] = True
 

@@ -96,10 +96,8 @@ from curve_env.robot import drive_commands
 from curve_env.scenario import CurveTask
 from curve_env.schedule import NO_SLOTS, SchedulePlan, ScheduleRun
 from curve_env.spaces import ACTION_DIM, ActionCodec, Message, action_space
-from curve_env.worlds import make_world
+from curve_env.worlds import add_robots, make_world
 
-ADD_CHUNK = 256
-"""robots handed to the World per call (its overlap check is O(k * n) in memory)"""
 STATE_FIELDS = 8
 """per slot in `state()`: alive, x, y, cos heading, sin heading, vx, vy, assigned curve"""
 REWARD_INFO_KEYS = tuple(f"reward_{t}" for t in rewards.TERMS)
@@ -477,9 +475,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if k == 0:
             return
         headings = self.task.headings(self._rng, k)
-        for i in range(0, k, ADD_CHUNK):
-            self._world.add(slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK],
-                            headings[i:i + ADD_CHUNK])
+        add_robots(self._world.add, slots, positions, headings)
         self._pipe.joined(slots)
         self.agents = sorted(self.agents + [self.possible_agents[s] for s in slots],
                              key=self._slot_of.__getitem__)

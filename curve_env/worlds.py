@@ -1,21 +1,28 @@
 """The physics of one arena as a config builds it, and of B arenas behind one small interface.
 
 `make_world(cfg)` is the one place a config becomes a physics world (`CurveTrackingEnv.reset`
-and `WorldStack` both call it). `WorldStack` is what the batched env asks of its physics: add
-and remove robots by (arena, slot), step every arena with the commands of its live robots, and
-read the live robots of every arena as one `pipeline.Measured`. Today it steps B `World`
-objects in a loop; a backend that steps all arenas in one call can take its place.
+and `WorldStack` both call it), `make_stack(cfg, B)` the one place it becomes B arenas'
+physics (the batched env's). A stack is what the batched env asks of its physics: add and
+remove robots by (arena, slot), step every arena with the commands of its live robots, and
+read the live robots of every arena as one `pipeline.Measured`. `WorldStack` steps B `World`
+objects in a loop (pymunk); `disc_world.DiscStack` steps all arenas in one compiled call.
+`add_robots` hands robots to a world's or a stack's `add` in chunks.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from curve_env.config import EnvConfig
-from curve_env.disc_world import DiscWorld
+from curve_env.disc_world import DiscStack, DiscWorld
 from curve_env.physics import World
 from curve_env.pipeline import Measured
+
+ADD_CHUNK = 256
+"""robots handed to a world's `add` per call (its overlap check is O(k * n) in memory)"""
 
 
 def make_world(cfg: EnvConfig) -> World | DiscWorld:
@@ -24,6 +31,25 @@ def make_world(cfg: EnvConfig) -> World | DiscWorld:
     backend = World if cfg.physics == "pymunk" else DiscWorld
     return backend(cfg.robot, n_slots=max(cfg.max_robots, 1), arena=cfg.arena,
                    control_dt=cfg.control_dt, substeps=cfg.substeps, actuation=cfg.actuation)
+
+
+def make_stack(cfg: EnvConfig, n_arenas: int) -> WorldStack | DiscStack:
+    """B = `n_arenas` empty arenas of `cfg` on the backend `cfg.physics` names: B pymunk worlds
+    (`WorldStack`) or one `DiscStack`."""
+    if cfg.physics == "pymunk":
+        return WorldStack(cfg, n_arenas)
+    return DiscStack(cfg.robot, n_arenas=n_arenas, n_slots=max(cfg.max_robots, 1),
+                     arena=cfg.arena, control_dt=cfg.control_dt, substeps=cfg.substeps,
+                     actuation=cfg.actuation)
+
+
+def add_robots(add: Callable[[NDArray, NDArray, NDArray], None], slots: NDArray[np.int64],
+               positions: NDArray, headings: NDArray) -> None:
+    """`add(slots, positions, headings)` (a world's `add`, or a stack's for one arena) over
+    chunks of at most `ADD_CHUNK` of the robots `slots` (k,), `positions` (k, 2) [m],
+    `headings` (k,) [rad]."""
+    for i in range(0, slots.size, ADD_CHUNK):
+        add(slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK], headings[i:i + ADD_CHUNK])
 
 
 class WorldStack:
@@ -58,11 +84,14 @@ class WorldStack:
         """Take the robots of arena b's `slots` out."""
         self.worlds[b].remove(slots)
 
-    def step(self, commands: NDArray[np.float64], starts: NDArray[np.int64]) -> None:
-        """Step every arena one control period; arena b's live robots (slot order) take the
-        commands rows starts[b]:starts[b + 1] of `commands` (n, 2) (`robot.drive_commands`)."""
-        for b, world in enumerate(self.worlds):
-            world.step_live(commands[starts[b]:starts[b + 1]])
+    def step(self, commands: NDArray[np.float64]) -> None:
+        """Step every arena one control period with `commands` (n, 2) (`robot.drive_commands`)
+        for the live robots, arena-major, slot order within an arena."""
+        start = 0
+        for world in self.worlds:
+            end = start + world.slots.size
+            world.step_live(commands[start:end])
+            start = end
 
     def live(self, arenas: NDArray[np.int64] | None = None) -> Measured:
         """The live robots of `arenas` (ascending; default all) as pipeline rows."""

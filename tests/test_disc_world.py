@@ -1,0 +1,118 @@
+"""curve_env.disc_world.DiscStack: B arenas in one compiled call, each bitwise its own DiscWorld."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from curve_env.disc_world import DiscStack, DiscWorld
+from curve_env.robot import RobotParams
+from curve_env.worlds import ADD_CHUNK, add_robots
+
+P = RobotParams()
+ARENA = (0.6, 0.5)
+"""a small arena [m]: 20 robots in it touch each other and the walls"""
+SLOTS = 24
+
+
+def clear_poses(rng: np.random.Generator, taken: np.ndarray, k: int) -> np.ndarray:
+    """Up to k positions (m, 2) [m] in `ARENA` clear of `taken` (n, 2) and of each other."""
+    out: list[np.ndarray] = []
+    for p in rng.uniform(P.radius, np.array(ARENA) - P.radius, (400, 2)):
+        others = np.concatenate([taken, np.reshape(out, (-1, 2))])
+        if len(out) < k and np.all(np.linalg.norm(others - p, axis=1) >= 2.0 * P.radius):
+            out.append(p)
+    return np.reshape(out, (-1, 2))
+
+
+def commands(rng: np.random.Generator, n: int, actuation: str) -> np.ndarray:
+    """(n, 2) random commands beyond the limits (unicycle (v, omega), holonomic (ax, ay))."""
+    if actuation == "unicycle":
+        return rng.uniform(-1.5, 1.5, (n, 2)) * [P.max_speed, P.max_omega]
+    return rng.uniform(-1.5, 1.5, (n, 2)) * P.max_accel
+
+
+@pytest.mark.parametrize("actuation", ["unicycle", "holonomic"])
+def test_every_arena_is_its_own_world_bitwise(actuation):
+    """Crowded arenas (one of them empty for a while) stepped together give, step by step,
+    each arena's DiscWorld positions, headings, velocities and contact counts bitwise, through
+    joins, leaves and a restart."""
+    B = 4
+    rng = np.random.default_rng(5)
+    kw = dict(n_slots=SLOTS, arena=ARENA, actuation=actuation)
+    stack = DiscStack(P, n_arenas=B, **kw)
+    worlds = [DiscWorld(P, **kw) for _ in range(B)]
+
+    def add(b: int, k: int) -> None:
+        free = np.setdiff1d(np.arange(SLOTS), worlds[b].slots)[:k]
+        pos = clear_poses(rng, worlds[b].live().position, free.size)
+        head = rng.uniform(-np.pi, np.pi, len(pos))
+        stack.add(b, free[:len(pos)], pos, head)
+        worlds[b].add(free[:len(pos)], pos, head)
+
+    for b in range(B - 1):  # the last arena starts empty
+        add(b, 20)
+    contacts = 0
+    for k in range(120):
+        n = sum(w.slots.size for w in worlds)
+        cmd = commands(rng, n, actuation)
+        stack.step(cmd)
+        start = 0
+        for w in worlds:
+            w.step_live(cmd[start:start + w.slots.size])
+            start += w.slots.size
+        m = stack.live()
+        for b, w in enumerate(worlds):
+            st, rows = w.live(), m.arena == b
+            assert st.slots.tobytes() == m.slot[rows].tobytes()
+            assert stack.slots(b).tobytes() == st.slots.tobytes()
+            assert stack.positions(b).tobytes() == st.position.tobytes()
+            for f in ("position", "heading", "velocity", "angular_velocity", "robot_contacts",
+                      "wall_contacts"):
+                assert getattr(m, f)[rows].tobytes() == getattr(st, f).tobytes(), (k, b, f)
+        contacts += int(m.robot_contacts.sum())
+        if k == 30:
+            add(B - 1, 12)
+        if k % 20 == 10:
+            for b, w in enumerate(worlds):
+                gone = rng.choice(w.slots, min(3, w.slots.size), replace=False)
+                stack.remove(b, gone)
+                w.remove(gone)
+        if k % 20 == 15:
+            for b in range(B):
+                add(b, 3)
+        if k == 60:
+            stack.restart(1)
+            worlds[1].close()
+            worlds[1] = DiscWorld(P, **kw)
+            add(1, 15)
+    sub = stack.live(np.array([0, 2]))
+    assert set(sub.arena.tolist()) == {0, 2}
+    assert contacts > 500  # the arenas were crowded: contacts were compared too
+
+
+def test_stack_rejects_bad_input_naming_it():
+    with pytest.raises(ValueError, match="n_arenas"):
+        DiscStack(P, n_arenas=0, n_slots=2)
+    with pytest.raises(ValueError, match="n_slots"):
+        DiscStack(P, n_arenas=2, n_slots=0)
+    stack = DiscStack(P, n_arenas=2, n_slots=3)
+    stack.add(1, np.array([2]), np.array([[0.5, 0.5]]), np.array([0.0]))
+    with pytest.raises(ValueError, match="slot 2 is occupied"):
+        stack.add(1, np.array([2]), np.array([[1.0, 1.0]]), np.array([0.0]))
+    with pytest.raises(ValueError, match="slot 0 is empty"):
+        stack.remove(1, np.array([0]))
+    with pytest.raises(ValueError, match="overlaps"):
+        stack.add(1, np.array([0]), np.array([[0.52, 0.5]]), np.array([0.0]))
+    with pytest.raises(ValueError, match="slot 2: non-finite command"):
+        stack.step(np.array([[np.nan, 0.0]]))
+
+
+def test_add_robots_hands_over_chunks_in_order():
+    calls = []
+    k = 2 * ADD_CHUNK + 3
+    slots, pos, head = np.arange(k), np.zeros((k, 2)), np.zeros(k)
+    add_robots(lambda s, p, h: calls.append((s, p.shape, h.shape)), slots, pos, head)
+    assert [c[0].size for c in calls] == [ADD_CHUNK, ADD_CHUNK, 3]
+    assert np.concatenate([c[0] for c in calls]).tolist() == slots.tolist()
+    assert all(c[1] == (c[0].size, 2) and c[2] == (c[0].size,) for c in calls)

@@ -126,6 +126,8 @@ class BatchedCurveEnv:
         self._pipe: Pipeline | None = None
         self._rngs: list[np.random.Generator] = []
         self._runs: list[ScheduleRun] = []
+        self._next_due = 0
+        """no arena's schedule has anything due before this control step"""
         self._seeder: np.random.Generator | None = None
 
     # ----------------------------------------------------------------- API
@@ -150,12 +152,12 @@ class BatchedCurveEnv:
         self.episodes[:] = 0
         self.arena_seeds[:] = seeds
         self.cycle = 0
+        self._schedules_changed()
         arenas = np.arange(self.n_arenas, dtype=np.int64)
         for b in arenas.tolist():
             self._start(b)
         out = self._pipe.observe(self._physics.live(), 0, None)
-        obs = np.zeros((self.n_arenas * self.n_slots, self.layout.size), dtype=np.float32)
-        obs[out.rows] = out.obs
+        obs = self._per_slot(out.rows, out.obs, np.float32)
         infos = self._infos(out)
         infos["alive"] = self.alive.copy()
         infos["ended"] = np.zeros(self.n_arenas, dtype=bool)
@@ -172,18 +174,10 @@ class BatchedCurveEnv:
         cfg = self.cfg
         self._physics.step(drive_commands(dec.motion, cfg.robot, cfg.actuation))
         self.cycle += 1
-        leavers = []
-        for b, run in enumerate(self._runs):
-            if run.pending(self.cycle):
-                gone = run.apply(self.cycle, self._rngs[b], lambda b=b: self._physics.slots(b),
-                                 lambda slots, b=b: self._place(b, slots))
-                if gone.size:
-                    leavers.append((b, gone))
+        leavers = self._apply_schedules() if self.cycle >= self._next_due else []
         out = self._pipe.observe(self._physics.live(), self.cycle, (rows, dec))
-        obs = np.zeros((B * S, self.layout.size), dtype=np.float32)
-        obs[out.rows] = out.obs
-        reward = np.zeros(B * S)
-        reward[out.rows] = out.reward
+        obs = self._per_slot(out.rows, out.obs, np.float32)
+        reward = self._per_slot(out.rows, out.reward, np.float64)
         term = np.zeros(B * S, dtype=bool)
         for b, gone in leavers:
             self._physics.remove(b, gone)
@@ -222,6 +216,28 @@ class BatchedCurveEnv:
         self._physics.close()
 
     # ------------------------------------------------------------ internals
+    def _apply_schedules(self) -> list[tuple[int, NDArray[np.int64]]]:
+        """Run every arena's schedule events due now (joiners admitted); returns (arena, its
+        leavers' slots) for the arenas where robots leave."""
+        leavers = []
+        for b, run in enumerate(self._runs):
+            if run.pending(self.cycle):
+                gone = run.apply(self.cycle, self._rngs[b], lambda b=b: self._physics.slots(b),
+                                 lambda slots, b=b: self._place(b, slots))
+                if gone.size:
+                    leavers.append((b, gone))
+        self._schedules_changed()
+        return leavers
+
+    def _schedules_changed(self) -> None:
+        """Find the next control step at which some arena's schedule has something due (a
+        waiting joiner: the next one), so that steps before it skip the arenas' schedules."""
+        fire = self._plan.fire
+        nxt = [self.cycle + 1 if run.waiting else
+               fire[run.event_i] if run.event_i < len(fire) else self.max_cycles + 1
+               for run in self._runs]
+        self._next_due = min(nxt)
+
     def _draw_seeds(self, k: int) -> list[int]:
         return self._seeder.integers(0, 2**63 - 1, size=k).tolist()
 
@@ -267,6 +283,7 @@ class BatchedCurveEnv:
             self.arena_seeds[b] = s
             self._start(b)
         self.cycle = 0  # lockstep: every arena ends at max_cycles, so all restart together
+        self._schedules_changed()
         out = self._pipe.observe(self._physics.live(arenas), 0, None)
         S = self.n_slots
         rows = (arenas[:, None] * S + np.arange(S)).reshape(-1)
@@ -303,10 +320,18 @@ class BatchedCurveEnv:
             if key == "left":  # only remove_robots' leavers (no batched form) have it True
                 infos[key] = np.zeros((B, S), dtype=bool)
                 continue
-            arr = np.zeros(B * S, dtype=np.int64 if key in _INT_INFO else np.float64)
-            arr[out.rows] = cols[key]
-            infos[key] = arr.reshape(B, S)
+            infos[key] = self._per_slot(out.rows, cols[key], np.int64 if key in _INT_INFO
+                                        else np.float64).reshape(B, S)
         return infos
+
+    def _per_slot(self, rows: NDArray[np.int64], values: NDArray, dtype) -> NDArray:
+        """(B * S, ...) a new array of `values` (n, ...) at the global `rows` (ascending) as
+        `dtype`, zeros at the other slots."""
+        if rows.size == self.n_arenas * self.n_slots:  # every slot: rows are 0 .. B S - 1
+            return np.array(values, dtype=dtype)
+        arr = np.zeros((self.n_arenas * self.n_slots,) + values.shape[1:], dtype=dtype)
+        arr[rows] = values
+        return arr
 
 
 def _seed_list(seeds, n: int) -> list:

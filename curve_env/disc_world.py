@@ -105,6 +105,7 @@ class DiscStack:
         self._wall_contacts = np.zeros(m, dtype=np.int64)
         self._rows: NDArray[np.int64] | None = None  # the live global slots, None: stale
         self._starts = np.zeros(self.n_arenas + 1, dtype=np.int64)
+        self._arena_of = self._slot_of = np.zeros(0, dtype=np.int64)  # of each live row
 
     # ------------------------------------------------------------------ structure
 
@@ -114,9 +115,11 @@ class DiscStack:
     def _live_rows(self) -> NDArray[np.int64]:
         """(n,) the live global slots, ascending; arena b's are rows[starts[b]:starts[b + 1]]."""
         if self._rows is None:
-            self._rows = np.flatnonzero(self._occupied)
-            self._starts = np.searchsorted(self._rows, np.arange(self.n_arenas + 1)
+            rows = np.flatnonzero(self._occupied)
+            self._starts = np.searchsorted(rows, np.arange(self.n_arenas + 1)
                                            * self.n_slots).astype(np.int64)
+            self._arena_of, self._slot_of = np.divmod(rows, self.n_slots)
+            self._rows = rows
         return self._rows
 
     def restart(self, b: int) -> None:
@@ -165,7 +168,7 @@ class DiscStack:
         into the wheel limits, holonomic (ax, ay) [m/s^2] with the norm clipped at
         `robot.max_accel`); a non-finite row raises ValueError naming its slot."""
         rows = self._live_rows()
-        live = check_live_commands(commands, rows % self.n_slots)
+        live = check_live_commands(commands, self._slot_of)
         if self.actuation == "unicycle":
             v, omega = wheel_limit(live[:, 0], live[:, 1], self.robot)
             cmd = np.stack((v, omega), axis=1)
@@ -179,12 +182,12 @@ class DiscStack:
 
     def live(self, arenas: NDArray[np.int64] | None = None) -> Measured:
         """The live robots of `arenas` (ascending; default all) as pipeline rows."""
-        rows = self._live_rows()
+        rows, arena, slot = self._live_rows(), self._arena_of.copy(), self._slot_of.copy()
         if arenas is not None:
-            arenas = np.asarray(arenas, dtype=np.int64)
-            rows = rows[np.isin(rows // self.n_slots, arenas)]
+            keep = np.isin(arena, np.asarray(arenas, dtype=np.int64))
+            rows, arena, slot = rows[keep], arena[keep], slot[keep]
         pos, head, vel, angvel = alive_rows(self._rec, rows)
-        return Measured(arena=rows // self.n_slots, slot=rows % self.n_slots, position=pos,
+        return Measured(arena=arena, slot=slot, position=pos,
                         heading=head, velocity=vel, angular_velocity=angvel,
                         robot_contacts=self._robot_contacts[rows],
                         wall_contacts=self._wall_contacts[rows])

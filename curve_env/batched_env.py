@@ -52,6 +52,7 @@ from __future__ import annotations
 
 from functools import partial
 
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
@@ -327,11 +328,28 @@ class BatchedCurveEnv:
     def _per_slot(self, rows: NDArray[np.int64], values: NDArray, dtype) -> NDArray:
         """(B * S, ...) a new array of `values` (n, ...) at the global `rows` (ascending) as
         `dtype`, zeros at the other slots."""
-        if rows.size == self.n_arenas * self.n_slots:  # every slot: rows are 0 .. B S - 1
-            return np.array(values, dtype=dtype)
-        arr = np.zeros((self.n_arenas * self.n_slots,) + values.shape[1:], dtype=dtype)
-        arr[rows] = values
-        return arr
+        m = self.n_arenas * self.n_slots
+        values = np.asarray(values, dtype=dtype)
+        if rows.size == m:  # every slot: rows are 0 .. B S - 1
+            return values.copy()
+        k = int(np.prod(values.shape[1:], dtype=np.int64))
+        flat = np.ascontiguousarray(values).reshape(rows.size, k)
+        return _scatter_rows(flat, rows, m).reshape((m,) + values.shape[1:])
+
+
+@numba.njit(cache=True)
+def _scatter_rows(values, rows, m):  # pragma: no cover
+    """(m, k) zeros with row rows[i] = values[i] (values (n, k), rows (n,) ascending): one
+    pass over the output instead of zeros and a scattered write."""
+    out = np.empty((m, values.shape[1]), dtype=values.dtype)
+    i = 0
+    for r in range(m):
+        if i < rows.shape[0] and rows[i] == r:
+            out[r] = values[i]
+            i += 1
+        else:
+            out[r] = 0
+    return out
 
 
 def _seed_list(seeds, n: int) -> list:

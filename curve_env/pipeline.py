@@ -195,9 +195,10 @@ class Pipeline:
         assigned = self.assigned_local(rows)
         target = np.where(assigned >= 0, assigned, pre)
         joined = slice(None) if only is None else np.isin(rows, only)
-        self.hint[rows[joined]] = u_all[joined]
-        self.hinted[rows[joined]] = True
-        self.target[rows[joined]] = target[joined]
+        mem = _run_of(rows) if only is None else rows[joined]  # the memory rows written
+        self.hint[mem] = u_all[joined]
+        self.hinted[mem] = True
+        self.target[mem] = target[joined]
         u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
         curvature = np.zeros(n)
         speed_scale = np.ones(n)
@@ -228,7 +229,7 @@ class Pipeline:
             implicit_f=field_f, implicit_grad=field_grad,
         )
         obs = self.task.observe(inp)
-        self.last_obs[rows[joined]] = obs[joined]
+        self.last_obs[mem] = obs[joined]
         along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
         contacts = m.robot_contacts + m.wall_contacts
         has_ring = ring_uid[:, 0] >= 0
@@ -267,6 +268,14 @@ class Pipeline:
         for arr, t, f in zip(out, tracked, (fresh.u, fresh.distance, fresh.point, fresh.tangent)):
             arr[hinted], arr[~hinted] = t, f
         return out
+
+
+def _run_of(rows: NDArray[np.int64]) -> slice | NDArray[np.int64]:
+    """`rows` (ascending, distinct) as a slice where they are one run (every slot of some
+    arenas alive): writing through a slice is a block copy, through an index a scatter."""
+    if rows.size and rows[-1] - rows[0] + 1 == rows.size:
+        return slice(int(rows[0]), int(rows[-1]) + 1)
+    return rows
 
 
 def _uids_global(dec: DecodedActions, base: NDArray[np.int64], protocol: str) -> DecodedActions:

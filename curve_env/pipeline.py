@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -290,15 +291,26 @@ def _uids_global(dec: DecodedActions, base: NDArray[np.int64], protocol: str) ->
 def _inbox_local(inbox: NDArray[np.float32], base: NDArray[np.int64], protocol: str) -> None:
     """Turn the global rows the delivered messages in `inbox` (n, K, 7) name back into local
     slots, in place (sender, uid_k, and uid_j where it names a robot)."""
-    present = inbox[..., 0] > 0.0
-    if not present.any():
-        return
-    b = base.astype(np.float32)[:, None]
-    kind = np.rint(inbox[..., 1]).astype(np.int64)
-    inbox[..., 2] -= np.where(present, b, np.float32(0.0))
-    inbox[..., 3] -= np.where(present & (inbox[..., 3] >= 0), b, np.float32(0.0))
-    names_j = present & uid_j_names_robot(kind, protocol) & (inbox[..., 4] >= 0)
-    inbox[..., 4] -= np.where(names_j, b, np.float32(0.0))
+    names_j = uid_j_names_robot(np.arange(len(MsgType)), protocol)
+    _shift_inbox(inbox, base.astype(np.float32), names_j)
+
+
+@numba.njit(cache=True)
+def _shift_inbox(inbox, base, names_j):  # pragma: no cover
+    """`_inbox_local` for float32 `base` (n,) and `names_j` (message types,): whether a type's
+    uid_j names a robot. Fields of absent messages are left as they are."""
+    zero = np.float32(0.0)
+    for i in range(inbox.shape[0]):
+        b = base[i]
+        for k in range(inbox.shape[1]):
+            if not inbox[i, k, 0] > zero:
+                continue
+            kind = int(np.rint(inbox[i, k, 1]))
+            inbox[i, k, 2] -= b
+            if inbox[i, k, 3] >= zero:
+                inbox[i, k, 3] -= b
+            if 0 <= kind < names_j.shape[0] and names_j[kind] and inbox[i, k, 4] >= zero:
+                inbox[i, k, 4] -= b
 
 
 def _default_decoded(n: int) -> DecodedActions:

@@ -2,18 +2,24 @@
 
     python -m benchmarks.batched_env                  # 1,024 arenas x 10 robots
     python -m benchmarks.batched_env --arenas 64 --steps 100
+    python -m benchmarks.batched_env --physics disc
 
-Two runs on one core (numba, BLAS and OpenMP threads 1; torch is not imported):
+Two runs on one core (numba, BLAS and OpenMP threads 1; torch is not imported), and a third
+beside them in the same process where `curve_env.batched` still exists:
 
 - admission: `ReferencePolicy` drives `curve_env.batched_env(B, ...)` with its admission
   messages on the default circle, and a schedule that adds 2 robots at 2 s and removes 2 at
   4 s in every arena (10 robots at reset, 12 slots); robot-steps count the robots alive;
 - motion only: the same arenas without a schedule, driven by seeded random motion actions with
-  no message (drawn before timing), so the figure is the env's alone.
+  no message (drawn before timing), so the figure is the env's alone;
+- the old `BatchedSim` (one curve, no admission, motion only) stepping the same arenas with
+  seeded random motion actions, as a yardstick measured under the same load (the ratio of
+  the motion-only run to it compares runs made at different times).
 
 Each run starts from `reset`, steps `--warmup` times untimed (compilation, caches) and then
 `--steps` times timed. The split comes from `perf_counter` timers around the env's phases:
-physics (`WorldStack.step`: B pymunk worlds), reading the worlds' state, the pipeline's
+physics (`WorldStack.step`: B pymunk worlds; `DiscStack.step`: one compiled call for every
+arena), reading the worlds' state, the pipeline's
 measure/observe/reward (`Pipeline.observe` less the bus), the message bus (`MessageBus.step`),
 the policy, and the rest of `step` (actions, decoding, the schedule, output arrays). Benchmarks
 print; tests never assert timings.
@@ -22,6 +28,7 @@ print; tests never assert timings.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import time
 
@@ -114,6 +121,25 @@ def run(config: dict, arenas: int, steps: int, warmup: int, policy: bool, seed: 
             "admitted": counters.outcomes["admitted"] + counters.outcomes["claimed"]}
 
 
+def batched_sim_rate(arenas: int, steps: int, warmup: int, seed: int = 0) -> float | None:
+    """Robot-steps/s of the old `curve_env.batched.BatchedSim` on `arenas` arenas of the
+    motion-only setting (`steps` timed steps after `warmup`), or None where that module is gone."""
+    try:
+        batched = importlib.import_module("curve_env.batched")
+    except ImportError:
+        return None
+    sim = batched.BatchedSim(arenas, MOTION_ONLY, seed=seed)
+    sim.reset()
+    rng = np.random.default_rng(seed)
+    pool = [rng.uniform(-1, 1, (arenas * ROBOTS, 2)).astype(np.float32) for _ in range(8)]
+    for k in range(warmup):
+        sim.step(pool[k % len(pool)])
+    t0 = time.perf_counter()
+    for k in range(steps):
+        sim.step(pool[k % len(pool)])
+    return arenas * ROBOTS * steps / (time.perf_counter() - t0)
+
+
 def _show(name: str, r: dict) -> None:
     print(f"{name}: {r['rate']:,.0f} robot-steps/s with the policy, {r['env_rate']:,.0f} env "
           f"alone; {r['step'] * 1e3:.1f} ms per step; messages sent {r['sent']:,}, "
@@ -136,9 +162,15 @@ def main(argv: list[str] | None = None) -> None:
     _show("admission + joins/leaves, ReferencePolicy",
           run({**ADMISSION, "physics": args.physics}, args.arenas, args.steps, args.warmup,
               policy=True))
-    _show("motion only, random motion actions",
-          run({**MOTION_ONLY, "physics": args.physics}, args.arenas, args.steps, args.warmup,
-              policy=False))
+    motion = run({**MOTION_ONLY, "physics": args.physics}, args.arenas, args.steps, args.warmup,
+                 policy=False)
+    _show("motion only, random motion actions", motion)
+    sim = batched_sim_rate(args.arenas, args.steps, args.warmup)
+    if sim is None:
+        print("old BatchedSim: curve_env.batched is gone, no yardstick row")
+    else:
+        print(f"old BatchedSim, motion only (disc solver, one curve, no admission): {sim:,.0f} "
+              f"robot-steps/s; the motion-only run is {motion['rate'] / sim:.2f} x it")
 
 
 if __name__ == "__main__":

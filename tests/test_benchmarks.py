@@ -1,5 +1,6 @@
 """The throughput benchmark's building blocks run and measure what they name (no timings asserted)."""
 
+import importlib.util
 import math
 
 import pytest
@@ -44,6 +45,17 @@ def test_batched_env_benchmark_measures_every_part():
         assert r["rate"] > 0 and set(r["split"]) == {*batched_env.PARTS, "rest of step"}
         assert (r["split"]["policy"] > 0) == policy and r["split"]["physics"] > 0
     assert r["sent"] == 0  # motion only: no message
+
+
+def test_batched_env_benchmark_yardstick_runs_the_old_batched_sim():
+    """The BatchedSim row measures where curve_env.batched exists and says so where not."""
+    from benchmarks import batched_env
+
+    rate = batched_env.batched_sim_rate(2, steps=3, warmup=1)
+    if importlib.util.find_spec("curve_env.batched") is None:
+        assert rate is None
+    else:
+        assert rate > 0
 
 
 def test_phase_split_of_the_disc_backend_covers_every_phase():

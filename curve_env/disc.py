@@ -342,23 +342,16 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
         k = starts[b + 1] - lo
         if k == 0:
             continue
-        for j in range(k):
-            r = rows[lo + j]
-            for f in range(6):
-                loc[j, f] = rec[r, f]
-            for f in range(5):
-                loc_drive[j, f] = drive[r, f]
+        idx = rows[lo:lo + k]
+        loc[:k] = rec[idx]
+        loc_drive[:k] = drive[idx]
         near, cand, hit, log = control_step(
             substeps, radius, phys, loc[:k, 1:3], loc[:k, 0], loc[:k, 3:5], loc[:k, 5],
             cmd[lo:lo + k], near, cand, hit, log, ref, wbits, loc_drive[:k], rc[:k], wc[:k])
-        for j in range(k):
-            r = rows[lo + j]
-            for f in range(6):
-                rec[r, f] = loc[j, f]
-            for f in range(5):
-                drive[r, f] = loc_drive[j, f]
-            robot_contacts[r] = rc[j]
-            wall_contacts[r] = wc[j]
+        rec[idx] = loc[:k]
+        drive[idx] = loc_drive[:k]
+        robot_contacts[idx] = rc[:k]
+        wall_contacts[idx] = wc[:k]
     return near, cand, hit, log
 
 

@@ -186,11 +186,13 @@ class DiscStack:
         if arenas is not None:
             keep = np.isin(arena, np.asarray(arenas, dtype=np.int64))
             rows, arena, slot = rows[keep], arena[keep], slot[keep]
+        return Measured(arena, slot, *self._bodies(rows))
+
+    def _bodies(self, rows: NDArray[np.int64]) -> tuple[NDArray, ...]:
+        """Fresh (position, heading, velocity, angular velocity, robot contacts, wall
+        contacts) of the global slots `rows` (`physics._Bodies`' fields, in its order)."""
         pos, head, vel, angvel = alive_rows(self._rec, rows)
-        return Measured(arena=arena, slot=slot, position=pos,
-                        heading=head, velocity=vel, angular_velocity=angvel,
-                        robot_contacts=self._robot_contacts[rows],
-                        wall_contacts=self._wall_contacts[rows])
+        return pos, head, vel, angvel, self._robot_contacts[rows], self._wall_contacts[rows]
 
     def close(self) -> None:
         """Every arena empty."""
@@ -271,10 +273,8 @@ class DiscWorld:
 
     def live(self) -> LiveState:
         """The live robots' state, rows in slot order (see `physics.LiveState`)."""
-        m = self._stack.live()
-        return LiveState(slots=m.slot, position=m.position, heading=m.heading,
-                         velocity=m.velocity, angular_velocity=m.angular_velocity,
-                         robot_contacts=m.robot_contacts, wall_contacts=m.wall_contacts)
+        rows = self._stack._live_rows()  # arena 0: global slot = slot
+        return LiveState(*self._stack._bodies(rows), slots=rows.copy())
 
     def close(self) -> None:
         """Drop every robot; idempotent. Afterwards `state()` reports no robots."""

@@ -124,10 +124,13 @@ class DiscStack:
 
     def restart(self, b: int) -> None:
         """Arena b empty again, its contact counters zero."""
-        sl = self._arena_slots(b)
-        self._occupied[sl] = False
-        self._robot_contacts[sl] = 0
-        self._wall_contacts[sl] = 0
+        self._empty(self._arena_slots(b))
+
+    def _empty(self, slots: slice | NDArray[np.int64]) -> None:
+        """No robot in the global `slots`, their contact counters zero."""
+        self._occupied[slots] = False
+        self._robot_contacts[slots] = 0
+        self._wall_contacts[slots] = 0
         self._rows = None
 
     def slots(self, b: int) -> NDArray[np.int64]:
@@ -154,11 +157,7 @@ class DiscStack:
     def remove(self, b: int, slots: ArrayLike) -> None:
         """Take the robots in arena b's occupied `slots` (k,) out."""
         slots = check_slots(slots, self._occupied[self._arena_slots(b)], alive=True)
-        rows = b * self.n_slots + slots
-        self._occupied[rows] = False
-        self._robot_contacts[rows] = 0
-        self._wall_contacts[rows] = 0
-        self._rows = None
+        self._empty(b * self.n_slots + slots)
 
     # ------------------------------------------------------------------ stepping
 
@@ -196,8 +195,7 @@ class DiscStack:
 
     def close(self) -> None:
         """Every arena empty."""
-        for b in range(self.n_arenas):
-            self.restart(b)
+        self._empty(slice(None))
 
 
 class DiscWorld:

@@ -2,6 +2,7 @@
 
     python -m benchmarks.batched_env                  # 1,024 arenas x 10 robots
     python -m benchmarks.batched_env --arenas 64 --steps 100
+    python -m benchmarks.batched_env --physics disc
 
 Two runs on one core (numba, BLAS and OpenMP threads 1; torch is not imported):
 
@@ -13,7 +14,8 @@ Two runs on one core (numba, BLAS and OpenMP threads 1; torch is not imported):
 
 Each run starts from `reset`, steps `--warmup` times untimed (compilation, caches) and then
 `--steps` times timed. The split comes from `perf_counter` timers around the env's phases:
-physics (`WorldStack.step`: B pymunk worlds), reading the worlds' state, the pipeline's
+physics (`WorldStack.step`: B pymunk worlds; `DiscStack.step`: one compiled call for every
+arena), reading the worlds' state, the pipeline's
 measure/observe/reward (`Pipeline.observe` less the bus), the message bus (`MessageBus.step`),
 the policy, and the rest of `step` (actions, decoding, the schedule, output arrays). Benchmarks
 print; tests never assert timings.

@@ -50,19 +50,22 @@ Message counters (`message_counters`) are totals over every arena since `reset`.
 
 from __future__ import annotations
 
+from functools import partial
+
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
 from curve_env.comms import Counters
 from curve_env.config import EnvConfig, shown
-from curve_env.env import ADD_CHUNK, check_comm_radius, check_seed, info_keys
+from curve_env.env import check_comm_radius, check_seed, info_keys
 from curve_env.pipeline import Observed, Pipeline
 from curve_env.robot import drive_commands
 from curve_env.scenario import CurveTask
 from curve_env.schedule import SchedulePlan, ScheduleRun
 from curve_env.spaces import ACTION_DIM, ActionCodec, action_space
-from curve_env.worlds import WorldStack
+from curve_env.worlds import add_robots, make_stack
 
 MAX_ARENAS = 1 << 16
 """upper bound of n_arenas (per-arena worlds and per-row arrays of B * S rows)"""
@@ -120,10 +123,12 @@ class BatchedCurveEnv:
         """(B,) episodes each arena has started since `reset`"""
         self.cycle = 0
         """control steps of the current episodes (every arena's)"""
-        self._physics = WorldStack(cfg, B)
+        self._physics = make_stack(cfg, B)
         self._pipe: Pipeline | None = None
         self._rngs: list[np.random.Generator] = []
         self._runs: list[ScheduleRun] = []
+        self._next_due = 0
+        """no arena's schedule has anything due before this control step"""
         self._seeder: np.random.Generator | None = None
 
     # ----------------------------------------------------------------- API
@@ -148,12 +153,12 @@ class BatchedCurveEnv:
         self.episodes[:] = 0
         self.arena_seeds[:] = seeds
         self.cycle = 0
+        self._schedules_changed()
         arenas = np.arange(self.n_arenas, dtype=np.int64)
         for b in arenas.tolist():
             self._start(b)
         out = self._pipe.observe(self._physics.live(), 0, None)
-        obs = np.zeros((self.n_arenas * self.n_slots, self.layout.size), dtype=np.float32)
-        obs[out.rows] = out.obs
+        obs = self._per_slot(out.rows, out.obs, np.float32)
         infos = self._infos(out)
         infos["alive"] = self.alive.copy()
         infos["ended"] = np.zeros(self.n_arenas, dtype=bool)
@@ -167,22 +172,13 @@ class BatchedCurveEnv:
         act = self._action_rows(actions)
         dec = self.codec.decode(act)
         rows = np.flatnonzero(self.alive.reshape(-1))
-        starts = np.searchsorted(rows // S, np.arange(B + 1))
         cfg = self.cfg
-        self._physics.step(drive_commands(dec.motion, cfg.robot, cfg.actuation), starts)
+        self._physics.step(drive_commands(dec.motion, cfg.robot, cfg.actuation))
         self.cycle += 1
-        leavers = []
-        for b, run in enumerate(self._runs):
-            if run.pending(self.cycle):
-                gone = run.apply(self.cycle, self._rngs[b], lambda b=b: self._physics.slots(b),
-                                 lambda slots, b=b: self._place(b, slots))
-                if gone.size:
-                    leavers.append((b, gone))
+        leavers = self._apply_schedules() if self.cycle >= self._next_due else []
         out = self._pipe.observe(self._physics.live(), self.cycle, (rows, dec))
-        obs = np.zeros((B * S, self.layout.size), dtype=np.float32)
-        obs[out.rows] = out.obs
-        reward = np.zeros(B * S)
-        reward[out.rows] = out.reward
+        obs = self._per_slot(out.rows, out.obs, np.float32)
+        reward = self._per_slot(out.rows, out.reward, np.float64)
         term = np.zeros(B * S, dtype=bool)
         for b, gone in leavers:
             self._physics.remove(b, gone)
@@ -221,6 +217,28 @@ class BatchedCurveEnv:
         self._physics.close()
 
     # ------------------------------------------------------------ internals
+    def _apply_schedules(self) -> list[tuple[int, NDArray[np.int64]]]:
+        """Run every arena's schedule events due now (joiners admitted); returns (arena, its
+        leavers' slots) for the arenas where robots leave."""
+        leavers = []
+        for b, run in enumerate(self._runs):
+            if run.pending(self.cycle):
+                gone = run.apply(self.cycle, self._rngs[b], lambda b=b: self._physics.slots(b),
+                                 lambda slots, b=b: self._place(b, slots))
+                if gone.size:
+                    leavers.append((b, gone))
+        self._schedules_changed()
+        return leavers
+
+    def _schedules_changed(self) -> None:
+        """Find the next control step at which some arena's schedule has something due (a
+        waiting joiner: the next one), so that steps before it skip the arenas' schedules."""
+        fire = self._plan.fire
+        nxt = [self.cycle + 1 if run.waiting else
+               fire[run.event_i] if run.event_i < len(fire) else self.max_cycles + 1
+               for run in self._runs]
+        self._next_due = min(nxt)
+
     def _draw_seeds(self, k: int) -> list[int]:
         return self._seeder.integers(0, 2**63 - 1, size=k).tolist()
 
@@ -242,9 +260,7 @@ class BatchedCurveEnv:
         if k == 0:
             return
         headings = self.task.headings(self._rngs[b], k)
-        for i in range(0, k, ADD_CHUNK):
-            self._physics.add(b, slots[i:i + ADD_CHUNK], positions[i:i + ADD_CHUNK],
-                              headings[i:i + ADD_CHUNK])
+        add_robots(partial(self._physics.add, b), slots, positions, headings)
         self._pipe.joined(b * self.n_slots + slots)
         self.alive[b, slots] = True
 
@@ -268,6 +284,7 @@ class BatchedCurveEnv:
             self.arena_seeds[b] = s
             self._start(b)
         self.cycle = 0  # lockstep: every arena ends at max_cycles, so all restart together
+        self._schedules_changed()
         out = self._pipe.observe(self._physics.live(arenas), 0, None)
         S = self.n_slots
         rows = (arenas[:, None] * S + np.arange(S)).reshape(-1)
@@ -304,10 +321,35 @@ class BatchedCurveEnv:
             if key == "left":  # only remove_robots' leavers (no batched form) have it True
                 infos[key] = np.zeros((B, S), dtype=bool)
                 continue
-            arr = np.zeros(B * S, dtype=np.int64 if key in _INT_INFO else np.float64)
-            arr[out.rows] = cols[key]
-            infos[key] = arr.reshape(B, S)
+            infos[key] = self._per_slot(out.rows, cols[key], np.int64 if key in _INT_INFO
+                                        else np.float64).reshape(B, S)
         return infos
+
+    def _per_slot(self, rows: NDArray[np.int64], values: NDArray, dtype) -> NDArray:
+        """(B * S, ...) a new array of `values` (n, ...) at the global `rows` (ascending) as
+        `dtype`, zeros at the other slots."""
+        m = self.n_arenas * self.n_slots
+        values = np.asarray(values, dtype=dtype)
+        if rows.size == m:  # every slot: rows are 0 .. B S - 1
+            return values.copy()
+        k = int(np.prod(values.shape[1:], dtype=np.int64))
+        flat = np.ascontiguousarray(values).reshape(rows.size, k)
+        return _scatter_rows(flat, rows, m).reshape((m,) + values.shape[1:])
+
+
+@numba.njit(cache=True)
+def _scatter_rows(values, rows, m):  # pragma: no cover
+    """(m, k) zeros with row rows[i] = values[i] (values (n, k), rows (n,) ascending): one
+    pass over the output instead of zeros and a scattered write."""
+    out = np.empty((m, values.shape[1]), dtype=values.dtype)
+    i = 0
+    for r in range(m):
+        if i < rows.shape[0] and rows[i] == r:
+            out[r] = values[i]
+            i += 1
+        else:
+            out[r] = 0
+    return out
 
 
 def _seed_list(seeds, n: int) -> list:

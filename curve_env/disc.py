@@ -2,8 +2,8 @@
 
 Description
 -----------
-Called by `curve_env.disc_world.DiscWorld` (the `physics="disc"` backend of the PettingZoo env
-and, one world per arena, of the batched env). Robots are
+Called by `curve_env.disc_world.DiscStack` (B arenas in one call, `arena_steps`: the batched
+env's `physics="disc"` backend and, with B = 1 as `DiscWorld`, the PettingZoo env's). Robots are
 equal discs of radius r in [0, W] x [0, H]; the drive's force limits and the friction
 coefficients are those of `curve_env.physics` (imported from there, not restated). Per
 substep (dt = control_dt / substeps; the order of `curve_env.physics`' pymunk step):
@@ -58,11 +58,13 @@ from curve_env.physics import (
     ROBOT_ROBOT_FRICTION,
     ROBOT_WALL_FRICTION,
     TURN_ACCEL,
+    holonomic_target,
 )
 
 __all__ = ["BROAD_MARGIN", "CONTACT_TOLERANCE", "DRIVE_ACCEL", "HOLONOMIC_DRIVE_MARGIN",
            "POSITION_ITERATIONS", "ROBOT_ROBOT_FRICTION", "ROBOT_WALL_FRICTION", "TURN_ACCEL",
-           "VELOCITY_ITERATIONS", "VERLET_SKIN", "Buffers", "control_step", "drive_params"]
+           "VELOCITY_ITERATIONS", "VERLET_SKIN", "Buffers", "arena_steps", "control_step",
+           "drive_params"]
 
 BROAD_MARGIN = 0.005
 """pairs closer than 2r + this are checked for contact within a substep [m]"""
@@ -104,6 +106,14 @@ class Buffers:
         self.near, self.cand, self.hit, self.log = control_step(
             substeps, radius, phys, pos, ang, vel, angvel, cmd, self.near, self.cand, self.hit,
             self.log, self.ref, self.wbits, self.drive, robot_contacts, wall_contacts)
+
+    def step_arenas(self, substeps, radius, phys, rec, drive, rows, starts, cmd, robot_contacts,
+                    wall_contacts) -> None:
+        """`arena_steps` on these buffers (n: the most robots of one arena; `drive` is the
+        caller's, per slot), keeping what it grew."""
+        self.near, self.cand, self.hit, self.log = arena_steps(
+            substeps, radius, phys, rec, drive, rows, starts, cmd, self.near, self.cand,
+            self.hit, self.log, self.ref, self.wbits, robot_contacts, wall_contacts)
 
 
 @numba.njit(cache=True)
@@ -242,13 +252,8 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
         # drive: velocity towards the command, limited like the pymunk world's joints
         if holonomic:
             for i in range(n):
-                tx = vel[i, 0] + cmd[i, 0]
-                ty = vel[i, 1] + cmd[i, 1]
-                speed = math.sqrt(tx * tx + ty * ty)
-                if speed > vmax:
-                    f = vmax / max(speed, 1e-300)
-                    tx, ty = tx * f, ty * f
-                drive[i, 0], drive[i, 1] = tx, ty
+                drive[i, 0], drive[i, 1] = holonomic_target(vel[i, 0], vel[i, 1], cmd[i, 0],
+                                                            cmd[i, 1], vmax)
                 # warm start with the last substep's change, as pymunk's cached joint impulse
                 vel[i, 0] += drive[i, 2]
                 vel[i, 1] += drive[i, 3]
@@ -308,6 +313,44 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
             if holonomic and passes > 1:
                 _holonomic_pass(vel, drive, dv_max, False)
     _count(n, log, n_log, relisted, wbits, robot_contacts, wall_contacts)
+    return near, cand, hit, log
+
+
+@numba.njit(cache=True)
+def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, cand, hit, log, ref,
+                wbits, robot_contacts, wall_contacts):  # pragma: no cover
+    """`control_step` of every arena in one call, over records kept per slot.
+
+    rec (m, 6) (angle [rad], x, y [m], vx, vy [m/s], w [rad/s]) and drive (m, 5) (see
+    `control_step`) of m slots; arena b's robots are the slots rows[starts[b]:starts[b + 1]]
+    (ascending), stepped with commands cmd[starts[b]:starts[b + 1]] (units of `control_step`).
+    Each arena's robots are gathered into compact rows, stepped by `control_step` (the work
+    arrays near .. wbits shared: each control step starts them afresh) and written back, so an
+    arena gives bitwise what `control_step` gives it alone. robot_contacts, wall_contacts (m,)
+    get the counts of the stepped slots. Returns (near, cand, hit, log), grown as needed."""
+    n_arenas = starts.shape[0] - 1
+    k_max = 0
+    for b in range(n_arenas):
+        k_max = max(k_max, starts[b + 1] - starts[b])
+    loc = np.empty((k_max, 6))
+    loc_drive = np.empty((k_max, 5))
+    rc = np.empty(k_max, dtype=np.int64)
+    wc = np.empty(k_max, dtype=np.int64)
+    for b in range(n_arenas):
+        lo = starts[b]
+        k = starts[b + 1] - lo
+        if k == 0:
+            continue
+        idx = rows[lo:lo + k]
+        loc[:k] = rec[idx]
+        loc_drive[:k] = drive[idx]
+        near, cand, hit, log = control_step(
+            substeps, radius, phys, loc[:k, 1:3], loc[:k, 0], loc[:k, 3:5], loc[:k, 5],
+            cmd[lo:lo + k], near, cand, hit, log, ref, wbits, loc_drive[:k], rc[:k], wc[:k])
+        rec[idx] = loc[:k]
+        drive[idx] = loc_drive[:k]
+        robot_contacts[idx] = rc[:k]
+        wall_contacts[idx] = wc[:k]
     return near, cand, hit, log
 
 

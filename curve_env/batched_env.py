@@ -29,17 +29,33 @@ Rewards, Infos
 --------------
 rewards (B, S) float64 (0 where no robot acted). infos: for every key of `info_keys` (the env's
 per-agent keys: `reward_<term>`, and with `infos="full"` u, distance, ..., messages_sent) a
-(B, S) array, plus "alive" (B, S) bool (after the step), "ended" (B,) bool (the arena's episode
-ended at this step and it has started the next one) and, on such a step only, "final_obs"
-(B, S, D) (the ended episodes' last observations; `obs` holds the new episodes' first).
+(B, S) array, plus
+
+* "alive" (B, S) bool: the slots holding a robot after the step (of an arena's next episode
+  where it ended);
+* "ended" (B,) bool: the arena's episode ended at this step and it has started the next one;
+* on a step where some arena ended only: "final_obs" (B, S, D), this step's observations of
+  every arena before any restart (for an ended arena its episode's last ones; `obs` holds its
+  next episode's first), and "episode_length" (B,) int64, the control steps of the episodes
+  that ended (0 for the arenas that go on).
 
 Episode End
 -----------
-A robot that leaves by the schedule has termination True in the step it leaves. Every arena
-truncates after `max_cycles` steps (truncation True for its robots) and starts its next episode
-at once with a new seed, drawn in order from a generator seeded by `reset(seed)`; all arenas
-run in lockstep, so they end together. `arena_seeds` (B,) holds the seeds of the arenas'
-current episodes, `episodes` (B,) how many each has started.
+Each arena's episode ends when its `CurveTrackingEnv` episode would, and the arena starts its
+next one at once, by itself (the others go on untouched):
+
+* terminated: its last robots left (schedule) at this step, termination True for them; an
+  arena that starts empty (n_robots = 0) is not ended by being empty, it waits for its joiners;
+* truncated: its episode has run `max_cycles` steps, truncation True for its robots that did
+  not leave at that step.
+
+The next episode continues the arena's own generator, as `CurveTrackingEnv.reset()` without a
+seed does after an episode, which is what `training.vec_env.CurveVecEnv` does to a copy whose
+episode ended: arena b over any number of episodes is bitwise the single env reset with
+`arena_seeds[b]` and then reset without a seed at each end (tests/test_batched_env.py).
+Per-arena counters: `episodes` (B,) the episodes each arena has started since `reset`,
+`cycles` (B,) the control steps of each arena's current episode, `arena_seeds` (B,) the seed
+each arena's generator was made from.
 
 Arguments
 ---------
@@ -118,46 +134,57 @@ class BatchedCurveEnv:
         self.alive = np.zeros((B, S), dtype=bool)
         """(B, S) slots holding a robot now"""
         self.arena_seeds = np.zeros(B, dtype=np.int64)
-        """(B,) seed of each arena's current episode"""
+        """(B,) the seed each arena's generator was made from (its later episodes continue it)"""
         self.episodes = np.zeros(B, dtype=np.int64)
         """(B,) episodes each arena has started since `reset`"""
-        self.cycle = 0
-        """control steps of the current episodes (every arena's)"""
+        self.cycles = np.zeros(B, dtype=np.int64)
+        """(B,) control steps of each arena's current episode"""
+        self.clock = 0
+        """control steps since `reset` (the message bus's time: delays are differences of it)"""
         self._physics = make_stack(cfg, B)
         self._pipe: Pipeline | None = None
-        self._rngs: list[np.random.Generator] = []
-        self._runs: list[ScheduleRun] = []
-        self._next_due = 0
-        """no arena's schedule has anything due before this control step"""
-        self._seeder: np.random.Generator | None = None
+        self._rngs: list[np.random.Generator | None] = [None] * B
+        self._runs = [ScheduleRun(self._plan) for _ in range(B)]
+        self._due = np.zeros(B, dtype=np.int64)
+        """(B,) the control step of its episode before which an arena's schedule has nothing due"""
 
     # ----------------------------------------------------------------- API
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start every arena's episode. `seed` (an integer >= 0; None: from the OS) seeds the
-        generator the arenas' seeds are drawn from; `options={"arena_seeds": (B,) ints >= 0}`
-        gives them instead. Returns (obs (B, S, D), infos)."""
+        """Start every arena's episode. `seed` (an integer >= 0) seeds the generator the
+        arenas' seeds are drawn from; `options={"arena_seeds": (B,) ints >= 0 or None}` gives
+        them instead. An arena whose seed is None (all of them when `seed` and the option are
+        None) keeps its generator, as `CurveTrackingEnv.reset()` does, or on the first reset
+        gets one seeded from the OS. Returns (obs (B, S, D), infos)."""
         seed = check_seed(seed)
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options must be None or a dict, got {shown(options)}")
         options = options or {}
         if options.keys() - {"arena_seeds"}:
             raise ValueError(f"options: unknown keys {sorted(options.keys() - {'arena_seeds'})}")
-        self._seeder = np.random.default_rng(seed)
+        B = self.n_arenas
         if "arena_seeds" in options:
-            seeds = [check_seed(s) for s in _seed_list(options["arena_seeds"], self.n_arenas)]
+            seeds = [check_seed(s) for s in _seed_list(options["arena_seeds"], B)]
+        elif seed is not None:
+            seeds = np.random.default_rng(seed).integers(0, 2**63 - 1, size=B).tolist()
         else:
-            seeds = self._draw_seeds(self.n_arenas)
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
-        self._runs = [ScheduleRun(self._plan) for _ in range(self.n_arenas)]
-        self._pipe = Pipeline(self.task, self.n_arenas, self._rngs)
+            seeds = [None] * B
+        fresh = [b for b, s in enumerate(seeds) if s is None and self._rngs[b] is None]
+        if fresh:
+            drawn = np.random.default_rng().integers(0, 2**63 - 1, size=len(fresh)).tolist()
+            for b, s in zip(fresh, drawn):
+                seeds[b] = s
+        for b, s in enumerate(seeds):
+            if s is not None:
+                self._rngs[b] = seeding.np_random(s)[0]
+                self.arena_seeds[b] = s
+        self._pipe = Pipeline(self.task, B, self._rngs)
         self.episodes[:] = 0
-        self.arena_seeds[:] = seeds
-        self.cycle = 0
-        self._schedules_changed()
-        arenas = np.arange(self.n_arenas, dtype=np.int64)
-        for b in arenas.tolist():
+        self.cycles[:] = 0
+        self.clock = 0
+        self.alive[:] = False
+        for b in range(B):
             self._start(b)
-        out = self._pipe.observe(self._physics.live(), 0, None)
+        out = self._pipe.observe(self._physics.live(), self.clock, None)
         obs = self._per_slot(out.rows, out.obs, np.float32)
         infos = self._infos(out)
         infos["alive"] = self.alive.copy()
@@ -173,10 +200,12 @@ class BatchedCurveEnv:
         dec = self.codec.decode(act)
         rows = np.flatnonzero(self.alive.reshape(-1))
         cfg = self.cfg
+        had = self.alive.any(axis=1)
         self._physics.step(drive_commands(dec.motion, cfg.robot, cfg.actuation))
-        self.cycle += 1
-        leavers = self._apply_schedules() if self.cycle >= self._next_due else []
-        out = self._pipe.observe(self._physics.live(), self.cycle, (rows, dec))
+        self.clock += 1
+        self.cycles += 1
+        leavers = self._apply_schedules()
+        out = self._pipe.observe(self._physics.live(), self.clock, (rows, dec))
         obs = self._per_slot(out.rows, out.obs, np.float32)
         reward = self._per_slot(out.rows, out.reward, np.float64)
         term = np.zeros(B * S, dtype=bool)
@@ -189,11 +218,14 @@ class BatchedCurveEnv:
         self.alive.reshape(-1)[out.rows] = True
         self.alive.reshape(-1)[term] = False
         trunc = np.zeros(B * S, dtype=bool)
-        ended = np.zeros(B, dtype=bool)
-        if self.cycle >= self.max_cycles:
-            trunc[out.rows] = ~term[out.rows]
-            ended[:] = True
+        timed = self.cycles >= self.max_cycles
+        if timed.any():
+            limit = out.rows[timed[out.rows // S]]
+            trunc[limit] = ~term[limit]
+        ended = timed | (had & ~self.alive.any(axis=1))
+        if ended.any():
             infos["final_obs"] = obs.reshape(B, S, -1).copy()
+            infos["episode_length"] = np.where(ended, self.cycles, 0)
             obs = self._restart(np.flatnonzero(ended), obs)
         infos["alive"] = self.alive.copy()
         infos["ended"] = ended
@@ -218,41 +250,41 @@ class BatchedCurveEnv:
 
     # ------------------------------------------------------------ internals
     def _apply_schedules(self) -> list[tuple[int, NDArray[np.int64]]]:
-        """Run every arena's schedule events due now (joiners admitted); returns (arena, its
-        leavers' slots) for the arenas where robots leave."""
+        """Run the schedule events due now in the arenas that have some (joiners admitted);
+        returns (arena, its leavers' slots) for the arenas where robots leave."""
         leavers = []
-        for b, run in enumerate(self._runs):
-            if run.pending(self.cycle):
-                gone = run.apply(self.cycle, self._rngs[b], lambda b=b: self._physics.slots(b),
+        for b in np.flatnonzero(self.cycles >= self._due).tolist():
+            run, cycle = self._runs[b], int(self.cycles[b])
+            if run.pending(cycle):
+                gone = run.apply(cycle, self._rngs[b], lambda b=b: self._physics.slots(b),
                                  lambda slots, b=b: self._place(b, slots))
                 if gone.size:
                     leavers.append((b, gone))
-        self._schedules_changed()
+            self._due[b] = self._next_due(b)
         return leavers
 
-    def _schedules_changed(self) -> None:
-        """Find the next control step at which some arena's schedule has something due (a
-        waiting joiner: the next one), so that steps before it skip the arenas' schedules."""
-        fire = self._plan.fire
-        nxt = [self.cycle + 1 if run.waiting else
-               fire[run.event_i] if run.event_i < len(fire) else self.max_cycles + 1
-               for run in self._runs]
-        self._next_due = min(nxt)
-
-    def _draw_seeds(self, k: int) -> list[int]:
-        return self._seeder.integers(0, 2**63 - 1, size=k).tolist()
+    def _next_due(self, b: int) -> int:
+        """The next control step of arena b's episode at which its schedule has something due
+        (a waiting joiner: the next one), so that the steps before it skip its schedule."""
+        run, fire = self._runs[b], self._plan.fire
+        if run.waiting:
+            return int(self.cycles[b]) + 1
+        return fire[run.event_i] if run.event_i < len(fire) else self.max_cycles + 1
 
     def _start(self, b: int) -> None:
         """Arena b's episode begins: a fresh world with the config's n_robots robots placed
-        by its generator (as `CurveTrackingEnv.reset` does)."""
+        by its generator (as `CurveTrackingEnv.reset` does), its schedule from the start."""
         n = self.cfg.n_robots
         self._physics.restart(b)
+        self._runs[b] = ScheduleRun(self._plan)
+        self.cycles[b] = 0
         poses = self.task.spawn(self._rngs[b], self._physics.positions(b), n)
         if len(poses) < n:
             raise ValueError(f"could not place n_robots={n} robots clear of each other in "
                              f"arena {b} (seed {int(self.arena_seeds[b])})")
         self._admit(b, np.arange(n, dtype=np.int64), poses)
         self.episodes[b] += 1
+        self._due[b] = self._next_due(b)
 
     def _admit(self, b: int, slots: NDArray[np.int64], positions: NDArray) -> None:
         """Put robots into arena b's empty `slots` (k,) at `positions` (k, 2) [m]."""
@@ -273,19 +305,14 @@ class BatchedCurveEnv:
         return len(poses)
 
     def _restart(self, arenas: NDArray[np.int64], obs: NDArray[np.float32]) -> NDArray[np.float32]:
-        """Start the next episode of `arenas` with new seeds; `obs` (B * S, D) with their rows
-        replaced by the new episodes' first observations."""
-        seeds = self._draw_seeds(arenas.size)
+        """Start the next episode of `arenas` (ascending), each continuing its generator;
+        `obs` (B * S, D) with their rows replaced by the new episodes' first observations.
+        The other arenas' worlds, pipeline rows and schedules are not touched."""
         self._pipe.restart(arenas)
         self.alive[arenas] = False
-        for b, s in zip(arenas.tolist(), seeds):
-            self._rngs[b] = seeding.np_random(s)[0]  # the bus reads the list: same generator
-            self._runs[b] = ScheduleRun(self._plan)
-            self.arena_seeds[b] = s
+        for b in arenas.tolist():
             self._start(b)
-        self.cycle = 0  # lockstep: every arena ends at max_cycles, so all restart together
-        self._schedules_changed()
-        out = self._pipe.observe(self._physics.live(arenas), 0, None)
+        out = self._pipe.observe(self._physics.live(arenas), self.clock, None)
         S = self.n_slots
         rows = (arenas[:, None] * S + np.arange(S)).reshape(-1)
         obs[rows] = 0.0

@@ -13,6 +13,7 @@ from baselines import policy as policy_module
 from baselines.arenas import ArenaStates
 from curve_env.batched_env import BatchedCurveEnv
 from curve_env.env import CurveTrackingEnv
+from curve_env.scenario import CurveTask
 from curve_env.spaces import MSG_B1, MSG_TYPE
 
 TWO_CURVES = [
@@ -39,6 +40,24 @@ CONFIGS = {
 }
 """each run for 3 arenas under the reference policy: every arena's robots exchange ring
 messages and get admitted"""
+
+
+class CrowdedJoins(CurveTask):
+    """The paper's task where a joiner finds a clear pose at a step with probability 1/6 only
+    (drawn from the arena's generator): joiners wait for different numbers of steps in
+    different arenas."""
+
+    def spawn(self, rng, placed, k, region=None):
+        if len(placed) and rng.random() < 5 / 6:
+            return np.zeros((0, 2))
+        return super().spawn(rng, placed, k, region)
+
+
+STAGGERED = {"curves": ["circle"], "n_robots": 2, "max_robots": 3, "max_cycles": 20,
+             "task": CrowdedJoins, "message_loss": 0.2, "message_delay": 1,
+             "schedule": [{"t": 0.25, "add": 1}, {"t": 0.5, "remove": 2}]}
+"""an episode whose joiner came by 0.5 s keeps one robot to the time limit (20 steps); one whose
+joiner still waits then is emptied at 0.5 s (10 steps), so arenas end at different steps"""
 
 
 def single_envs(cfg: dict, seeds) -> list[tuple[CurveTrackingEnv, ReferencePolicy, dict]]:
@@ -112,6 +131,51 @@ def run_both(cfg: dict, n_arenas: int, seed: int, noise: bool, extra_steps: int 
     return benv, singles, bout
 
 
+def run_episodes(cfg: dict, n_arenas: int, seed: int, steps: int):
+    """Drive `batched_env(n_arenas, **cfg)` and one single env per arena (seeded with the
+    arena's seed) with uniformly random actions for `steps` steps, comparing every step; a
+    single env whose episode ends (no agent left) is reset without a seed, as `CurveVecEnv`
+    resets its copies, and its next episode is compared too. Returns the batched env, the
+    arenas' `ended` masks (steps, B) and their ended episodes' lengths (per arena)."""
+    benv = curve_env.batched_env(n_arenas, **cfg)
+    bobs, _ = benv.reset(seed=seed)
+    envs = []
+    for b in range(n_arenas):
+        env = CurveTrackingEnv(**cfg)
+        obs, _ = env.reset(seed=int(benv.arena_seeds[b]))
+        assert all(o.tobytes() == bobs[b, int(a[6:])].tobytes() for a, o in obs.items())
+        envs.append(env)
+    rng = np.random.default_rng(seed)
+    ended, lengths = [], [[] for _ in range(n_arenas)]
+    cycles = np.zeros(n_arenas, dtype=np.int64)
+    for _ in range(steps):
+        actions = rng.uniform(-1, 1, (n_arenas, benv.n_slots, 9))
+        bout = benv.step(actions)
+        bobs, binfos = bout[0], bout[4]
+        cycles += 1
+        for b, env in enumerate(envs):
+            out = env.step({a: actions[b, int(a[6:])] for a in env.agents})
+            over = not env.agents
+            assert bool(binfos["ended"][b]) == over
+            assert_arena_equals(out, bout, b, over, env.info_keys)
+            if not over:
+                continue
+            assert binfos["episode_length"][b] == cycles[b]
+            lengths[b].append(int(cycles[b]))
+            cycles[b] = 0
+            obs, _ = env.reset()  # the next episode continues the env's generator
+            slots = sorted(int(a[6:]) for a in obs)
+            assert slots == np.flatnonzero(binfos["alive"][b]).tolist()
+            assert all(o.tobytes() == bobs[b, int(a[6:])].tobytes() for a, o in obs.items())
+            assert not np.delete(bobs[b], slots, axis=0).any()
+        if "episode_length" in binfos:
+            assert not binfos["episode_length"][~binfos["ended"]].any()
+        assert benv.cycles.tolist() == cycles.tolist()
+        ended.append(binfos["ended"].copy())
+    assert benv.episodes.tolist() == [len(x) + 1 for x in lengths]
+    return benv, np.array(ended), lengths
+
+
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_each_arena_is_the_single_env_bitwise(name):
     """Every arena, step by step, gives the single env's observations, rewards, terminations,
@@ -137,33 +201,31 @@ def test_robots_get_admitted_and_ring_uids_are_local():
 
 
 def test_arenas_reset_themselves_at_max_cycles():
-    """After max_cycles every arena truncates, starts over with a new seed drawn from the
-    batched env's generator, and its new episode is the single env's with that seed."""
+    """After max_cycles every arena truncates and starts over at once, its generator going
+    on: the new episode is the single env's `reset()` without a seed after the first, its
+    schedule included; `arena_seeds` stay the generators' seeds."""
     cfg = {"curves": TWO_CURVES, "n_robots": 5, "max_robots": 7, "max_cycles": 8,
-               "schedule": [{"t": 0.2, "add": 2}, {"t": 0.3, "remove": 1}]}
-    benv = curve_env.batched_env(2, **cfg)
-    benv.reset(seed=3)
-    first = benv.arena_seeds.copy()
-    zeros = np.zeros((2, benv.n_slots, 9))
-    for t in range(cfg["max_cycles"]):
-        obs, _rew, _term, trunc, infos = benv.step(zeros)
-        assert infos["ended"].tolist() == [t == cfg["max_cycles"] - 1] * 2
-    assert trunc.any(axis=1).all() and "final_obs" in infos
-    assert (benv.arena_seeds != first).all() and benv.episodes.tolist() == [2, 2]
-    assert benv.cycle == 0 and benv.alive.sum(axis=1).tolist() == [5, 5]
-    envs = [CurveTrackingEnv(**cfg) for _ in range(2)]
-    for b, env in enumerate(envs):
-        env_obs, _ = env.reset(seed=int(benv.arena_seeds[b]))
-        assert sorted(env_obs) == [f"robot_{i}" for i in range(5)]
-        for a, o in env_obs.items():
-            assert o.tobytes() == obs[b, int(a.split("_")[1])].tobytes()
-        assert not obs[b, 5:].any()
-    for _ in range(6):  # the new episodes go on as the single envs' (their schedule included)
-        bout = benv.step(zeros)
-        for b, env in enumerate(envs):
-            assert_arena_equals(env.step({a: np.zeros(9) for a in env.agents}), bout, b, False,
-                                env.info_keys)
-    assert benv.alive.sum(axis=1).tolist() == [6, 6]
+           "schedule": [{"t": 0.2, "add": 2}, {"t": 0.3, "remove": 1}]}
+    benv, ended, lengths = run_episodes(cfg, 2, seed=3, steps=cfg["max_cycles"] + 6)
+    assert ended.tolist() == [[t == cfg["max_cycles"] - 1] * 2 for t in range(len(ended))]
+    assert lengths == [[8], [8]] and benv.episodes.tolist() == [2, 2]
+    assert benv.arena_seeds.tolist() == np.random.default_rng(3).integers(
+        0, 2**63 - 1, size=2).tolist()
+    assert benv.alive.sum(axis=1).tolist() == [6, 6]  # the second episodes' joins and leave
+
+
+@pytest.mark.parametrize("physics", ["disc", "pymunk"])
+def test_arenas_restart_by_themselves_as_the_single_env(physics):
+    """Arenas end their episodes at different steps, when their robots have all left
+    (terminations) or at the time limit, and each starts its next at once without touching
+    the others: over four and more episodes per arena (message loss and delay drawing from
+    its generator), every arena is bitwise its single env reset without a seed at each end."""
+    cfg = {**STAGGERED, "physics": physics}
+    benv, ended, lengths = run_episodes(cfg, 4, seed=2, steps=80)
+    assert all(len(x) >= 4 for x in lengths), lengths
+    every = sorted({n for x in lengths for n in x})
+    assert every == [10, 20], lengths  # emptied at 0.5 s and run to the time limit
+    assert (ended.any(axis=1) & ~ended.all(axis=1)).any()  # not in lockstep
 
 
 def test_same_seed_same_episodes():
@@ -232,7 +294,9 @@ def test_reference_policy_drives_the_batched_env_as_each_single_env(capacity, mo
     for t in range(cfg["max_cycles"] + 40):
         if t == cfg["max_cycles"]:  # the arenas started over: so do the single envs
             assert benv.episodes.tolist() == [2, 2]
-            singles = single_envs(cfg, benv.arena_seeds)
+            for b, (env, single_policy, _) in enumerate(singles):
+                single_policy.reset()
+                singles[b] = (env, single_policy, env.reset()[0])
         actions = policy(obs)
         assert actions.shape == (2, benv.n_slots, 9) and actions.dtype == np.float32
         assert not actions[~benv.alive].any()

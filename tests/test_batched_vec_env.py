@@ -8,7 +8,7 @@ import torch
 
 pytest.importorskip("stable_baselines3")
 
-from tests.test_batched_env import SCHEDULE, TWO_CURVES
+from tests.test_batched_env import SCHEDULE, STAGGERED, TWO_CURVES
 from training.batched_vec_env import DEFAULT_PHYSICS, BatchedCurveVecEnv
 from training.vec_env import AdapterOptions, CurveVecEnv
 
@@ -54,8 +54,8 @@ AT_THE_END = [{"t": 1.0, "add": 1, "remove": 1}, {"t": 2.0, "add": 2, "remove": 
 def test_first_episodes_are_curve_vec_envs_copies(config, options):
     """Arena b and CurveVecEnv's copy b, both seeded 5 + b and given the same policy actions,
     return the same observations, rewards, dones and infos at every index and step of the
-    first episode (joins, leaves, two curves, admission messages), and the same rewards, dones
-    and infos at its last step."""
+    first episode (joins, leaves, two curves, admission messages), and at its last step the
+    next episode's first observations (both continue the generator of the first)."""
     cfg = {**SCHEDULED, **config}
     ref = CurveVecEnv(cfg, n_envs=2, seed=5, options=options)
     vec = BatchedCurveVecEnv(cfg, n_arenas=2, seed=5, options=options)
@@ -69,9 +69,8 @@ def test_first_episodes_are_curve_vec_envs_copies(config, options):
         act = policy_actions(rng, vec.num_envs, vec.action_space.shape[0])
         obs_a, rew_a, done_a, info_a = ref.step(act)
         obs_b, rew_b, done_b, info_b = vec.step(act)
-        if k < cfg["max_cycles"] - 1:  # at the last step obs are the next (differently seeded) episodes'
-            np.testing.assert_array_equal(obs_b, obs_a)
-            np.testing.assert_array_equal(vec.active, ref.active)
+        np.testing.assert_array_equal(obs_b, obs_a)
+        np.testing.assert_array_equal(vec.active, ref.active)
         np.testing.assert_array_equal(rew_b, rew_a)
         np.testing.assert_array_equal(done_b, done_a)
         assert [comparable(i) for i in info_b] == [comparable(i) for i in info_a], k
@@ -113,7 +112,7 @@ def test_time_limit_ends_every_robot_and_starts_the_next_episodes():
         assert info["episode"]["l"] == 5
         assert info["episode"]["r"] == pytest.approx(total[i], rel=1e-5)
         assert not np.array_equal(info["terminal_observation"], obs[i])
-    assert (vec.env.episodes == 2).all() and not (vec.env.arena_seeds == seeds).any()
+    assert (vec.env.episodes == 2).all() and (vec.env.arena_seeds == seeds).all()
     first = vec.transform(curve_env_obs(vec))
     np.testing.assert_array_equal(obs, first)  # the next episodes' first observations
     _, _, dones, infos = vec.step(np.zeros((8, 2), dtype=np.float32))
@@ -126,28 +125,59 @@ def curve_env_obs(vec: BatchedCurveVecEnv) -> np.ndarray:
     return vec._raw.reshape(vec.num_envs, -1)
 
 
-def test_an_emptied_arena_idles_until_the_time_limit():
-    """Every robot leaves at 1 s: terminations; then the slots stay empty (zero observation,
-    reward 0, no done, active False) until the time limit ends their empty stretches."""
+def test_an_emptied_arena_starts_its_next_episode_at_once():
+    """Every robot leaves at 1 s: terminations (not truncations), and in the same step the
+    arena's next episode begins (its first observations, active slots), as CurveVecEnv resets
+    a copy with no robot left; at 2 s its robots leave again."""
     cfg = {"n_robots": 3, "max_cycles": 40, "schedule": [{"t": 1.0, "remove": 3}]}
     vec = BatchedCurveVecEnv(cfg, n_arenas=2, seed=0)
     vec.reset()
     leave = round(1.0 / vec.env.cfg.control_dt)
-    for k in range(1, 41):
+    for k in range(1, 2 * leave + 1):
         obs, rew, dones, infos = vec.step(np.ones((6, 2), dtype=np.float32))
-        if k < leave:
-            assert not dones.any() and vec.active.all()
-        elif k == leave:
-            assert dones.all() and not vec.active.any() and not obs.any()
-            assert all(i["TimeLimit.truncated"] is False and i["episode"]["l"] == leave
-                       for i in infos)
-        elif k < 40:
-            assert not dones.any() and not obs.any() and not rew.any()
-            assert all(i == {"active": False} for i in infos)
-        else:
-            assert dones.all() and vec.active.all() and obs.any()
-            assert all(i["TimeLimit.truncated"] is True and not i["terminal_observation"].any()
-                       and "episode" not in i for i in infos)
+        assert vec.active.all() and obs.any(axis=1).all()
+        if k % leave:
+            assert not dones.any()
+            continue
+        assert dones.all() and vec.env.episodes.tolist() == [k // leave + 1] * 2
+        assert all(i["TimeLimit.truncated"] is False and i["episode"]["l"] == leave
+                   for i in infos)
+        assert not any(np.array_equal(i["terminal_observation"], o) for i, o in zip(infos, obs))
+    np.testing.assert_array_equal(obs, vec.transform(curve_env_obs(vec)))
+
+
+@pytest.mark.parametrize("physics", ["disc", "pymunk"])
+def test_arenas_are_curve_vec_envs_copies_over_episodes(physics):
+    """Arenas whose episodes end at different steps, by their robots all leaving or at the
+    time limit (tests/test_batched_env.py `STAGGERED`), under the reference's messages with
+    loss and delay: arena b is CurveVecEnv's copy b, index for index and bitwise, over four
+    and more episodes each, and so is a second `reset()` without seeds."""
+    cfg = {**STAGGERED, "physics": physics}
+    ref = CurveVecEnv(cfg, n_envs=3, seed=5)
+    vec = BatchedCurveVecEnv(cfg, n_arenas=3, seed=5)
+    np.testing.assert_array_equal(vec.reset(), ref.reset())
+    rng = np.random.default_rng(1)
+    lengths, ends, episodes = set(), [], vec.env.episodes.copy()
+    for k in range(90):
+        act = policy_actions(rng, vec.num_envs, 2)
+        obs_a, rew_a, done_a, info_a = ref.step(act)
+        obs_b, rew_b, done_b, info_b = vec.step(act)
+        np.testing.assert_array_equal(obs_b, obs_a)
+        np.testing.assert_array_equal(rew_b, rew_a)
+        np.testing.assert_array_equal(done_b, done_a)
+        np.testing.assert_array_equal(vec.active, ref.active)
+        assert [comparable(i) for i in info_b] == [comparable(i) for i in info_a], k
+        lengths |= {i["episode"]["l"] for i in info_b if "episode" in i}
+        ends.append(vec.env.episodes != episodes)
+        episodes = vec.env.episodes.copy()
+    ends = np.array(ends)
+    assert (vec.env.episodes >= 5).all() and ref.episodes_started == 3 + ends.sum()
+    assert {10, 20} <= lengths  # robots that left at 0.5 s, robots truncated at 1 s
+    assert (ends.any(axis=1) & ~ends.all(axis=1)).any()  # the arenas end at different steps
+    assert sum(e.message_counters.sent for e in ref.envs) > 0
+    np.testing.assert_array_equal(vec.reset(), ref.reset())
+    ref.close()
+    vec.close()
 
 
 # --------------------------------------------------------------------- seeds, physics

@@ -21,17 +21,17 @@ policy shared by every robot. Everything the policy sees and is paid is `CurveVe
 
 So a policy trained on one is evaluated on the other as it is. Arena b's first episode is
 seeded `seed + b` (after `VecEnv.seed(s)`: s + b S, index b S's seed), as `CurveVecEnv`'s copy
-b, and with the same actions it is that copy's episode, observation for observation, reward for
-reward and info for info (tests/test_batched_vec_env.py).
+b. Each arena ends its episode when that copy does (its robots have all left, or
+`max_cycles`) and starts the next one at once, by itself, continuing its own generator as the
+copy's `reset()` without a seed does (and so does a `reset()` SB3 gives no seeds, after the
+first). With the same actions, arena b is copy b over every episode, observation for
+observation, reward for reward and info for info (tests/test_batched_vec_env.py).
 
 How it differs from `CurveVecEnv`
 ---------------------------------
 * physics: `"disc"` (the numba disc solver) unless `env_config` names `physics`;
-* arenas run in lockstep: every arena truncates at `max_cycles` and starts its next episode at
-  once, with a seed the batched env draws from a generator seeded at `reset` (a copy of
-  `CurveVecEnv` continues its own generator, so only the first episodes are the same); an arena
-  whose robots have all left stays empty (zero observations, no reward, no done) until then,
-  where `CurveVecEnv` resets that copy at once;
+* a config with n_robots = 0: an arena that starts empty waits for the schedule's joiners,
+  where a `CurveVecEnv` copy with no robot ends its episode at every step;
 * no rendering, no `add_robots` / `remove_robots`.
 
 `get_attr`, `set_attr` and `env_method` reach the one batched env (`self.env`) for every index.
@@ -55,7 +55,6 @@ from training.vec_env import AdapterOptions, ObsTransform, compose_actions, make
 
 DEFAULT_PHYSICS = "disc"
 """the physics backend of batched training when the config names none"""
-_SEED_BOUND = 2**63 - 1
 
 
 class BatchedCurveVecEnv(VecEnv):
@@ -65,7 +64,8 @@ class BatchedCurveVecEnv(VecEnv):
         env_config: `curve_env.config.EnvConfig` keys (obs_mode must be "raw", the default);
             physics defaults to `DEFAULT_PHYSICS`.
         n_arenas: B >= 1.
-        seed: arena b's first episode is seeded `seed + b` (None: fresh entropy).
+        seed: arena b's first episode is seeded `seed + b` (None: fresh entropy); later
+            episodes continue the arena's generator.
         options: `AdapterOptions` (motion action, motion observation, reference comms).
         comms_factory: builds the comms source from the batched env (default
             `training.vec_env.make_comms`); it maps (B, S, D) observations to (B, S, 9) actions.
@@ -91,7 +91,6 @@ class BatchedCurveVecEnv(VecEnv):
                                          dtype=np.float32)
         super().__init__(self.n_arenas * self.n_slots, self.transform.space(), act_space)
         self._base_seed = None if seed is None else int(seed)
-        self._seeder = np.random.default_rng(seed)  # seeds of resets SB3 gives none
         self._seeded = False
         self._raw: NDArray[np.float32] | None = None  # (B, S, D) the env's last observations
         self._active = np.zeros(self.num_envs, dtype=bool)
@@ -105,13 +104,10 @@ class BatchedCurveVecEnv(VecEnv):
     def reset(self) -> NDArray[np.float32]:
         S = self.n_slots
         seeds = [self._seeds[b * S] for b in range(self.n_arenas)]
-        if any(s is None for s in seeds):
-            if not self._seeded and self._base_seed is not None:
-                seeds = [self._base_seed + b for b in range(self.n_arenas)]
-            else:
-                seeds = self._seeder.integers(0, _SEED_BOUND, size=self.n_arenas).tolist()
-        self._seeded = True
-        raw, _ = self.env.reset(seed=int(seeds[0]), options={"arena_seeds": seeds})
+        if not self._seeded and self._base_seed is not None:
+            seeds = [self._base_seed + b if s is None else s for b, s in enumerate(seeds)]
+        self._seeded = True  # from now on an arena without a seed continues its generator
+        raw, _ = self.env.reset(options={"arena_seeds": seeds})
         if self.comms is not None:
             self.comms.reset()
         self._reset_seeds()
@@ -176,7 +172,9 @@ class BatchedCurveVecEnv(VecEnv):
         self._ep_return[restart] = 0.0
         self._ep_length[restart] = 0
         if ended.any():  # the arenas' next episodes begin: their first observations
-            obs[ended] = self._policy_obs(raw, alive)[ended]
+            first = self.transform(raw.reshape(N, -1)[ended])
+            first[~alive[ended]] = 0.0
+            obs[ended] = first
         self._raw = raw
         self._active = alive.copy()
         return obs, rewards.astype(np.float32), dones, infos

@@ -163,7 +163,7 @@ class BatchedCurveEnv:
             raise ValueError(f"options: unknown keys {sorted(options.keys() - {'arena_seeds'})}")
         B = self.n_arenas
         if "arena_seeds" in options:
-            seeds = [check_seed(s) for s in _seed_list(options["arena_seeds"], B)]
+            seeds = _seed_list(options["arena_seeds"], B)
         elif seed is not None:
             seeds = np.random.default_rng(seed).integers(0, 2**63 - 1, size=B).tolist()
         else:
@@ -379,7 +379,15 @@ def _scatter_rows(values, rows, m):  # pragma: no cover
     return out
 
 
-def _seed_list(seeds, n: int) -> list:
+def _seed_list(seeds, n: int) -> list[int | None]:
+    """`options["arena_seeds"]` as n seeds (ints >= 0 or None); ValueError naming it."""
     if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__len__") or len(seeds) != n:
         raise ValueError(f"options['arena_seeds'] must hold {n} seeds, got {shown(seeds)}")
-    return list(seeds)
+    out = []
+    for b, s in enumerate(seeds):
+        try:
+            out.append(check_seed(s))
+        except ValueError:
+            raise ValueError(f"options['arena_seeds'][{b}] must be None or an integer >= 0, "
+                             f"got {shown(s)}") from None
+    return out

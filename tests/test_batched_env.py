@@ -266,15 +266,26 @@ def test_bad_actions_raise_naming_them():
         benv.step(nan)
     with pytest.raises(ValueError, match="arena_seeds"):
         benv.reset(options={"arena_seeds": [1]})
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ValueError, match=r"arena_seeds'\]\[1\]"):
+            benv.reset(options={"arena_seeds": [1, bad]})
 
 
 def test_options_arena_seeds_give_those_episodes():
+    """Seeds in `options` start those episodes; an arena given None (or every arena, on a
+    reset without seed or options) keeps its generator, as the single env's `reset()`."""
     cfg = {"curves": ["circle"], "n_robots": 4, "max_cycles": 5}
     benv = BatchedCurveEnv(2, **cfg)
     obs, _ = benv.reset(options={"arena_seeds": [7, 8]})
     assert benv.arena_seeds.tolist() == [7, 8]
-    env_obs, _ = CurveTrackingEnv(**cfg).reset(seed=8)
+    env = CurveTrackingEnv(**cfg)
+    env_obs, _ = env.reset(seed=8)
     assert all(o.tobytes() == obs[1, int(a[6:])].tobytes() for a, o in env_obs.items())
+    for options in ({"arena_seeds": [9, None]}, None):
+        obs, _ = benv.reset(options=options)
+        env_obs, _ = env.reset()
+        assert all(o.tobytes() == obs[1, int(a[6:])].tobytes() for a, o in env_obs.items())
+    assert benv.arena_seeds.tolist() == [9, 8] and benv.episodes.tolist() == [1, 1]
 
 
 @pytest.mark.parametrize("capacity", [8, 1])

@@ -15,7 +15,9 @@ policy shared by every robot. Everything the policy sees and is paid is `CurveVe
   reward and the env's info keys (`reward_<term>`, and with `infos="full"` u, distance, ...,
   `left`) with `active=True`; a leaver's done is a termination (`leave_as_truncation`
   bootstraps it) with its last observation as `terminal_observation`; the time limit ends every
-  robot with `TimeLimit.truncated=True`; an empty slot gives zeros, reward 0, `active=False`;
+  robot with `TimeLimit.truncated=True`; when an arena ends (its robots all left, or the time
+  limit) its empty slots' stretches end too (done, `terminal_observation` zeros,
+  `TimeLimit.truncated=True`); an empty slot gives zeros, reward 0, `active=False`;
   a joiner ends the empty stretch of its slot (done, `terminal_observation` zeros, `joined`);
   every robot's end carries `episode` = {r, l, t} as SB3's Monitor writes it.
 

@@ -221,7 +221,7 @@ def test_arenas_restart_by_themselves_as_the_single_env(physics):
     the others: over four and more episodes per arena (message loss and delay drawing from
     its generator), every arena is bitwise its single env reset without a seed at each end."""
     cfg = {**STAGGERED, "physics": physics}
-    benv, ended, lengths = run_episodes(cfg, 4, seed=2, steps=80)
+    _, ended, lengths = run_episodes(cfg, 4, seed=2, steps=80)
     assert all(len(x) >= 4 for x in lengths), lengths
     every = sorted({n for x in lengths for n in x})
     assert every == [10, 20], lengths  # emptied at 0.5 s and run to the time limit

@@ -134,7 +134,7 @@ def test_an_emptied_arena_starts_its_next_episode_at_once():
     vec.reset()
     leave = round(1.0 / vec.env.cfg.control_dt)
     for k in range(1, 2 * leave + 1):
-        obs, rew, dones, infos = vec.step(np.ones((6, 2), dtype=np.float32))
+        obs, _rew, dones, infos = vec.step(np.ones((6, 2), dtype=np.float32))
         assert vec.active.all() and obs.any(axis=1).all()
         if k % leave:
             assert not dones.any()

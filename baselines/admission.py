@@ -86,6 +86,9 @@ BUSY_GIVE_UP = 5
 """protocol 'safe': after this many busy answers a requester treats the curve as refused by
 itself (not by the curve: no refused flag) and tries the next one; when no curve is left that
 has not refused it, it asks the first one it gave up again; `retry_after` clears it"""
+GAP_DRIFT = 0.01
+"""protocol 'safe': the most an arc gap between ring neighbours may change during one pass [m]
+(assumption 4 of `docs/admission.md`; the two-leg test allows for it)"""
 TRACK, APPROACH, HOLD, CLEAR, STOP = "track", "approach", "hold", "clear", "stop"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
 standoff; move away from every curve; stand still"""
@@ -154,6 +157,9 @@ class RobotProtocol:
     leg_rings: int = -1  # safe: robots counted by the leg ahead, -1 while it runs
     comm_radius: float = 0.5  # the radio's range [m] (protocol 'safe')
     gave_up: set = field(default_factory=set)  # safe: curves left after BUSY_GIVE_UP busy answers
+    queued: list = field(default_factory=list)  # safe: requesters j holds for its running pass
+    now: float = 0.0  # the time of the current step [s]
+    was_admitted: bool = False  # admitted at the last step
 
     @property
     def protocol(self) -> str:
@@ -196,6 +202,10 @@ class RobotProtocol:
     # ------------------------------------------------------------------ step
     def step(self, v: View, now: float) -> Decision:
         """Read the inbox, update the memory, and decide this step's target, message and mode."""
+        self.now = now
+        if v.admitted and not self.was_admitted and self.protocol == "safe":
+            self.lock_k, self.lock_at = -1, now  # a newcomer takes part in no pass for a lock time
+        self.was_admitted = v.admitted
         for row in v.inbox.tolist():
             if row[0] < 0.5:
                 continue
@@ -305,8 +315,13 @@ class RobotProtocol:
         """How long a pass may take [s]: 2 N + 1 hops (out and back both ways)."""
         return (2 * self._capacity(v) + 1) * self.preset.hop_timeout
 
+    def _lock_time(self, v: View) -> float:
+        """How long a robot that starts or passes a token stays locked [s]: a pass, (2 N + 1) h,
+        and its grant's 2 h."""
+        return (2 * self._capacity(v) + 3) * self.preset.hop_timeout
+
     def _locked(self, v: View, now: float) -> bool:
-        return now - self.lock_at < (2 * self._capacity(v) + 3) * self.preset.hop_timeout
+        return now - self.lock_at < self._lock_time(v)
 
     def _reachable(self, v: View, uid: int) -> bool:
         """Whether ring neighbour `uid` is within radio range: its arc gap is (the chord is no
@@ -322,18 +337,41 @@ class RobotProtocol:
                 return True
         return False
 
-    def _answer(self, v: View, k: int, n: int, spare: int = 0) -> None:
-        """j's reply to k, first in the outbox, for n robots counted (n < 0: none): [1, 1] if
-        n + spare < N, [1, 0] if n >= N, else [0, 1] (busy). `spare` = 1 for a count in two
-        legs, which misses the robots between two gaps out of reach; anything but a grant
-        unlocks j."""
-        granted = 0 <= n and n + spare < self._capacity(v)
-        refused = n >= self._capacity(v)
-        self.outbox.appendleft(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=v.uid,
-                                       b0=granted or refused, b1=not refused))
+    def _answer(self, v: View, k: int, n: int, exact: bool = True) -> None:
+        """j's answer to k and to the requesters queued behind k, for n robots counted (n < 0:
+        none; `exact`: n is the ring's count, not only a lower bound). An exact n < N grants k
+        and then queued requesters while the ring stays below N and their grants arrive within
+        j's lock (`_grants_allowed`); n >= N refuses k (the queued get busy: they asked after
+        the count began); anything else is busy. Grants go first in the outbox; anything but a
+        grant unlocks j."""
+        cap = self._capacity(v)
+        places = cap - n if exact and n >= 0 else 0
+        refused = n >= cap
+        answers = [k] + self.queued
+        n_grants = min(len(answers), places, self._grants_allowed(v, n))
+        granted = n_grants > 0
+        for i, uid in enumerate(answers):
+            ok = i < n_grants
+            no = refused and i == 0
+            msg = Message(MsgType.REPLY, to=uid, uid_k=uid, uid_j=v.uid, b0=ok or no, b1=not no)
+            if ok or i == 0:
+                self.outbox.insert(i, msg)
+            else:
+                self.outbox.append(msg)
+        self.queued = []
         self.origin_at = None
         if not granted:
             self.lock_k, self.lock_at = -1, -1e9
+
+    def _grants_allowed(self, v: View, n: int) -> int:
+        """How many grants j may send now: the m-th leaves m - 1 steps after the first and
+        arrives within h, and the last must arrive while j's lock, taken when the pass began,
+        holds ((2 N + 3) h): the next pass then counts every newcomer."""
+        if n < 0:
+            return 0
+        hop = self.preset.hop_timeout
+        elapsed = self.now - self.lock_at
+        return max(int((self._lock_time(v) - elapsed) / hop + 1e-9), 0)
 
     def _safe_request(self, v: View, now: float, k: int) -> None:
         me = v.uid
@@ -341,10 +379,18 @@ class RobotProtocol:
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me))
             return
         if self._locked(v, now):
+            if (self.origin_at is not None and k != self.lock_k and k not in self.queued
+                    and len(self.queued) < self._capacity(v) - 1):
+                self.queued.append(k)  # answered from the running pass's count
+            else:
+                self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
+            return
+        ahead = int(v.ring_uid[0])
+        if ahead >= 0 and ahead == int(v.ring_uid[1]) and me > ahead:
+            # a ring of two: only the lower uid counts it, so its single grant is the only one
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
             return
         self.lock_k, self.lock_at = k, now
-        ahead = int(v.ring_uid[0])
         if ahead < 0 or ahead == me:
             self._answer(v, k, 1)
             return
@@ -359,13 +405,14 @@ class RobotProtocol:
         """Whether an arc gap [m] is below u_d (1 - gap_margin): the ring is not settled there."""
         return gap < v.spacing * (1.0 - self.preset.gap_margin)
 
-    def _two_leg_spare(self, v: View, n: int, tight: bool) -> int:
-        """Places a two-leg count of n keeps spare: 0 if the gaps it passed were all settled and
-        so long that a second gap out of reach (> the radio's range) cannot fit on the curve,
-        else 1 (robots between two such gaps are not counted)."""
+    def _two_leg_exact(self, v: View, n: int, tight: bool) -> bool:
+        """Whether a two-leg count of n is the ring's: the gaps it passed were all settled
+        (>= u_d (1 - gap_margin)) and so long that, with the two gaps out of reach (> R) that
+        ended its legs, and each gap allowed to have moved by GAP_DRIFT during the pass, they
+        exceed the curve's length: the two wide gaps are one, and nobody hides between them."""
         length = self._capacity(v) * v.spacing
-        settled = (n - 1) * v.spacing * (1.0 - self.preset.gap_margin)
-        return 0 if not tight and settled + 2.0 * self.comm_radius > length else 1
+        settled = (n - 1) * (v.spacing * (1.0 - self.preset.gap_margin) - GAP_DRIFT)
+        return not tight and settled + 2.0 * (self.comm_radius - GAP_DRIFT) > length
 
     def _second_leg(self, v: View, k: int, ahead_n: int, tight: bool) -> None:
         """The leg ahead ended after `ahead_n` robots (`tight`: it passed an unsettled gap):
@@ -376,7 +423,7 @@ class RobotProtocol:
             tight = tight or self._tight(v, float(v.ring_gap[1]))
             self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n, b1=tight))
         elif ahead_n > 0:  # the one wide gap is behind j: the robots counted ahead, and j
-            self._answer(v, k, 1 + ahead_n, spare=self._two_leg_spare(v, 1 + ahead_n, tight))
+            self._answer(v, k, 1 + ahead_n, exact=self._two_leg_exact(v, 1 + ahead_n, tight))
         elif behind == int(v.ring_uid[0]) and v.uid < behind:
             self._answer(v, k, 2)  # a ring of two out of each other's reach: the lower uid counts
         else:  # wide gaps on both sides: robots out of reach cannot be counted
@@ -393,7 +440,7 @@ class RobotProtocol:
             elif self.leg_rings < 0:
                 self._second_leg(v, k, hops, tight)
             else:
-                self._answer(v, k, 1 + hops, spare=self._two_leg_spare(v, 1 + hops, tight))
+                self._answer(v, k, 1 + hops, exact=self._two_leg_exact(v, 1 + hops, tight))
             return
         onward = ahead if sender == behind else (behind if sender == ahead else -1)
         if back:

@@ -25,7 +25,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.admission import BUSY_GIVE_UP
+from baselines.admission import BUSY_GIVE_UP, GAP_DRIFT
 
 TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
@@ -33,7 +33,7 @@ TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
 
 # columns of ProtocolState.ints
 (KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES, LOCK_K,
- ORIGIN, LEG_RINGS, BUSY_N) = range(13)
+ ORIGIN, LEG_RINGS, BUSY_N, WAS_ADMITTED) = range(14)
 # columns of ProtocolState.times [s]
 WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL = range(7)
 REFUSED, GAVE_UP = 1, 2
@@ -48,21 +48,23 @@ class ProtocolState:
     """The memory of every robot's admission protocol (`baselines.admission.RobotProtocol`) as
     arrays indexed by uid, for `protocol_step`.
 
-    ints (U, 13): known, waiting for a reply, its j, its curve, retry pending, outbox length,
-    passed entries, off_curve entries, reservations; safe: locked for, started that pass, ring
-    robots counted by its leg ahead, busy answers.
+    ints (U, 14): known, waiting for a reply, its j, its curve, retry pending, outbox length,
+    passed entries (safe: queued requesters), off_curve entries, reservations; safe: locked
+    for, started that pass, ring robots counted by its leg ahead, busy answers; admitted at the
+    last step.
     times (U, 7) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
     no request before (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
     safe, the robot gave it up after BUSY_GIVE_UP busy answers (GAVE_UP), else 0. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
-    passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0. off (U, F) with off_t (U, F) [s]:
+    passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0; protocol safe: (uid_k, 0) of the
+    requesters queued for the running pass (`RobotProtocol.queued`). off (U, F) with off_t (U, F) [s]:
     robots that replied "not on the curve". res (U, R, 4): reservations (uid_k, gap0 [m], ahead,
     until [s]). `RobotProtocol.originated` is not kept: it is written and expired, never read.
     The capacities Q, P, F, R grow when a robot could overflow one this step.
     """
 
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
-        self.ints = np.zeros((size, 13), dtype=np.int64)
+        self.ints = np.zeros((size, 14), dtype=np.int64)
         self.times = np.zeros((size, 7))
         self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.int8)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
@@ -154,18 +156,18 @@ def _send(outbox, ints, u, kind, to, k, j, b0, b1):
 
 
 @numba.njit(cache=True)
-def _send_front(outbox, ints, u, kind, to, k, j, b0, b1):
-    """`_send` to the front of the outbox (a safe-protocol answer overtakes queued messages)."""
+def _send_at(outbox, ints, u, pos, kind, to, k, j, b0, b1):
+    """`_send` to position pos of the outbox (a safe-protocol answer overtakes queued messages)."""
     n = ints[u, OUT_N]
-    for i in range(n, 0, -1):
+    for i in range(n, pos, -1):
         for c in range(6):
             outbox[u, i, c] = outbox[u, i - 1, c]
-    outbox[u, 0, 0] = kind
-    outbox[u, 0, 1] = to
-    outbox[u, 0, 2] = k
-    outbox[u, 0, 3] = j
-    outbox[u, 0, 4] = b0
-    outbox[u, 0, 5] = b1
+    outbox[u, pos, 0] = kind
+    outbox[u, pos, 1] = to
+    outbox[u, pos, 2] = k
+    outbox[u, pos, 3] = j
+    outbox[u, pos, 4] = b0
+    outbox[u, pos, 5] = b1
     ints[u, OUT_N] = n + 1
 
 
@@ -185,40 +187,53 @@ def _reachable(o, o_nb, n_nb, me, uid, comm_radius, ahead, gap_a, gap_b):
 
 
 @numba.njit(cache=True)
-def _answer(outbox, ints, times, u, k, me, n, n_cap, spare):
-    """RobotProtocol._answer: [1, 1] if n + spare < N, [1, 0] if n >= N, else [0, 1] (busy)."""
-    granted = 0 <= n and n + spare < n_cap
+def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, exact, now, hop):
+    """RobotProtocol._answer: grants to k and the queued requesters from an exact n < N (as many
+    as fit below N and arrive within j's lock), [1, 0] to k if n >= N, else [0, 1] (busy)."""
+    places = n_cap - n if (exact and n >= 0) else 0
     refused = n >= n_cap
-    _send_front(outbox, ints, u, MSG_REPLY, k, k, me, 1 if (granted or refused) else 0,
-                0 if refused else 1)
+    allowed = 0
+    if n >= 0:  # RobotProtocol._grants_allowed
+        allowed = max(int(((2 * n_cap + 3) * hop - (now - times[u, LOCK_AT])) / hop + 1e-9), 0)
+    n_queued = ints[u, N_PASSED]
+    n_grants = min(1 + n_queued, places, allowed)
+    _send_at(outbox, ints, u, 0, MSG_REPLY, k, k, me, 1 if (n_grants > 0 or refused) else 0,
+             0 if refused else 1)
+    for i in range(1, 1 + n_queued):
+        q = queue[u, i - 1, 0]
+        if i < n_grants:
+            _send_at(outbox, ints, u, i, MSG_REPLY, q, q, me, 1, 1)
+        else:
+            _send(outbox, ints, u, MSG_REPLY, q, q, me, 0, 1)
+    ints[u, N_PASSED] = 0
     ints[u, ORIGIN] = 0
-    if not granted:
+    if n_grants <= 0:
         ints[u, LOCK_K] = -1
         times[u, LOCK_AT] = -1e9
 
 
 @numba.njit(cache=True)
-def _two_leg_spare(n, tight, n_cap, spacing, margin, comm_radius):
-    """RobotProtocol._two_leg_spare."""
-    settled = (n - 1) * spacing * (1.0 - margin)
-    return 0 if (not tight) and settled + 2.0 * comm_radius > n_cap * spacing else 1
+def _two_leg_exact(n, tight, n_cap, spacing, margin, comm_radius):
+    """RobotProtocol._two_leg_exact."""
+    settled = (n - 1) * (spacing * (1.0 - margin) - GAP_DRIFT)
+    return (not tight) and settled + 2.0 * (comm_radius - GAP_DRIFT) > n_cap * spacing
 
 
 @numba.njit(cache=True)
-def _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, rings, tight, n_cap,
-                comm_radius, ahead, gap_a, gap_b, spacing, margin):
+def _second_leg(o, o_nb, n_nb, outbox, ints, times, queue, u, k, me, behind, rings, tight,
+                n_cap, comm_radius, ahead, gap_a, gap_b, spacing, margin, now, hop):
     """RobotProtocol._second_leg: count the robots behind after `rings` robots ahead."""
     ints[u, LEG_RINGS] = rings
     if _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a, gap_b):
         tight = tight or gap_b < spacing * (1.0 - margin)
         _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 1 if tight else 0)
     elif rings > 0:
-        _answer(outbox, ints, times, u, k, me, 1 + rings, n_cap,
-                _two_leg_spare(1 + rings, tight, n_cap, spacing, margin, comm_radius))
+        _answer(outbox, ints, times, queue, u, k, me, 1 + rings, n_cap,
+                _two_leg_exact(1 + rings, tight, n_cap, spacing, margin, comm_radius), now, hop)
     elif behind == ahead and me < behind:  # a ring of two out of reach: the lower uid counts
-        _answer(outbox, ints, times, u, k, me, 2, n_cap, 0)
+        _answer(outbox, ints, times, queue, u, k, me, 2, n_cap, True, now, hop)
     else:
-        _answer(outbox, ints, times, u, k, me, -1, n_cap, 0)
+        _answer(outbox, ints, times, queue, u, k, me, -1, n_cap, True, now, hop)
 
 
 @numba.njit(cache=True)
@@ -346,8 +361,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             times[u, BUSY_UNTIL] = -1e9
             t[LEG_RINGS] = -1
             refused[u, :] = 0
-        # each inbox message adds at most one entry to one list, a pass timeout one reply
-        if (t[OUT_N] + n_inbox + 1 > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
+        # each inbox message adds at most one entry to one list, a pass's end or timeout a
+        # reply to each queued requester and one more
+        if (t[OUT_N] + t[N_PASSED] + n_inbox + 1 > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
                 or t[N_RES] + n_inbox > cap):
             return r
         me = u
@@ -361,6 +377,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         ahead = np.int64(np.rint(np.float64(o[o_ring])))
         behind = np.int64(np.rint(np.float64(o[o_ring + 1])))
         n_cap = capacity[min(max(assigned, 0), capacity.shape[0] - 1)]  # N of the own curve
+        if safe and admitted and t[WAS_ADMITTED] == 0:  # a newcomer: no pass for a lock time
+            t[LOCK_K] = -1
+            times[u, LOCK_AT] = now
+        t[WAS_ADMITTED] = 1 if admitted else 0
         for b in range(n_inbox):
             q = o_inbox + 7 * b
             if np.float64(o[q]) < 0.5:
@@ -376,12 +396,26 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
                     continue
                 if now - times[u, LOCK_AT] < (2 * n_cap + 3) * hop:
+                    queued = False
+                    for i in range(t[N_PASSED]):
+                        if passed[u, i, 0] == k:
+                            queued = True
+                    if t[ORIGIN] != 0 and k != t[LOCK_K] and not queued and t[N_PASSED] < n_cap - 1:
+                        i = t[N_PASSED]
+                        passed[u, i, 0] = k
+                        passed[u, i, 1] = 0
+                        passed_t[u, i] = now
+                        t[N_PASSED] = i + 1
+                    else:
+                        _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 1)
+                    continue
+                if ahead >= 0 and ahead == behind and me > ahead:  # a ring of two: lower uid
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 1)
                     continue
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
                 if ahead < 0 or ahead == me:
-                    _answer(outbox, ints, times, u, k, me, 1, n_cap, 0)
+                    _answer(outbox, ints, times, passed, u, k, me, 1, n_cap, True, now, hop)
                     continue
                 t[ORIGIN] = 1
                 times[u, ORIGIN_AT] = now
@@ -390,22 +424,25 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                     _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0,
                           1 if gap_a < spacing * (1.0 - margin) else 0)
                 else:
-                    _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind, 0,
-                                False, n_cap, comm_radius, ahead, gap_a, gap_b, spacing, margin)
+                    _second_leg(o, o_nb, n_nb, outbox, ints, times, passed, u, k, me, behind, 0,
+                                False, n_cap, comm_radius, ahead, gap_a, gap_b, spacing, margin,
+                                now, hop)
             elif safe and kind == MSG_RING:  # RobotProtocol._safe_ring
                 if not admitted:
                     continue
                 if t[ORIGIN] != 0 and k == t[LOCK_K]:
                     if not b0:
                         n_seen = j + 1 if t[LEG_RINGS] < 0 and sender == behind else -1
-                        _answer(outbox, ints, times, u, k, me, n_seen, n_cap, 0)
+                        _answer(outbox, ints, times, passed, u, k, me, n_seen, n_cap, True, now,
+                                hop)
                     elif t[LEG_RINGS] < 0:
-                        _second_leg(o, o_nb, n_nb, outbox, ints, times, u, k, me, behind,
+                        _second_leg(o, o_nb, n_nb, outbox, ints, times, passed, u, k, me, behind,
                                     j, b1, n_cap, comm_radius, ahead, gap_a, gap_b, spacing,
-                                    margin)
+                                    margin, now, hop)
                     else:
-                        _answer(outbox, ints, times, u, k, me, 1 + j, n_cap,
-                                _two_leg_spare(1 + j, b1, n_cap, spacing, margin, comm_radius))
+                        _answer(outbox, ints, times, passed, u, k, me, 1 + j, n_cap,
+                                _two_leg_exact(1 + j, b1, n_cap, spacing, margin, comm_radius),
+                                now, hop)
                     continue
                 onward = ahead if sender == behind else (behind if sender == ahead else -1)
                 if b0:
@@ -530,7 +567,8 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1
         if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > (2 * n_cap + 1) * hop:
-            _answer(outbox, ints, times, u, t[LOCK_K], me, -1, n_cap, 0)  # busy: no token back
+            _answer(outbox, ints, times, passed, u, t[LOCK_K], me, -1, n_cap, True, now,
+                    hop)  # busy: no token back
         if admitted:
             refused[u, :] = 0
             t[WAITING] = 0

@@ -285,8 +285,10 @@ SHORT = get("epuck", protocol="short")
 
 
 def proto(preset=EPUCK, n_curves=2) -> RobotProtocol:
+    """A robot's protocol memory, admitted before the test begins if the view says so (a
+    newcomer's lock is tested on its own)."""
     return RobotProtocol(preset, n_curves, claim_tolerance=0.05, control_dt=0.05,
-                         capacities=(3,) * n_curves, comm_radius=0.5)
+                         capacities=(3,) * n_curves, comm_radius=0.5, was_admitted=True)
 
 
 def msg(d):
@@ -418,7 +420,7 @@ def test_safe_protocol_counts_the_ring_with_a_token():
     d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
     assert msg(d) == (MsgType.RING, 1, 9, 0, False, False)
     d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), 0.05)
-    assert msg(d) == (MsgType.REPLY, 8, 8, 5, False, True)  # locked: busy
+    assert d.message.type == MsgType.NONE and j.queued == [8]  # answered from the same count
     d = i.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.05)
     assert msg(d) == (MsgType.RING, 2, 9, 1, False, False)
     d = i.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 7, 0, 0, 0)]), 0.1)
@@ -426,6 +428,52 @@ def test_safe_protocol_counts_the_ring_with_a_token():
     d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.RING, 2, 9, 2, 0, 0)]), 0.15)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)
     assert j.lock_k == -1  # a refusal unlocks j
+    d = j.step(view(uid=5, ring=(1, 2)), 0.2)
+    assert msg(d) == (MsgType.REPLY, 8, 8, 5, False, True)  # queued after the count began: busy
+
+
+def test_safe_protocol_grants_queued_requesters_from_one_loop_count():
+    """A loop count of 3 with N = 5 grants k = 9 and the queued 8; with N = 4 only k = 9, and
+    the queued 8 is told busy."""
+    for n_cap, answers in ((5, [(8, True, True)]), (4, [(8, False, True)])):
+        j = proto()
+        j.capacities = (n_cap, n_cap)
+        j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+        j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), 0.05)
+        d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.RING, 2, 9, 2, 0, 0)]), 0.15)
+        assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+        for uid, b0, b1 in answers:
+            d = j.step(view(uid=5, ring=(1, 2)), 0.2)
+            assert msg(d) == (MsgType.REPLY, uid, uid, 5, b0, b1)
+        assert j.lock_k == 9 and j.queued == []
+
+
+def test_safe_protocol_never_grants_on_a_two_leg_count_it_cannot_prove_exact():
+    """Two legs count 3 robots (N = 8): (3 - 1) settled gaps and two gaps out of reach fit on
+    the curve twice over, so a second gap out of reach could hide robots: the answer is busy,
+    not a grant (the old rule granted it, keeping one place spare)."""
+    j = proto()
+    j.capacities = (8, 8)
+    j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
+    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 2, 1, 0)]), 0.2)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
+
+
+def test_safe_newcomer_takes_part_in_no_pass_for_a_lock_time():
+    """A robot that has just been admitted drops a token and answers a request busy for
+    (2 N + 3) h, so no pass counts the ring before every grant of the pass that admitted it
+    has arrived."""
+    p = RobotProtocol(EPUCK, 2, claim_tolerance=0.05, control_dt=0.05, capacities=(3, 3),
+                      comm_radius=0.5)
+    p.step(view(uid=1, admitted=False, distance=0.15), 0.0)
+    d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.05)
+    assert d.message.type == MsgType.NONE
+    lock = (2 * 3 + 3) * EPUCK.hop_timeout
+    d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), 0.05 + lock - 0.01)
+    assert msg(d) == (MsgType.REPLY, 8, 8, 1, False, True)
+    d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 7, 0, 0, 0)]), 0.05 + lock + 0.01)
+    assert msg(d) == (MsgType.RING, 2, 7, 1, False, False)
 
 
 def test_safe_protocol_turns_back_at_a_gap_out_of_reach_and_counts_both_legs():
@@ -568,6 +616,8 @@ def test_safe_protocol_counts_a_ring_of_two_out_of_reach_by_the_lower_uid():
     d = high.step(view(uid=6, ring=(2, 2), gaps=wide, inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]),
                   0.0)
     assert msg(d) == (MsgType.REPLY, 8, 8, 6, False, True)
+    d = high.step(view(uid=6, ring=(2, 2), inbox=[(MsgType.REQUEST, 7, 7, -1, 0, 0)]), 1.0)
+    assert msg(d) == (MsgType.REPLY, 7, 7, 6, False, True)  # busy even with robot 2 in reach
     # a ring of three out of reach (robots ahead and behind differ): nobody can count it
     other = proto()
     d = other.step(view(uid=2, ring=(6, 7), gaps=wide,

@@ -44,6 +44,8 @@ CASES = {
          "schedule": [{"t": 8, "remove": 2}, {"t": 10, "add": 3}, {"t": 16, "remove": 2},
                       {"t": 18, "add": 2}]},
         "epuck", 2, 600),
+    "safe protocol, a circle filling up (requesters queued for one count)": (
+        {"curves": "circle", "n_robots": 13, "protocol": "safe"}, "epuck", 7, 600),
     "circle full, joins and leaves": (
         {"curves": "circle", "n_robots": 12,
          "schedule": [{"t": 3, "add": 2}, {"t": 6, "remove": 2}, {"t": 9, "add": 1}]},

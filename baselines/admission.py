@@ -402,35 +402,40 @@ class RobotProtocol:
             self._second_leg(v, k, 0, False)
 
     def _tight(self, v: View, gap: float) -> bool:
-        """Whether an arc gap [m] is below u_d (1 - gap_margin): the ring is not settled there."""
-        return gap < v.spacing * (1.0 - self.preset.gap_margin)
+        """Whether an arc gap [m] is below `settled` u_d: the ring is not settled there."""
+        return gap < v.spacing * self.preset.settled
 
-    def _two_leg_exact(self, v: View, n: int, tight: bool) -> bool:
-        """Whether a two-leg count of n is the ring's: the gaps it passed were all settled
-        (>= u_d (1 - gap_margin)) and so long that, with the two gaps out of reach (> R) that
-        ended its legs, and each gap allowed to have moved by GAP_DRIFT during the pass, they
-        exceed the curve's length: the two wide gaps are one, and nobody hides between them."""
+    def _one_wide_gap(self, v: View, gaps: int, tight: bool, wide: float) -> bool:
+        """Whether the ring has no gap out of reach besides `wide` [m], the one that ends the
+        count here: the `gaps` gaps the token crossed were all settled (not `tight`: each at
+        least `settled` u_d), and with `wide` and any second gap out of reach (> R) they
+        would exceed the curve's length N u_d, each gap allowed GAP_DRIFT of motion during the
+        pass. Then the two legs met at `wide` and their count is the ring's."""
         length = self._capacity(v) * v.spacing
-        settled = (n - 1) * (v.spacing * (1.0 - self.preset.gap_margin) - GAP_DRIFT)
-        return not tight and settled + 2.0 * (self.comm_radius - GAP_DRIFT) > length
+        crossed = gaps * (v.spacing * self.preset.settled - GAP_DRIFT)
+        return not tight and crossed + (wide - GAP_DRIFT) + (self.comm_radius - GAP_DRIFT) > length
 
     def _second_leg(self, v: View, k: int, ahead_n: int, tight: bool) -> None:
-        """The leg ahead ended after `ahead_n` robots (`tight`: it passed an unsettled gap):
+        """The leg ahead ended after `ahead_n` robots (`tight`: it crossed an unsettled gap):
         count the robots behind."""
         self.leg_rings = ahead_n
         behind = int(v.ring_uid[1])
         if self._reachable(v, behind):
             tight = tight or self._tight(v, float(v.ring_gap[1]))
             self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n, b1=tight))
-        elif ahead_n > 0:  # the one wide gap is behind j: the robots counted ahead, and j
-            self._answer(v, k, 1 + ahead_n, exact=self._two_leg_exact(v, 1 + ahead_n, tight))
+        elif ahead_n > 0:  # j ends the leg behind: the robots counted ahead, and j
+            self._answer(v, k, 1 + ahead_n,
+                         exact=self._one_wide_gap(v, ahead_n, tight, float(v.ring_gap[1])))
         elif behind == int(v.ring_uid[0]) and v.uid < behind:
             self._answer(v, k, 2)  # a ring of two out of each other's reach: the lower uid counts
         else:  # wide gaps on both sides: robots out of reach cannot be counted
             self._answer(v, k, -1)
 
     def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int, back: bool,
-                   tight: bool) -> None:
+                   flag: bool) -> None:
+        """A token; `flag` (b1): on its way out, it crossed an unsettled gap; on its way back
+        from the leg ahead, the same; from the leg behind, the count is exact (`_one_wide_gap`
+        at the robot that turned it)."""
         if not v.admitted:
             return
         ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
@@ -438,26 +443,29 @@ class RobotProtocol:
             if not back:  # round the whole ring ahead: hops + 1 robots (else the ring changed)
                 self._answer(v, k, hops + 1 if self.leg_rings < 0 and sender == behind else -1)
             elif self.leg_rings < 0:
-                self._second_leg(v, k, hops, tight)
+                self._second_leg(v, k, hops, flag)
             else:
-                self._answer(v, k, 1 + hops, exact=self._two_leg_exact(v, 1 + hops, tight))
+                self._answer(v, k, 1 + hops, exact=flag)
             return
         onward = ahead if sender == behind else (behind if sender == ahead else -1)
         if back:
             if k == self.lock_k and onward >= 0:
                 self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops, b0=True,
-                                   b1=tight))
+                                   b1=flag))
             return
         if self._locked(v, now) or onward < 0:
             return
         self.lock_k, self.lock_at = k, now
+        gap = float(v.ring_gap[0] if onward == ahead else v.ring_gap[1])
         if self._reachable(v, onward):
-            gap = float(v.ring_gap[0] if onward == ahead else v.ring_gap[1])
             self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1,
-                               b1=tight or self._tight(v, gap)))
-        else:  # the end of this leg: back to j
+                               b1=flag or self._tight(v, gap)))
+        elif onward == ahead:  # the end of the leg ahead: back to j, still `tight`
             self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True,
-                               b1=tight))
+                               b1=flag))
+        else:  # the end of the leg behind: back to j with the count's proof
+            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True,
+                               b1=self._one_wide_gap(v, hops + 1, flag, gap)))
 
     def _back_to(self, v: View, j: int, behind: int) -> int:
         """Where a message with m = 1 goes: straight to j when j is in this robot's neighbour

@@ -1,11 +1,13 @@
 """Admission without the referee: over-grants, false refusals, messages and liveness per protocol.
 
-    python -m benchmarks.admission                  # both tables, 100 episodes per protocol
-    python -m benchmarks.admission --episodes 20 --radio-episodes 10 --horizon-episodes 0
+    python -m benchmarks.admission                  # all tables, 100 episodes per protocol
+    python -m benchmarks.admission --episodes 20 --bridged-episodes 10 --radio-episodes 10 \
+        --horizon-episodes 0
 
 Scenario (seeded, referee off): two disjoint circles of capacities N = 5 and 4, 12 robots at
 reset, two random leavers at 8 s and 3 simultaneous joiners at 10 s, 2 more leavers at 16 s and
-2 joiners at 18 s; 30 s episodes. Definitions (`docs/admission.md`):
+2 joiners at 18 s; 30 s episodes; the radio's range 0.5 m (the env's default: many sparse rings
+have gaps it does not bridge) and 0.8 m (every gap bridged). Definitions (`docs/admission.md`):
 
 over-grant
     an admission (reply [1, 1] or claim) after which its curve holds more than N robots;
@@ -69,11 +71,14 @@ class Tally:
 
 
 def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay: int = 0,
-            referee: bool = False, seconds: float = SECONDS) -> None:
-    """Run one seeded episode of the scenario and add its figures to `tally`."""
+            referee: bool = False, seconds: float = SECONDS,
+            comm_radius: float | None = None) -> None:
+    """Run one seeded episode of the scenario and add its figures to `tally` (`comm_radius`
+    [m]: the env's default unless given)."""
+    radio = {} if comm_radius is None else {"comm_radius": comm_radius}
     env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, schedule=SCHEDULE,
                            max_cycles=round(seconds / 0.05), protocol=env_protocol(protocol),
-                           referee=referee, message_loss=loss, message_delay=delay)
+                           referee=referee, message_loss=loss, message_delay=delay, **radio)
     # a hop takes the radio's delay plus the step the robot reads it in
     preset = get("epuck", protocol=protocol, hop_timeout=0.05 * (delay + 1))
     policy = ReferencePolicy(env, preset)
@@ -126,13 +131,20 @@ def env_protocol(protocol: str) -> str:
     return "safe" if protocol == "safe" else "paper"
 
 
-def rates(episodes: int, seed0: int = 0) -> list[tuple]:
+BRIDGED = 0.8
+"""a radio range [m] beyond both circles' diameters (0.7 and 0.6 m): every ring gap is bridged,
+the assumption under which protocol 'safe' can always count (`docs/admission.md`)"""
+
+
+def rates(episodes: int, bridged_episodes: int, seed0: int = 0) -> list[tuple]:
     rows = []
-    for protocol in ("safe", "paper"):
+    for protocol, radius in (("safe", None), ("paper", None), ("safe", BRIDGED),
+                             ("paper", BRIDGED)):
         t = Tally()
-        for seed in range(seed0, seed0 + episodes):
-            episode(seed, protocol, t)
-        rows.append((protocol, t))
+        for seed in range(seed0, seed0 + (episodes if radius is None else bridged_episodes)):
+            episode(seed, protocol, t, comm_radius=radius)
+        if t.episodes:
+            rows.append((protocol, radius, t))
     return rows
 
 
@@ -164,21 +176,26 @@ def _mean(x) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100, help="episodes per protocol")
+    parser.add_argument("--bridged-episodes", type=int, default=20,
+                        help=f"episodes per protocol with the radio's range {BRIDGED} m")
     parser.add_argument("--radio-episodes", type=int, default=20,
                         help="episodes per (loss, delay) setting of the safe protocol")
     parser.add_argument("--horizon-episodes", type=int, default=20,
                         help="episodes per episode length (30, 60, 120 s) of the safe protocol")
     args = parser.parse_args()
-    if args.episodes < 1 or args.radio_episodes < 0 or args.horizon_episodes < 0:
-        raise ValueError("--episodes must be >= 1, --radio-episodes and --horizon-episodes >= 0")
+    if min(args.episodes, args.bridged_episodes, args.radio_episodes, args.horizon_episodes) < 0:
+        raise ValueError("--episodes, --bridged-episodes, --radio-episodes and "
+                         "--horizon-episodes must be >= 0")
     t0 = time.perf_counter()
     print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
           "joins and leaves\n")
-    print("| protocol | episodes | episodes over N | over-grants / admissions | "
+    print("| protocol | radio range [m] | episodes | episodes over N | over-grants / admissions | "
           "false refusals / refusals | max msgs / 2n | undecided / robots |")
-    print("|---|---|---|---|---|---|---|")
-    for protocol, t in rates(args.episodes):
-        print(f"| {protocol} | {t.episodes} | {t.episodes_over} | {t.over_grants} / {t.admissions} "
+    print("|---|---|---|---|---|---|---|---|")
+    for protocol, radius, t in rates(args.episodes, args.bridged_episodes):
+        rng = "0.5" if radius is None else f"{radius}"
+        print(f"| {protocol} | {rng} | {t.episodes} | {t.episodes_over} "
+              f"| {t.over_grants} / {t.admissions} "
               f"| {t.false_refusals} / {t.refusals} | {max(t.ratios, default=0):.2f} "
               f"| {t.undecided} / {t.robots} |")
     if args.radio_episodes:

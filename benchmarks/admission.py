@@ -74,8 +74,9 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
             referee: bool = False, seconds: float = SECONDS,
             comm_radius: float | None = None) -> None:
     """Run one seeded episode of the scenario and add its figures to `tally` (`comm_radius`
-    [m]: the env's default unless given)."""
-    radio = {} if comm_radius is None else {"comm_radius": comm_radius}
+    [m]: the radio's and the sensors' range, the env's default unless given)."""
+    radio = {} if comm_radius is None else {"comm_radius": comm_radius,
+                                            "sensing_radius": comm_radius}
     env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, schedule=SCHEDULE,
                            max_cycles=round(seconds / 0.05), protocol=env_protocol(protocol),
                            referee=referee, message_loss=loss, message_delay=delay, **radio)
@@ -132,8 +133,8 @@ def env_protocol(protocol: str) -> str:
 
 
 BRIDGED = 0.8
-"""a radio range [m] beyond both circles' diameters (0.7 and 0.6 m): every ring gap is bridged,
-the assumption under which protocol 'safe' can always count (`docs/admission.md`)"""
+"""a radio and sensing range [m] beyond both circles' diameters (0.7 and 0.6 m): every ring gap
+is bridged, so every pass is a loop (`docs/admission.md`, "Liveness")"""
 
 
 def rates(episodes: int, bridged_episodes: int, seed0: int = 0) -> list[tuple]:

@@ -86,9 +86,6 @@ BUSY_GIVE_UP = 5
 """protocol 'safe': after this many busy answers a requester treats the curve as refused by
 itself (not by the curve: no refused flag) and tries the next one; when no curve is left that
 has not refused it, it asks the first one it gave up again; `retry_after` clears it"""
-GAP_DRIFT = 0.01
-"""protocol 'safe': the most an arc gap between ring neighbours may change during one pass [m]
-(assumption 4 of `docs/admission.md`; the two-leg test allows for it)"""
 TRACK, APPROACH, HOLD, CLEAR, STOP = "track", "approach", "hold", "clear", "stop"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
 standoff; move away from every curve; stand still"""
@@ -217,7 +214,7 @@ class RobotProtocol:
                 (self._safe_request if safe else self._on_request)(v, now, k)
             elif kind == MsgType.RING:
                 if safe:
-                    self._safe_ring(v, now, sender, k, j, b0, b1)
+                    self._safe_ring(v, now, sender, k, j, b0)
                 else:
                     self._on_ring(v, now, k, j, b0)
             elif kind == MsgType.REPLY:
@@ -316,12 +313,18 @@ class RobotProtocol:
         return (2 * self._capacity(v) + 1) * self.preset.hop_timeout
 
     def _lock_time(self, v: View) -> float:
-        """How long a robot that starts or passes a token stays locked [s]: a pass, (2 N + 1) h,
-        and its grant's 2 h."""
-        return (2 * self._capacity(v) + 3) * self.preset.hop_timeout
+        """How long a robot that starts or passes a token stays locked [s]: (N + 2) h, a loop of
+        at most N hops and its grants (`_grants_allowed`: a pass that grants ends, and its
+        grants arrive, within this time of its start)."""
+        return (self._capacity(v) + 2) * self.preset.hop_timeout
 
-    def _locked(self, v: View, now: float) -> bool:
-        return now - self.lock_at < self._lock_time(v)
+    def _locked(self, v: View, now: float, k: int = -1) -> bool:
+        """Whether this robot takes part in no other pass now: its own pass runs, or it started
+        or passed one within the lock time; a token of attempt `k` that it already passed is
+        dropped for as long as that pass may run (counted robots are distinct)."""
+        held = now - self.lock_at
+        return (self.origin_at is not None or held < self._lock_time(v)
+                or (k >= 0 and k == self.lock_k and held < self._pass_time(v)))
 
     def _reachable(self, v: View, uid: int) -> bool:
         """Whether ring neighbour `uid` is within radio range: its arc gap is (the chord is no
@@ -396,46 +399,26 @@ class RobotProtocol:
             return
         self.origin_at, self.leg_rings = now, -1
         if self._reachable(v, ahead):
-            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0,
-                               b1=self._tight(v, float(v.ring_gap[0]))))
+            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))
         else:
-            self._second_leg(v, k, 0, False)
+            self._second_leg(v, k, 0)
 
-    def _tight(self, v: View, gap: float) -> bool:
-        """Whether an arc gap [m] is below `settled` u_d: the ring is not settled there."""
-        return gap < v.spacing * self.preset.settled
-
-    def _one_wide_gap(self, v: View, gaps: int, tight: bool, wide: float) -> bool:
-        """Whether the ring has no gap out of reach besides `wide` [m], the one that ends the
-        count here: the `gaps` gaps the token crossed were all settled (not `tight`: each at
-        least `settled` u_d), and with `wide` and any second gap out of reach (> R) they
-        would exceed the curve's length N u_d, each gap allowed GAP_DRIFT of motion during the
-        pass. Then the two legs met at `wide` and their count is the ring's."""
-        length = self._capacity(v) * v.spacing
-        crossed = gaps * (v.spacing * self.preset.settled - GAP_DRIFT)
-        return not tight and crossed + (wide - GAP_DRIFT) + (self.comm_radius - GAP_DRIFT) > length
-
-    def _second_leg(self, v: View, k: int, ahead_n: int, tight: bool) -> None:
-        """The leg ahead ended after `ahead_n` robots (`tight`: it crossed an unsettled gap):
-        count the robots behind."""
+    def _second_leg(self, v: View, k: int, ahead_n: int) -> None:
+        """The leg ahead ended after `ahead_n` robots: count the robots behind. A count in two
+        legs is only a lower bound (robots between two gaps out of reach are missed): it can
+        refuse, never grant."""
         self.leg_rings = ahead_n
         behind = int(v.ring_uid[1])
         if self._reachable(v, behind):
-            tight = tight or self._tight(v, float(v.ring_gap[1]))
-            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n, b1=tight))
+            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n))
         elif ahead_n > 0:  # j ends the leg behind: the robots counted ahead, and j
-            self._answer(v, k, 1 + ahead_n,
-                         exact=self._one_wide_gap(v, ahead_n, tight, float(v.ring_gap[1])))
+            self._answer(v, k, 1 + ahead_n, exact=False)
         elif behind == int(v.ring_uid[0]) and v.uid < behind:
             self._answer(v, k, 2)  # a ring of two out of each other's reach: the lower uid counts
         else:  # wide gaps on both sides: robots out of reach cannot be counted
             self._answer(v, k, -1)
 
-    def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int, back: bool,
-                   flag: bool) -> None:
-        """A token; `flag` (b1): on its way out, it crossed an unsettled gap; on its way back
-        from the leg ahead, the same; from the leg behind, the count is exact (`_one_wide_gap`
-        at the robot that turned it)."""
+    def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int, back: bool) -> None:
         if not v.admitted:
             return
         ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
@@ -443,29 +426,22 @@ class RobotProtocol:
             if not back:  # round the whole ring ahead: hops + 1 robots (else the ring changed)
                 self._answer(v, k, hops + 1 if self.leg_rings < 0 and sender == behind else -1)
             elif self.leg_rings < 0:
-                self._second_leg(v, k, hops, flag)
+                self._second_leg(v, k, hops)
             else:
-                self._answer(v, k, 1 + hops, exact=flag)
+                self._answer(v, k, 1 + hops, exact=False)
             return
         onward = ahead if sender == behind else (behind if sender == ahead else -1)
         if back:
             if k == self.lock_k and onward >= 0:
-                self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops, b0=True,
-                                   b1=flag))
+                self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops, b0=True))
             return
-        if self._locked(v, now) or onward < 0:
+        if self._locked(v, now, k) or onward < 0:
             return
         self.lock_k, self.lock_at = k, now
-        gap = float(v.ring_gap[0] if onward == ahead else v.ring_gap[1])
         if self._reachable(v, onward):
-            self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1,
-                               b1=flag or self._tight(v, gap)))
-        elif onward == ahead:  # the end of the leg ahead: back to j, still `tight`
-            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True,
-                               b1=flag))
-        else:  # the end of the leg behind: back to j with the count's proof
-            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True,
-                               b1=self._one_wide_gap(v, hops + 1, flag, gap)))
+            self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1))
+        else:  # the end of this leg: back to j
+            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True))
 
     def _back_to(self, v: View, j: int, behind: int) -> int:
         """Where a message with m = 1 goes: straight to j when j is in this robot's neighbour

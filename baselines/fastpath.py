@@ -25,7 +25,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.admission import BUSY_GIVE_UP, GAP_DRIFT
+from baselines.admission import BUSY_GIVE_UP
 
 TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
@@ -113,7 +113,7 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
 (F_K, F_K_U, F_K_R, F_B, F_OMEGA, F_D_S, F_YIELD, F_STANDOFF, F_CLEAR_DISTANCE, F_LOOKAHEAD,
  F_NOMINAL_SPEED, F_TOP_SPEED, F_DT, F_MAX_SPEED, F_MAX_OMEGA, F_HALF_AXLE, F_MAX_ACCEL,
  F_CLAIM_TOLERANCE, F_GAP_MARGIN, F_REPLY_TIMEOUT, F_RESERVE_TIMEOUT, F_CLAIM_RETRY,
- F_REQUEST_RANGE, F_RETRY_AFTER, F_HOP_TIMEOUT, F_COMM_RADIUS, F_SETTLED) = range(27)
+ F_REQUEST_RANGE, F_RETRY_AFTER, F_HOP_TIMEOUT, F_COMM_RADIUS) = range(26)
 
 
 def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
@@ -136,7 +136,7 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
         p.lookahead, policy.nominal_speed, policy.top_speed, policy.dt, robot.max_speed,
         robot.max_omega, 0.5 * robot.axle_length, robot.max_accel, policy.claim_tolerance,
         p.gap_margin, p.reply_timeout, p.reserve_timeout, p.claim_retry, p.request_range,
-        p.retry_after, p.hop_timeout, policy.comm_radius, p.settled], dtype=np.float64)
+        p.retry_after, p.hop_timeout, policy.comm_radius], dtype=np.float64)
     codec = policy.codec
     bins = np.concatenate((codec.bin_centres(codec.n_curves + 1),
                            codec.bin_centres(codec.max_robots + 1)))
@@ -194,7 +194,7 @@ def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, exact, now, hop):
     refused = n >= n_cap
     allowed = 0
     if n >= 0:  # RobotProtocol._grants_allowed
-        allowed = max(int(((2 * n_cap + 3) * hop - (now - times[u, LOCK_AT])) / hop + 1e-9), 0)
+        allowed = max(int(((n_cap + 2) * hop - (now - times[u, LOCK_AT])) / hop + 1e-9), 0)
     n_queued = ints[u, N_PASSED]
     n_grants = min(1 + n_queued, places, allowed)
     _send_at(outbox, ints, u, 0, MSG_REPLY, k, k, me, 1 if (n_grants > 0 or refused) else 0,
@@ -213,25 +213,15 @@ def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, exact, now, hop):
 
 
 @numba.njit(cache=True)
-def _one_wide_gap(gaps, tight, wide, n_cap, spacing, settled, comm_radius):
-    """RobotProtocol._one_wide_gap: no gap out of reach but `wide` [m], so the count is exact."""
-    crossed = gaps * (spacing * settled - GAP_DRIFT)
-    return (not tight) and (crossed + (wide - GAP_DRIFT) + (comm_radius - GAP_DRIFT)
-                            > n_cap * spacing)
-
-
-@numba.njit(cache=True)
-def _second_leg(o, o_nb, n_nb, outbox, ints, times, queue, u, k, me, behind, rings, tight,
-                n_cap, comm_radius, ahead, gap_a, gap_b, spacing, settled, now, hop):
-    """RobotProtocol._second_leg: count the robots behind after `rings` robots ahead."""
+def _second_leg(o, o_nb, n_nb, outbox, ints, times, queue, u, k, me, behind, rings, n_cap,
+                comm_radius, ahead, gap_a, gap_b, now, hop):
+    """RobotProtocol._second_leg: count the robots behind after `rings` robots ahead (a lower
+    bound: it can refuse, never grant)."""
     ints[u, LEG_RINGS] = rings
     if _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a, gap_b):
-        tight = tight or gap_b < spacing * settled
-        _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 1 if tight else 0)
+        _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 0)
     elif rings > 0:
-        _answer(outbox, ints, times, queue, u, k, me, 1 + rings, n_cap,
-                _one_wide_gap(rings, tight, gap_b, n_cap, spacing, settled, comm_radius), now,
-                hop)
+        _answer(outbox, ints, times, queue, u, k, me, 1 + rings, n_cap, False, now, hop)
     elif behind == ahead and me < behind:  # a ring of two out of reach: the lower uid counts
         _answer(outbox, ints, times, queue, u, k, me, 2, n_cap, True, now, hop)
     else:
@@ -334,7 +324,6 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
     safe = icfg[C_PROTOCOL] == 2
     hop = fcfg[F_HOP_TIMEOUT]
     comm_radius = fcfg[F_COMM_RADIUS]
-    settled = fcfg[F_SETTLED]
     if start == 0:  # robots gone since the last step: forget them
         for r in range(n):
             if uids[r] < 0 or uids[r] >= ints.shape[0]:
@@ -398,7 +387,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 if not admitted or abs(distance) > claim_tol:
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
                     continue
-                if now - times[u, LOCK_AT] < (2 * n_cap + 3) * hop:
+                if t[ORIGIN] != 0 or now - times[u, LOCK_AT] < (n_cap + 2) * hop:
                     queued = False
                     for i in range(t[N_PASSED]):
                         if passed[u, i, 0] == k:
@@ -424,12 +413,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 times[u, ORIGIN_AT] = now
                 t[LEG_RINGS] = -1
                 if _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
-                    _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0,
-                          1 if gap_a < spacing * settled else 0)
+                    _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
                 else:
                     _second_leg(o, o_nb, n_nb, outbox, ints, times, passed, u, k, me, behind, 0,
-                                False, n_cap, comm_radius, ahead, gap_a, gap_b, spacing, settled,
-                                now, hop)
+                                n_cap, comm_radius, ahead, gap_a, gap_b, now, hop)
             elif safe and kind == MSG_RING:  # RobotProtocol._safe_ring
                 if not admitted:
                     continue
@@ -440,30 +427,27 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                                 hop)
                     elif t[LEG_RINGS] < 0:
                         _second_leg(o, o_nb, n_nb, outbox, ints, times, passed, u, k, me, behind,
-                                    j, b1, n_cap, comm_radius, ahead, gap_a, gap_b, spacing,
-                                    settled, now, hop)
+                                    j, n_cap, comm_radius, ahead, gap_a, gap_b, now, hop)
                     else:
-                        _answer(outbox, ints, times, passed, u, k, me, 1 + j, n_cap, b1, now,
+                        _answer(outbox, ints, times, passed, u, k, me, 1 + j, n_cap, False, now,
                                 hop)
                     continue
                 onward = ahead if sender == behind else (behind if sender == ahead else -1)
                 if b0:
                     if k == t[LOCK_K] and onward >= 0:
-                        _send(outbox, ints, u, MSG_RING, onward, k, j, 1, 1 if b1 else 0)
+                        _send(outbox, ints, u, MSG_RING, onward, k, j, 1, 0)
                     continue
-                if now - times[u, LOCK_AT] < (2 * n_cap + 3) * hop or onward < 0:
+                held = now - times[u, LOCK_AT]  # RobotProtocol._locked(v, now, k)
+                if (t[ORIGIN] != 0 or held < (n_cap + 2) * hop
+                        or (k >= 0 and k == t[LOCK_K] and held < (2 * n_cap + 1) * hop)
+                        or onward < 0):
                     continue
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
-                gap = gap_a if onward == ahead else gap_b
                 if _reachable(o, o_nb, n_nb, me, onward, comm_radius, ahead, gap_a, gap_b):
-                    tight = b1 or gap < spacing * settled
-                    _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 0, 1 if tight else 0)
-                elif onward == ahead:  # the end of the leg ahead: back, still `tight`
-                    _send(outbox, ints, u, MSG_RING, sender, k, j + 1, 1, 1 if b1 else 0)
-                else:  # the end of the leg behind: back with the count's proof
-                    proof = _one_wide_gap(j + 1, b1, gap, n_cap, spacing, settled, comm_radius)
-                    _send(outbox, ints, u, MSG_RING, sender, k, j + 1, 1, 1 if proof else 0)
+                    _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 0, 0)
+                else:  # the end of this leg: back to j
+                    _send(outbox, ints, u, MSG_RING, sender, k, j + 1, 1, 0)
             elif kind == MSG_REQUEST:  # Algorithm 1
                 if not admitted or abs(distance) > claim_tol:
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)

@@ -76,9 +76,6 @@ class Preset:
     a pass of a ring of N may take (N + 1) hops, a robot that passed it stays locked (N + 3)"""
     gap_margin: float = 0.03
     """a gap counts as free only if larger than u_d * (1 + gap_margin)"""
-    settled: float = 0.85
-    """protocol 'safe': a gap a token crosses counts as settled if at least settled * u_d; a
-    two-leg count is exact only if its gaps are (`RobotProtocol._one_wide_gap`)"""
     reply_timeout: float = 4.0
     """a requester gives up waiting for a reply after this long [s]"""
     reserve_timeout: float = 20.0
@@ -104,8 +101,6 @@ class Preset:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if self.paper_variant not in ("paper", "short"):
             raise ValueError(f"paper_variant must be 'paper' or 'short', got {self.paper_variant!r}")
-        if not (isinstance(self.settled, (int, float)) and 0.0 < self.settled <= 1.0):
-            raise ValueError(f"Preset.settled must be in (0, 1], got {self.settled!r}")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in ("name", "law", "implicit_field", "dynamics", "omega_unit", "paper_variant",

@@ -68,6 +68,9 @@ class Tally:
     ratios: list = field(default_factory=list)
     waits: list = field(default_factory=list)
     overrides: int = 0
+    drift: float = 0.0
+    """the largest change of a robot's arc gap ahead [m] over a lock time ((2 N + 3) h), its
+    robot ahead the same at both ends: assumption 4's GAP_DRIFT must bound it"""
 
 
 def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay: int = 0,
@@ -89,8 +92,16 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
     loads = [np.zeros(len(caps), dtype=np.int64)]  # robots per curve after each step
     first_seen: dict[int, int] = {int(s): 0 for s in env.record.slots}
     admitted_at: dict[int, int] = {}
+    lock_steps = (2 * int(np.max(caps)) + 3) * (delay + 1)  # a lock time [control steps]
+    lay = env.layout
+    gaps: dict[int, list] = {}  # slot -> [(step, uid ahead, gap ahead)] while admitted
     while env.agents:
         obs, *_ = env.step(policy(obs))
+        for agent, o in obs.items():
+            status = o[lay["status"]]
+            if status[0] > 0.5:
+                gaps.setdefault(int(round(status[1])), []).append(
+                    (env._cycle, int(round(o[lay["ring_uid"]][0])), float(o[lay["ring_gap"]][0])))
         rec = env.record
         a = rec.assigned
         loads.append(np.bincount(a[a >= 0], minlength=len(caps)))
@@ -124,6 +135,12 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
     dt = env.cfg.control_dt
     tally.waits += [(admitted_at[s] - first_seen[s]) * dt for s in admitted_at]
     tally.overrides += env.message_counters.referee_overrides
+    for series in gaps.values():
+        at = {step: (uid, gap) for step, uid, gap in series}
+        for step, uid, gap in series:
+            later = at.get(step + lock_steps)
+            if later is not None and later[0] == uid >= 0:
+                tally.drift = max(tally.drift, abs(later[1] - gap))
     env.close()
 
 
@@ -191,23 +208,23 @@ def main() -> None:
     print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
           "joins and leaves\n")
     print("| protocol | radio range [m] | episodes | episodes over N | over-grants / admissions | "
-          "false refusals / refusals | max msgs / 2n | undecided / robots |")
-    print("|---|---|---|---|---|---|---|---|")
+          "false refusals / refusals | max msgs / 2n | undecided / robots | gap drift [mm] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for protocol, radius, t in rates(args.episodes, args.bridged_episodes):
         rng = "0.5" if radius is None else f"{radius}"
         print(f"| {protocol} | {rng} | {t.episodes} | {t.episodes_over} "
               f"| {t.over_grants} / {t.admissions} "
               f"| {t.false_refusals} / {t.refusals} | {max(t.ratios, default=0):.2f} "
-              f"| {t.undecided} / {t.robots} |")
+              f"| {t.undecided} / {t.robots} | {1e3 * t.drift:.1f} |")
     if args.radio_episodes:
         print("\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps)\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
-              "msgs / 2n mean (max) | mean time to admission [s] |")
-        print("|---|---|---|---|---|---|---|")
+              "msgs / 2n mean (max) | mean time to admission [s] | gap drift [mm] |")
+        print("|---|---|---|---|---|---|---|---|")
         for loss, delay, t in radio(args.radio_episodes):
             print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
                   f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
-                  f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} |")
+                  f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} | {1e3 * t.drift:.1f} |")
     if args.horizon_episodes:
         print("\nprotocol 'safe', longer episodes (the same joins and leaves, the last at 18 s)\n")
         print("| episode [s] | episodes over N | undecided / robots | false refusals / refusals |")

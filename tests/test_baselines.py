@@ -449,47 +449,30 @@ def test_safe_protocol_grants_queued_requesters_from_one_loop_count():
 
 
 def test_safe_protocol_never_grants_on_a_two_leg_count_it_cannot_prove_exact():
-    """Two legs count 3 robots (N = 8), and the robot that turned the leg behind did not prove
-    that its gap out of reach is the only one (b1 = 0): a second one could hide robots, so the
-    answer is busy, not a grant (the old rule granted it, keeping one place spare)."""
-    j = proto()
-    j.capacities = (8, 8)
-    j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-    j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
-    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 2, 1, 0)]), 0.2)
-    assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
-
-
-def test_safe_protocol_end_of_the_leg_behind_proves_its_wide_gap_is_the_only_one():
-    """Robot 3 ends the leg behind (its robot behind, 7, is out of reach) after the token crossed
-    one settled gap: with N = 5 (L = 1.25 m) a gap of 1.2 m behind it leaves no room for a second
-    gap out of reach, so it sends the token back with b1 = 1 and j grants on the exact count;
-    with N = 8 (L = 2 m) and a gap of 0.6 m a second one could fit (b1 = 0)."""
-    for n_cap, wide, proof in ((5, 1.2, True), (8, 0.6, False)):
-        w = proto()
-        w.capacities = (n_cap, n_cap)
-        d = w.step(view(uid=3, ring=(5, 7), gaps=(0.25, wide),
-                        inbox=[(MsgType.RING, 5, 9, 1, 0, 0)]), 0.0)
-        assert msg(d) == (MsgType.RING, 5, 9, 2, True, proof)
-    j = proto()
-    j.capacities = (5, 5)
-    j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-    j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
-    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 2, 1, 1)]), 0.2)
-    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+    """Two legs count 3 robots (N = 5): robots between two gaps out of reach would be missed,
+    so the answer is busy, not a grant (the old rule granted it, keeping one place spare),
+    whatever b1 says; a count of N in two legs still refuses (a lower bound)."""
+    for n_cap, answer in ((5, (False, True)), (3, (True, False))):
+        j = proto()
+        j.capacities = (n_cap, n_cap)
+        j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+        j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
+        d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 2, 1, 1)]), 0.2)
+        assert msg(d) == (MsgType.REPLY, 9, 9, 5) + answer
 
 
 def test_safe_newcomer_takes_part_in_no_pass_for_a_lock_time():
-    """A robot that has just been admitted drops a token and answers a request busy for
-    (2 N + 3) h, so no pass counts the ring before every grant of the pass that admitted it
+    """A robot that has just been admitted drops a token and answers a request busy for a lock
+    time, (N + 2) h, so no pass counts the ring before every grant of the pass that admitted it
     has arrived."""
     p = RobotProtocol(EPUCK, 2, claim_tolerance=0.05, control_dt=0.05, capacities=(3, 3),
                       comm_radius=0.5)
     p.step(view(uid=1, admitted=False, distance=0.15), 0.0)
     d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.05)
     assert d.message.type == MsgType.NONE
-    lock = (2 * 3 + 3) * EPUCK.hop_timeout
-    d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), 0.05 + lock - 0.01)
+    lock = (3 + 2) * EPUCK.hop_timeout
+    d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]),
+               0.05 + lock - 0.01)
     assert msg(d) == (MsgType.REPLY, 8, 8, 1, False, True)
     d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 7, 0, 0, 0)]), 0.05 + lock + 0.01)
     assert msg(d) == (MsgType.RING, 2, 7, 1, False, False)

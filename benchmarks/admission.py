@@ -69,8 +69,11 @@ class Tally:
     waits: list = field(default_factory=list)
     overrides: int = 0
     drift: float = 0.0
-    """the largest change of a robot's arc gap ahead [m] over a lock time ((2 N + 3) h), its
-    robot ahead the same at both ends: assumption 4's GAP_DRIFT must bound it"""
+    """the largest change of a robot's arc gap ahead [m] over a lock time ((N + 2) h), its robot
+    ahead the same at both ends: why a count in two legs cannot be proved exact from gaps"""
+    order_changes: int = 0
+    """steps at which some admitted robot's robot ahead changed while no robot joined or left
+    the curves: assumption 1 (the ring keeps its order) fails at those steps"""
 
 
 def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay: int = 0,
@@ -92,16 +95,23 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
     loads = [np.zeros(len(caps), dtype=np.int64)]  # robots per curve after each step
     first_seen: dict[int, int] = {int(s): 0 for s in env.record.slots}
     admitted_at: dict[int, int] = {}
-    lock_steps = (2 * int(np.max(caps)) + 3) * (delay + 1)  # a lock time [control steps]
+    lock_steps = (int(np.max(caps)) + 2) * (delay + 1)  # a lock time [control steps]
     lay = env.layout
     gaps: dict[int, list] = {}  # slot -> [(step, uid ahead, gap ahead)] while admitted
+    ring_before: dict[int, tuple] = {}  # slot -> (curve, uid ahead) of the admitted robots
     while env.agents:
         obs, *_ = env.step(policy(obs))
+        ring: dict[int, tuple] = {}
         for agent, o in obs.items():
             status = o[lay["status"]]
             if status[0] > 0.5:
-                gaps.setdefault(int(round(status[1])), []).append(
-                    (env._cycle, int(round(o[lay["ring_uid"]][0])), float(o[lay["ring_gap"]][0])))
+                slot, ahead = int(round(status[1])), int(round(o[lay["ring_uid"]][0]))
+                ring[slot] = (int(round(status[3])), ahead)
+                gaps.setdefault(slot, []).append((env._cycle, ahead, float(o[lay["ring_gap"]][0])))
+        same_members = {s: c for s, (c, _) in ring.items()} == {
+            s: c for s, (c, _) in ring_before.items()}
+        tally.order_changes += same_members and ring != ring_before
+        ring_before = ring
         rec = env.record
         a = rec.assigned
         loads.append(np.bincount(a[a >= 0], minlength=len(caps)))
@@ -179,11 +189,12 @@ def radio(episodes: int, seed0: int = 1000) -> list[tuple]:
 
 def horizons(episodes: int, seed0: int = 2000) -> list[tuple]:
     rows = []
-    for seconds in (30.0, 60.0, 120.0):
-        t = Tally()
-        for seed in range(seed0, seed0 + episodes):
-            episode(seed, "safe", t, seconds=seconds)
-        rows.append((seconds, t))
+    for radius in (None, BRIDGED):
+        for seconds in (30.0, 60.0, 120.0):
+            t = Tally()
+            for seed in range(seed0, seed0 + episodes):
+                episode(seed, "safe", t, seconds=seconds, comm_radius=radius)
+            rows.append((seconds, radius, t))
     return rows
 
 
@@ -208,30 +219,33 @@ def main() -> None:
     print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
           "joins and leaves\n")
     print("| protocol | radio range [m] | episodes | episodes over N | over-grants / admissions | "
-          "false refusals / refusals | max msgs / 2n | undecided / robots | gap drift [mm] |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "false refusals / refusals | max msgs / 2n | undecided / robots | gap drift [mm] | "
+          "order changes |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for protocol, radius, t in rates(args.episodes, args.bridged_episodes):
         rng = "0.5" if radius is None else f"{radius}"
         print(f"| {protocol} | {rng} | {t.episodes} | {t.episodes_over} "
               f"| {t.over_grants} / {t.admissions} "
               f"| {t.false_refusals} / {t.refusals} | {max(t.ratios, default=0):.2f} "
-              f"| {t.undecided} / {t.robots} | {1e3 * t.drift:.1f} |")
+              f"| {t.undecided} / {t.robots} | {1e3 * t.drift:.1f} | {t.order_changes} |")
     if args.radio_episodes:
         print("\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps)\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
-              "msgs / 2n mean (max) | mean time to admission [s] | gap drift [mm] |")
+              "msgs / 2n mean (max) | mean time to admission [s] | order changes |")
         print("|---|---|---|---|---|---|---|---|")
         for loss, delay, t in radio(args.radio_episodes):
             print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
                   f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
-                  f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} | {1e3 * t.drift:.1f} |")
+                  f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} | {t.order_changes} |")
     if args.horizon_episodes:
         print("\nprotocol 'safe', longer episodes (the same joins and leaves, the last at 18 s)\n")
-        print("| episode [s] | episodes over N | undecided / robots | false refusals / refusals |")
-        print("|---|---|---|---|")
-        for seconds, t in horizons(args.horizon_episodes):
-            print(f"| {seconds:.0f} | {t.episodes_over} / {t.episodes} | {t.undecided} / {t.robots} "
-                  f"| {t.false_refusals} / {t.refusals} |")
+        print("| radio range [m] | episode [s] | episodes over N | undecided / robots | "
+              "false refusals / refusals |")
+        print("|---|---|---|---|---|")
+        for seconds, radius, t in horizons(args.horizon_episodes):
+            rng = "0.5" if radius is None else f"{radius}"
+            print(f"| {rng} | {seconds:.0f} | {t.episodes_over} / {t.episodes} "
+                  f"| {t.undecided} / {t.robots} | {t.false_refusals} / {t.refusals} |")
     print(f"\n({time.perf_counter() - t0:.0f} s)")
 
 

@@ -35,40 +35,32 @@ Reservations
     `reserve_timeout`, so concurrent requests do not over-admit (not always: the gap test is
     local, `docs/admission.md` measures it).
 
-Protocol 'safe' (not the env's default; the requester side is the same): a counting token with locks,
-N = the curve's capacity (robots know their task: its length and u_d), h = `hop_timeout`.
-Admitted robot j, on REQUEST from k
-    not on the curve -> [0, 0]; locked (below) -> [0, 1] ("busy": k asks again after
-    (N + 3) h (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP`
-    busy answers tries the next curve as if refused, and the curve it gave up again once every
-    curve has refused it or been given up); alone on the curve ->
-    reply [1, 1 < N]; else lock and send RING [k, 0, 0] to the robot ahead: uid_j counts the
-    robots the token reached on its way out, b0 marks a token on its way back.
-Ring robot i, on RING [k, h, 0] from a ring neighbour
-    locked: drop it (another pass is running, or the token came round twice); else lock and
-    pass RING [k, h + 1, 0] on, away from the sender, if that robot is within radio range
-    (its arc gap is at most the radius, or it is in the neighbour slots within it), else turn
-    it back: RING [k, h + 1, 1] to the sender. A token on its way back ([k, h, 1]) goes on
-    towards j with its count.
-j, when a leg ends
-    the token came round from behind: the ring holds n = h + 1 robots, j replies [1, n < N];
-    it came back from ahead with h: h robots ahead, and the same leg runs behind, back with
-    h' >= h: n = 1 + h' robots, but robots between two gaps out of reach are missed. Nobody in
-    reach on either side and the same robot ahead and behind: the ring holds n = 2 robots, and
-    only the one of the lower uid answers on that count (the other answers busy), so the two
-    never grant at once. b1 marks
-    a token that passed a gap below u_d (1 - gap_margin); if none did and (n - 1) such gaps plus
-    two gaps beyond the radio's range exceed the curve's length N u_d, there is one wide gap
-    and the count is exact; else j grants only if n + 1 < N. It refuses if n >= N, else
-    answers busy. Replies go first in the outbox. A pass not over within (2 N + 1) h, or with nobody in reach on either side, ends
-    in [0, 1] (busy).
+Protocol 'safe' (not the env's default; the requester side is the same): a counting token with
+locks that grants only on an exact count. N = the curve's capacity (robots know their task: its
+length and u_d), h = `hop_timeout`, T = (N + 2) h the lock time.
 Locks
-    a robot that passes or starts a token is locked for (2 N + 3) h, a pass plus a reply; anything
-    but a grant unlocks j. Two passes that both end are then more than that apart at every
-    robot, so the later one counts the earlier one's newcomer: admissions on one curve are
-    serial; a count is exact if the ring keeps its order during a pass and, in two legs, has at
-    most one gap the radio does not bridge (a grant in two legs keeps one place spare, so it
-    over-grants only if two robots hide between such gaps; `docs/admission.md`).
+    a robot is locked while its own pass runs, and for T after it started or passed a token or
+    was first admitted (a newcomer).
+Admitted robot j, on REQUEST from k
+    not on the curve -> [0, 0]; locked -> [0, 1] ("busy": k asks again after (N + 3) h
+    (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP` busy
+    answers tries the next curve as if refused, and the curve it gave up again once every curve
+    has refused it or been given up), except while j's own pass runs: then k is queued and
+    answered from that pass's count; a ring of two (the same robot ahead and behind) of which j
+    has the higher uid -> busy; alone on the curve -> n = 1; the ring of two, its robot out of
+    reach -> n = 2; else lock and send RING [k, 0, 0] to the robot ahead if it is within radio
+    range (its arc gap is at most the radius, or it is in the neighbour slots within it), else
+    no count (busy). uid_j counts the robots the token reached.
+Ring robot i, on RING [k, c, 0] from its robot behind
+    locked: drop it (another pass runs, or the token came round twice); else lock and pass
+    RING [k, c + 1, 0] to the robot ahead if it is within range, else drop it (no loop).
+j, when its token comes round from behind with c
+    the ring holds n = c + 1 robots, exactly. n < N grants k and the queued requesters while the
+    curve stays at most N and the grants arrive within T of the pass's start (one per step,
+    first in the outbox); n >= N refuses k (the queued: busy); no token back within T: busy.
+    Anything but a grant unlocks j. Granting passes are then serial -- each starts after every
+    grant of the one before has arrived, so it counts the newcomers -- if the ring keeps its
+    order during a pass and a hop takes at most h (`docs/admission.md` has the argument).
 """
 
 from __future__ import annotations
@@ -151,7 +143,6 @@ class RobotProtocol:
     lock_k: int = -1  # safe: the attempt this robot is locked for
     lock_at: float = -1e9  # safe: when it locked [s]
     origin_at: float | None = None  # safe: when it started the pass of lock_k [s], None: not its pass
-    leg_rings: int = -1  # safe: robots counted by the leg ahead, -1 while it runs
     comm_radius: float = 0.5  # the radio's range [m] (protocol 'safe')
     gave_up: set = field(default_factory=set)  # safe: curves left after BUSY_GIVE_UP busy answers
     queued: list = field(default_factory=list)  # safe: requesters j holds for its running pass
@@ -214,7 +205,8 @@ class RobotProtocol:
                 (self._safe_request if safe else self._on_request)(v, now, k)
             elif kind == MsgType.RING:
                 if safe:
-                    self._safe_ring(v, now, sender, k, j, b0)
+                    if not b0:  # tokens on their way back are no longer sent
+                        self._safe_ring(v, now, sender, k, j)
                 else:
                     self._on_ring(v, now, k, j, b0)
             elif kind == MsgType.REPLY:
@@ -232,12 +224,12 @@ class RobotProtocol:
 
     def _reply_wait(self) -> float:
         """How long a requester waits for its reply [s]: `reply_timeout`; protocol 'safe' at most
-        (2 N + 5) h for the curve asked (its request, a pass of at most 2 N + 1 hops and the
-        reply, a hop each, and one more): a lost message costs that, not `reply_timeout`."""
+        (N + 5) h for the curve asked (its request, j's wait for its token of (N + 2) h, the
+        reply, and one h more): a lost message costs that, not `reply_timeout`."""
         if self.protocol != "safe" or self.waiting_curve < 0:
             return self.preset.reply_timeout
         n_cap = self.capacities[self.waiting_curve]
-        return min(self.preset.reply_timeout, (2 * n_cap + 5) * self.preset.hop_timeout)
+        return min(self.preset.reply_timeout, (n_cap + 5) * self.preset.hop_timeout)
 
     def _expire(self, v: View, now: float) -> None:
         ring = set(v.ring_uid.tolist())
@@ -309,8 +301,9 @@ class RobotProtocol:
         return int(self.capacities[v.assigned])
 
     def _pass_time(self, v: View) -> float:
-        """How long a pass may take [s]: 2 N + 1 hops (out and back both ways)."""
-        return (2 * self._capacity(v) + 1) * self.preset.hop_timeout
+        """How long j waits for its token to come round [s]: the lock time, (N + 2) h (a loop
+        of n <= N robots takes n hops)."""
+        return self._lock_time(v)
 
     def _lock_time(self, v: View) -> float:
         """How long a robot that starts or passes a token stays locked [s]: (N + 2) h, a loop of
@@ -318,13 +311,11 @@ class RobotProtocol:
         grants arrive, within this time of its start)."""
         return (self._capacity(v) + 2) * self.preset.hop_timeout
 
-    def _locked(self, v: View, now: float, k: int = -1) -> bool:
+    def _locked(self, v: View, now: float) -> bool:
         """Whether this robot takes part in no other pass now: its own pass runs, or it started
-        or passed one within the lock time; a token of attempt `k` that it already passed is
-        dropped for as long as that pass may run (counted robots are distinct)."""
-        held = now - self.lock_at
-        return (self.origin_at is not None or held < self._lock_time(v)
-                or (k >= 0 and k == self.lock_k and held < self._pass_time(v)))
+        or passed one, or was admitted, within the lock time (so a pass counts distinct
+        robots, and counts every newcomer of the passes before it)."""
+        return self.origin_at is not None or now - self.lock_at < self._lock_time(v)
 
     def _reachable(self, v: View, uid: int) -> bool:
         """Whether ring neighbour `uid` is within radio range: its arc gap is (the chord is no
@@ -340,15 +331,14 @@ class RobotProtocol:
                 return True
         return False
 
-    def _answer(self, v: View, k: int, n: int, exact: bool = True) -> None:
-        """j's answer to k and to the requesters queued behind k, for n robots counted (n < 0:
-        none; `exact`: n is the ring's count, not only a lower bound). An exact n < N grants k
-        and then queued requesters while the ring stays below N and their grants arrive within
-        j's lock (`_grants_allowed`); n >= N refuses k (the queued get busy: they asked after
-        the count began); anything else is busy. Grants go first in the outbox; anything but a
-        grant unlocks j."""
+    def _answer(self, v: View, k: int, n: int) -> None:
+        """j's answer to k and to the requesters queued behind k, for the ring's n robots (n < 0:
+        no count). n < N grants k and then queued requesters while the curve stays at most N
+        and their grants arrive within j's lock (`_grants_allowed`); n >= N refuses k (the
+        queued get busy: they asked after the count began); no count is busy. Grants go first
+        in the outbox; anything but a grant unlocks j."""
         cap = self._capacity(v)
-        places = cap - n if exact and n >= 0 else 0
+        places = cap - n if n >= 0 else 0
         refused = n >= cap
         answers = [k] + self.queued
         n_grants = min(len(answers), places, self._grants_allowed(v, n))
@@ -397,51 +387,27 @@ class RobotProtocol:
         if ahead < 0 or ahead == me:
             self._answer(v, k, 1)
             return
-        self.origin_at, self.leg_rings = now, -1
         if self._reachable(v, ahead):
+            self.origin_at = now
             self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))
-        else:
-            self._second_leg(v, k, 0)
-
-    def _second_leg(self, v: View, k: int, ahead_n: int) -> None:
-        """The leg ahead ended after `ahead_n` robots: count the robots behind. A count in two
-        legs is only a lower bound (robots between two gaps out of reach are missed): it can
-        refuse, never grant."""
-        self.leg_rings = ahead_n
-        behind = int(v.ring_uid[1])
-        if self._reachable(v, behind):
-            self._send(Message(MsgType.RING, to=behind, uid_k=k, uid_j=ahead_n))
-        elif ahead_n > 0:  # j ends the leg behind: the robots counted ahead, and j
-            self._answer(v, k, 1 + ahead_n, exact=False)
-        elif behind == int(v.ring_uid[0]) and v.uid < behind:
-            self._answer(v, k, 2)  # a ring of two out of each other's reach: the lower uid counts
-        else:  # wide gaps on both sides: robots out of reach cannot be counted
+        elif ahead == int(v.ring_uid[1]):  # a ring of two out of each other's reach: n = 2
+            self._answer(v, k, 2)
+        else:  # the robot ahead is out of reach: no loop, no count
             self._answer(v, k, -1)
 
-    def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int, back: bool) -> None:
+    def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int) -> None:
         if not v.admitted:
             return
         ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
-        if self.origin_at is not None and k == self.lock_k:  # j: a leg is over
-            if not back:  # round the whole ring ahead: hops + 1 robots (else the ring changed)
-                self._answer(v, k, hops + 1 if self.leg_rings < 0 and sender == behind else -1)
-            elif self.leg_rings < 0:
-                self._second_leg(v, k, hops)
-            else:
-                self._answer(v, k, 1 + hops, exact=False)
+        if self.origin_at is not None and k == self.lock_k:  # j: round the whole ring ahead
+            self._answer(v, k, hops + 1 if sender == behind else -1)  # (else the ring changed)
             return
-        onward = ahead if sender == behind else (behind if sender == ahead else -1)
-        if back:
-            if k == self.lock_k and onward >= 0:
-                self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops, b0=True))
-            return
-        if self._locked(v, now, k) or onward < 0:
+        if self._locked(v, now) or sender != behind:
             return
         self.lock_k, self.lock_at = k, now
-        if self._reachable(v, onward):
-            self._send(Message(MsgType.RING, to=onward, uid_k=k, uid_j=hops + 1))
-        else:  # the end of this leg: back to j
-            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=hops + 1, b0=True))
+        if self._reachable(v, ahead):
+            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=hops + 1))
+        # else the loop cannot close: j's pass times out (busy)
 
     def _back_to(self, v: View, j: int, behind: int) -> int:
         """Where a message with m = 1 goes: straight to j when j is in this robot's neighbour

@@ -33,7 +33,7 @@ TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
 
 # columns of ProtocolState.ints
 (KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES, LOCK_K,
- ORIGIN, LEG_RINGS, BUSY_N, WAS_ADMITTED) = range(14)
+ ORIGIN, BUSY_N, WAS_ADMITTED) = range(13)
 # columns of ProtocolState.times [s]
 WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL = range(7)
 REFUSED, GAVE_UP = 1, 2
@@ -48,10 +48,9 @@ class ProtocolState:
     """The memory of every robot's admission protocol (`baselines.admission.RobotProtocol`) as
     arrays indexed by uid, for `protocol_step`.
 
-    ints (U, 14): known, waiting for a reply, its j, its curve, retry pending, outbox length,
+    ints (U, 13): known, waiting for a reply, its j, its curve, retry pending, outbox length,
     passed entries (safe: queued requesters), off_curve entries, reservations; safe: locked
-    for, started that pass, ring robots counted by its leg ahead, busy answers; admitted at the
-    last step.
+    for, started that pass, busy answers; admitted at the last step.
     times (U, 7) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
     no request before (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
     safe, the robot gave it up after BUSY_GIVE_UP busy answers (GAVE_UP), else 0. outbox (U, Q, 6): queued
@@ -64,7 +63,7 @@ class ProtocolState:
     """
 
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
-        self.ints = np.zeros((size, 14), dtype=np.int64)
+        self.ints = np.zeros((size, 13), dtype=np.int64)
         self.times = np.zeros((size, 7))
         self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.int8)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
@@ -187,10 +186,10 @@ def _reachable(o, o_nb, n_nb, me, uid, comm_radius, ahead, gap_a, gap_b):
 
 
 @numba.njit(cache=True)
-def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, exact, now, hop):
-    """RobotProtocol._answer: grants to k and the queued requesters from an exact n < N (as many
-    as fit below N and arrive within j's lock), [1, 0] to k if n >= N, else [0, 1] (busy)."""
-    places = n_cap - n if (exact and n >= 0) else 0
+def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop):
+    """RobotProtocol._answer: grants to k and the queued requesters from the ring's n < N (as
+    many as fit within N and arrive within j's lock), [1, 0] to k if n >= N, else [0, 1]."""
+    places = n_cap - n if n >= 0 else 0
     refused = n >= n_cap
     allowed = 0
     if n >= 0:  # RobotProtocol._grants_allowed
@@ -210,22 +209,6 @@ def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, exact, now, hop):
     if n_grants <= 0:
         ints[u, LOCK_K] = -1
         times[u, LOCK_AT] = -1e9
-
-
-@numba.njit(cache=True)
-def _second_leg(o, o_nb, n_nb, outbox, ints, times, queue, u, k, me, behind, rings, n_cap,
-                comm_radius, ahead, gap_a, gap_b, now, hop):
-    """RobotProtocol._second_leg: count the robots behind after `rings` robots ahead (a lower
-    bound: it can refuse, never grant)."""
-    ints[u, LEG_RINGS] = rings
-    if _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a, gap_b):
-        _send(outbox, ints, u, MSG_RING, behind, k, rings, 0, 0)
-    elif rings > 0:
-        _answer(outbox, ints, times, queue, u, k, me, 1 + rings, n_cap, False, now, hop)
-    elif behind == ahead and me < behind:  # a ring of two out of reach: the lower uid counts
-        _answer(outbox, ints, times, queue, u, k, me, 2, n_cap, True, now, hop)
-    else:
-        _answer(outbox, ints, times, queue, u, k, me, -1, n_cap, True, now, hop)
 
 
 @numba.njit(cache=True)
@@ -351,7 +334,6 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             times[u, LOCK_AT] = -1e9
             times[u, ORIGIN_AT] = 0.0
             times[u, BUSY_UNTIL] = -1e9
-            t[LEG_RINGS] = -1
             refused[u, :] = 0
         # each inbox message adds at most one entry to one list, a pass's end or timeout a
         # reply to each queued requester and one more
@@ -407,47 +389,28 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
                 if ahead < 0 or ahead == me:
-                    _answer(outbox, ints, times, passed, u, k, me, 1, n_cap, True, now, hop)
-                    continue
-                t[ORIGIN] = 1
-                times[u, ORIGIN_AT] = now
-                t[LEG_RINGS] = -1
-                if _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
+                    _answer(outbox, ints, times, passed, u, k, me, 1, n_cap, now, hop)
+                elif _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
+                    t[ORIGIN] = 1
+                    times[u, ORIGIN_AT] = now
                     _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
-                else:
-                    _second_leg(o, o_nb, n_nb, outbox, ints, times, passed, u, k, me, behind, 0,
-                                n_cap, comm_radius, ahead, gap_a, gap_b, now, hop)
+                elif ahead == behind:  # a ring of two out of each other's reach: n = 2
+                    _answer(outbox, ints, times, passed, u, k, me, 2, n_cap, now, hop)
+                else:  # the robot ahead is out of reach: no loop, no count
+                    _answer(outbox, ints, times, passed, u, k, me, -1, n_cap, now, hop)
             elif safe and kind == MSG_RING:  # RobotProtocol._safe_ring
-                if not admitted:
+                if not admitted or b0:
                     continue
-                if t[ORIGIN] != 0 and k == t[LOCK_K]:
-                    if not b0:
-                        n_seen = j + 1 if t[LEG_RINGS] < 0 and sender == behind else -1
-                        _answer(outbox, ints, times, passed, u, k, me, n_seen, n_cap, True, now,
-                                hop)
-                    elif t[LEG_RINGS] < 0:
-                        _second_leg(o, o_nb, n_nb, outbox, ints, times, passed, u, k, me, behind,
-                                    j, n_cap, comm_radius, ahead, gap_a, gap_b, now, hop)
-                    else:
-                        _answer(outbox, ints, times, passed, u, k, me, 1 + j, n_cap, False, now,
-                                hop)
+                if t[ORIGIN] != 0 and k == t[LOCK_K]:  # round the whole ring (else it changed)
+                    _answer(outbox, ints, times, passed, u, k, me, j + 1 if sender == behind else -1,
+                            n_cap, now, hop)
                     continue
-                onward = ahead if sender == behind else (behind if sender == ahead else -1)
-                if b0:
-                    if k == t[LOCK_K] and onward >= 0:
-                        _send(outbox, ints, u, MSG_RING, onward, k, j, 1, 0)
-                    continue
-                held = now - times[u, LOCK_AT]  # RobotProtocol._locked(v, now, k)
-                if (t[ORIGIN] != 0 or held < (n_cap + 2) * hop
-                        or (k >= 0 and k == t[LOCK_K] and held < (2 * n_cap + 1) * hop)
-                        or onward < 0):
+                if t[ORIGIN] != 0 or now - times[u, LOCK_AT] < (n_cap + 2) * hop or sender != behind:
                     continue
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
-                if _reachable(o, o_nb, n_nb, me, onward, comm_radius, ahead, gap_a, gap_b):
-                    _send(outbox, ints, u, MSG_RING, onward, k, j + 1, 0, 0)
-                else:  # the end of this leg: back to j
-                    _send(outbox, ints, u, MSG_RING, sender, k, j + 1, 1, 0)
+                if _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
+                    _send(outbox, ints, u, MSG_RING, ahead, k, j + 1, 0, 0)
             elif kind == MSG_REQUEST:  # Algorithm 1
                 if not admitted or abs(distance) > claim_tol:
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
@@ -550,13 +513,13 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         t[N_PASSED] = kept
         wait = reply_timeout  # RobotProtocol._reply_wait
         if safe and t[WAITING_CURVE] >= 0:
-            wait = min(reply_timeout, (2 * capacity[t[WAITING_CURVE]] + 5) * hop)
+            wait = min(reply_timeout, (capacity[t[WAITING_CURVE]] + 5) * hop)
         if t[WAITING] != 0 and now - times[u, WAITING_SINCE] > wait:
             t[WAITING] = 0
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1
-        if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > (2 * n_cap + 1) * hop:
-            _answer(outbox, ints, times, passed, u, t[LOCK_K], me, -1, n_cap, True, now,
+        if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > (n_cap + 2) * hop:
+            _answer(outbox, ints, times, passed, u, t[LOCK_K], me, -1, n_cap, now,
                     hop)  # busy: no token back
         if admitted:
             refused[u, :] = 0

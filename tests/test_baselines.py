@@ -448,19 +448,6 @@ def test_safe_protocol_grants_queued_requesters_from_one_loop_count():
         assert j.lock_k == 9 and j.queued == []
 
 
-def test_safe_protocol_never_grants_on_a_two_leg_count_it_cannot_prove_exact():
-    """Two legs count 3 robots (N = 5): robots between two gaps out of reach would be missed,
-    so the answer is busy, not a grant (the old rule granted it, keeping one place spare),
-    whatever b1 says; a count of N in two legs still refuses (a lower bound)."""
-    for n_cap, answer in ((5, (False, True)), (3, (True, False))):
-        j = proto()
-        j.capacities = (n_cap, n_cap)
-        j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-        j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
-        d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 2, 1, 1)]), 0.2)
-        assert msg(d) == (MsgType.REPLY, 9, 9, 5) + answer
-
-
 def test_safe_newcomer_takes_part_in_no_pass_for_a_lock_time():
     """A robot that has just been admitted drops a token and answers a request busy for a lock
     time, (N + 2) h, so no pass counts the ring before every grant of the pass that admitted it
@@ -478,16 +465,21 @@ def test_safe_newcomer_takes_part_in_no_pass_for_a_lock_time():
     assert msg(d) == (MsgType.RING, 2, 7, 1, False, False)
 
 
-def test_safe_protocol_turns_back_at_a_gap_out_of_reach_and_counts_both_legs():
+def test_safe_protocol_counts_only_a_loop():
+    """A ring robot whose robot ahead is out of reach (0.8 m along the curve, not in sight)
+    drops the token: no loop, so no count, and j answers busy when its lock time (N + 2) h is
+    over; a token from the robot ahead (not a loop's) is dropped too."""
     j, i = proto(), proto()
-    wide = (0.8, 0.3)  # ring robot 1: its robot ahead (2) is 0.8 m along the curve, not in sight
+    wide = (0.8, 0.3)
     d = i.step(view(uid=1, ring=(2, 5), gaps=wide, inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.0)
-    assert msg(d) == (MsgType.RING, 5, 9, 1, True, False)
+    assert d.message.type == MsgType.NONE and i.lock_k == 9
+    d = proto().step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 2, 9, 0, 0, 0)]), 0.0)
+    assert d.message.type == MsgType.NONE
     j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
-    assert msg(d) == (MsgType.RING, 3, 9, 1, False, False)  # 1 robot ahead; now behind
-    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 2, 1, 0)]), 0.2)
-    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)  # j + 1 ahead + 1 behind = N
+    d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * EPUCK.hop_timeout - 0.01)
+    assert d.message.type == MsgType.NONE
+    d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * EPUCK.hop_timeout + 0.01)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
 
 
 def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
@@ -499,7 +491,7 @@ def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
     assert j.lock_k == 9  # a grant keeps j locked
     q = proto()
     q.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-    d = q.step(view(uid=5, ring=(1, 2)), (2 * 3 + 1) * EPUCK.hop_timeout + 0.01)
+    d = q.step(view(uid=5, ring=(1, 2)), (3 + 2) * EPUCK.hop_timeout + 0.01)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
 
 
@@ -627,10 +619,10 @@ def test_safe_protocol_counts_a_ring_of_two_out_of_reach_by_the_lower_uid():
     assert msg(d) == (MsgType.REPLY, 9, 9, 2, False, True)
 
 
-def test_requester_that_gave_every_curve_up_asks_again_and_waits_2n_plus_5_hops():
+def test_requester_that_gave_every_curve_up_asks_again_and_waits_n_plus_5_hops():
     """Five busy answers from curve 0 give it up (curve 1 next); a refusal by curve 1 leaves
     only the given-up curve 0, which it targets again instead of waiting retry_after. A request
-    not answered within (2 N + 5) h (N = 3) is given up, long before reply_timeout."""
+    not answered within (N + 5) h (N = 3) is given up, long before reply_timeout."""
     p = proto()
     nb = [(4, 0.3, 0.1, 0, 1)]
     t = 0.0
@@ -646,7 +638,7 @@ def test_requester_that_gave_every_curve_up_asks_again_and_waits_2n_plus_5_hops(
     assert p.gave_up == {0} and p.target_curve() == 0 and p.retry_at is None
     q = proto()
     q.waiting_since, q.waiting_for, q.waiting_curve = 0.0, 4, 0
-    wait = (2 * 3 + 5) * EPUCK.hop_timeout
+    wait = (3 + 5) * EPUCK.hop_timeout
     q.step(view(uid=7, admitted=False, distance=0.15), wait - 0.01)
     assert q.waiting_since == 0.0
     q.step(view(uid=7, admitted=False, distance=0.15), wait + 0.01)

@@ -176,13 +176,13 @@ def rates(episodes: int, bridged_episodes: int, seed0: int = 0) -> list[tuple]:
     return rows
 
 
-def radio(episodes: int, seed0: int = 1000) -> list[tuple]:
+def radio(episodes: int, comm_radius: float | None = None, seed0: int = 1000) -> list[tuple]:
     rows = []
     for loss, delay in [(0.0, 0), (0.1, 0), (0.3, 0), (0.0, 1), (0.0, 3), (0.0, 5), (0.1, 3),
                         (0.3, 5)]:
         t = Tally()
         for seed in range(seed0, seed0 + episodes):
-            episode(seed, "safe", t, loss=loss, delay=delay)
+            episode(seed, "safe", t, loss=loss, delay=delay, comm_radius=comm_radius)
         rows.append((loss, delay, t))
     return rows
 
@@ -209,6 +209,8 @@ def main() -> None:
                         help=f"episodes per protocol with the radio's range {BRIDGED} m")
     parser.add_argument("--radio-episodes", type=int, default=20,
                         help="episodes per (loss, delay) setting of the safe protocol")
+    parser.add_argument("--radio-range", type=float, default=None,
+                        help="the radio and sensing range [m] of the radio table (default: the env's)")
     parser.add_argument("--horizon-episodes", type=int, default=20,
                         help="episodes per episode length (30, 60, 120 s) of the safe protocol")
     args = parser.parse_args()
@@ -218,22 +220,25 @@ def main() -> None:
     t0 = time.perf_counter()
     print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
           "joins and leaves\n")
-    print("| protocol | radio range [m] | episodes | episodes over N | over-grants / admissions | "
-          "false refusals / refusals | max msgs / 2n | undecided / robots | gap drift [mm] | "
-          "order changes |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for protocol, radius, t in rates(args.episodes, args.bridged_episodes):
-        rng = "0.5" if radius is None else f"{radius}"
-        print(f"| {protocol} | {rng} | {t.episodes} | {t.episodes_over} "
-              f"| {t.over_grants} / {t.admissions} "
-              f"| {t.false_refusals} / {t.refusals} | {max(t.ratios, default=0):.2f} "
-              f"| {t.undecided} / {t.robots} | {1e3 * t.drift:.1f} | {t.order_changes} |")
+    if args.episodes or args.bridged_episodes:
+        print("| protocol | radio range [m] | episodes | episodes over N | over-grants / admissions | "
+              "false refusals / refusals | max msgs / 2n | undecided / robots | gap drift [mm] | "
+              "order changes |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for protocol, radius, t in rates(args.episodes, args.bridged_episodes):
+            rng = "0.5" if radius is None else f"{radius}"
+            print(f"| {protocol} | {rng} | {t.episodes} | {t.episodes_over} "
+                  f"| {t.over_grants} / {t.admissions} "
+                  f"| {t.false_refusals} / {t.refusals} | {max(t.ratios, default=0):.2f} "
+                  f"| {t.undecided} / {t.robots} | {1e3 * t.drift:.1f} | {t.order_changes} |")
     if args.radio_episodes:
-        print("\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps)\n")
+        rng = "the env's 0.5 m" if args.radio_range is None else f"{args.radio_range} m"
+        print(f"\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps), "
+              f"range {rng}\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
               "msgs / 2n mean (max) | mean time to admission [s] | order changes |")
         print("|---|---|---|---|---|---|---|---|")
-        for loss, delay, t in radio(args.radio_episodes):
+        for loss, delay, t in radio(args.radio_episodes, args.radio_range):
             print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
                   f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
                   f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} | {t.order_changes} |")

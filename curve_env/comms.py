@@ -25,8 +25,7 @@ and it changes nothing)
     is the robot the last ring message of the attempt went to (j for the first), sender and
     recipient are admitted to the attempt's curve. Protocol 'paper': uid_j = j, b0 = m
     (Algorithm 2), b1 = 0. Protocol 'safe': uid_j = the token's count, the robots it reached
-    on its way out before this message (each message out, b0 = 0, adds one; on its way back,
-    b0 = 1, it keeps its count); b1 is the protocol's (an unsettled gap passed).
+    before this message (each message adds one), b0 = b1 = 0 (a token only goes round).
     CLAIM (all fields none) admits a robot not admitted that is within `claim_tolerance` of its
     target curve with no robot admitted to that curve within the communication radius; under
     'safe' the curve must also be empty (the first robot has nobody to ask; any later one
@@ -73,7 +72,7 @@ class Attempt:
     rings: int = 0
     """valid ring messages of the attempt"""
     count: int = 0
-    """protocol 'safe': the robots the attempt's token has reached on its way out"""
+    """protocol 'safe': the robots the attempt's token has reached"""
     end_step: int = -1
 
 
@@ -290,10 +289,10 @@ class MessageBus:
         if self.protocol == "paper":
             ok = m.uid_j == att.uid_j and not m.b1
         else:
-            ok = m.uid_j == att.count
+            ok = m.uid_j == att.count and not (m.b0 or m.b1)
         if not ok:
             return False
-        if self.protocol == "safe" and not m.b0:
+        if self.protocol == "safe":
             att.count += 1
         att.rings += 1
         att.messages += 1

@@ -106,7 +106,7 @@ def forgeries():
             UIDS, UIDS, UIDS, (False, True), (False, True)):
         valid = {
             MsgType.REPLY: sender == J and to == R and k == R and j == J,  # J may answer R
-            MsgType.RING: sender == J and k == R and j == 0 and to == I,
+            MsgType.RING: sender == J and k == R and j == 0 and to == I and not (b0 or b1),
             MsgType.REQUEST: (sender in (R, K) and k == sender and j == -1
                               and not (b0 or b1) and to not in (-1, sender)),
             MsgType.CLAIM: False,  # curve 0 holds robots within range of every claimer

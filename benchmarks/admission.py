@@ -176,13 +176,15 @@ def rates(episodes: int, bridged_episodes: int, seed0: int = 0) -> list[tuple]:
     return rows
 
 
-def radio(episodes: int, comm_radius: float | None = None, seed0: int = 1000) -> list[tuple]:
+def radio(episodes: int, comm_radius: float | None = None, seconds: float = SECONDS,
+          seed0: int = 1000) -> list[tuple]:
     rows = []
     for loss, delay in [(0.0, 0), (0.1, 0), (0.3, 0), (0.0, 1), (0.0, 3), (0.0, 5), (0.1, 3),
                         (0.3, 5)]:
         t = Tally()
         for seed in range(seed0, seed0 + episodes):
-            episode(seed, "safe", t, loss=loss, delay=delay, comm_radius=comm_radius)
+            episode(seed, "safe", t, loss=loss, delay=delay, comm_radius=comm_radius,
+                    seconds=seconds)
         rows.append((loss, delay, t))
     return rows
 
@@ -211,6 +213,8 @@ def main() -> None:
                         help="episodes per (loss, delay) setting of the safe protocol")
     parser.add_argument("--radio-range", type=float, default=None,
                         help="the radio and sensing range [m] of the radio table (default: the env's)")
+    parser.add_argument("--radio-seconds", type=float, default=SECONDS,
+                        help="the episode length [s] of the radio table")
     parser.add_argument("--horizon-episodes", type=int, default=20,
                         help="episodes per episode length (30, 60, 120 s) of the safe protocol")
     args = parser.parse_args()
@@ -234,11 +238,11 @@ def main() -> None:
     if args.radio_episodes:
         rng = "the env's 0.5 m" if args.radio_range is None else f"{args.radio_range} m"
         print(f"\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps), "
-              f"range {rng}\n")
+              f"range {rng}, {args.radio_seconds:.0f} s episodes\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
               "msgs / 2n mean (max) | mean time to admission [s] | order changes |")
         print("|---|---|---|---|---|---|---|---|")
-        for loss, delay, t in radio(args.radio_episodes, args.radio_range):
+        for loss, delay, t in radio(args.radio_episodes, args.radio_range, args.radio_seconds):
             print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
                   f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
                   f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} | {t.order_changes} |")

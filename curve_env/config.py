@@ -183,10 +183,11 @@ class EnvConfig:
     """how close to its target curve a robot must be to claim a place [m]"""
     protocol: str = "paper"
     """admission exchanges the message bus vouches for: 'paper' (Algorithms 1 and 2 as printed,
-    the default) or 'safe' (a counting ring token with locks, `docs/admission.md`: above N
-    without the referee in 1 of 100 measured episodes, but not live enough to be the default:
-    22 % of the robots undecided after 30 s, and full rings fill too slowly for the claims
-    tests); the reference policy follows it"""
+    the default) or 'safe' (a ring token that grants only on an exact count,
+    `docs/admission.md`: never above N and no false refusal, by an argument under stated
+    assumptions, but not live enough to be the default: a ring with a gap the radio does not
+    bridge cannot be counted, so a curve cannot be filled from empty); the reference policy
+    follows it"""
     referee: bool = True
     """the bus never lets a curve hold more than N robots (overrides counted); False: the protocol alone"""
     message_loss: float = 0.0

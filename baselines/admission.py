@@ -205,7 +205,7 @@ class RobotProtocol:
                 (self._safe_request if safe else self._on_request)(v, now, k)
             elif kind == MsgType.RING:
                 if safe:
-                    if not b0:  # tokens on their way back are no longer sent
+                    if not b0:  # the protocol sends no token back (the bus rejects one)
                         self._safe_ring(v, now, sender, k, j)
                 else:
                     self._on_ring(v, now, k, j, b0)
@@ -245,7 +245,7 @@ class RobotProtocol:
         self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
         if self.waiting_since is not None and now - self.waiting_since > self._reply_wait():
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
-        if self.origin_at is not None and now - self.origin_at > self._pass_time(v):
+        if self.origin_at is not None and now - self.origin_at > self._lock_time(v):
             self._answer(v, self.lock_k, -1)  # the token did not come back: busy
 
     # ------------------------------------------------------------------ admitted robots
@@ -300,15 +300,11 @@ class RobotProtocol:
     def _capacity(self, v: View) -> int:
         return int(self.capacities[v.assigned])
 
-    def _pass_time(self, v: View) -> float:
-        """How long j waits for its token to come round [s]: the lock time, (N + 2) h (a loop
-        of n <= N robots takes n hops)."""
-        return self._lock_time(v)
-
     def _lock_time(self, v: View) -> float:
-        """How long a robot that starts or passes a token stays locked [s]: (N + 2) h, a loop of
-        at most N hops and its grants (`_grants_allowed`: a pass that grants ends, and its
-        grants arrive, within this time of its start)."""
+        """How long a robot that starts or passes a token stays locked, and how long j waits for
+        its token to come round [s]: T = (N + 2) h, a loop of at most N hops and its grants
+        (`_grants_allowed`: a pass that grants ends, and its grants arrive, within T of its
+        start)."""
         return (self._capacity(v) + 2) * self.preset.hop_timeout
 
     def _locked(self, v: View, now: float) -> bool:
@@ -359,7 +355,7 @@ class RobotProtocol:
     def _grants_allowed(self, v: View, n: int) -> int:
         """How many grants j may send now: the m-th leaves m - 1 steps after the first and
         arrives within h, and the last must arrive while j's lock, taken when the pass began,
-        holds ((2 N + 3) h): the next pass then counts every newcomer."""
+        holds (T = (N + 2) h): the next pass then counts every newcomer."""
         if n < 0:
             return 0
         hop = self.preset.hop_timeout

@@ -72,8 +72,8 @@ class Preset:
     """the protocol a preset that follows the env runs when the env's protocol is 'paper':
     'short' (fewer messages, what the e-puck preset always ran) or 'paper' (the paper preset)"""
     hop_timeout: float = 0.05
-    """protocol 'safe': the longest one ring hop may take (radio delay plus a control step) [s];
-    a pass of a ring of N may take (N + 1) hops, a robot that passed it stays locked (N + 3)"""
+    """protocol 'safe': the longest one ring hop or reply may take (radio delay plus a control
+    step) [s]; a loop of a ring of N takes N hops, a robot that passed it stays locked (N + 2)"""
     gap_margin: float = 0.03
     """a gap counts as free only if larger than u_d * (1 + gap_margin)"""
     reply_timeout: float = 4.0

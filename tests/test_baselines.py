@@ -448,6 +448,21 @@ def test_safe_protocol_grants_queued_requesters_from_one_loop_count():
         assert j.lock_k == 9 and j.queued == []
 
 
+def test_safe_protocol_grants_only_what_arrives_within_the_lock():
+    """N = 5, T = 7 h = 0.35 s: a loop of 2 (j = 0 and 3) that comes back at 0.25 s leaves room
+    for 3 more but time for 2 grants (each arrives within h, one leaves per step): k = 9 and the
+    first queued (8) are granted, the second queued (7) is told busy."""
+    j = proto()
+    j.capacities = (5, 5)
+    j.step(view(uid=0, ring=(3, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    j.step(view(uid=0, ring=(3, 3), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0),
+                                           (MsgType.REQUEST, 7, 7, -1, 0, 0)]), 0.05)
+    d = j.step(view(uid=0, ring=(3, 3), inbox=[(MsgType.RING, 3, 9, 1, 0, 0)]), 0.25)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 0, True, True)
+    assert msg(j.step(view(uid=0, ring=(3, 3)), 0.3)) == (MsgType.REPLY, 8, 8, 0, True, True)
+    assert msg(j.step(view(uid=0, ring=(3, 3)), 0.35)) == (MsgType.REPLY, 7, 7, 0, False, True)
+
+
 def test_safe_newcomer_takes_part_in_no_pass_for_a_lock_time():
     """A robot that has just been admitted drops a token and answers a request busy for a lock
     time, (N + 2) h, so no pass counts the ring before every grant of the pass that admitted it

@@ -1,11 +1,13 @@
 """Admission without the referee: over-grants, false refusals, messages and liveness per protocol.
 
-    python -m benchmarks.admission                  # both tables, 100 episodes per protocol
-    python -m benchmarks.admission --episodes 20 --radio-episodes 10 --horizon-episodes 0
+    python -m benchmarks.admission                  # all tables, 100 episodes per protocol
+    python -m benchmarks.admission --episodes 20 --bridged-episodes 10 --radio-episodes 10 \
+        --horizon-episodes 0
 
 Scenario (seeded, referee off): two disjoint circles of capacities N = 5 and 4, 12 robots at
 reset, two random leavers at 8 s and 3 simultaneous joiners at 10 s, 2 more leavers at 16 s and
-2 joiners at 18 s; 30 s episodes. Definitions (`docs/admission.md`):
+2 joiners at 18 s; 30 s episodes; the radio's range 0.5 m (the env's default: many sparse rings
+have gaps it does not bridge) and 0.8 m (every gap bridged). Definitions (`docs/admission.md`):
 
 over-grant
     an admission (reply [1, 1] or claim) after which its curve holds more than N robots;
@@ -66,14 +68,24 @@ class Tally:
     ratios: list = field(default_factory=list)
     waits: list = field(default_factory=list)
     overrides: int = 0
+    drift: float = 0.0
+    """the largest change of a robot's arc gap ahead [m] over a lock time ((N + 2) h), its robot
+    ahead the same at both ends: why a count in two legs cannot be proved exact from gaps"""
+    order_changes: int = 0
+    """steps at which some admitted robot's robot ahead changed while no robot joined or left
+    the curves: assumption 1 (the ring keeps its order) fails at those steps"""
 
 
 def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay: int = 0,
-            referee: bool = False, seconds: float = SECONDS) -> None:
-    """Run one seeded episode of the scenario and add its figures to `tally`."""
+            referee: bool = False, seconds: float = SECONDS,
+            comm_radius: float | None = None) -> None:
+    """Run one seeded episode of the scenario and add its figures to `tally` (`comm_radius`
+    [m]: the radio's and the sensors' range, the env's default unless given)."""
+    radio = {} if comm_radius is None else {"comm_radius": comm_radius,
+                                            "sensing_radius": comm_radius}
     env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, schedule=SCHEDULE,
                            max_cycles=round(seconds / 0.05), protocol=env_protocol(protocol),
-                           referee=referee, message_loss=loss, message_delay=delay)
+                           referee=referee, message_loss=loss, message_delay=delay, **radio)
     # a hop takes the radio's delay plus the step the robot reads it in
     preset = get("epuck", protocol=protocol, hop_timeout=0.05 * (delay + 1))
     policy = ReferencePolicy(env, preset)
@@ -83,8 +95,23 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
     loads = [np.zeros(len(caps), dtype=np.int64)]  # robots per curve after each step
     first_seen: dict[int, int] = {int(s): 0 for s in env.record.slots}
     admitted_at: dict[int, int] = {}
+    lock_steps = (int(np.max(caps)) + 2) * (delay + 1)  # a lock time [control steps]
+    lay = env.layout
+    gaps: dict[int, list] = {}  # slot -> [(step, uid ahead, gap ahead)] while admitted
+    ring_before: dict[int, tuple] = {}  # slot -> (curve, uid ahead) of the admitted robots
     while env.agents:
         obs, *_ = env.step(policy(obs))
+        ring: dict[int, tuple] = {}
+        for agent, o in obs.items():
+            status = o[lay["status"]]
+            if status[0] > 0.5:
+                slot, ahead = int(round(status[1])), int(round(o[lay["ring_uid"]][0]))
+                ring[slot] = (int(round(status[3])), ahead)
+                gaps.setdefault(slot, []).append((env._cycle, ahead, float(o[lay["ring_gap"]][0])))
+        same_members = {s: c for s, (c, _) in ring.items()} == {
+            s: c for s, (c, _) in ring_before.items()}
+        tally.order_changes += same_members and ring != ring_before
+        ring_before = ring
         rec = env.record
         a = rec.assigned
         loads.append(np.bincount(a[a >= 0], minlength=len(caps)))
@@ -118,6 +145,12 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
     dt = env.cfg.control_dt
     tally.waits += [(admitted_at[s] - first_seen[s]) * dt for s in admitted_at]
     tally.overrides += env.message_counters.referee_overrides
+    for series in gaps.values():
+        at = {step: (uid, gap) for step, uid, gap in series}
+        for step, uid, gap in series:
+            later = at.get(step + lock_steps)
+            if later is not None and later[0] == uid >= 0:
+                tally.drift = max(tally.drift, abs(later[1] - gap))
     env.close()
 
 
@@ -126,34 +159,44 @@ def env_protocol(protocol: str) -> str:
     return "safe" if protocol == "safe" else "paper"
 
 
-def rates(episodes: int, seed0: int = 0) -> list[tuple]:
+BRIDGED = 0.8
+"""a radio and sensing range [m] beyond both circles' diameters (0.7 and 0.6 m): every ring gap
+is bridged, so every pass is a loop (`docs/admission.md`, "Liveness")"""
+
+
+def rates(episodes: int, bridged_episodes: int, seed0: int = 0) -> list[tuple]:
     rows = []
-    for protocol in ("safe", "paper"):
+    for protocol, radius in (("safe", None), ("paper", None), ("safe", BRIDGED),
+                             ("paper", BRIDGED)):
         t = Tally()
-        for seed in range(seed0, seed0 + episodes):
-            episode(seed, protocol, t)
-        rows.append((protocol, t))
+        for seed in range(seed0, seed0 + (episodes if radius is None else bridged_episodes)):
+            episode(seed, protocol, t, comm_radius=radius)
+        if t.episodes:
+            rows.append((protocol, radius, t))
     return rows
 
 
-def radio(episodes: int, seed0: int = 1000) -> list[tuple]:
+def radio(episodes: int, comm_radius: float | None = None, seconds: float = SECONDS,
+          seed0: int = 1000) -> list[tuple]:
     rows = []
     for loss, delay in [(0.0, 0), (0.1, 0), (0.3, 0), (0.0, 1), (0.0, 3), (0.0, 5), (0.1, 3),
                         (0.3, 5)]:
         t = Tally()
         for seed in range(seed0, seed0 + episodes):
-            episode(seed, "safe", t, loss=loss, delay=delay)
+            episode(seed, "safe", t, loss=loss, delay=delay, comm_radius=comm_radius,
+                    seconds=seconds)
         rows.append((loss, delay, t))
     return rows
 
 
 def horizons(episodes: int, seed0: int = 2000) -> list[tuple]:
     rows = []
-    for seconds in (30.0, 60.0, 120.0):
-        t = Tally()
-        for seed in range(seed0, seed0 + episodes):
-            episode(seed, "safe", t, seconds=seconds)
-        rows.append((seconds, t))
+    for radius in (None, BRIDGED):
+        for seconds in (30.0, 60.0, 120.0):
+            t = Tally()
+            for seed in range(seed0, seed0 + episodes):
+                episode(seed, "safe", t, seconds=seconds, comm_radius=radius)
+            rows.append((seconds, radius, t))
     return rows
 
 
@@ -164,39 +207,54 @@ def _mean(x) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100, help="episodes per protocol")
+    parser.add_argument("--bridged-episodes", type=int, default=20,
+                        help=f"episodes per protocol with the radio's range {BRIDGED} m")
     parser.add_argument("--radio-episodes", type=int, default=20,
                         help="episodes per (loss, delay) setting of the safe protocol")
+    parser.add_argument("--radio-range", type=float, default=None,
+                        help="the radio and sensing range [m] of the radio table (default: the env's)")
+    parser.add_argument("--radio-seconds", type=float, default=SECONDS,
+                        help="the episode length [s] of the radio table")
     parser.add_argument("--horizon-episodes", type=int, default=20,
                         help="episodes per episode length (30, 60, 120 s) of the safe protocol")
     args = parser.parse_args()
-    if args.episodes < 1 or args.radio_episodes < 0 or args.horizon_episodes < 0:
-        raise ValueError("--episodes must be >= 1, --radio-episodes and --horizon-episodes >= 0")
+    if min(args.episodes, args.bridged_episodes, args.radio_episodes, args.horizon_episodes) < 0:
+        raise ValueError("--episodes, --bridged-episodes, --radio-episodes and "
+                         "--horizon-episodes must be >= 0")
     t0 = time.perf_counter()
     print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
           "joins and leaves\n")
-    print("| protocol | episodes | episodes over N | over-grants / admissions | "
-          "false refusals / refusals | max msgs / 2n | undecided / robots |")
-    print("|---|---|---|---|---|---|---|")
-    for protocol, t in rates(args.episodes):
-        print(f"| {protocol} | {t.episodes} | {t.episodes_over} | {t.over_grants} / {t.admissions} "
-              f"| {t.false_refusals} / {t.refusals} | {max(t.ratios, default=0):.2f} "
-              f"| {t.undecided} / {t.robots} |")
+    if args.episodes or args.bridged_episodes:
+        print("| protocol | radio range [m] | episodes | episodes over N | over-grants / admissions | "
+              "false refusals / refusals | max msgs / 2n | undecided / robots | gap drift [mm] | "
+              "order changes |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for protocol, radius, t in rates(args.episodes, args.bridged_episodes):
+            rng = "0.5" if radius is None else f"{radius}"
+            print(f"| {protocol} | {rng} | {t.episodes} | {t.episodes_over} "
+                  f"| {t.over_grants} / {t.admissions} "
+                  f"| {t.false_refusals} / {t.refusals} | {max(t.ratios, default=0):.2f} "
+                  f"| {t.undecided} / {t.robots} | {1e3 * t.drift:.1f} | {t.order_changes} |")
     if args.radio_episodes:
-        print("\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps)\n")
+        rng = "the env's 0.5 m" if args.radio_range is None else f"{args.radio_range} m"
+        print(f"\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps), "
+              f"range {rng}, {args.radio_seconds:.0f} s episodes\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
-              "msgs / 2n mean (max) | mean time to admission [s] |")
-        print("|---|---|---|---|---|---|---|")
-        for loss, delay, t in radio(args.radio_episodes):
+              "msgs / 2n mean (max) | mean time to admission [s] | order changes |")
+        print("|---|---|---|---|---|---|---|---|")
+        for loss, delay, t in radio(args.radio_episodes, args.radio_range, args.radio_seconds):
             print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
                   f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
-                  f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} |")
+                  f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} | {t.order_changes} |")
     if args.horizon_episodes:
         print("\nprotocol 'safe', longer episodes (the same joins and leaves, the last at 18 s)\n")
-        print("| episode [s] | episodes over N | undecided / robots | false refusals / refusals |")
-        print("|---|---|---|---|")
-        for seconds, t in horizons(args.horizon_episodes):
-            print(f"| {seconds:.0f} | {t.episodes_over} / {t.episodes} | {t.undecided} / {t.robots} "
-                  f"| {t.false_refusals} / {t.refusals} |")
+        print("| radio range [m] | episode [s] | episodes over N | undecided / robots | "
+              "false refusals / refusals |")
+        print("|---|---|---|---|---|")
+        for seconds, radius, t in horizons(args.horizon_episodes):
+            rng = "0.5" if radius is None else f"{radius}"
+            print(f"| {rng} | {seconds:.0f} | {t.episodes_over} / {t.episodes} "
+                  f"| {t.undecided} / {t.robots} | {t.false_refusals} / {t.refusals} |")
     print(f"\n({time.perf_counter() - t0:.0f} s)")
 
 

@@ -285,8 +285,10 @@ SHORT = get("epuck", protocol="short")
 
 
 def proto(preset=EPUCK, n_curves=2) -> RobotProtocol:
+    """A robot's protocol memory, admitted before the test begins if the view says so (a
+    newcomer's lock is tested on its own)."""
     return RobotProtocol(preset, n_curves, claim_tolerance=0.05, control_dt=0.05,
-                         capacities=(3,) * n_curves, comm_radius=0.5)
+                         capacities=(3,) * n_curves, comm_radius=0.5, was_admitted=True)
 
 
 def msg(d):
@@ -418,7 +420,7 @@ def test_safe_protocol_counts_the_ring_with_a_token():
     d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
     assert msg(d) == (MsgType.RING, 1, 9, 0, False, False)
     d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), 0.05)
-    assert msg(d) == (MsgType.REPLY, 8, 8, 5, False, True)  # locked: busy
+    assert d.message.type == MsgType.NONE and j.queued == [8]  # answered from the same count
     d = i.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.05)
     assert msg(d) == (MsgType.RING, 2, 9, 1, False, False)
     d = i.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 7, 0, 0, 0)]), 0.1)
@@ -426,18 +428,73 @@ def test_safe_protocol_counts_the_ring_with_a_token():
     d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.RING, 2, 9, 2, 0, 0)]), 0.15)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)
     assert j.lock_k == -1  # a refusal unlocks j
+    d = j.step(view(uid=5, ring=(1, 2)), 0.2)
+    assert msg(d) == (MsgType.REPLY, 8, 8, 5, False, True)  # queued after the count began: busy
 
 
-def test_safe_protocol_turns_back_at_a_gap_out_of_reach_and_counts_both_legs():
+def test_safe_protocol_grants_queued_requesters_from_one_loop_count():
+    """A loop count of 3 with N = 5 grants k = 9 and the queued 8; with N = 4 only k = 9, and
+    the queued 8 is told busy."""
+    for n_cap, answers in ((5, [(8, True, True)]), (4, [(8, False, True)])):
+        j = proto()
+        j.capacities = (n_cap, n_cap)
+        j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+        j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), 0.05)
+        d = j.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.RING, 2, 9, 2, 0, 0)]), 0.15)
+        assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+        for uid, b0, b1 in answers:
+            d = j.step(view(uid=5, ring=(1, 2)), 0.2)
+            assert msg(d) == (MsgType.REPLY, uid, uid, 5, b0, b1)
+        assert j.lock_k == 9 and j.queued == []
+
+
+def test_safe_protocol_grants_only_what_arrives_within_the_lock():
+    """N = 5, T = 7 h = 0.35 s: a loop of 2 (j = 0 and 3) that comes back at 0.25 s leaves room
+    for 3 more but time for 2 grants (each arrives within h, one leaves per step): k = 9 and the
+    first queued (8) are granted, the second queued (7) is told busy."""
+    j = proto()
+    j.capacities = (5, 5)
+    j.step(view(uid=0, ring=(3, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    j.step(view(uid=0, ring=(3, 3), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0),
+                                           (MsgType.REQUEST, 7, 7, -1, 0, 0)]), 0.05)
+    d = j.step(view(uid=0, ring=(3, 3), inbox=[(MsgType.RING, 3, 9, 1, 0, 0)]), 0.25)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 0, True, True)
+    assert msg(j.step(view(uid=0, ring=(3, 3)), 0.3)) == (MsgType.REPLY, 8, 8, 0, True, True)
+    assert msg(j.step(view(uid=0, ring=(3, 3)), 0.35)) == (MsgType.REPLY, 7, 7, 0, False, True)
+
+
+def test_safe_newcomer_takes_part_in_no_pass_for_a_lock_time():
+    """A robot that has just been admitted drops a token and answers a request busy for a lock
+    time, (N + 2) h, so no pass counts the ring before every grant of the pass that admitted it
+    has arrived."""
+    p = RobotProtocol(EPUCK, 2, claim_tolerance=0.05, control_dt=0.05, capacities=(3, 3),
+                      comm_radius=0.5)
+    p.step(view(uid=1, admitted=False, distance=0.15), 0.0)
+    d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.05)
+    assert d.message.type == MsgType.NONE
+    lock = (3 + 2) * EPUCK.hop_timeout
+    d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]),
+               0.05 + lock - 0.01)
+    assert msg(d) == (MsgType.REPLY, 8, 8, 1, False, True)
+    d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 7, 0, 0, 0)]), 0.05 + lock + 0.01)
+    assert msg(d) == (MsgType.RING, 2, 7, 1, False, False)
+
+
+def test_safe_protocol_counts_only_a_loop():
+    """A ring robot whose robot ahead is out of reach (0.8 m along the curve, not in sight)
+    drops the token: no loop, so no count, and j answers busy when its lock time (N + 2) h is
+    over; a token from the robot ahead (not a loop's) is dropped too."""
     j, i = proto(), proto()
-    wide = (0.8, 0.3)  # ring robot 1: its robot ahead (2) is 0.8 m along the curve, not in sight
+    wide = (0.8, 0.3)
     d = i.step(view(uid=1, ring=(2, 5), gaps=wide, inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.0)
-    assert msg(d) == (MsgType.RING, 5, 9, 1, True, False)
+    assert d.message.type == MsgType.NONE and i.lock_k == 9
+    d = proto().step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 2, 9, 0, 0, 0)]), 0.0)
+    assert d.message.type == MsgType.NONE
     j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 1, 9, 1, 1, 0)]), 0.1)
-    assert msg(d) == (MsgType.RING, 3, 9, 1, False, False)  # 1 robot ahead; now behind
-    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.RING, 3, 9, 2, 1, 0)]), 0.2)
-    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)  # j + 1 ahead + 1 behind = N
+    d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * EPUCK.hop_timeout - 0.01)
+    assert d.message.type == MsgType.NONE
+    d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * EPUCK.hop_timeout + 0.01)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
 
 
 def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
@@ -449,7 +506,7 @@ def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
     assert j.lock_k == 9  # a grant keeps j locked
     q = proto()
     q.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-    d = q.step(view(uid=5, ring=(1, 2)), (2 * 3 + 1) * EPUCK.hop_timeout + 0.01)
+    d = q.step(view(uid=5, ring=(1, 2)), (3 + 2) * EPUCK.hop_timeout + 0.01)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
 
 
@@ -568,6 +625,8 @@ def test_safe_protocol_counts_a_ring_of_two_out_of_reach_by_the_lower_uid():
     d = high.step(view(uid=6, ring=(2, 2), gaps=wide, inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]),
                   0.0)
     assert msg(d) == (MsgType.REPLY, 8, 8, 6, False, True)
+    d = high.step(view(uid=6, ring=(2, 2), inbox=[(MsgType.REQUEST, 7, 7, -1, 0, 0)]), 1.0)
+    assert msg(d) == (MsgType.REPLY, 7, 7, 6, False, True)  # busy even with robot 2 in reach
     # a ring of three out of reach (robots ahead and behind differ): nobody can count it
     other = proto()
     d = other.step(view(uid=2, ring=(6, 7), gaps=wide,
@@ -575,10 +634,10 @@ def test_safe_protocol_counts_a_ring_of_two_out_of_reach_by_the_lower_uid():
     assert msg(d) == (MsgType.REPLY, 9, 9, 2, False, True)
 
 
-def test_requester_that_gave_every_curve_up_asks_again_and_waits_2n_plus_5_hops():
+def test_requester_that_gave_every_curve_up_asks_again_and_waits_n_plus_5_hops():
     """Five busy answers from curve 0 give it up (curve 1 next); a refusal by curve 1 leaves
     only the given-up curve 0, which it targets again instead of waiting retry_after. A request
-    not answered within (2 N + 5) h (N = 3) is given up, long before reply_timeout."""
+    not answered within (N + 5) h (N = 3) is given up, long before reply_timeout."""
     p = proto()
     nb = [(4, 0.3, 0.1, 0, 1)]
     t = 0.0
@@ -594,7 +653,7 @@ def test_requester_that_gave_every_curve_up_asks_again_and_waits_2n_plus_5_hops(
     assert p.gave_up == {0} and p.target_curve() == 0 and p.retry_at is None
     q = proto()
     q.waiting_since, q.waiting_for, q.waiting_curve = 0.0, 4, 0
-    wait = (2 * 3 + 5) * EPUCK.hop_timeout
+    wait = (3 + 5) * EPUCK.hop_timeout
     q.step(view(uid=7, admitted=False, distance=0.15), wait - 0.01)
     assert q.waiting_since == 0.0
     q.step(view(uid=7, admitted=False, distance=0.15), wait + 0.01)

@@ -12,7 +12,6 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from itertools import chain
 from typing import Any
 
 import numba
@@ -32,6 +31,8 @@ _WINDOW_ROUNDS = 3
 """re-centrings of the window before a hinted point falls back to the global search"""
 _LOCATE_WALK = 8
 """segments walked from the u / L guess before bisecting (arc-length lookups)"""
+_BOX = 16
+"""consecutive vertices per bounding box of the global search [vertices]"""
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,12 @@ class Curve:
         self._profile_fn: Callable | None = None
         self._set_profile(speed_profile)
         self._spec = None if spec is None else dict(spec)
-        self._tree: cKDTree | None = None
+        self._rank: NDArray[np.int64] | None = None
+        starts = np.arange(0, m, _BOX)
+        self._boxes = np.stack([np.minimum.reduceat(v[:, 0], starts),
+                                np.minimum.reduceat(v[:, 1], starts),
+                                np.maximum.reduceat(v[:, 0], starts),
+                                np.maximum.reduceat(v[:, 1], starts)], axis=1)  # (B, 4) [m]
 
     def __repr__(self) -> str:
         return f"Curve({self.name!r}, M={len(self.vertices)}, L={self.length:.6g} m)"
@@ -267,12 +273,10 @@ class Curve:
         if self._m <= 2 * _WINDOW + 1:
             p = self.project(points, hint)
             return p.u, p.distance, p.point, p.tangent
-        u, q, dist, tangent, lost = _track(
+        u, q, dist, tangent = _track(
             points, hint, self.arc, self._vx, self._vy, self._sx, self._sy, self._seglen,
-            self._inv_len2, self._dir, self._vtan, self.length, float(self.orientation))
-        if lost.any():
-            p = self.project(points[lost])
-            u[lost], dist[lost], q[lost], tangent[lost] = p.u, p.distance, p.point, p.tangent
+            self._inv_len2, self._dir, self._vtan, self.length, float(self.orientation),
+            self._tree_rank(), self._boxes, self._h_max)
         return u, dist, q, tangent
 
     def _segment_distance(
@@ -292,29 +296,19 @@ class Curve:
     def _project_global(
         self, p: NDArray[np.float64]
     ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-        if self._tree is None:
-            self._tree = cKDTree(self.vertices)
-        n = len(p)
-        d0, _ = self._tree.query(p)
-        # The best segment has an end within d* + h/2 <= d0 + h/2 of p.
-        lists = self._tree.query_ball_point(
-            p, d0 * (1 + 1e-12) + 0.5 * self._h_max + 1e-12, return_sorted=False
-        )
-        counts = np.fromiter(map(len, lists), dtype=np.intp, count=n)
-        cand = np.fromiter(chain.from_iterable(lists), dtype=np.intp, count=int(counts.sum()))
-        pid = np.repeat(np.arange(n), counts)
-        seg = np.concatenate([cand, (cand - 1) % self._m])  # (K,)
-        pid = np.concatenate([pid, pid])
-        t, d2 = self._segment_distance(p[pid], seg)
-        u = np.mod(self.arc[seg] + t * self._seglen[seg], self.length)
-        order = np.lexsort((d2, pid))
-        first = order[np.searchsorted(pid[order], np.arange(n))]
-        best = d2[first]
-        # Candidates within rounding of the minimum are ties: keep the smallest u.
-        tie = d2 <= best[pid] * (1 + 1e-9) + 1e-24
-        order = np.lexsort((u, ~tie, pid))
-        first = order[np.searchsorted(pid[order], np.arange(n))]
-        return seg[first], t[first]
+        return _global_search(p, self._vx, self._vy, self._sx, self._sy, self._inv_len2,
+                              self.arc, self._seglen, self._tree_rank(), self._boxes, self._h_max,
+                              self.length)
+
+    def _tree_rank(self) -> NDArray[np.int64]:
+        """(M,) each vertex's place in a k-d tree's leaf order (scipy's `cKDTree` of the
+        vertices): the order in which the global search meets candidates, which decides
+        between candidates at the same u (a vertex reached from both of its segments)."""
+        if self._rank is None:
+            rank = np.empty(self._m, dtype=np.int64)
+            rank[cKDTree(self.vertices).indices] = np.arange(self._m)
+            self._rank = rank
+        return self._rank
 
     def _project_local(
         self, p: NDArray[np.float64], hint: NDArray[np.float64]
@@ -563,10 +557,96 @@ def _curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length):  # pra
 
 
 @numba.njit(cache=True)
-def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length,
-           orientation):  # pragma: no cover
-    """`_local_search` then `_closest`: (u, point, distance, tangent, lost)."""
+def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length, orientation,
+           rank, boxes, h_max):  # pragma: no cover
+    """`_local_search`, `_global_search` for the points it lost, then `_closest`:
+    (u, point, distance, tangent)."""
     seg, frac, lost = _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length)
+    n_lost = 0
+    for r in range(p.shape[0]):
+        if lost[r]:
+            n_lost += 1
+    if n_lost:
+        where = np.nonzero(lost)[0]
+        g_seg, g_frac = _global_search(p[where], vx, vy, sx, sy, inv_len2, arc, seglen, rank,
+                                       boxes, h_max, length)
+        for k in range(n_lost):
+            seg[where[k]], frac[where[k]] = g_seg[k], g_frac[k]
     u, q, dist, tangent = _closest(p, seg, frac, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
                                    orientation)
-    return u, q, dist, tangent, lost
+    return u, q, dist, tangent
+
+
+@numba.njit(cache=True)
+def _global_search(p, vx, vy, sx, sy, inv_len2, arc, seglen, rank, boxes, h_max,
+                   length):  # pragma: no cover
+    """Segment and fraction (n,) of each point's closest point on the whole curve, exact.
+
+    The best segment has an end within d* + h/2 <= d0 + h/2 of the point (d0: the nearest
+    vertex, h: the longest segment), so the candidates are both segments of every vertex
+    within that radius (with a relative 1e-12 to spare). Candidates within a relative 1e-9 of
+    the smallest squared distance are ties and the smallest u among them wins; at equal u
+    (a vertex, reached as the start of one segment and the end of the other) the first in the
+    order of a k-d tree's ball query wins: every vertex's own segment before its predecessor's,
+    each group in the tree's leaf order `rank` (M,). That is the result scipy's `cKDTree`
+    nearest and ball queries gave this search, bit for bit.
+
+    `boxes` (B, 4) bound each run of `_BOX` vertices (x0, y0, x1, y1); a box whose squared
+    distance from the point is above the bound in hand is skipped (no vertex in it is nearer:
+    rounding is monotone, so the box's distance never exceeds a vertex's)."""
+    n, m, nb = p.shape[0], vx.shape[0], boxes.shape[0]
+    seg = np.empty(n, dtype=np.intp)
+    frac = np.empty(n)
+    box_d2 = np.empty(nb)
+    cand_s = np.empty(2 * m, dtype=np.intp)
+    cand_t = np.empty(2 * m)
+    cand_d2 = np.empty(2 * m)
+    cand_key = np.empty(2 * m, dtype=np.int64)
+    for r in range(n):
+        px, py = p[r, 0], p[r, 1]
+        first = 0
+        for b in range(nb):
+            ex = max(boxes[b, 0] - px, 0.0, px - boxes[b, 2])
+            ey = max(boxes[b, 1] - py, 0.0, py - boxes[b, 3])
+            box_d2[b] = ex * ex + ey * ey
+            if box_d2[b] < box_d2[first]:
+                first = b
+        d2_min = np.inf
+        for q in range(nb + 1):
+            b = first if q == 0 else q - 1
+            if (q > 0 and b == first) or not box_d2[b] < d2_min:
+                continue
+            for i in range(b * _BOX, min(b * _BOX + _BOX, m)):
+                dx, dy = px - vx[i], py - vy[i]
+                d2 = dx * dx + dy * dy
+                if d2 < d2_min:
+                    d2_min = d2
+        radius = math.sqrt(d2_min) * (1 + 1e-12) + 0.5 * h_max + 1e-12
+        r2 = radius * radius
+        k = 0
+        best = np.inf
+        for b in range(nb):
+            if not box_d2[b] <= r2:
+                continue
+            for i in range(b * _BOX, min(b * _BOX + _BOX, m)):
+                dx, dy = px - vx[i], py - vy[i]
+                if not dx * dx + dy * dy <= r2:
+                    continue
+                for half in range(2):
+                    s = i if half == 0 else (i - 1 if i > 0 else m - 1)
+                    t, d2 = _segment_one(px, py, s, vx, vy, sx, sy, inv_len2)
+                    cand_s[k], cand_t[k], cand_d2[k] = s, t, d2
+                    cand_key[k] = half * m + rank[i]
+                    k += 1
+                    if d2 < best:
+                        best = d2
+        tie = best * (1 + 1e-9) + 1e-24
+        win, win_u, win_key = -1, 0.0, 0
+        for e in range(k):
+            if not cand_d2[e] <= tie:
+                continue
+            u = (arc[cand_s[e]] + cand_t[e] * seglen[cand_s[e]]) % length
+            if win < 0 or u < win_u or (u == win_u and cand_key[e] < win_key):
+                win, win_u, win_key = e, u, cand_key[e]
+        seg[r], frac[r] = cand_s[win], cand_t[win]
+    return seg, frac

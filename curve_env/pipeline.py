@@ -164,14 +164,17 @@ class Pipeline:
         observations) is updated for every row, or for the global rows `only` if given."""
         cfg = self.cfg
         S, C = self.n_slots, self.n_curves
-        rows = m.arena * S + m.slot
-        n = rows.size
+        n = m.slot.size
         pos, head, vel = m.position, m.heading, m.velocity
         base = m.arena * S  # (n,) the arena's first global row
         shifted = bool(base.any())
-        starts = np.searchsorted(m.arena, np.arange(self.n_arenas + 1)).astype(np.int64)
+        rows = base + m.slot if shifted else m.slot
+        if self.n_arenas == 1:
+            starts = np.array([0, n], dtype=np.int64)
+        else:
+            starts = np.searchsorted(m.arena, np.arange(self.n_arenas + 1)).astype(np.int64)
         u_all, d_all, pt_all, tg_all = self._project_all(rows, pos)
-        if acted is not None and np.array_equal(acted[0], rows):
+        if acted is not None and (acted[0] is rows or np.array_equal(acted[0], rows)):
             dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
         elif acted is not None:
             row_of = np.full(self.n_arenas * S, -1, dtype=np.int64)
@@ -201,17 +204,22 @@ class Pipeline:
         self.hinted[mem] = True
         self.target[mem] = target[joined]
         u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
-        curvature = np.zeros(n)
-        speed_scale = np.ones(n)
-        preview = np.zeros((n, self._preview.size, 2))
-        for ci, curve in enumerate(self.curves):
-            sel = target == ci
-            if sel.all():
-                sel = slice(None)  # every robot on this curve: views instead of masked copies
-            elif not sel.any():
-                continue
-            curvature[sel], preview[sel] = curve.curvature_and_points(u[sel], self._preview)
-            speed_scale[sel] = curve.speed_scale(u[sel])
+        if C == 1:  # every robot on the one curve: no masks
+            curve = self.curves[0]
+            curvature, preview = curve.curvature_and_points(u, self._preview)
+            speed_scale = curve.speed_scale(u)
+        else:
+            curvature = np.zeros(n)
+            speed_scale = np.ones(n)
+            preview = np.zeros((n, self._preview.size, 2))
+            for ci, curve in enumerate(self.curves):
+                sel = target == ci
+                if sel.all():
+                    sel = slice(None)  # every robot on this curve: views, not masked copies
+                elif not sel.any():
+                    continue
+                curvature[sel], preview[sel] = curve.curvature_and_points(u[sel], self._preview)
+                speed_scale[sel] = curve.speed_scale(u[sel])
         admitted = assigned >= 0
         ring_uid, ring_gap = neighbours.ring_rows_grouped(target, u, admitted, self.lengths,
                                                           m.slot, starts)
@@ -250,15 +258,24 @@ class Pipeline:
         (`hint`, which `observe` updates): u (n, C), distance (n, C), point (n, C, 2),
         tangent (n, C, 2)."""
         hinted = self.hinted[rows]
-        cols = [self._project_curve(curve, ci, rows, pos, hinted)
-                for ci, curve in enumerate(self.curves)]
-        return tuple(np.stack(col, axis=1) for col in zip(*cols))
+        every = bool(hinted.all())
+        if self.n_curves == 1:  # one curve: its columns as (n, 1) views, no copies
+            u, d, pt, tg = self._project_curve(self.curves[0], 0, rows, pos, hinted, every)
+            return u[:, None], d[:, None], pt[:, None], tg[:, None]
+        n, C = rows.size, self.n_curves
+        out = (np.empty((n, C)), np.empty((n, C)), np.empty((n, C, 2)), np.empty((n, C, 2)))
+        for ci, curve in enumerate(self.curves):
+            for arr, col in zip(out, self._project_curve(curve, ci, rows, pos, hinted, every)):
+                arr[:, ci] = col
+        return out
 
     def _project_curve(self, curve: Curve, ci: int, rows: NDArray[np.int64], pos: NDArray,
-                       hinted: NDArray[np.bool_]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+                       hinted: NDArray[np.bool_], every: bool
+                       ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """(u, distance, point, tangent) of every row on curve `ci`: rows with a hint tracked
-        from their last u, the others (joiners, an episode's first step) by the global search."""
-        if hinted.all():
+        from their last u, the others (joiners, an episode's first step) by the global search
+        (`every`: all rows are hinted)."""
+        if every:
             return curve.track(pos, self.hint[rows, ci])
         fresh = curve.project(pos[~hinted])
         if not hinted.any():

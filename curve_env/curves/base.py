@@ -210,13 +210,14 @@ class Curve:
 
     def speed_scale(self, u: ArrayLike) -> NDArray[np.float64]:
         """Speed profile s(u) > 0 at `u` (...,) [m] -> (...,); all ones without a profile."""
-        u = np.mod(np.asarray(u, dtype=np.float64), self.length)
+        u = np.asarray(u, dtype=np.float64)
+        if self._profile_fn is None and self._profile_u is None:
+            return np.ones_like(u)
+        u = np.mod(u, self.length)
         if self._profile_fn is not None:
             return np.broadcast_to(
                 np.asarray(self._profile_fn(u), dtype=np.float64), u.shape
             ).copy()
-        if self._profile_u is None:
-            return np.ones_like(u)
         return np.interp(u, self._profile_u, self._profile_s, period=self.length)
 
     def ahead(self, u: ArrayLike, ds: ArrayLike) -> NDArray[np.float64]:
@@ -267,16 +268,15 @@ class Curve:
         if not (isinstance(points, np.ndarray) and isinstance(hint, np.ndarray)
                 and points.dtype == np.float64 and hint.dtype == np.float64
                 and points.ndim == 2 and points.shape[1] == 2 and hint.shape == points.shape[:1]
-                and np.isfinite(points).all() and np.isfinite(hint).all()):
+                and self._m > 2 * _WINDOW + 1):
             p = self.project(points, hint)  # its checks name the problem
             return p.u, p.distance, p.point, p.tangent
-        if self._m <= 2 * _WINDOW + 1:
-            p = self.project(points, hint)
-            return p.u, p.distance, p.point, p.tangent
-        u, q, dist, tangent = _track(
+        u, q, dist, tangent, finite = _track(
             points, hint, self.arc, self._vx, self._vy, self._sx, self._sy, self._seglen,
             self._inv_len2, self._dir, self._vtan, self.length, float(self.orientation),
             self._tree_rank(), self._boxes, self._h_max)
+        if not finite:
+            p = self.project(points, hint)  # raises, naming the problem
         return u, dist, q, tangent
 
     def _segment_distance(
@@ -560,7 +560,12 @@ def _curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length):  # pra
 def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length, orientation,
            rank, boxes, h_max):  # pragma: no cover
     """`_local_search`, `_global_search` for the points it lost, then `_closest`:
-    (u, point, distance, tangent)."""
+    (u, point, distance, tangent, finite); nothing is computed (empty arrays, finite False)
+    if a point or hint is not finite."""
+    for r in range(p.shape[0]):
+        if not (math.isfinite(p[r, 0]) and math.isfinite(p[r, 1]) and math.isfinite(hint[r])):
+            e = np.empty(0)
+            return e, np.empty((0, 2)), e, np.empty((0, 2)), False
     seg, frac, lost = _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length)
     n_lost = 0
     for r in range(p.shape[0]):
@@ -574,7 +579,7 @@ def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length, 
             seg[where[k]], frac[where[k]] = g_seg[k], g_frac[k]
     u, q, dist, tangent = _closest(p, seg, frac, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
                                    orientation)
-    return u, q, dist, tangent
+    return u, q, dist, tangent, True
 
 
 @numba.njit(cache=True)

@@ -50,6 +50,20 @@ def insert_nearest(best, row, found, d2, j):  # pragma: no cover
 @numba.njit(cache=True)
 def _grid_nearest(p, k, radius):  # pragma: no cover
     n = p.shape[0]
+    out_i = np.full((n, k), -1, dtype=np.int64)
+    out_d = np.full((n, k), np.inf)
+    _grid_into(p, radius, out_i, out_d, 0, np.empty(k), np.empty((3, n), dtype=np.int64),
+               np.empty(0, dtype=np.int64))
+    return out_i, out_d
+
+
+@numba.njit(cache=True)
+def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma: no cover
+    """The k nearest of each of the n robots `p` (n, 2) into `out_i` (n, k), filled with -1,
+    as indices plus `offset`, and their distances into `out_d` (n, k), filled with inf, unless
+    it has no rows. Scratch: `best` (k,), `per_row` (3, >= n) int64 and `cells` (int64, any
+    size); returns `cells`, reallocated if the grid needed more."""
+    n, k = p.shape[0], out_i.shape[1]
     r2 = radius * radius  # a neighbour is strictly closer than radius (as cKDTree's bound)
     x0, y0, x1, y1 = p[0, 0], p[0, 1], p[0, 0], p[0, 1]
     for i in range(n):
@@ -57,24 +71,23 @@ def _grid_nearest(p, k, radius):  # pragma: no cover
         y0, y1 = min(y0, p[i, 1]), max(y1, p[i, 1])
     cell = max(radius, max(x1 - x0, y1 - y0) / _MAX_CELLS_PER_SIDE, 1e-12)
     nx, ny = int((x1 - x0) / cell) + 1, int((y1 - y0) / cell) + 1
-    cx = np.empty(n, dtype=np.int64)
-    cy = np.empty(n, dtype=np.int64)
-    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    cx, cy, members = per_row[0], per_row[1], per_row[2]
+    if cells.shape[0] < 2 * (nx * ny + 1):
+        cells = np.empty(2 * (nx * ny + 1), dtype=np.int64)
+    start = cells[:nx * ny + 1]
+    fill = cells[nx * ny + 1:2 * (nx * ny + 1)]
+    start[:] = 0
     for i in range(n):
         cx[i] = min(int((p[i, 0] - x0) / cell), nx - 1)
         cy[i] = min(int((p[i, 1] - y0) / cell), ny - 1)
         start[cy[i] * nx + cx[i] + 1] += 1
     for c in range(nx * ny):
         start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    members = np.empty(n, dtype=np.int64)
+    fill[:nx * ny] = start[:-1]
     for i in range(n):  # ascending index within each cell
         c = cy[i] * nx + cx[i]
         members[fill[c]] = i
         fill[c] += 1
-    out_i = np.full((n, k), -1, dtype=np.int64)
-    out_d = np.full((n, k), np.inf)
-    best = np.empty(k)
     for i in range(n):
         found = 0
         for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
@@ -88,10 +101,11 @@ def _grid_nearest(p, k, radius):  # pragma: no cover
                     d2 = dx * dx + dy * dy
                     if not d2 < r2:
                         continue
-                    found = insert_nearest(best, out_i[i], found, d2, j)
-        for q in range(found):
-            out_d[i, q] = math.sqrt(best[q])
-    return out_i, out_d
+                    found = insert_nearest(best, out_i[i], found, d2, j + offset)
+        if out_d.shape[0]:
+            for q in range(found):
+                out_d[i, q] = math.sqrt(best[q])
+    return cells
 
 
 @dataclass(frozen=True)
@@ -198,16 +212,21 @@ def nearest_grouped(positions: NDArray[np.float64], starts: NDArray[np.int64], k
 
 @numba.njit(cache=True)
 def _grouped_nearest(p, starts, k, radius):  # pragma: no cover
+    """Each group through `_grid_into` straight into its rows of the output, one set of
+    scratch arrays for all groups."""
     out = np.full((p.shape[0], k), -1, dtype=np.int64)
+    width = 0
+    for g in range(starts.shape[0] - 1):
+        width = max(width, starts[g + 1] - starts[g])
+    best = np.empty(k)
+    per_row = np.empty((3, width), dtype=np.int64)
+    cells = np.empty(0, dtype=np.int64)
+    no_distances = np.empty((0, k))
     for g in range(starts.shape[0] - 1):
         a, b = starts[g], starts[g + 1]
         if b - a <= 1:
             continue
-        rows, _ = _grid_nearest(p[a:b], k, radius)
-        for i in range(b - a):
-            for q in range(k):
-                if rows[i, q] >= 0:
-                    out[a + i, q] = rows[i, q] + a
+        cells = _grid_into(p[a:b], radius, out[a:b], no_distances, a, best, per_row, cells)
     return out
 
 

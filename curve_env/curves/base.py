@@ -119,7 +119,8 @@ class Curve:
         self._boxes = np.stack([np.minimum.reduceat(v[:, 0], starts),
                                 np.minimum.reduceat(v[:, 1], starts),
                                 np.maximum.reduceat(v[:, 0], starts),
-                                np.maximum.reduceat(v[:, 1], starts)], axis=1)  # (B, 4) [m]
+                                np.maximum.reduceat(v[:, 1], starts)], axis=1)
+        """(ceil(M / _BOX), 4) each run of vertices' bounds x0, y0, x1, y1 [m] (global search)"""
 
     def __repr__(self) -> str:
         return f"Curve({self.name!r}, M={len(self.vertices)}, L={self.length:.6g} m)"
@@ -596,9 +597,9 @@ def _global_search(p, vx, vy, sx, sy, inv_len2, arc, seglen, rank, boxes, h_max,
     each group in the tree's leaf order `rank` (M,). That is the result scipy's `cKDTree`
     nearest and ball queries gave this search, bit for bit.
 
-    `boxes` (B, 4) bound each run of `_BOX` vertices (x0, y0, x1, y1); a box whose squared
-    distance from the point is above the bound in hand is skipped (no vertex in it is nearer:
-    rounding is monotone, so the box's distance never exceeds a vertex's)."""
+    `boxes` (ceil(M / _BOX), 4) bound each run of `_BOX` vertices (x0, y0, x1, y1); a box
+    whose squared distance from the point is above the bound in hand is skipped (no vertex in
+    it is nearer: rounding is monotone, so the box's distance never exceeds a vertex's)."""
     n, m, nb = p.shape[0], vx.shape[0], boxes.shape[0]
     seg = np.empty(n, dtype=np.intp)
     frac = np.empty(n)

@@ -90,94 +90,77 @@ def build_rows(inp: ObsInputs, layout: ObsLayout, low: NDArray[np.float64],
                   inp.inbox, inp.implicit_f, inp.implicit_grad, layout.n_curves, low, high)
 
 
-@numba.njit(cache=True, inline="always")
-def _put(out, r, j, value, low, high):  # pragma: no cover
-    """out[r, j] = value clipped to [low[j], high[j]], as float32."""
-    out[r, j] = min(max(value, low[j]), high[j])
-
-
 @numba.njit(cache=True)
 def _build(uid, position, heading, velocity, angular_velocity, target, assigned, distance, point,
            tangent, curvature, desired_speed, spacing, ring_gap, ring_uid, preview,
            neighbour_rows, curve_distance, curve_point, refused, inbox, implicit_f,
            implicit_grad, n_curves, low, high):  # pragma: no cover
-    """Rows of the observation in layout order (see `ObsLayout`), clipped, as float32, each
-    field written once, straight into the output.
+    """Rows of the observation in layout order (see `ObsLayout`), clipped, as float32.
 
     Robot-frame rotations are those of `to_robot_frame`, operation for operation."""
     n, n_preview, k = uid.shape[0], preview.shape[1], neighbour_rows.shape[1]
     c_used, n_inbox = curve_distance.shape[1], inbox.shape[1]
     d = low.shape[0]
     out = np.empty((n, d), dtype=np.float32)
+    row = np.zeros(d)
     for r in range(n):
         c, s = math.cos(heading[r]), math.sin(heading[r])
         px, py = position[r, 0], position[r, 1]
         vx, vy = velocity[r, 0], velocity[r, 1]
-        _put(out, r, 0, c * vx + s * vy, low, high)
-        _put(out, r, 1, -s * vx + c * vy, low, high)
-        _put(out, r, 2, angular_velocity[r], low, high)
-        _put(out, r, 3, distance[r], low, high)
+        row[0], row[1] = c * vx + s * vy, -s * vx + c * vy
+        row[2] = angular_velocity[r]
+        row[3] = distance[r]
         x, y = point[r, 0] - px, point[r, 1] - py
-        _put(out, r, 4, c * x + s * y, low, high)
-        _put(out, r, 5, -s * x + c * y, low, high)
+        row[4], row[5] = c * x + s * y, -s * x + c * y
         x, y = tangent[r, 0], tangent[r, 1]
-        _put(out, r, 6, c * x + s * y, low, high)
-        _put(out, r, 7, -s * x + c * y, low, high)
-        _put(out, r, 8, curvature[r], low, high)
-        _put(out, r, 9, desired_speed[r], low, high)
-        _put(out, r, 10, spacing[r], low, high)
-        _put(out, r, 11, ring_gap[r, 0], low, high)
-        _put(out, r, 12, ring_gap[r, 1], low, high)
-        _put(out, r, 13, float(ring_uid[r, 0]), low, high)
-        _put(out, r, 14, float(ring_uid[r, 1]), low, high)
+        row[6], row[7] = c * x + s * y, -s * x + c * y
+        row[8] = curvature[r]
+        row[9] = desired_speed[r]
+        row[10] = spacing[r]
+        row[11], row[12] = ring_gap[r, 0], ring_gap[r, 1]
+        row[13], row[14] = ring_uid[r, 0], ring_uid[r, 1]
         j = 15
         for q in range(n_preview):
             x, y = preview[r, q, 0] - px, preview[r, q, 1] - py
-            _put(out, r, j, c * x + s * y, low, high)
-            _put(out, r, j + 1, -s * x + c * y, low, high)
+            row[j], row[j + 1] = c * x + s * y, -s * x + c * y
             j += 2
         for q in range(k):
             o = neighbour_rows[r, q]
             if o >= 0:
-                _put(out, r, j, 1.0, low, high)
+                row[j] = 1.0
                 x, y = position[o, 0] - px, position[o, 1] - py
-                _put(out, r, j + 1, c * x + s * y, low, high)
-                _put(out, r, j + 2, -s * x + c * y, low, high)
+                row[j + 1], row[j + 2] = c * x + s * y, -s * x + c * y
                 x, y = velocity[o, 0] - vx, velocity[o, 1] - vy
-                _put(out, r, j + 3, c * x + s * y, low, high)
-                _put(out, r, j + 4, -s * x + c * y, low, high)
-                _put(out, r, j + 5, float(uid[o]), low, high)
-                _put(out, r, j + 6, float(assigned[o]), low, high)
-                _put(out, r, j + 7, 1.0 if assigned[o] >= 0 else 0.0, low, high)
+                row[j + 3], row[j + 4] = c * x + s * y, -s * x + c * y
+                row[j + 5] = uid[o]
+                row[j + 6] = assigned[o]
+                row[j + 7] = 1.0 if assigned[o] >= 0 else 0.0
             else:
-                for f in range(8):
-                    _put(out, r, j + f, -1.0 if f == 5 or f == 6 else 0.0, low, high)
+                row[j:j + 8] = 0.0
+                row[j + 5] = row[j + 6] = -1.0
             j += 8
         for q in range(n_curves):
             if q < c_used:
                 x, y = curve_point[r, q, 0] - px, curve_point[r, q, 1] - py
                 norm = max(math.hypot(x, y), 1e-12)
                 x, y = x / norm, y / norm
-                _put(out, r, j, 1.0, low, high)
-                _put(out, r, j + 1, curve_distance[r, q], low, high)
-                _put(out, r, j + 2, c * x + s * y, low, high)
-                _put(out, r, j + 3, -s * x + c * y, low, high)
-                _put(out, r, j + 4, 1.0 if refused[r, q] else 0.0, low, high)
+                row[j] = 1.0
+                row[j + 1] = curve_distance[r, q]
+                row[j + 2], row[j + 3] = c * x + s * y, -s * x + c * y
+                row[j + 4] = 1.0 if refused[r, q] else 0.0
             else:
-                for f in range(5):
-                    _put(out, r, j + f, 0.0, low, high)
+                row[j:j + 5] = 0.0
             j += 5
-        _put(out, r, j, 1.0 if assigned[r] >= 0 else 0.0, low, high)
-        _put(out, r, j + 1, float(uid[r]), low, high)
-        _put(out, r, j + 2, float(target[r]), low, high)
-        _put(out, r, j + 3, float(assigned[r]), low, high)
+        row[j] = 1.0 if assigned[r] >= 0 else 0.0
+        row[j + 1], row[j + 2], row[j + 3] = uid[r], target[r], assigned[r]
         j += 4
         for q in range(n_inbox):
             for f in range(7):
-                _put(out, r, j, float(inbox[r, q, f]), low, high)
+                row[j] = inbox[r, q, f]
                 j += 1
-        _put(out, r, j, implicit_f[r], low, high)
+        row[j] = implicit_f[r]
         x, y = implicit_grad[r, 0], implicit_grad[r, 1]
-        _put(out, r, j + 1, c * x + s * y, low, high)
-        _put(out, r, j + 2, -s * x + c * y, low, high)
+        row[j + 1], row[j + 2] = c * x + s * y, -s * x + c * y
+        for j in range(d):
+            out[r, j] = min(max(row[j], low[j]), high[j])
     return out

@@ -410,7 +410,8 @@ def _locate_one(u, arc, seglen, length):  # pragma: no cover
     """Segment and fraction of arc length u: the last vertex with arc <= u (searchsorted side
     right), found by walking from the guess u / L * M (exact for arc-length-uniform curves) and
     by bisection when that is more than `_LOCATE_WALK` segments off: the same index either way."""
-    u = u % length
+    if not 0.0 < u < length:  # inside (0, L), u % L is u itself, bit for bit: skip the fmod
+        u = u % length
     m = seglen.shape[0]
     i = min(max(int(u * (m / length)), 0), m)
     found = False
@@ -527,7 +528,9 @@ def _closest_one(px, py, s, t, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
     """`_closest` for one point: (u, point x, point y, signed distance, tangent x, tangent y)."""
     m = seglen.shape[0]
     qx, qy = vx[s] + t * sx[s], vy[s] + t * sy[s]
-    u = (arc[s] + t * seglen[s]) % length
+    u = arc[s] + t * seglen[s]
+    if not u < length:  # u >= 0; only u >= L changes under % L
+        u = u % length
     dx, dy = px - qx, py - qy
     d = math.hypot(dx, dy)
     # side: the segment's left normal inside it; at a vertex the bisector pseudo-normal

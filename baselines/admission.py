@@ -142,6 +142,8 @@ class RobotProtocol:
     capacities: tuple = ()  # N of each curve (protocol 'safe')
     lock_k: int = -1  # safe: the attempt this robot is locked for
     lock_at: float = -1e9  # safe: when it locked [s]
+    lock_len: float = 0.0  # safe: how long that lock holds [s] (a loop's T, a leg's T1, a newcomer's)
+    leg_from: int = -1  # safe: the robot this one got a one-leg token from (its way back)
     origin_at: float | None = None  # safe: when it started the pass of lock_k [s], None: not its pass
     comm_radius: float = 0.5  # the radio's range [m] (protocol 'safe')
     gave_up: set = field(default_factory=set)  # safe: curves left after BUSY_GIVE_UP busy answers
@@ -192,7 +194,8 @@ class RobotProtocol:
         """Read the inbox, update the memory, and decide this step's target, message and mode."""
         self.now = now
         if v.admitted and not self.was_admitted and self.protocol == "safe":
-            self.lock_k, self.lock_at = -1, now  # a newcomer takes part in no pass for a lock time
+            # a newcomer takes part in no pass until every grant of the pass that admitted it
+            self.lock_k, self.lock_at, self.lock_len = -1, now, self._newcomer_lock(v)
         self.was_admitted = v.admitted
         for row in v.inbox.tolist():
             if row[0] < 0.5:
@@ -205,7 +208,11 @@ class RobotProtocol:
                 (self._safe_request if safe else self._on_request)(v, now, k)
             elif kind == MsgType.RING:
                 if safe:
-                    if not b0:  # the protocol sends no token back (the bus rejects one)
+                    if b0:
+                        self._leg_back(v, k, j, b1)
+                    elif b1:
+                        self._leg_out(v, now, sender, k, j)
+                    else:
                         self._safe_ring(v, now, sender, k, j)
                 else:
                     self._on_ring(v, now, k, j, b0)
@@ -224,12 +231,13 @@ class RobotProtocol:
 
     def _reply_wait(self) -> float:
         """How long a requester waits for its reply [s]: `reply_timeout`; protocol 'safe' at most
-        (N + 5) h for the curve asked (its request, j's wait for its token of (N + 2) h, the
-        reply, and one h more): a lost message costs that, not `reply_timeout`."""
+        max(N + 2, 2 N - 1) h + 3 h for the curve asked (its request, j's longest wait for its
+        token, a loop's (N + 2) h or a leg's (2 N - 1) h, the reply, and one h more): a lost
+        message costs that, not `reply_timeout`."""
         if self.protocol != "safe" or self.waiting_curve < 0:
             return self.preset.reply_timeout
-        n_cap = self.capacities[self.waiting_curve]
-        return min(self.preset.reply_timeout, (n_cap + 5) * self.preset.hop_timeout)
+        n_cap = int(self.capacities[self.waiting_curve])
+        return min(self.preset.reply_timeout, (max(n_cap + 2, 2 * n_cap - 1) + 3) * self.preset.hop_timeout)
 
     def _expire(self, v: View, now: float) -> None:
         ring = set(v.ring_uid.tolist())
@@ -245,7 +253,7 @@ class RobotProtocol:
         self.passed = {key: t for key, t in self.passed.items() if now - t < horizon}
         if self.waiting_since is not None and now - self.waiting_since > self._reply_wait():
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
-        if self.origin_at is not None and now - self.origin_at > self._lock_time(v):
+        if self.origin_at is not None and now - self.origin_at > self.lock_len:
             self._answer(v, self.lock_k, -1)  # the token did not come back: busy
 
     # ------------------------------------------------------------------ admitted robots
@@ -301,17 +309,28 @@ class RobotProtocol:
         return int(self.capacities[v.assigned])
 
     def _lock_time(self, v: View) -> float:
-        """How long a robot that starts or passes a token stays locked, and how long j waits for
-        its token to come round [s]: T = (N + 2) h, a loop of at most N hops and its grants
+        """How long a robot that starts or passes a loop's token stays locked, and how long j
+        waits for it to come round [s]: T = (N + 2) h, a loop of at most N hops and its grants
         (`_grants_allowed`: a pass that grants ends, and its grants arrive, within T of its
         start)."""
         return (self._capacity(v) + 2) * self.preset.hop_timeout
 
+    def _leg_time(self, v: View) -> float:
+        """The same for a one-leg pass [s]: T1 = (2 N - 1) h, a leg out and back over at most N
+        robots (2 (N - 1) hops) and the reply; a granting leg (n <= N - 1, 2 (N - 2) hops) leaves
+        three hops for its grants."""
+        return (2 * self._capacity(v) - 1) * self.preset.hop_timeout
+
+    def _newcomer_lock(self, v: View) -> float:
+        """How long a newcomer takes part in no pass [s]: the longer of T and T1, so every grant
+        of the pass that admitted it, loop or leg, has arrived."""
+        return max(self._lock_time(v), self._leg_time(v))
+
     def _locked(self, v: View, now: float) -> bool:
         """Whether this robot takes part in no other pass now: its own pass runs, or it started
-        or passed one, or was admitted, within the lock time (so a pass counts distinct
+        or passed one, or was admitted, within that lock's time (so a pass counts distinct
         robots, and counts every newcomer of the passes before it)."""
-        return self.origin_at is not None or now - self.lock_at < self._lock_time(v)
+        return self.origin_at is not None or now - self.lock_at < self.lock_len
 
     def _reachable(self, v: View, uid: int) -> bool:
         """Whether ring neighbour `uid` is within radio range: its arc gap is (the chord is no
@@ -355,12 +374,13 @@ class RobotProtocol:
     def _grants_allowed(self, v: View, n: int) -> int:
         """How many grants j may send now: the m-th leaves m - 1 steps after the first and
         arrives within h, and the last must arrive while j's lock, taken when the pass began,
-        holds (T = (N + 2) h): the next pass then counts every newcomer."""
+        holds (T = (N + 2) h for a loop, T1 = (2 N - 1) h for a leg): the next pass then counts
+        every newcomer."""
         if n < 0:
             return 0
         hop = self.preset.hop_timeout
         elapsed = self.now - self.lock_at
-        return max(int((self._lock_time(v) - elapsed) / hop + 1e-9), 0)
+        return max(int((self.lock_len - elapsed) / hop + 1e-9), 0)
 
     def _safe_request(self, v: View, now: float, k: int) -> None:
         me = v.uid
@@ -379,16 +399,24 @@ class RobotProtocol:
             # a ring of two: only the lower uid counts it, so its single grant is the only one
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
             return
-        self.lock_k, self.lock_at = k, now
+        self.lock_k, self.lock_at, self.lock_len = k, now, self._lock_time(v)
         if ahead < 0 or ahead == me:
             self._answer(v, k, 1)
             return
-        if self._reachable(v, ahead):
+        behind = int(v.ring_uid[1])
+        reach_a = self._reachable(v, ahead)
+        reach_b = reach_a if ahead == behind else self._reachable(v, behind)
+        if reach_a and reach_b:
             self.origin_at = now
             self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))
-        elif ahead == int(v.ring_uid[1]):  # a ring of two out of each other's reach: n = 2
+        elif ahead == behind:  # a ring of two out of each other's reach: n = 2
             self._answer(v, k, 2)
-        else:  # the robot ahead is out of reach: no loop, no count
+        elif reach_a or reach_b:  # one leg, away from the gap out of reach, to find the robot
+            # across it (`_leg_out`)
+            self.origin_at, self.lock_len = now, self._leg_time(v)
+            to, find = (ahead, behind) if reach_a else (behind, ahead)
+            self._send(Message(MsgType.RING, to=to, uid_k=k, uid_j=find, b1=True))
+        else:  # both gaps out of reach: no loop, no leg, no count
             self._answer(v, k, -1)
 
     def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int) -> None:
@@ -400,10 +428,48 @@ class RobotProtocol:
             return
         if self._locked(v, now) or sender != behind:
             return
-        self.lock_k, self.lock_at = k, now
+        self.lock_k, self.lock_at, self.lock_len = k, now, self._lock_time(v)
         if self._reachable(v, ahead):
             self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=hops + 1))
         # else the loop cannot close: j's pass times out (busy)
+
+    def _leg_out(self, v: View, now: float, sender: int, k: int, find: int) -> None:
+        """A one-leg token RING [k, find, 0, 1] from a ring neighbour: pass it on, away from the
+        sender, or end the leg -- this robot is `find` (j's ring neighbour across j's gap out of
+        reach: the leg has gone round the whole ring), or its next robot is out of reach -- and
+        send it back, RING [k, 1, 1, this robot is `find`]."""
+        if not v.admitted:
+            return
+        ahead, behind = int(v.ring_uid[0]), int(v.ring_uid[1])
+        if self.origin_at is not None and k == self.lock_k:  # j: the ring changed
+            self._answer(v, k, -1)
+            return
+        if self._locked(v, now) or sender not in (ahead, behind):
+            return
+        nxt = behind if sender == ahead else ahead
+        self.lock_k, self.lock_at, self.lock_len = k, now, self._leg_time(v)
+        self.leg_from = sender
+        me = v.uid
+        if me != find and nxt != sender and self._reachable(v, nxt):
+            self._send(Message(MsgType.RING, to=nxt, uid_k=k, uid_j=find, b1=True))
+        else:
+            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=1, b0=True, b1=me == find))
+            self.leg_from = -1
+
+    def _leg_back(self, v: View, k: int, c: int, found: bool) -> None:
+        """A one-leg token on its way back, RING [k, c, 1, found] (c robots from here to the
+        leg's end): pass it on towards j with c + 1; j counts n = c + 1 robots, exactly if the
+        leg ended at the robot it looked for (found), else at least."""
+        if not v.admitted:
+            return
+        if self.origin_at is not None and k == self.lock_k:  # j
+            n = c + 1
+            self._answer(v, k, n if found or n >= self._capacity(v) else -1)
+            return
+        if self.lock_k != k or self.leg_from < 0:
+            return
+        self._send(Message(MsgType.RING, to=self.leg_from, uid_k=k, uid_j=c + 1, b0=True, b1=found))
+        self.leg_from = -1
 
     def _back_to(self, v: View, j: int, behind: int) -> int:
         """Where a message with m = 1 goes: straight to j when j is in this robot's neighbour

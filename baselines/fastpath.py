@@ -33,9 +33,10 @@ TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
 
 # columns of ProtocolState.ints
 (KNOWN, WAITING, WAITING_FOR, WAITING_CURVE, RETRY, OUT_N, N_PASSED, N_OFF, N_RES, LOCK_K,
- ORIGIN, BUSY_N, WAS_ADMITTED) = range(13)
+ ORIGIN, BUSY_N, WAS_ADMITTED, LEG_FROM) = range(14)
 # columns of ProtocolState.times [s]
-WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL = range(7)
+(WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL,
+ LOCK_LEN) = range(8)
 REFUSED, GAVE_UP = 1, 2
 """ProtocolState.refused codes: refused by the curve; given up on (`RobotProtocol.gave_up`)"""
 PROTOCOL_CODES = ("paper", "short", "safe")
@@ -48,11 +49,12 @@ class ProtocolState:
     """The memory of every robot's admission protocol (`baselines.admission.RobotProtocol`) as
     arrays indexed by uid, for `protocol_step`.
 
-    ints (U, 13): known, waiting for a reply, its j, its curve, retry pending, outbox length,
+    ints (U, 14): known, waiting for a reply, its j, its curve, retry pending, outbox length,
     passed entries (safe: queued requesters), off_curve entries, reservations; safe: locked
-    for, started that pass, busy answers; admitted at the last step.
-    times (U, 7) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
-    no request before (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
+    for, started that pass, busy answers; admitted at the last step; safe: the robot a one-leg
+    token came from (-1 none).
+    times (U, 8) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
+    no request before (safe), how long the lock holds (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
     safe, the robot gave it up after BUSY_GIVE_UP busy answers (GAVE_UP), else 0. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
     passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0; protocol safe: (uid_k, 0) of the
@@ -63,8 +65,8 @@ class ProtocolState:
     """
 
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
-        self.ints = np.zeros((size, 13), dtype=np.int64)
-        self.times = np.zeros((size, 7))
+        self.ints = np.zeros((size, 14), dtype=np.int64)
+        self.times = np.zeros((size, 8))
         self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.int8)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
         self.passed = np.zeros((size, capacity, 2), dtype=np.int64)
@@ -193,7 +195,7 @@ def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop):
     refused = n >= n_cap
     allowed = 0
     if n >= 0:  # RobotProtocol._grants_allowed
-        allowed = max(int(((n_cap + 2) * hop - (now - times[u, LOCK_AT])) / hop + 1e-9), 0)
+        allowed = max(int((times[u, LOCK_LEN] - (now - times[u, LOCK_AT])) / hop + 1e-9), 0)
     n_queued = ints[u, N_PASSED]
     n_grants = min(1 + n_queued, places, allowed)
     _send_at(outbox, ints, u, 0, MSG_REPLY, k, k, me, 1 if (n_grants > 0 or refused) else 0,
@@ -331,8 +333,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             times[u, LAST_CLAIM] = -1e9
             times[u, LAST_REPLY] = -1e9
             t[LOCK_K] = -1
+            t[LEG_FROM] = -1
             times[u, LOCK_AT] = -1e9
             times[u, ORIGIN_AT] = 0.0
+            times[u, LOCK_LEN] = 0.0
             times[u, BUSY_UNTIL] = -1e9
             refused[u, :] = 0
         # each inbox message adds at most one entry to one list, a pass's end or timeout a
@@ -351,9 +355,12 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         ahead = np.int64(np.rint(np.float64(o[o_ring])))
         behind = np.int64(np.rint(np.float64(o[o_ring + 1])))
         n_cap = capacity[min(max(assigned, 0), capacity.shape[0] - 1)]  # N of the own curve
+        loop_time = (n_cap + 2) * hop  # RobotProtocol._lock_time
+        leg_time = (2 * n_cap - 1) * hop  # RobotProtocol._leg_time
         if safe and admitted and t[WAS_ADMITTED] == 0:  # a newcomer: no pass for a lock time
             t[LOCK_K] = -1
             times[u, LOCK_AT] = now
+            times[u, LOCK_LEN] = max(loop_time, leg_time)
         t[WAS_ADMITTED] = 1 if admitted else 0
         for b in range(n_inbox):
             q = o_inbox + 7 * b
@@ -369,7 +376,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 if not admitted or abs(distance) > claim_tol:
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
                     continue
-                if t[ORIGIN] != 0 or now - times[u, LOCK_AT] < (n_cap + 2) * hop:
+                if t[ORIGIN] != 0 or now - times[u, LOCK_AT] < times[u, LOCK_LEN]:
                     queued = False
                     for i in range(t[N_PASSED]):
                         if passed[u, i, 0] == k:
@@ -388,27 +395,76 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                     continue
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
+                times[u, LOCK_LEN] = loop_time
                 if ahead < 0 or ahead == me:
                     _answer(outbox, ints, times, passed, u, k, me, 1, n_cap, now, hop)
-                elif _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
+                    continue
+                reach_a = _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b)
+                reach_b = reach_a
+                if ahead != behind:
+                    reach_b = _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a,
+                                         gap_b)
+                if reach_a and reach_b:
                     t[ORIGIN] = 1
                     times[u, ORIGIN_AT] = now
                     _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
                 elif ahead == behind:  # a ring of two out of each other's reach: n = 2
                     _answer(outbox, ints, times, passed, u, k, me, 2, n_cap, now, hop)
-                else:  # the robot ahead is out of reach: no loop, no count
+                elif reach_a or reach_b:  # one leg away from the gap out of reach
+                    t[ORIGIN] = 1
+                    times[u, ORIGIN_AT] = now
+                    times[u, LOCK_LEN] = leg_time
+                    if reach_a:
+                        _send(outbox, ints, u, MSG_RING, ahead, k, behind, 0, 1)
+                    else:
+                        _send(outbox, ints, u, MSG_RING, behind, k, ahead, 0, 1)
+                else:  # both gaps out of reach: no loop, no leg, no count
                     _answer(outbox, ints, times, passed, u, k, me, -1, n_cap, now, hop)
+            elif safe and kind == MSG_RING and b0:  # RobotProtocol._leg_back
+                if not admitted:
+                    continue
+                if t[ORIGIN] != 0 and k == t[LOCK_K]:  # j
+                    nn = j + 1
+                    _answer(outbox, ints, times, passed, u, k, me,
+                            nn if (b1 or nn >= n_cap) else -1, n_cap, now, hop)
+                    continue
+                if t[LOCK_K] != k or t[LEG_FROM] < 0:
+                    continue
+                _send(outbox, ints, u, MSG_RING, t[LEG_FROM], k, j + 1, 1, 1 if b1 else 0)
+                t[LEG_FROM] = -1
+            elif safe and kind == MSG_RING and b1:  # RobotProtocol._leg_out
+                if not admitted:
+                    continue
+                if t[ORIGIN] != 0 and k == t[LOCK_K]:  # j: the ring changed
+                    _answer(outbox, ints, times, passed, u, k, me, -1, n_cap, now, hop)
+                    continue
+                if (t[ORIGIN] != 0 or now - times[u, LOCK_AT] < times[u, LOCK_LEN]
+                        or (sender != ahead and sender != behind)):
+                    continue
+                nxt = behind if sender == ahead else ahead
+                t[LOCK_K] = k
+                times[u, LOCK_AT] = now
+                times[u, LOCK_LEN] = leg_time
+                t[LEG_FROM] = sender
+                if (me != j and nxt != sender
+                        and _reachable(o, o_nb, n_nb, me, nxt, comm_radius, ahead, gap_a, gap_b)):
+                    _send(outbox, ints, u, MSG_RING, nxt, k, j, 0, 1)
+                else:
+                    _send(outbox, ints, u, MSG_RING, sender, k, 1, 1, 1 if me == j else 0)
+                    t[LEG_FROM] = -1
             elif safe and kind == MSG_RING:  # RobotProtocol._safe_ring
-                if not admitted or b0:
+                if not admitted:
                     continue
                 if t[ORIGIN] != 0 and k == t[LOCK_K]:  # round the whole ring (else it changed)
                     _answer(outbox, ints, times, passed, u, k, me, j + 1 if sender == behind else -1,
                             n_cap, now, hop)
                     continue
-                if t[ORIGIN] != 0 or now - times[u, LOCK_AT] < (n_cap + 2) * hop or sender != behind:
+                if (t[ORIGIN] != 0 or now - times[u, LOCK_AT] < times[u, LOCK_LEN]
+                        or sender != behind):
                     continue
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
+                times[u, LOCK_LEN] = loop_time
                 if _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
                     _send(outbox, ints, u, MSG_RING, ahead, k, j + 1, 0, 0)
             elif kind == MSG_REQUEST:  # Algorithm 1
@@ -513,12 +569,13 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         t[N_PASSED] = kept
         wait = reply_timeout  # RobotProtocol._reply_wait
         if safe and t[WAITING_CURVE] >= 0:
-            wait = min(reply_timeout, (capacity[t[WAITING_CURVE]] + 5) * hop)
+            wc = capacity[t[WAITING_CURVE]]
+            wait = min(reply_timeout, (max(wc + 2, 2 * wc - 1) + 3) * hop)
         if t[WAITING] != 0 and now - times[u, WAITING_SINCE] > wait:
             t[WAITING] = 0
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1
-        if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > (n_cap + 2) * hop:
+        if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > times[u, LOCK_LEN]:
             _answer(outbox, ints, times, passed, u, t[LOCK_K], me, -1, n_cap, now,
                     hop)  # busy: no token back
         if admitted:

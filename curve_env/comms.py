@@ -24,8 +24,14 @@ and it changes nothing)
     RING (uid_k = k) belongs to k's open attempt and follows its chain: the sender
     is the robot the last ring message of the attempt went to (j for the first), sender and
     recipient are admitted to the attempt's curve. Protocol 'paper': uid_j = j, b0 = m
-    (Algorithm 2), b1 = 0. Protocol 'safe': uid_j = the token's count, the robots it reached
-    before this message (each message adds one), b0 = b1 = 0 (a token only goes round).
+    (Algorithm 2), b1 = 0. Protocol 'safe', one attempt's ring messages all of one pass:
+    a loop, b0 = b1 = 0, uid_j = the token's count (the robots it reached before this
+    message, each message adds one); or one leg: out (b0 = 0, b1 = 1) with uid_j = the robot
+    it looks for, named by j's first message (admitted to the curve, not j) and the same on
+    every hop, each to a robot the leg has not reached; then back (b0 = 1) along the same
+    robots in reverse, each message from the robot holding the token to the one before it on
+    the way out, uid_j = the robots from its sender to the leg's end (1 from the end robot)
+    and b1 = whether the end robot is the robot looked for (the bus checks it).
     CLAIM (all fields none) admits a robot not admitted that is within `claim_tolerance` of its
     target curve with no robot admitted to that curve within the communication radius; under
     'safe' the curve must also be empty (the first robot has nobody to ask; any later one
@@ -72,7 +78,13 @@ class Attempt:
     rings: int = 0
     """valid ring messages of the attempt"""
     count: int = 0
-    """protocol 'safe': the robots the attempt's token has reached"""
+    """protocol 'safe': the robots the attempt's loop token has reached"""
+    leg: list = field(default_factory=list)
+    """protocol 'safe', a one-leg pass: the robots its token went to on its way out, j first"""
+    leg_find: int = -1
+    """the robot the leg looks for (j's ring neighbour across j's gap out of reach)"""
+    leg_back: int = -1
+    """the index in `leg` of the robot holding the token on its way back (-1: not back yet)"""
     end_step: int = -1
 
 
@@ -287,16 +299,43 @@ class MessageBus:
         if self.assigned[m.sender] != att.curve or self.assigned[m.to] != att.curve:
             return False
         if self.protocol == "paper":
-            ok = m.uid_j == att.uid_j and not m.b1
-        else:
-            ok = m.uid_j == att.count and not (m.b0 or m.b1)
-        if not ok:
+            if m.uid_j != att.uid_j or m.b1:
+                return False
+        elif not self._safe_ring(att, m):
             return False
-        if self.protocol == "safe":
-            att.count += 1
         att.rings += 1
         att.messages += 1
         att.holder = m.to
+        return True
+
+    def _safe_ring(self, att: Attempt, m: _InFlight) -> bool:
+        """Check a safe-protocol RING `m` of attempt `att` (its chain and curve checked) and
+        advance the pass: a loop's next count, a leg's next robot out or back."""
+        if not m.b0 and not m.b1:  # a loop
+            if att.leg or m.uid_j != att.count:
+                return False
+            att.count += 1
+            return True
+        if att.count:  # a loop already runs in this attempt
+            return False
+        if not m.b0:  # a leg on its way out
+            if not att.leg:
+                find = m.uid_j
+                if (find == m.sender or not 0 <= find < self.assigned.size
+                        or self.assigned[find] != att.curve):
+                    return False
+                att.leg, att.leg_find = [m.sender], find
+            if att.leg_back >= 0 or m.uid_j != att.leg_find or m.to in att.leg:
+                return False
+            att.leg.append(m.to)
+            return True
+        if not att.leg:  # back, but never out
+            return False
+        at = len(att.leg) - 1 if att.leg_back < 0 else att.leg_back
+        found = att.leg[-1] == att.leg_find
+        if at < 1 or m.to != att.leg[at - 1] or m.uid_j != len(att.leg) - at or m.b1 != found:
+            return False
+        att.leg_back = at - 1
         return True
 
     def _end(self, k: int, outcome: str) -> None:

@@ -100,13 +100,15 @@ UIDS = (-1, R, K, J, I, A)
 def forgeries():
     """Every (sender, type, to, uid_k, uid_j, b0, b1) over the five robots and uid -1 that is
     not valid in the state `bus()` is in after R's request to J (J has not passed the token on):
-    only J's answer to R, J's first ring message to I and a request by R or K are valid."""
+    only J's answer to R, J's first ring message to I (a loop's [R, 0, 0, 0] or a leg's
+    [R, I, 0, 1], I the only other robot of curve 0) and a request by R or K are valid."""
     for sender, kind, to, k, j, b0, b1 in itertools.product(
             (R, K, J, I, A), (MsgType.REPLY, MsgType.RING, MsgType.CLAIM, MsgType.REQUEST),
             UIDS, UIDS, UIDS, (False, True), (False, True)):
         valid = {
             MsgType.REPLY: sender == J and to == R and k == R and j == J,  # J may answer R
-            MsgType.RING: sender == J and k == R and j == 0 and to == I and not (b0 or b1),
+            MsgType.RING: sender == J and k == R and to == I and not b0 and (
+                (j == 0 and not b1) or (j == I and b1)),
             MsgType.REQUEST: (sender in (R, K) and k == sender and j == -1
                               and not (b0 or b1) and to not in (-1, sender)),
             MsgType.CLAIM: False,  # curve 0 holds robots within range of every claimer
@@ -142,6 +144,84 @@ def test_the_valid_exchange_still_works_after_forgeries():
     send(b, 4, (J, MsgType.REPLY, R, R, J, True, True), (K, MsgType.CLAIM, -1, -1, -1, False, False))
     assert b.assigned[R] == 0 and b.assigned[K] == -1
     assert b.closed[-1].outcome == "admitted" and b.closed[-1].messages == 4
+
+
+SIX = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0], [0.4, 0.0], [0.5, 0.0]])
+
+
+def leg_bus() -> MessageBus:
+    """Six slots: requester 0, robots 1-4 on curve 0, robot 5 on curve 1."""
+    b = MessageBus(6, np.array([6, 6]), comm_radius=0.5, n_inbox=8, claim_tolerance=0.05,
+                   protocol="safe", referee=False)
+    b.assigned[1:] = [0, 0, 0, 0, 1]
+    return b
+
+
+def send6(b, step, *msgs):
+    n = SIX.shape[0]
+    z = np.zeros(n, dtype=np.int64)
+    dec = DecodedActions(motion=np.zeros((n, 2)), target=z.copy(), msg_type=z.copy(),
+                         to=z - 1, uid_k=z - 1, uid_j=z - 1, b0=np.zeros(n, bool),
+                         b1=np.zeros(n, bool))
+    for sender, kind, to, k, j, b0, b1 in msgs:
+        dec.msg_type[sender], dec.to[sender] = int(kind), to
+        dec.uid_k[sender], dec.uid_j[sender] = k, j
+        dec.b0[sender], dec.b1[sender] = b0, b1
+    return b.step(step, np.arange(n), SIX, dec, z.copy(), np.zeros(n)).inbox
+
+
+RING = MsgType.RING
+
+
+def test_a_one_leg_pass_is_checked_hop_by_hop_out_and_back():
+    """j = 1 looks for 4 on a leg 1 -> 2 -> 3 -> 4 and back: each forged variant of each hop
+    (a wrong uid looked for, a robot revisited, a count or found bit that is not the leg's, a
+    way back that is not the way out, a loop token mixed in) is malformed and changes nothing;
+    the honest messages go through, 2 (n - 1) rings for n = 4."""
+    b = leg_bus()
+    send6(b, 1, (0, MsgType.REQUEST, 1, 0, -1, False, False))
+    forged_first = [(1, RING, 2, 0, 1, False, True), (1, RING, 2, 0, 5, False, True),
+                    (1, RING, 2, 0, 0, False, True), (1, RING, 2, 0, 7, False, True),
+                    (1, RING, 2, 0, 4, True, True)]
+    honest = [(1, RING, 2, 0, 4, False, True), (2, RING, 3, 0, 4, False, True),
+              (3, RING, 4, 0, 4, False, True), (4, RING, 3, 0, 1, True, True),
+              (3, RING, 2, 0, 2, True, True), (2, RING, 1, 0, 3, True, True)]
+    forged = {0: forged_first,
+              1: [(2, RING, 1, 0, 4, False, True), (2, RING, 3, 0, 3, False, True),
+                  (2, RING, 3, 0, 1, False, False), (2, RING, 1, 0, 1, True, True)],
+              2: [(3, RING, 4, 0, 4, True, False)],
+              3: [(4, RING, 3, 0, 1, True, False), (4, RING, 2, 0, 1, True, True),
+                  (4, RING, 3, 0, 2, True, True), (4, RING, 1, 0, 4, False, True)],
+              4: [(3, RING, 2, 0, 1, True, True), (3, RING, 4, 0, 2, True, True)],
+              5: [(2, RING, 1, 0, 3, True, False), (2, RING, 3, 0, 3, True, True)]}
+    step = 2
+    for i, msg in enumerate(honest):
+        for bad in forged[i]:
+            before, malformed = state(b), b.counters.malformed
+            inbox = send6(b, step, bad)
+            step += 1
+            assert state(b) == before and inbox[..., 0].sum() == 0, bad
+            assert b.counters.malformed == malformed + 1, bad
+        inbox = send6(b, step, msg)
+        step += 1
+        assert inbox[msg[2], 0, 0] == 1.0, msg
+    assert b.open[0].rings == 6 and b.open[0].messages == 7
+    after = state(b)
+    send6(b, step, (1, RING, 2, 0, 5, True, True))  # nothing goes back beyond j
+    assert state(b) == after
+    send6(b, step + 1, (1, MsgType.REPLY, 0, 0, 1, True, True))
+    assert b.assigned[0] == 0 and b.closed[-1].messages == 8
+
+
+def test_a_leg_that_ends_elsewhere_says_so():
+    """The end robot's found bit must be false when it is not the robot looked for."""
+    b = leg_bus()
+    send6(b, 1, (0, MsgType.REQUEST, 1, 0, -1, False, False))
+    send6(b, 2, (1, RING, 2, 0, 4, False, True))
+    send6(b, 3, (2, RING, 1, 0, 1, True, True))  # 2 claims to be 4
+    assert b.open[0].rings == 1 and b.counters.malformed == 1
+    send6(b, 4, (2, RING, 1, 0, 1, True, False))
+    assert b.open[0].rings == 2
 
 
 def test_safe_claims_need_an_empty_curve():

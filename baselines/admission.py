@@ -11,8 +11,8 @@ Requester k (not admitted)
     `request_range`, it waits at `standoff` from the curve and sends REQUEST (uid_k = k) to the
     nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] (j is
     not on the curve yet: asked again, or another robot, after `claim_retry`, j not for
-    `reply_timeout`) or no reply within `reply_timeout` (protocol 'safe': at most (2 N + 5) h, a
-    pass and its messages) makes it ask again. On its target curve (|distance| < the claim
+    `reply_timeout`) or no reply within `reply_timeout` (protocol 'safe': at most
+    max(N + 2, 2 N - 1) h + 3 h, a pass and its messages) makes it ask again. On its target curve (|distance| < the claim
     tolerance) with no admitted robot of that curve in sight it sends CLAIM (protocol 'safe':
     a claim that did not admit it -- the curve is not empty -- makes it wait at the standoff
     for `reply_timeout`, where robots of the ring pass by and can be asked). Refused by every
@@ -37,10 +37,11 @@ Reservations
 
 Protocol 'safe' (not the env's default; the requester side is the same): a counting token with
 locks that grants only on an exact count. N = the curve's capacity (robots know their task: its
-length and u_d), h = `hop_timeout`, T = (N + 2) h the lock time.
+length and u_d), h = `hop_timeout`, T = (N + 2) h a loop's lock time, T1 = (2 N - 1) h a leg's.
 Locks
-    a robot is locked while its own pass runs, and for T after it started or passed a token or
-    was first admitted (a newcomer).
+    a robot is locked while its own pass runs, and after it started or passed a token for that
+    pass's lock time (T for a loop, T1 for a leg), and for max(T, T1) after it was first
+    admitted (a newcomer).
 Admitted robot j, on REQUEST from k
     not on the curve -> [0, 0]; locked -> [0, 1] ("busy": k asks again after (N + 3) h
     (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP` busy
@@ -48,19 +49,30 @@ Admitted robot j, on REQUEST from k
     has refused it or been given up), except while j's own pass runs: then k is queued and
     answered from that pass's count; a ring of two (the same robot ahead and behind) of which j
     has the higher uid -> busy; alone on the curve -> n = 1; the ring of two, its robot out of
-    reach -> n = 2; else lock and send RING [k, 0, 0] to the robot ahead if it is within radio
-    range (its arc gap is at most the radius, or it is in the neighbour slots within it), else
-    no count (busy). uid_j counts the robots the token reached.
-Ring robot i, on RING [k, c, 0] from its robot behind
+    reach -> n = 2. Otherwise, by which of its ring neighbours are within radio range (its arc
+    gap is at most the radius, or it is in the neighbour slots within it):
+    both: a loop, RING [k, 0, 0, 0] to the robot ahead (uid_j counts the robots the token
+    reached); one: a leg away from the gap out of reach, RING [k, X, 0, 1] to the neighbour in
+    reach, X = the neighbour across the gap (the robot the leg looks for); none: busy.
+Ring robot i, on RING [k, c, 0, 0] from its robot behind (a loop)
     locked: drop it (another pass runs, or the token came round twice); else lock and pass
-    RING [k, c + 1, 0] to the robot ahead if it is within range, else drop it (no loop).
-j, when its token comes round from behind with c
-    the ring holds n = c + 1 robots, exactly. n < N grants k and the queued requesters while the
-    curve stays at most N and the grants arrive within T of the pass's start (one per step,
-    first in the outbox); n >= N refuses k (the queued: busy); no token back within T: busy.
-    Anything but a grant unlocks j. Granting passes are then serial -- each starts after every
-    grant of the one before has arrived, so it counts the newcomers -- if the ring keeps its
-    order during a pass and a hop takes at most h (`docs/admission.md` has the argument).
+    RING [k, c + 1, 0, 0] to the robot ahead if it is within range, else drop it (no loop).
+Ring robot i, on RING [k, X, 0, 1] from a ring neighbour (a leg out)
+    locked, or the sender is neither neighbour: drop it; else lock and pass it on to the
+    neighbour on the other side if that one is within range and i is not X; else i ends the
+    leg and sends it back, RING [k, 1, 1, i == X].
+Ring robot i, on RING [k, c, 1, f] (a leg back)
+    passes RING [k, c + 1, 1, f] to the robot it got the leg's token from.
+j, when its token comes back with c
+    a loop from behind: the ring holds n = c + 1 robots, exactly; a leg with f = 1: the leg
+    went from j round the ring to the robot across j's gap, so n = c + 1 exactly (the ring
+    keeps its order); f = 0: n >= c + 1. n < N (exact) grants k and the queued requesters while
+    the curve stays at most N and the grants arrive within the lock (T or T1) of the pass's
+    start (one per step, first in the outbox); n >= N (exact, or a lower bound) refuses k (the
+    queued: busy); no exact count, or nothing back within the lock: busy. Anything but a grant
+    unlocks j. Granting passes are then serial -- each starts after every grant of the one
+    before has arrived, so it counts the newcomers -- if the ring keeps its order during a pass
+    and a hop takes at most h (`docs/admission.md` has the argument).
 """
 
 from __future__ import annotations

@@ -27,8 +27,8 @@ and it changes nothing)
     (Algorithm 2), b1 = 0. Protocol 'safe', one attempt's ring messages all of one pass:
     a loop, b0 = b1 = 0, uid_j = the token's count (the robots it reached before this
     message, each message adds one); or one leg: out (b0 = 0, b1 = 1) with uid_j = the robot
-    it looks for, named by j's first message (admitted to the curve, not j) and the same on
-    every hop, each to a robot the leg has not reached; then back (b0 = 1) along the same
+    it looks for, named by j's first message (admitted to the curve, not j; a uid of the
+    sender's arena) and the same on every hop, each to a robot the leg has not reached; then back (b0 = 1) along the same
     robots in reverse, each message from the robot holding the token to the one before it on
     the way out, uid_j = the robots from its sender to the leg's end (1 from the end robot)
     and b1 = whether the end robot is the robot looked for (the bus checks it).
@@ -319,13 +319,17 @@ class MessageBus:
         if att.count:  # a loop already runs in this attempt
             return False
         if not m.b0:  # a leg on its way out
+            # X is a uid of the sender's arena: the pipeline turns the uids of a batched env's
+            # arenas into its rows, but not a RING's uid_j (a count in loops and on the way back)
+            size = self._rng_slots or self.assigned.size
+            base = m.sender // size * size
+            find = m.uid_j + base
             if not att.leg:
-                find = m.uid_j
-                if (find == m.sender or not 0 <= find < self.assigned.size
+                if (find == m.sender or not 0 <= m.uid_j < size
                         or self.assigned[find] != att.curve):
                     return False
                 att.leg, att.leg_find = [m.sender], find
-            if att.leg_back >= 0 or m.uid_j != att.leg_find or m.to in att.leg:
+            if att.leg_back >= 0 or find != att.leg_find or m.to in att.leg:
                 return False
             att.leg.append(m.to)
             return True

@@ -510,6 +510,68 @@ def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
 
 
+def test_safe_protocol_counts_a_chain_in_one_leg():
+    """A chain 1 - 2 - 5 (N = 5) whose only gap out of reach is between j = 5 and the robot
+    ahead of it, 1: j sends the leg behind looking for 1; 2 passes it on; 1 is the robot looked
+    for and sends it back found; 2 adds itself; j counts n = 3 exactly and grants."""
+    j, i, x = proto(), proto(), proto()
+    for p in (j, i, x):
+        p.capacities = (5, 5)
+    wide = 0.8
+    d = j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25),
+                    inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.RING, 2, 9, 1, False, True)
+    d = i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 5, 9, 1, 0, 1)]), 0.05)
+    assert msg(d) == (MsgType.RING, 1, 9, 1, False, True)
+    d = x.step(view(uid=1, ring=(2, 5), gaps=(0.25, wide), inbox=[(MsgType.RING, 2, 9, 1, 0, 1)]),
+               0.1)
+    assert msg(d) == (MsgType.RING, 2, 9, 1, True, True)
+    d = i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 1, 9, 1, 1, 1)]), 0.15)
+    assert msg(d) == (MsgType.RING, 5, 9, 2, True, True)
+    d = j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25), inbox=[(MsgType.RING, 2, 9, 2, 1, 1)]),
+               0.2)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+
+
+def test_safe_protocol_a_leg_that_ends_elsewhere_is_a_lower_bound():
+    """A leg whose end is not the robot looked for (two gaps out of reach) counts at least
+    c + 1: it refuses when that reaches N (3), else answers busy (N = 5); its end robot sends
+    it back not found."""
+    end = proto()
+    d = end.step(view(uid=4, ring=(2, 7), gaps=(0.25, 0.8), inbox=[(MsgType.RING, 2, 9, 1, 0, 1)]),
+                 0.0)
+    assert msg(d) == (MsgType.RING, 2, 9, 1, True, False)
+    for n_cap, answer in ((3, (True, False)), (5, (False, True))):
+        j = proto()
+        j.capacities = (n_cap, n_cap)
+        j.step(view(uid=5, ring=(1, 2), gaps=(0.8, 0.25),
+                    inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+        d = j.step(view(uid=5, ring=(1, 2), gaps=(0.8, 0.25),
+                        inbox=[(MsgType.RING, 2, 9, 2, 1, 0)]), 0.2)
+        assert msg(d) == (MsgType.REPLY, 9, 9, 5, *answer)
+
+
+def test_safe_leg_locks_for_its_own_time():
+    """N = 5: a robot that passed a leg's token is locked for T1 = (2 N - 1) h = 9 h, longer
+    than a loop's T = 7 h; j waits T1 for its leg to come back, then answers busy."""
+    i = proto()
+    i.capacities = (5, 5)
+    hop = EPUCK.hop_timeout
+    i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 5, 9, 1, 0, 1)]), 0.0)
+    d = i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 1, 8, 3, 0, 0)]), 8 * hop)
+    assert d.message.type == MsgType.NONE and i.lock_k == 9
+    d = i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 1, 8, 3, 0, 0)]), 9 * hop + 0.01)
+    assert msg(d) == (MsgType.RING, 5, 8, 4, False, False)
+    j = proto()
+    j.capacities = (5, 5)
+    j.step(view(uid=5, ring=(1, 2), gaps=(0.8, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
+           0.0)
+    assert j.step(view(uid=5, ring=(1, 2), gaps=(0.8, 0.25)), 9 * hop - 0.01).message.type == \
+        MsgType.NONE
+    d = j.step(view(uid=5, ring=(1, 2), gaps=(0.8, 0.25)), 9 * hop + 0.01)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
+
+
 def test_requester_backs_off_after_busy():
     p = proto()
     nb = [(4, 0.3, 0.1, 0, 1)]

@@ -182,9 +182,11 @@ def test_each_arena_is_the_single_env_bitwise(name):
     truncations and infos bitwise, under the reference policy with messages made random for a
     fifth of the robots (message loss and delay draw from each arena's own generator)."""
     _, singles, _ = run_both(CONFIGS[name], 3, seed=11, noise=True)
-    for env, _, _ in singles:  # the protocol ran: the comparison covered its messages
-        counters = env.message_counters
-        assert counters.by_type["ring"] > 0 and counters.outcomes["admitted"] > 0
+    # the protocol ran: the comparison covered its messages in every arena, and admissions in
+    # some (in a 10 s arena whose grants the noise replaced there may be none)
+    counters = [env.message_counters for env, _, _ in singles]
+    assert all(c.by_type["ring"] > 0 for c in counters)
+    assert sum(c.outcomes["admitted"] for c in counters) > 0
 
 
 def test_robots_get_admitted_and_ring_uids_are_local():

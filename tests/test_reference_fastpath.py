@@ -91,10 +91,13 @@ def test_fast_path_gives_the_per_robot_actions(case):
         assert list(a) == list(b)
         for name in a:
             np.testing.assert_array_equal(a[name], b[name], err_msg=f"{name} at step {env._cycle}")
-            kinds.add(env.decode_action(a[name])[2].type)
+            m = env.decode_action(a[name])[2]
+            kinds.add((m.type, m.b0, m.b1) if m.type == MsgType.RING else m.type)
         assert fast.protocol_uids() == slow.protocol_uids()
         obs, *_ = env.step(a)
     env.close()
     assert {MsgType.REQUEST, MsgType.REPLY} <= kinds
+    if "filling up" in case:  # a chain is counted in one leg, out and back
+        assert {(MsgType.RING, False, True), (MsgType.RING, True, True)} <= kinds
     if case == "crowded circle":
         assert fast._state.capacity > env.layout.n_inbox and fast._state.size > 4

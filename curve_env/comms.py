@@ -381,7 +381,8 @@ class MessageBus:
 
 def uid_j_names_robot(kind: NDArray[np.int64], protocol: str) -> NDArray[np.bool_]:
     """Whether the uid_j field of messages of type `kind` (n,) names a robot (REQUEST, REPLY;
-    RING under 'paper'), rather than carrying a count (RING under 'safe')."""
+    RING under 'paper'), rather than carrying a count (RING under 'safe'; a one-leg token on its
+    way out names a robot there too, as a uid of its arena, which the bus reads as such)."""
     kind = np.asarray(kind)
     names = (kind == MsgType.REQUEST) | (kind == MsgType.REPLY)
     return names | (kind == MsgType.RING) if protocol == "paper" else names

@@ -12,10 +12,11 @@ Requester k (not admitted)
     nearest such j; the reply [1, 1] admits it, [1, 0] refuses it (next curve), [0, 0] (j is
     not on the curve yet: asked again, or another robot, after `claim_retry`, j not for
     `reply_timeout`) or no reply within `reply_timeout` (protocol 'safe': at most
-    max(N + 2, 2 N - 1) h + 3 h, a pass and its messages) makes it ask again. On its target curve (|distance| < the claim
-    tolerance) with no admitted robot of that curve in sight it sends CLAIM (protocol 'safe':
-    a claim that did not admit it -- the curve is not empty -- makes it wait at the standoff
-    for `reply_timeout`, where robots of the ring pass by and can be asked). Refused by every
+    max(N + 2, 2 N - 1) h + 3 h, a pass and its messages) makes it ask again. On its target
+    curve (|distance| < the claim tolerance) with no admitted robot of that curve in sight it
+    sends CLAIM (protocol 'safe': a claim that did not admit it -- the curve is not empty --
+    makes it wait at the standoff for `reply_timeout`, where robots of the ring pass by and can
+    be asked). Refused by every
     curve, it moves at least `clear_distance` away from all curves, stops, and retries after
     `retry_after` (a leaver may have freed a place).
 Admitted robot j, on REQUEST (Algorithm 1)

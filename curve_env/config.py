@@ -183,11 +183,11 @@ class EnvConfig:
     """how close to its target curve a robot must be to claim a place [m]"""
     protocol: str = "paper"
     """admission exchanges the message bus vouches for: 'paper' (Algorithms 1 and 2 as printed,
-    the default) or 'safe' (a ring token that grants only on an exact count,
+    the default) or 'safe' (a ring token that grants only on an exact count -- a loop, or a
+    one-leg count that ends at the robot across the one gap the radio does not bridge --
     `docs/admission.md`: never above N and no false refusal, by an argument under stated
-    assumptions, but not live enough to be the default: a ring with a gap the radio does not
-    bridge cannot be counted, so a curve cannot be filled from empty); the reference policy
-    follows it"""
+    assumptions, but not live enough to be the default: a curve fills from empty slowly and a
+    ring with two or more gaps out of reach is never counted); the reference policy follows it"""
     referee: bool = True
     """the bus never lets a curve hold more than N robots (overrides counted); False: the protocol alone"""
     message_loss: float = 0.0

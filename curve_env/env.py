@@ -517,7 +517,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         )
         if only is None:
             self.record = rec
-            keep = np.arange(slots.size)
+            keep = slice(None)  # every row: views, no gathers
         else:
             keep = np.flatnonzero(np.isin(slots, only))
         obs_d, rew_d, info_d = self._agent_dicts(keep, out.obs, rec, out.terms, out.sent)
@@ -529,7 +529,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         """A stored (D,) observation row (normalised already) as the env returns it."""
         return self.layout.as_dict(row) if self.cfg.obs_mode == "dict" else row
 
-    def _agent_dicts(self, keep: NDArray[np.int64], obs: NDArray[np.float32], rec: StepRecord,
+    def _agent_dicts(self, keep: NDArray[np.int64] | slice, obs: NDArray[np.float32], rec: StepRecord,
                      terms: NDArray[np.float64], sent: NDArray[np.int64]):
         """The observation, reward and info dicts of rows `keep` of the step in `rec`."""
         names = [self.possible_agents[s] for s in rec.slots[keep].tolist()]

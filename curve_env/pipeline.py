@@ -166,15 +166,20 @@ class Pipeline:
         S, C = self.n_slots, self.n_curves
         n = m.slot.size
         pos, head, vel = m.position, m.heading, m.velocity
-        base = m.arena * S  # (n,) the arena's first global row
-        shifted = bool(base.any())
-        rows = base + m.slot if shifted else m.slot
-        if self.n_arenas == 1:
+        if self.n_arenas == 1:  # global rows = slots: no offsets
+            base = curve_base = None
+            shifted = False
+            rows = m.slot
             starts = np.array([0, n], dtype=np.int64)
         else:
+            base = m.arena * S  # (n,) the arena's first global row
+            shifted = bool(base.any())
+            rows = base + m.slot if shifted else m.slot
+            curve_base = m.arena * C
             starts = np.searchsorted(m.arena, np.arange(self.n_arenas + 1)).astype(np.int64)
         u_all, d_all, pt_all, tg_all = self._project_all(rows, pos)
-        if acted is not None and (acted[0] is rows or np.array_equal(acted[0], rows)):
+        if acted is not None and (acted[0] is rows or (acted[0].shape == rows.shape
+                                                       and bool((acted[0] == rows).all()))):
             dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
         elif acted is not None:
             row_of = np.full(self.n_arenas * S, -1, dtype=np.int64)
@@ -184,13 +189,13 @@ class Pipeline:
             dec = _scatter_decoded(_default_decoded(n), ar[keep], acted[1], keep)
         else:
             dec = _default_decoded(n)
-        curve_base = m.arena * C
         assigned_before = self.assigned_local(rows)
         pre = targets.choose(dec.target, C, assigned_before, self.target[rows], d_all)
         if acted is not None:
             comm = self.bus.step(cycle, rows, pos, _uids_global(dec, base, cfg.protocol)
                                  if shifted else dec,
-                                 pre + curve_base if shifted else pre, d_all[np.arange(n), pre])
+                                 pre + curve_base if shifted else pre,
+                                 d_all[:, 0] if C == 1 else d_all[np.arange(n), pre])
             if shifted:
                 _inbox_local(comm.inbox, base, cfg.protocol)
         else:  # nothing sent: empty inboxes (messages in flight arrive at the next step)

@@ -122,13 +122,24 @@ def _wheel_limit(v, omega, max_speed, half_axle):  # pragma: no cover
     return v_out, omega_out
 
 
+@numba.njit(cache=True)
+def _unicycle_commands(motion, max_speed, max_omega, half_axle):  # pragma: no cover
+    """Unicycle (v [m/s], omega [rad/s]) rows (n, 2) of `drive_commands`, in one pass: each
+    row's scaled motion through `wheel_limit_one`, the operations of `wheel_limit`."""
+    out = np.empty((motion.shape[0], 2))
+    for i in range(motion.shape[0]):
+        out[i, 0], out[i, 1] = wheel_limit_one(motion[i, 0] * max_speed, motion[i, 1] * max_omega,
+                                               max_speed, half_axle)
+    return out
+
+
 def drive_commands(motion: NDArray, robot: RobotParams, actuation: str) -> NDArray:
     """Physics commands (n, 2) from normalised motion actions (n, 2) in [-1, 1]: unicycle
     (v [m/s], omega [rad/s]) scaled so neither wheel exceeds its limit, holonomic (ax, ay)
     [m/s^2] with |a| <= max_accel."""
     if actuation == "unicycle":
-        v, w = wheel_limit(motion[:, 0] * robot.max_speed, motion[:, 1] * robot.max_omega, robot)
-        return np.stack((v, w), axis=1)
+        return _unicycle_commands(motion, robot.max_speed, robot.max_omega,
+                                  0.5 * robot.axle_length)
     acc = motion * robot.max_accel
     norm = np.hypot(acc[:, 0], acc[:, 1])
     over = norm > robot.max_accel

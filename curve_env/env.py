@@ -266,7 +266,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if leavers:
             self._world.remove(np.asarray(leavers, dtype=np.int64))
             self._bus.leave(np.asarray(leavers, dtype=np.int64))
-        slots = self._world.slots  # == the acting robots' slots, ascending
+        # the acting robots' slots, ascending: the world's slots, without asking the world
+        slots = np.fromiter(map(self._slot_of.__getitem__, acting), np.int64, len(acting))
         dec = self.codec.decode(act)
         self._world.step_live(drive_commands(dec.motion, self.cfg.robot, self.cfg.actuation))
         self._cycle += 1

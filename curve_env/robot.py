@@ -92,6 +92,10 @@ def wheel_limit(
     the one factor that brings that wheel to the limit, so the ratio v : omega (the path's
     curvature) is kept; commands within the limits are returned unchanged.
     """
+    if (type(v) is np.ndarray and type(omega) is np.ndarray and v.ndim == 1
+            and v.shape == omega.shape and v.dtype == omega.dtype == np.float64):
+        # 1-d float64 columns (the physics' own commands): straight to the kernel, no copies
+        return _wheel_limit(v, omega, params.max_speed, 0.5 * params.axle_length)
     v, omega = np.asarray(v, dtype=np.float64), np.asarray(omega, dtype=np.float64)
     if v.shape != omega.shape:
         v, omega = np.broadcast_arrays(v, omega)

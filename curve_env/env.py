@@ -266,7 +266,8 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if leavers:
             self._world.remove(np.asarray(leavers, dtype=np.int64))
             self._bus.leave(np.asarray(leavers, dtype=np.int64))
-        slots = self._world.slots  # == the acting robots' slots, ascending
+        # the acting robots' slots, ascending: the world's slots, without asking the world
+        slots = np.fromiter(map(self._slot_of.__getitem__, acting), np.int64, len(acting))
         dec = self.codec.decode(act)
         self._world.step_live(drive_commands(dec.motion, self.cfg.robot, self.cfg.actuation))
         self._cycle += 1
@@ -517,7 +518,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         )
         if only is None:
             self.record = rec
-            keep = np.arange(slots.size)
+            keep = slice(None)  # every row: views, no gathers
         else:
             keep = np.flatnonzero(np.isin(slots, only))
         obs_d, rew_d, info_d = self._agent_dicts(keep, out.obs, rec, out.terms, out.sent)
@@ -529,7 +530,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         """A stored (D,) observation row (normalised already) as the env returns it."""
         return self.layout.as_dict(row) if self.cfg.obs_mode == "dict" else row
 
-    def _agent_dicts(self, keep: NDArray[np.int64], obs: NDArray[np.float32], rec: StepRecord,
+    def _agent_dicts(self, keep: NDArray[np.int64] | slice, obs: NDArray[np.float32], rec: StepRecord,
                      terms: NDArray[np.float64], sent: NDArray[np.int64]):
         """The observation, reward and info dicts of rows `keep` of the step in `rec`."""
         names = [self.possible_agents[s] for s in rec.slots[keep].tolist()]

@@ -63,7 +63,7 @@ def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma
     as indices plus `offset`, and their distances into `out_d` (n, k), filled with inf, unless
     it has no rows. Scratch: `best` (k,), `per_row` (3, >= n) int64 and `cells` (int64, any
     size); returns `cells`, reallocated if the grid needed more."""
-    n, k = p.shape[0], out_i.shape[1]
+    n = p.shape[0]
     r2 = radius * radius  # a neighbour is strictly closer than radius (as cKDTree's bound)
     x0, y0, x1, y1 = p[0, 0], p[0, 1], p[0, 0], p[0, 1]
     for i in range(n):

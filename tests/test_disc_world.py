@@ -39,7 +39,7 @@ def test_every_arena_is_its_own_world_bitwise(actuation):
     joins, leaves and a restart."""
     B = 4
     rng = np.random.default_rng(5)
-    kw = dict(n_slots=SLOTS, arena=ARENA, actuation=actuation)
+    kw = {"n_slots": SLOTS, "arena": ARENA, "actuation": actuation}
     stack = DiscStack(P, n_arenas=B, **kw)
     worlds = [DiscWorld(P, **kw) for _ in range(B)]
 

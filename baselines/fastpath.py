@@ -145,20 +145,9 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
 
 
 @numba.njit(cache=True)
-def _send(outbox, ints, u, kind, to, k, j, b0, b1):
-    i = ints[u, OUT_N]
-    outbox[u, i, 0] = kind
-    outbox[u, i, 1] = to
-    outbox[u, i, 2] = k
-    outbox[u, i, 3] = j
-    outbox[u, i, 4] = b0
-    outbox[u, i, 5] = b1
-    ints[u, OUT_N] = i + 1
-
-
-@numba.njit(cache=True)
 def _send_at(outbox, ints, u, pos, kind, to, k, j, b0, b1):
-    """`_send` to position pos of the outbox (a safe-protocol answer overtakes queued messages)."""
+    """Put a message at position pos of robot u's outbox, the later ones one place back (a
+    safe-protocol answer overtakes queued messages)."""
     n = ints[u, OUT_N]
     for i in range(n, pos, -1):
         for c in range(6):
@@ -170,6 +159,12 @@ def _send_at(outbox, ints, u, pos, kind, to, k, j, b0, b1):
     outbox[u, pos, 4] = b0
     outbox[u, pos, 5] = b1
     ints[u, OUT_N] = n + 1
+
+
+@numba.njit(cache=True)
+def _send(outbox, ints, u, kind, to, k, j, b0, b1):
+    """Append a message to robot u's outbox."""
+    _send_at(outbox, ints, u, ints[u, OUT_N], kind, to, k, j, b0, b1)
 
 
 @numba.njit(cache=True)

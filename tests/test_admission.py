@@ -32,8 +32,8 @@ def bus(protocol: str = "safe", referee: bool = False) -> MessageBus:
 
 def send(b: MessageBus, step: int, *msgs, pos: np.ndarray = POS):
     """One bus step in which each (sender, type, to, uid_k, uid_j, b0, b1) is sent by robots at
-    `pos` (every robot's target is curve 0, at distance 0); returns the inbox (5, B, 7)."""
-    n = POS.shape[0]
+    `pos` (every robot's target is curve 0, at distance 0); returns the inbox (n, B, 7)."""
+    n = pos.shape[0]
     z = np.zeros(n, dtype=np.int64)
     dec = DecodedActions(motion=np.zeros((n, 2)), target=z.copy(), msg_type=z.copy(),
                          to=z - 1, uid_k=z - 1, uid_j=z - 1, b0=np.zeros(n, bool),
@@ -158,16 +158,8 @@ def leg_bus() -> MessageBus:
 
 
 def send6(b, step, *msgs):
-    n = SIX.shape[0]
-    z = np.zeros(n, dtype=np.int64)
-    dec = DecodedActions(motion=np.zeros((n, 2)), target=z.copy(), msg_type=z.copy(),
-                         to=z - 1, uid_k=z - 1, uid_j=z - 1, b0=np.zeros(n, bool),
-                         b1=np.zeros(n, bool))
-    for sender, kind, to, k, j, b0, b1 in msgs:
-        dec.msg_type[sender], dec.to[sender] = int(kind), to
-        dec.uid_k[sender], dec.uid_j[sender] = k, j
-        dec.b0[sender], dec.b1[sender] = b0, b1
-    return b.step(step, np.arange(n), SIX, dec, z.copy(), np.zeros(n)).inbox
+    """`send` by the six robots at `SIX`."""
+    return send(b, step, *msgs, pos=SIX)
 
 
 RING = MsgType.RING

@@ -131,12 +131,9 @@ def run_both(cfg: dict, n_arenas: int, seed: int, noise: bool, extra_steps: int 
     return benv, singles, bout
 
 
-def run_episodes(cfg: dict, n_arenas: int, seed: int, steps: int):
-    """Drive `batched_env(n_arenas, **cfg)` and one single env per arena (seeded with the
-    arena's seed) with uniformly random actions for `steps` steps, comparing every step; a
-    single env whose episode ends (no agent left) is reset without a seed, as `CurveVecEnv`
-    resets its copies, and its next episode is compared too. Returns the batched env, the
-    arenas' `ended` masks (steps, B) and their ended episodes' lengths (per arena)."""
+def paired_envs(cfg: dict, n_arenas: int, seed: int):
+    """`batched_env(n_arenas, **cfg)` reset with `seed`, and one single env per arena reset
+    with that arena's seed, their first observations checked equal bitwise."""
     benv = curve_env.batched_env(n_arenas, **cfg)
     bobs, _ = benv.reset(seed=seed)
     envs = []
@@ -145,6 +142,16 @@ def run_episodes(cfg: dict, n_arenas: int, seed: int, steps: int):
         obs, _ = env.reset(seed=int(benv.arena_seeds[b]))
         assert all(o.tobytes() == bobs[b, int(a[6:])].tobytes() for a, o in obs.items())
         envs.append(env)
+    return benv, envs
+
+
+def run_episodes(cfg: dict, n_arenas: int, seed: int, steps: int):
+    """Drive `batched_env(n_arenas, **cfg)` and one single env per arena (seeded with the
+    arena's seed) with uniformly random actions for `steps` steps, comparing every step; a
+    single env whose episode ends (no agent left) is reset without a seed, as `CurveVecEnv`
+    resets its copies, and its next episode is compared too. Returns the batched env, the
+    arenas' `ended` masks (steps, B) and their ended episodes' lengths (per arena)."""
+    benv, envs = paired_envs(cfg, n_arenas, seed)
     rng = np.random.default_rng(seed)
     ended, lengths = [], [[] for _ in range(n_arenas)]
     cycles = np.zeros(n_arenas, dtype=np.int64)
@@ -343,14 +350,7 @@ def test_uniform_random_actions_in_other_modes_match_the_single_env(cfg):
     """Uniformly random actions (random messages to random uids in every field) in the other
     observation and info modes, and arenas that start empty: every arena is the single env."""
     n_arenas = 3
-    benv = curve_env.batched_env(n_arenas, **cfg)
-    bobs, _ = benv.reset(seed=1)
-    envs = []
-    for b in range(n_arenas):
-        env = CurveTrackingEnv(**cfg)
-        obs, _ = env.reset(seed=int(benv.arena_seeds[b]))
-        assert all(o.tobytes() == bobs[b, int(a[6:])].tobytes() for a, o in obs.items())
-        envs.append(env)
+    benv, envs = paired_envs(cfg, n_arenas, 1)
     rng = np.random.default_rng(1)
     for t in range(cfg["max_cycles"]):
         actions = rng.uniform(-1, 1, (n_arenas, benv.n_slots, 9))

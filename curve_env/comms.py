@@ -42,6 +42,15 @@ Referee
 Memory
     Open attempts: at most one per robot. Closed attempts: the last `MAX_CLOSED` in
     `MessageBus.closed`; `Counters.outcomes` counts all of them by outcome.
+Implementation
+    The state is arrays (open attempts by robot, closed ones in a ring buffer, the messages in
+    flight in a FIFO queue, the counters) and a step is three compiled calls of
+    `curve_env.exchanges`, where the rules above live (one function each): the radio's checks,
+    the sends (counts, claims, the queue) and the deliveries (each message checked and applied
+    on arrival, oldest first, then written into the inbox). Message loss draws one number per
+    message that reaches the loss check, in row order, from its arena's generator, between the
+    first two calls. `open`, `closed` and `counters` read the arrays as `Attempt` and `Counters`
+    records.
 """
 
 from __future__ import annotations
@@ -52,6 +61,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from curve_env import exchanges as ex
 from curve_env.spaces import DecodedActions, MsgType
 
 PROTOCOLS = ("safe", "paper")
@@ -118,20 +128,11 @@ class Counters:
         return self.referee_overrides
 
 
-@dataclass
-class _InFlight:
-    due: int
-    sender: int
-    to: int
-    kind: MsgType
-    uid_k: int
-    uid_j: int
-    b0: bool
-    b1: bool
-
-
 class MessageBus:
-    """Carries messages between robots (uids = slot indices) and keeps admission state."""
+    """Carries messages between robots (uids = slot indices) and keeps admission state.
+
+    The state lives in arrays (`curve_env.exchanges`, which also holds the rules, compiled);
+    `open` and `closed` are `Attempt` views of them, built when read."""
 
     def __init__(self, n_slots: int, capacities: NDArray[np.int64], comm_radius: float,
                  n_inbox: int, claim_tolerance: float, *, protocol: str = "safe",
@@ -155,36 +156,93 @@ class MessageBus:
         self.delay = int(delay)
         self._rng = rng
         self._rng_slots = int(rng_slots)
+        self._arena_size = self._rng_slots or int(n_slots)
+        """rows of one arena: a leg's X is a uid of its sender's arena, a leg at most this long"""
         self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
         self.refused = np.zeros((n_slots, self.capacities.size), dtype=bool)  # (S, C)
         self.counters = Counters()
-        self.open: dict[int, Attempt] = {}
-        self.closed: deque[Attempt] = deque(maxlen=MAX_CLOSED)
-        self._flight: deque[_InFlight] = deque()
+        """the episode's totals, updated after every `step` and `leave`"""
+        self._counts = np.zeros(self.capacities.size, dtype=np.int64)
+        self._att, self._leg, self._hist, self._hist_leg, self._tally = ex.new_state(
+            n_slots, max(self._arena_size, 1), MAX_CLOSED)
+        self._flight = np.zeros((n_slots + 16, 8), dtype=np.int64)
+        self._queue = np.zeros(2, dtype=np.int64)  # the flight rows [head, tail)
+        self._closed: deque[Attempt] = deque(maxlen=MAX_CLOSED)
+        self._closed_seen = 0
         self._step = 0
+
+    def _bus(self) -> tuple:
+        """The state arrays the rules read and write (`curve_env.exchanges`)."""
+        return (self.assigned, self.refused, self.capacities, self._counts, self._att,
+                self._leg, self._hist, self._hist_leg, self._tally)
 
     def counts(self) -> NDArray[np.int64]:
         """(C,) robots admitted to each curve."""
         a = self.assigned[self.assigned >= 0]
         return np.bincount(a, minlength=self.capacities.size).astype(np.int64)
 
+    # ------------------------------------------------------------------ attempts as records
+    @property
+    def open(self) -> dict[int, Attempt]:
+        """Open attempts by robot, in the order they were opened (a view: built when read)."""
+        ks = np.flatnonzero(self._att[:, ex.OUTCOME] == ex.OPEN)
+        ks = ks[np.argsort(self._att[ks, ex.SEQ], kind="stable")]
+        return {int(k): self._attempt(self._att[k], self._leg[k], "open") for k in ks}
+
+    @property
+    def closed(self) -> deque[Attempt]:
+        """The last `MAX_CLOSED` closed attempts, oldest first (records added when read)."""
+        total = int(self._tally[ex.N_CLOSED])
+        first = max(self._closed_seen, total - MAX_CLOSED)
+        for i in range(first, total):
+            row = i % MAX_CLOSED
+            self._closed.append(self._attempt(self._hist[row], self._hist_leg[row],
+                                              OUTCOMES[self._hist[row, ex.OUTCOME]]))
+        self._closed_seen = total
+        return self._closed
+
+    @staticmethod
+    def _attempt(a: NDArray[np.int64], leg: NDArray[np.int64], outcome: str) -> Attempt:
+        return Attempt(uid_k=int(a[ex.K]), curve=int(a[ex.CURVE]), n_on_curve=int(a[ex.N_ON]),
+                       start_step=int(a[ex.START]), messages=int(a[ex.MESSAGES]),
+                       outcome=outcome, uid_j=int(a[ex.UID_J]), holder=int(a[ex.HOLDER]),
+                       rings=int(a[ex.RINGS]), count=int(a[ex.COUNT]),
+                       leg=leg[:a[ex.LEG_LEN]].tolist(), leg_find=int(a[ex.LEG_FIND]),
+                       leg_back=int(a[ex.LEG_BACK]),
+                       end_step=int(a[ex.END]))
+
+    def _sync_counters(self) -> None:
+        """Copy the tally into `counters` (the same object throughout)."""
+        t = self._tally.tolist()
+        cnt = self.counters
+        (cnt.sent, cnt.delivered, cnt.out_of_range, cnt.lost, cnt.malformed,
+         cnt.referee_overrides, cnt.inbox_overflow) = t[:ex.BY_TYPE0]
+        for kind in MsgType:
+            cnt.by_type[kind.name.lower()] = t[ex.BY_TYPE0 + int(kind)]
+        for o, name in enumerate(OUTCOMES):
+            cnt.outcomes[name] = t[ex.OUTCOMES0 + o]
+
+    # ------------------------------------------------------------------ robots come and go
     def leave(self, slots: NDArray[np.int64]) -> None:
         """Robots leaving free their places; their open attempts end."""
-        for s in np.asarray(slots, dtype=np.int64):
-            self.assigned[s] = -1
-            self._end(int(s), "left")
+        ex.leave(self._bus(), np.asarray(slots, dtype=np.int64).reshape(-1), self._step)
+        self._sync_counters()
 
     def forget(self, slots: NDArray[np.int64]) -> None:
         """Slots start afresh (an arena's new episode): not admitted, never refused, no open
         attempt (dropped uncounted), no message in flight from or to them."""
-        gone = set(np.asarray(slots, dtype=np.int64).tolist())
+        slots = np.asarray(slots, dtype=np.int64)
         self.assigned[slots] = -1
         self.refused[slots] = False
-        for s in gone & self.open.keys():
-            del self.open[s]
-        if self._flight:
-            self._flight = deque(m for m in self._flight if m.sender not in gone and m.to not in gone)
+        self._att[slots, ex.OUTCOME] = ex.NO_ATTEMPT
+        head, tail = self._queue
+        if tail > head:
+            q = self._flight[head:tail]
+            keep = q[~(np.isin(q[:, ex.SENDER], slots) | np.isin(q[:, ex.TO], slots))]
+            self._flight[:len(keep)] = keep
+            self._queue[:] = (0, len(keep))
 
+    # ------------------------------------------------------------------ a step
     def step(self, step: int, slots: NDArray[np.int64], positions: NDArray,
              dec: DecodedActions, target: NDArray[np.int64],
              target_distance: NDArray[np.float64]) -> CommsStep:
@@ -195,188 +253,62 @@ class MessageBus:
         distance to it [m] (used to check claims).
         """
         self._step = step
+        slots = np.ascontiguousarray(slots, dtype=np.int64)
+        positions = np.ascontiguousarray(positions)
         n = slots.shape[0]
-        sent = (dec.msg_type != MsgType.NONE).astype(np.int64)
-        cnt = self.counters
-        row_of = {int(s): r for r, s in enumerate(slots)} if (sent.any() or self._flight) else {}
-        for r in np.flatnonzero(sent):
-            kind = MsgType(int(dec.msg_type[r]))
-            me = int(slots[r])
-            cnt.sent += 1
-            cnt.by_type[kind.name.lower()] += 1
-            k, j, to = int(dec.uid_k[r]), int(dec.uid_j[r]), int(dec.to[r])
-            b0, b1 = bool(dec.b0[r]), bool(dec.b1[r])
-            if kind == MsgType.CLAIM:
-                if (to, k, j, b0, b1) != (-1, -1, -1, False, False):
-                    cnt.malformed += 1
-                    continue
-                self._claim(step, r, me, positions, slots, int(target[r]), target_distance[r])
-                continue
-            rr = row_of.get(to)
-            if rr is None or to == me:
-                cnt.malformed += 1
-                continue
-            if np.hypot(*(positions[rr] - positions[r])) > self.comm_radius:
-                cnt.out_of_range += 1
-                continue
-            rng = self._rng[me // self._rng_slots] if self._rng_slots else self._rng
-            if self.loss > 0.0 and rng.random() < self.loss:
-                cnt.lost += 1
-                continue
-            self._flight.append(_InFlight(step + self.delay, me, to, kind, k, j, b0, b1))
+        kind, to = _ints(dec.msg_type), _ints(dec.to)
+        fate, row_of, sent = ex.radio(self.assigned.size, slots, positions, kind, to,
+                                      self.comm_radius)
+        lost = self._draw_losses(slots, fate)
+        self._make_room(n)
+        bus = self._bus()
+        safe = self.protocol == "safe"
+        ex.send(bus, step, slots, positions, kind, to, _ints(dec.uid_k), _ints(dec.uid_j),
+                np.ascontiguousarray(dec.b0, dtype=bool), np.ascontiguousarray(dec.b1, dtype=bool),
+                _ints(target), np.ascontiguousarray(target_distance, dtype=np.float64), fate, lost,
+                self._flight, self._queue, self.delay, safe, self.referee, self.claim_tolerance,
+                self.comm_radius)
         inbox = np.zeros((n, self.n_inbox, 7), dtype=np.float32)
-        filled = np.zeros(n, dtype=np.int64)
-        links: list[tuple[int, int, int]] = []
-        while self._flight and self._flight[0].due <= step:
-            m = self._flight.popleft()
-            rr = row_of.get(m.to)
-            if rr is None:  # the recipient left while the message was in flight
-                cnt.lost += 1
-                continue
-            if not self._valid(m):
-                cnt.malformed += 1
-                continue
-            if filled[rr] >= self.n_inbox:
-                cnt.inbox_overflow += 1
-                continue
-            inbox[rr, filled[rr]] = (1.0, float(m.kind), m.sender, m.uid_k, m.uid_j,
-                                     float(m.b0), float(m.b1))
-            filled[rr] += 1
-            cnt.delivered += 1
-            sr = row_of.get(m.sender, -1)
-            if sr >= 0:
-                links.append((sr, rr, int(m.kind)))
-        return CommsStep(inbox=inbox, sent=sent,
-                         links=np.asarray(links, dtype=np.int64).reshape(-1, 3))
+        links = ex.deliver(bus, step, self._flight, self._queue, row_of, inbox, safe,
+                           self.referee, self._arena_size)
+        self._sync_counters()
+        return CommsStep(inbox=inbox, sent=sent, links=links)
 
-    # ------------------------------------------------------------------ exchanges
-    def _valid(self, m: _InFlight) -> bool:
-        """Check message `m` on arrival against the exchange rules and apply it (see the module
-        docstring); False: malformed, nothing changed."""
-        if m.kind == MsgType.REQUEST:
-            return self._request(m)
-        if m.kind == MsgType.REPLY:
-            return self._reply(m)
-        return self._ring(m)
+    def _draw_losses(self, slots: NDArray[np.int64], fate: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(n,) whether each message on the air is lost: one draw per such message, in row
+        order from its sender's generator (no draw without `loss`)."""
+        lost = np.zeros(fate.shape[0], dtype=bool)
+        if self.loss <= 0.0:
+            return lost
+        on_air = np.flatnonzero(fate == ex.ON_AIR)
+        if not on_air.size:
+            return lost
+        if not self._rng_slots:
+            lost[on_air] = self._rng.random(on_air.size) < self.loss
+            return lost
+        gens = [self._rng[s // self._rng_slots] for s in slots[on_air].tolist()]
+        rows: dict[int, list[int]] = {}  # generator -> its rows, in row order
+        for r, g in zip(on_air.tolist(), gens):
+            rows.setdefault(id(g), []).append(r)
+        by_id = {id(g): g for g in gens}
+        for key, rs in rows.items():
+            lost[rs] = by_id[key].random(len(rs)) < self.loss
+        return lost
 
-    def _request(self, m: _InFlight) -> bool:
-        if (m.uid_k, m.uid_j, m.b0, m.b1) != (m.sender, -1, False, False):
-            return False
-        if self.assigned[m.sender] >= 0:
-            return False
-        self._end(m.sender, "abandoned")
-        c = int(self.assigned[m.to])
-        n_on = int(self.counts()[c]) if c >= 0 else 0
-        self.open[m.sender] = Attempt(m.sender, c, n_on, self._step, uid_j=m.to, holder=m.to)
-        return True
-
-    def _reply(self, m: _InFlight) -> bool:
-        att = self.open.get(m.to)
-        if att is None or att.uid_j != m.sender or m.uid_k != m.to or m.uid_j != m.sender:
-            return False
-        if m.b1 and not m.b0 and self.protocol != "safe":
-            return False
-        c = att.curve
-        if m.b0 and (c < 0 or self.assigned[m.sender] != c):
-            return False
-        admit = m.b0 and m.b1
-        if admit and self.referee and self.counts()[c] >= self.capacities[c]:
-            self.counters.referee_overrides += 1
-            m.b1 = admit = False
-        att.messages += 1
-        if admit:
-            self.assigned[m.to] = c
-        elif m.b0:
-            self.refused[m.to, c] = True
-        self._end(m.to, "admitted" if admit else ("refused" if m.b0 else
-                                                   ("busy" if m.b1 else "not_on_curve")))
-        return True
-
-    def _ring(self, m: _InFlight) -> bool:
-        att = self.open.get(m.uid_k)
-        if att is None or att.curve < 0 or m.sender != att.holder:
-            return False
-        if self.assigned[m.sender] != att.curve or self.assigned[m.to] != att.curve:
-            return False
-        if self.protocol == "paper":
-            if m.uid_j != att.uid_j or m.b1:
-                return False
-        elif not self._safe_ring(att, m):
-            return False
-        att.rings += 1
-        att.messages += 1
-        att.holder = m.to
-        return True
-
-    def _safe_ring(self, att: Attempt, m: _InFlight) -> bool:
-        """Check a safe-protocol RING `m` of attempt `att` (its chain and curve checked) and
-        advance the pass: a loop's next count, a leg's next robot out or back."""
-        if not m.b0 and not m.b1:  # a loop
-            if att.leg or m.uid_j != att.count:
-                return False
-            att.count += 1
-            return True
-        if att.count:  # a loop already runs in this attempt
-            return False
-        if not m.b0:  # a leg on its way out
-            # X is a uid of the sender's arena: the pipeline turns the uids of a batched env's
-            # arenas into its rows, but not a RING's uid_j (a count in loops and on the way back)
-            size = self._rng_slots or self.assigned.size
-            base = m.sender // size * size
-            find = m.uid_j + base
-            if not att.leg:
-                if (find == m.sender or not 0 <= m.uid_j < size
-                        or self.assigned[find] != att.curve):
-                    return False
-                att.leg, att.leg_find = [m.sender], find
-            if att.leg_back >= 0 or find != att.leg_find or m.to in att.leg:
-                return False
-            att.leg.append(m.to)
-            return True
-        if not att.leg:  # back, but never out
-            return False
-        at = len(att.leg) - 1 if att.leg_back < 0 else att.leg_back
-        found = att.leg[-1] == att.leg_find
-        if at < 1 or m.to != att.leg[at - 1] or m.uid_j != len(att.leg) - at or m.b1 != found:
-            return False
-        att.leg_back = at - 1
-        return True
-
-    def _end(self, k: int, outcome: str) -> None:
-        """Close robot k's open attempt, if any, with `outcome`."""
-        att = self.open.pop(k, None)
-        if att is not None:
-            self._record(att, outcome)
-
-    def _record(self, att: Attempt, outcome: str) -> None:
-        att.outcome = outcome
-        att.end_step = self._step
-        self.closed.append(att)
-        self.counters.outcomes[outcome] += 1
-
-    def _claim(self, step: int, r: int, me: int, positions: NDArray, slots: NDArray,
-               c: int, distance: float) -> None:
-        valid = (
-            self.assigned[me] < 0
-            and 0 <= c < self.capacities.size
-            and abs(distance) <= self.claim_tolerance
-        )
-        counts = self.counts()
-        if valid and self.protocol == "safe":  # nobody to ask: the curve must be empty
-            valid = counts[c] == 0
-        if valid:
-            on_c = self.assigned[slots] == c
-            d = np.hypot(*(positions[on_c] - positions[r]).T) if on_c.any() else np.zeros(0)
-            valid = not np.any(d <= self.comm_radius)
-        if not valid:
-            self.counters.malformed += 1
+    def _make_room(self, n: int) -> None:
+        """Room in the flight queue for n more messages."""
+        head, tail = (int(v) for v in self._queue)
+        if tail + n <= self._flight.shape[0]:
             return
-        if self.referee and counts[c] >= self.capacities[c]:
-            self.counters.referee_overrides += 1
-            return
-        self._end(me, "abandoned")
-        self.assigned[me] = c
-        self._record(Attempt(me, c, int(counts[c]), step, 1), "claimed")
+        live = self._flight[head:tail].copy()
+        if live.shape[0] + n > self._flight.shape[0]:
+            self._flight = np.zeros((2 * (live.shape[0] + n), 8), dtype=np.int64)
+        self._flight[:live.shape[0]] = live
+        self._queue[:] = (0, live.shape[0])
+
+
+def _ints(a: NDArray) -> NDArray[np.int64]:
+    return np.ascontiguousarray(a, dtype=np.int64)
 
 
 def uid_j_names_robot(kind: NDArray[np.int64], protocol: str) -> NDArray[np.bool_]:

@@ -253,10 +253,14 @@ class MessageBus:
         distance to it [m] (used to check claims).
         """
         self._step = step
-        slots = np.ascontiguousarray(slots, dtype=np.int64)
-        positions = np.ascontiguousarray(positions)
+        slots = _ints(slots)
         n = slots.shape[0]
         kind, to = _ints(dec.msg_type), _ints(dec.to)
+        if self._queue[1] == self._queue[0] and not kind.any():  # nothing sent, none in flight
+            return CommsStep(inbox=np.zeros((n, self.n_inbox, 7), dtype=np.float32),
+                             sent=np.zeros(n, dtype=np.int64),
+                             links=np.zeros((0, 3), dtype=np.int64))
+        positions = np.ascontiguousarray(positions)
         fate, row_of, sent = ex.radio(self.assigned.size, slots, positions, kind, to,
                                       self.comm_radius)
         lost = self._draw_losses(slots, fate)
@@ -286,13 +290,12 @@ class MessageBus:
         if not self._rng_slots:
             lost[on_air] = self._rng.random(on_air.size) < self.loss
             return lost
-        gens = [self._rng[s // self._rng_slots] for s in slots[on_air].tolist()]
-        rows: dict[int, list[int]] = {}  # generator -> its rows, in row order
-        for r, g in zip(on_air.tolist(), gens):
-            rows.setdefault(id(g), []).append(r)
-        by_id = {id(g): g for g in gens}
-        for key, rs in rows.items():
-            lost[rs] = by_id[key].random(len(rs)) < self.loss
+        groups: dict[int, tuple[np.random.Generator, list[int]]] = {}  # its rows, in order
+        for r, s in zip(on_air.tolist(), slots[on_air].tolist()):
+            g = self._rng[s // self._rng_slots]
+            groups.setdefault(id(g), (g, []))[1].append(r)
+        for g, rs in groups.values():
+            lost[rs] = g.random(len(rs)) < self.loss
         return lost
 
     def _make_room(self, n: int) -> None:

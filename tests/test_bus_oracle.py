@@ -149,7 +149,8 @@ def _run(protocol, referee, loss, delay, arenas, seed, shared, steps):
 @pytest.mark.parametrize("protocol", ["safe", "paper"])
 @pytest.mark.parametrize("referee", [False, True])
 @pytest.mark.parametrize("loss, delay, arenas, shared", [
-    (0.0, 0, 1, False), (0.0, 0, 3, False), (0.2, 0, 1, False), (0.2, 2, 3, True),
+    (0.0, 0, 1, False), (0.0, 0, 3, False), (0.2, 0, 1, False), (0.2, 0, 3, False),
+    (0.2, 2, 3, True),
     (0.0, 1, 3, False),
 ])
 def test_compiled_bus_matches_the_oracle(protocol, referee, loss, delay, arenas, shared):

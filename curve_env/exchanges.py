@@ -20,12 +20,12 @@ State (every array int64 unless said)
 | `refused` | (S, C) bool | refused by that curve |
 | `capacities` | (C,) | N of each curve |
 | `counts` | (C,) | robots admitted to each curve (`send` recounts it from `assigned`) |
-| `att` | (S, F) | row k: k's open attempt, columns `K` ... `SEQ` (`OUTCOME` = `NO_ATTEMPT` if none) |
-| `leg` | (S, L) | row k: the robots k's one-leg pass went to on its way out (`att[k, LEG_LEN]` of them) |
-| `hist` | (H, F) | closed attempts, a ring buffer (record i at i mod H), `OUTCOME` = its outcome |
+| `att` | (S, F) | row k: k's open attempt, columns `K` ... `SEQ` (`OUTCOME`: `NO_ATTEMPT`) |
+| `leg` | (S, L) | row k: the robots k's one-leg pass went to on its way out (`LEG_LEN`) |
+| `hist` | (H, F) | closed attempts, a ring buffer (the i-th at i mod H), with `OUTCOME` |
 | `hist_leg` | (H, L) | their legs |
-| `tally` | (T,) | the counters: `SENT` ... `OUTCOMES0 + o`, and `N_CLOSED` (closed ever) and `N_OPENED` |
-| `flight` | (Q, 8) | messages in flight, a FIFO queue: `DUE` ... `B1`, rows `queue[0]` to `queue[1]` |
+| `tally` | (T,) | the counters (`SENT` ... `OUTCOMES0 + o`), `N_CLOSED`, `N_OPENED` (ever) |
+| `flight` | (Q, 8) | messages in flight (`DUE` ... `B1`), a FIFO: rows `queue[0]:queue[1]` |
 
 Attempt records hold at most one open attempt per robot and a leg of at most one entry per
 robot of the arena (L = the arena's slots).
@@ -37,7 +37,8 @@ import numba
 import numpy as np
 
 # ---------------------------------------------------------------------- the state tuple
-ASSIGNED, REFUSED, CAPACITIES, COUNTS, ATT, LEG, HIST, HIST_LEG, TALLY = range(9)
+(IN_ASSIGNED, IN_REFUSED, IN_CAPACITIES, IN_COUNTS, IN_ATT, IN_LEG, IN_HIST, IN_HIST_LEG,
+ IN_TALLY) = range(9)
 """positions in the `bus` tuple the rules take (the arrays of the table above)"""
 
 # ---------------------------------------------------------------------- message types
@@ -101,7 +102,8 @@ def _record(att_row, leg_row, hist, hist_leg, tally, outcome, step):  # pragma: 
 @numba.njit(cache=True)
 def end(bus, k, outcome, step):  # pragma: no cover
     """Close robot k's open attempt, if any, with `outcome`."""
-    att, leg, hist, hist_leg, tally = bus[ATT], bus[LEG], bus[HIST], bus[HIST_LEG], bus[TALLY]
+    att, leg, tally = bus[IN_ATT], bus[IN_LEG], bus[IN_TALLY]
+    hist, hist_leg = bus[IN_HIST], bus[IN_HIST_LEG]
     if 0 <= k < att.shape[0] and att[k, OUTCOME] == OPEN:
         _record(att[k], leg[k], hist, hist_leg, tally, outcome, step)
         att[k, OUTCOME] = NO_ATTEMPT
@@ -120,7 +122,7 @@ def _assign(assigned, counts, k, c):  # pragma: no cover
 @numba.njit(cache=True)
 def _open(bus, k, j, c, n_on, step):  # pragma: no cover
     """Open robot k's attempt addressed to j, for curve c holding n_on robots."""
-    att, leg, tally = bus[ATT], bus[LEG], bus[TALLY]
+    att, leg, tally = bus[IN_ATT], bus[IN_LEG], bus[IN_TALLY]
     a = att[k]
     a[:] = 0
     a[K], a[CURVE], a[N_ON], a[START], a[MESSAGES], a[OUTCOME] = k, c, n_on, step, 1, OPEN
@@ -136,7 +138,7 @@ def request(bus, m, step):  # pragma: no cover
     """REQUEST (uid_k = sender, uid_j = -1, bits 0) from a robot not admitted opens its attempt,
     addressed to the recipient j, for j's curve and the robots on it now; a new request
     abandons the sender's open attempt."""
-    assigned, counts = bus[ASSIGNED], bus[COUNTS]
+    assigned, counts = bus[IN_ASSIGNED], bus[IN_COUNTS]
     sender, to = m[SENDER], m[TO]
     if m[UID_K] != sender or m[MSG_UID_J] != -1 or m[B0] or m[B1]:
         return False
@@ -154,8 +156,8 @@ def reply(bus, m, step, safe, referee):  # pragma: no cover
     attempt; bits (1, x) need j admitted to the attempt's curve. (1, 1) admits k (a refusal if
     the referee finds the curve full: then b1 of `m` becomes 0), (1, 0) refuses k for the
     curve, (0, 0) closes the attempt, (0, 1) too under 'safe' (busy; malformed under 'paper')."""
-    assigned, refused, capacities = bus[ASSIGNED], bus[REFUSED], bus[CAPACITIES]
-    counts, att, tally = bus[COUNTS], bus[ATT], bus[TALLY]
+    assigned, refused, capacities = bus[IN_ASSIGNED], bus[IN_REFUSED], bus[IN_CAPACITIES]
+    counts, att, tally = bus[IN_COUNTS], bus[IN_ATT], bus[IN_TALLY]
     sender, to = m[SENDER], m[TO]
     a = att[to]
     if a[OUTCOME] != OPEN or a[UID_J] != sender or m[UID_K] != to or m[MSG_UID_J] != sender:
@@ -186,7 +188,7 @@ def ring(bus, m, safe, arena_size):  # pragma: no cover
     """RING (uid_k = k) belongs to k's open attempt and follows its chain: the sender holds the
     token (the robot the attempt's last ring message went to, j for the first), sender and
     recipient are admitted to the attempt's curve; then the protocol's pass rules."""
-    assigned, att, leg = bus[ASSIGNED], bus[ATT], bus[LEG]
+    assigned, att, leg = bus[IN_ASSIGNED], bus[IN_ATT], bus[IN_LEG]
     k, sender, to = m[UID_K], m[SENDER], m[TO]
     if not 0 <= k < att.shape[0]:
         return False
@@ -282,7 +284,8 @@ def claim(bus, step, r, me, positions, slots, c, distance, safe, referee, tolera
     not admitted, within `tolerance` [m] of its target curve c (signed `distance` [m]), with no
     robot admitted to c within `radius` [m]; under 'safe' c must be empty. The referee turns a
     claim beyond N into nothing but its count. False: malformed."""
-    assigned, capacities, counts, tally = bus[ASSIGNED], bus[CAPACITIES], bus[COUNTS], bus[TALLY]
+    assigned, capacities = bus[IN_ASSIGNED], bus[IN_CAPACITIES]
+    counts, tally = bus[IN_COUNTS], bus[IN_TALLY]
     valid = assigned[me] < 0 and 0 <= c < capacities.shape[0] and abs(distance) <= tolerance
     if valid and safe:  # nobody to ask: the curve must be empty
         valid = counts[c] == 0
@@ -344,7 +347,7 @@ def send(bus, step, slots, positions, kind, to, uid_k, uid_j, b0, b1, target, di
          lost, flight, queue, delay, safe, referee, tolerance, radius):  # pragma: no cover
     """Count every row's message in row order, apply claims as they come, and queue the
     messages on the air that were not `lost` (due `delay` steps after `step`)."""
-    assigned, counts, tally = bus[ASSIGNED], bus[COUNTS], bus[TALLY]
+    assigned, counts, tally = bus[IN_ASSIGNED], bus[IN_COUNTS], bus[IN_TALLY]
     counts[:] = 0
     for s in range(assigned.shape[0]):
         if assigned[s] >= 0:
@@ -382,7 +385,7 @@ def deliver(bus, step, flight, queue, row_of, inbox, safe, referee,
     """Deliver the messages due by `step`, oldest first: a recipient gone loses it, a message
     that breaks the rules is malformed, a full inbox overflows; the others go into `inbox`
     (n, B, 7). Returns the links (m, 3): sender row (if alive), receiver row, type."""
-    tally = bus[TALLY]
+    tally = bus[IN_TALLY]
     head, tail = queue[0], queue[1]
     filled = np.zeros(inbox.shape[0], dtype=np.int64)
     links = np.empty((max(tail - head, 0), 3), dtype=np.int64)
@@ -426,7 +429,7 @@ def deliver(bus, step, flight, queue, row_of, inbox, safe, referee,
 @numba.njit(cache=True)
 def leave(bus, slots, step):  # pragma: no cover
     """Robots `slots` leave, in order: not admitted, their open attempts end ("left")."""
-    assigned = bus[ASSIGNED]
+    assigned = bus[IN_ASSIGNED]
     for s in slots:
         assigned[s] = -1
         end(bus, s, LEFT, step)

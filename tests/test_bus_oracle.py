@@ -93,7 +93,8 @@ def _message(rng, oracle: OracleBus, me: int, rows: int, protocol: str, alive):
         if a.leg:
             x = a.leg_find - base if rng.random() < 0.95 else int(rng.integers(-1, S + 1))
         else:
-            x = int(rng.choice(on)) - base if on and rng.random() < 0.8 else int(rng.integers(-1, S + 1))
+            x = (int(rng.choice(on)) - base if on and rng.random() < 0.8
+                 else int(rng.integers(-1, S + 1)))
         return (int(MsgType.RING), nxt, a.uid_k, x, False, True)
     return (int(MsgType.RING), nxt, a.uid_k, a.count if rng.random() < 0.9 else 0, False, False)
 
@@ -116,8 +117,8 @@ def _run(protocol, referee, loss, delay, arenas, seed, shared, steps):
                              to=z - 1, uid_k=z - 1, uid_j=z - 1, b0=np.zeros(n, bool),
                              b1=np.zeros(n, bool))
         for r, me in enumerate(slots):
-            msg = _message(rng, oracle, int(me), rows, protocol, alive) if rng.random() < 0.7 else None
-            if msg is not None:
+            msg = _message(rng, oracle, int(me), rows, protocol, alive)
+            if msg is not None and rng.random() < 0.7:
                 (dec.msg_type[r], dec.to[r], dec.uid_k[r], dec.uid_j[r], dec.b0[r],
                  dec.b1[r]) = msg
         pos = rng.uniform(0.0, 0.45, (n, 2))
@@ -179,3 +180,38 @@ def test_streams_reach_every_exchange():
     assert all(outcomes[k] > 0 for k in ("admitted", "refused", "busy", "not_on_curve",
                                          "abandoned", "claimed")), outcomes
     assert rings > 0
+
+
+@pytest.mark.parametrize("protocol, loss, delay", [("safe", 0.1, 1), ("paper", 0.2, 0)])
+def test_batched_env_with_the_oracle_bus_is_the_same(monkeypatch, protocol, loss, delay):
+    """The batched env driven by `ReferencePolicy` (joins, leaves, arenas restarting) gives the
+    same observations, rewards and attempts with the compiled bus as with the oracle."""
+    import dataclasses
+
+    import curve_env
+    from baselines import ReferencePolicy
+    from curve_env import pipeline
+
+    cfg = {"curves": ["circle"], "n_robots": 8, "max_robots": 10, "max_cycles": 150,
+           "protocol": protocol, "message_loss": loss, "message_delay": delay,
+           "schedule": [{"t": 2.0, "add": 2}, {"t": 4.0, "remove": 2}]}
+    runs = []
+    for cls in (MessageBus, OracleBus):
+        monkeypatch.setattr(pipeline, "MessageBus", cls)
+        env = curve_env.batched_env(4, **cfg)
+        obs, _ = env.reset(seed=2)
+        policy = ReferencePolicy(env)
+        trace = []
+        for _ in range(170):
+            obs, reward, *_ = env.step(policy(obs))
+            trace.append((obs.copy(), reward.copy()))
+        bus = env._pipe.bus
+        assert isinstance(bus, cls)
+        runs.append((trace, repr(bus.counters), [dataclasses.astuple(a) for a in bus.closed],
+                     list(bus.open.items())))
+        env.close()
+    (trace_a, *rest_a), (trace_b, *rest_b) = runs
+    for (oa, ra), (ob, rb) in zip(trace_a, trace_b):
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb)
+    assert rest_a == rest_b
+    assert "admitted" in rest_a[0] and rest_a[1]

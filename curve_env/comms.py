@@ -226,7 +226,7 @@ class MessageBus:
     def leave(self, slots: NDArray[np.int64]) -> None:
         """Robots leaving free their places; their open attempts end."""
         ex.leave(self._bus(), np.asarray(slots, dtype=np.int64).reshape(-1), self._step)
-        self._sync_counters()
+        self.counters.outcomes["left"] = int(self._tally[ex.OUTCOMES0 + ex.LEFT])  # all it changes
 
     def forget(self, slots: NDArray[np.int64]) -> None:
         """Slots start afresh (an arena's new episode): not admitted, never refused, no open

@@ -208,8 +208,7 @@ class MessageBus:
                        outcome=outcome, uid_j=int(a[ex.UID_J]), holder=int(a[ex.HOLDER]),
                        rings=int(a[ex.RINGS]), count=int(a[ex.COUNT]),
                        leg=leg[:a[ex.LEG_LEN]].tolist(), leg_find=int(a[ex.LEG_FIND]),
-                       leg_back=int(a[ex.LEG_BACK]),
-                       end_step=int(a[ex.END]))
+                       leg_back=int(a[ex.LEG_BACK]), end_step=int(a[ex.END]))
 
     def _sync_counters(self) -> None:
         """Copy the tally into `counters` (the same object throughout)."""

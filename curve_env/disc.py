@@ -332,7 +332,10 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
     k_max = 0
     for b in range(n_arenas):
         k_max = max(k_max, starts[b + 1] - starts[b])
-    loc = np.empty((k_max, 6))
+    pos = np.empty((k_max, 2))
+    ang = np.empty(k_max)
+    vel = np.empty((k_max, 2))
+    angvel = np.empty(k_max)
     loc_drive = np.empty((k_max, 5))
     rc = np.empty(k_max, dtype=np.int64)
     wc = np.empty(k_max, dtype=np.int64)
@@ -341,16 +344,22 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
         k = starts[b + 1] - lo
         if k == 0:
             continue
-        idx = rows[lo:lo + k]
-        loc[:k] = rec[idx]
-        loc_drive[:k] = drive[idx]
+        for q in range(k):
+            s = rows[lo + q]
+            ang[q], pos[q, 0], pos[q, 1] = rec[s, 0], rec[s, 1], rec[s, 2]
+            vel[q, 0], vel[q, 1], angvel[q] = rec[s, 3], rec[s, 4], rec[s, 5]
+            for f in range(5):
+                loc_drive[q, f] = drive[s, f]
         near, cand, hit, log = control_step(
-            substeps, radius, phys, loc[:k, 1:3], loc[:k, 0], loc[:k, 3:5], loc[:k, 5],
-            cmd[lo:lo + k], near, cand, hit, log, ref, wbits, loc_drive[:k], rc[:k], wc[:k])
-        rec[idx] = loc[:k]
-        drive[idx] = loc_drive[:k]
-        robot_contacts[idx] = rc[:k]
-        wall_contacts[idx] = wc[:k]
+            substeps, radius, phys, pos[:k], ang[:k], vel[:k], angvel[:k], cmd[lo:lo + k], near,
+            cand, hit, log, ref, wbits, loc_drive[:k], rc[:k], wc[:k])
+        for q in range(k):
+            s = rows[lo + q]
+            rec[s, 0], rec[s, 1], rec[s, 2] = ang[q], pos[q, 0], pos[q, 1]
+            rec[s, 3], rec[s, 4], rec[s, 5] = vel[q, 0], vel[q, 1], angvel[q]
+            for f in range(5):
+                drive[s, f] = loc_drive[q, f]
+            robot_contacts[s], wall_contacts[s] = rc[q], wc[q]
     return near, cand, hit, log
 
 

@@ -90,6 +90,7 @@ def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma
         fill[c] += 1
     for i in range(n):
         found = 0
+        row = out_i[i]  # one view per robot, not one per candidate
         for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
             for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, nx)):
                 c = gy * nx + gx
@@ -101,7 +102,7 @@ def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma
                     d2 = dx * dx + dy * dy
                     if not d2 < r2:
                         continue
-                    found = insert_nearest(best, out_i[i], found, d2, j + offset)
+                    found = insert_nearest(best, row, found, d2, j + offset)
         if out_d.shape[0]:
             for q in range(found):
                 out_d[i, q] = math.sqrt(best[q])

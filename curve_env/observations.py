@@ -136,7 +136,8 @@ def _build(uid, position, heading, velocity, angular_velocity, target, assigned,
                 row[j + 6] = assigned[o]
                 row[j + 7] = 1.0 if assigned[o] >= 0 else 0.0
             else:
-                row[j:j + 8] = 0.0
+                for f in range(8):
+                    row[j + f] = 0.0
                 row[j + 5] = row[j + 6] = -1.0
             j += 8
         for q in range(n_curves):
@@ -149,7 +150,8 @@ def _build(uid, position, heading, velocity, angular_velocity, target, assigned,
                 row[j + 2], row[j + 3] = c * x + s * y, -s * x + c * y
                 row[j + 4] = 1.0 if refused[r, q] else 0.0
             else:
-                row[j:j + 5] = 0.0
+                for f in range(5):
+                    row[j + f] = 0.0
             j += 5
         row[j] = 1.0 if assigned[r] >= 0 else 0.0
         row[j + 1], row[j + 2], row[j + 3] = uid[r], target[r], assigned[r]

@@ -206,7 +206,7 @@ class BatchedCurveEnv:
         self.cycles += 1
         leavers = self._apply_schedules()
         out = self._pipe.observe(self._physics.live(), self.clock, (rows, dec))
-        obs = self._per_slot(out.rows, out.obs, np.float32)
+        obs = self._per_slot(out.rows, out.obs, np.float32, owned=True)
         reward = self._per_slot(out.rows, out.reward, np.float64)
         term = np.zeros(B * S, dtype=bool)
         for b, gone in leavers:
@@ -352,13 +352,15 @@ class BatchedCurveEnv:
                                         else np.float64).reshape(B, S)
         return infos
 
-    def _per_slot(self, rows: NDArray[np.int64], values: NDArray, dtype) -> NDArray:
+    def _per_slot(self, rows: NDArray[np.int64], values: NDArray, dtype,
+                  owned: bool = False) -> NDArray:
         """(B * S, ...) a new array of `values` (n, ...) at the global `rows` (ascending) as
-        `dtype`, zeros at the other slots."""
+        `dtype`, zeros at the other slots; `owned`: `values` is a new array nobody else holds
+        (this step's observations), returned itself where it already is that array."""
         m = self.n_arenas * self.n_slots
         values = np.asarray(values, dtype=dtype)
         if rows.size == m:  # every slot: rows are 0 .. B S - 1
-            return values.copy()
+            return values if owned and values.flags.c_contiguous else values.copy()
         k = int(np.prod(values.shape[1:], dtype=np.int64))
         flat = np.ascontiguousarray(values).reshape(rows.size, k)
         return _scatter_rows(flat, rows, m).reshape((m,) + values.shape[1:])

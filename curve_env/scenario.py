@@ -95,7 +95,8 @@ class CurveTask:
     # --------------------------------------------------------------- observe, reward
     def observe(self, inp: observations.ObsInputs) -> NDArray[np.float32]:
         """Observation rows (n, D) float32 from the step's measurements (`obs_mode` applied:
-        raw rows, or normalised into [-1, 1] for "normalized")."""
+        raw rows, or normalised into [-1, 1] for "normalized"), a new array each call (the
+        batched env hands it out without copying)."""
         obs = observations.build_rows(inp, self.layout, self._low, self._high)
         return self.layout.normalize(obs) if self.cfg.obs_mode == "normalized" else obs
 

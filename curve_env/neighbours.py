@@ -149,28 +149,44 @@ def ring_rows(target: NDArray[np.int64], u: NDArray[np.float64], admitted: NDArr
 
 @numba.njit(cache=True)
 def _ring_uid(target, u, admitted, lengths, uid):  # pragma: no cover
-    ahead, behind, gap_a, gap_b = _ring(target, u, admitted, lengths)
     n = target.shape[0]
     ring_uid = np.empty((n, 2), dtype=np.int64)
     ring_gap = np.empty((n, 2))
-    for r in range(n):
-        ring_uid[r, 0] = uid[ahead[r]] if ahead[r] >= 0 else -1
-        ring_uid[r, 1] = uid[behind[r]] if behind[r] >= 0 else -1
-        ring_gap[r, 0], ring_gap[r, 1] = gap_a[r], gap_b[r]
+    _ring_uid_into(target, u, admitted, lengths, uid, np.empty(n, dtype=np.int64),
+                   np.empty(n, dtype=np.int64), ring_uid, ring_gap)
     return ring_uid, ring_gap
 
 
 @numba.njit(cache=True)
-def _ring(target, u, admitted, lengths):  # pragma: no cover
-    """Per curve: its admitted robots sorted by u (stable), each robot with that target finds
-    the members after and before its u (a member skips itself); gaps mod L."""
+def _ring_uid_into(target, u, admitted, lengths, uid, ahead, behind, ring_uid,
+                   ring_gap):  # pragma: no cover
+    """`_ring_uid` into `ring_uid`, `ring_gap` (n, 2), scratch `ahead`, `behind` (>= n,)."""
     n = target.shape[0]
-    ahead = np.full(n, -1, dtype=np.int64)
-    behind = np.full(n, -1, dtype=np.int64)
-    gap_a = np.empty(n)
+    _ring_into(target, u, admitted, lengths, ahead, behind, ring_gap)
     for r in range(n):
-        gap_a[r] = lengths[target[r]]
-    gap_b = gap_a.copy()
+        ring_uid[r, 0] = uid[ahead[r]] if ahead[r] >= 0 else -1
+        ring_uid[r, 1] = uid[behind[r]] if behind[r] >= 0 else -1
+
+
+@numba.njit(cache=True)
+def _ring(target, u, admitted, lengths):  # pragma: no cover
+    n = target.shape[0]
+    ahead = np.empty(n, dtype=np.int64)
+    behind = np.empty(n, dtype=np.int64)
+    gaps = np.empty((n, 2))
+    _ring_into(target, u, admitted, lengths, ahead, behind, gaps)
+    return ahead, behind, gaps[:, 0].copy(), gaps[:, 1].copy()
+
+
+@numba.njit(cache=True)
+def _ring_into(target, u, admitted, lengths, ahead, behind, gaps):  # pragma: no cover
+    """Per curve: its admitted robots sorted by u (stable), each robot with that target finds
+    the members after and before its u (a member skips itself); gaps mod L. Rows (n,) into
+    `ahead`, `behind` (>= n,) and `gaps` (>= n, 2) (ahead, behind)."""
+    n = target.shape[0]
+    for r in range(n):
+        ahead[r] = behind[r] = -1
+        gaps[r, 0] = gaps[r, 1] = lengths[target[r]]
     for c in range(lengths.shape[0]):
         m = 0
         for r in range(n):
@@ -197,9 +213,8 @@ def _ring(target, u, admitted, lengths):  # pragma: no cover
             a_row = order[right % m]
             b_row = order[(left - 1) % m]
             ahead[r], behind[r] = a_row, b_row
-            gap_a[r] = (u[a_row] - u[r]) % length
-            gap_b[r] = (u[r] - u[b_row]) % length
-    return ahead, behind, gap_a, gap_b
+            gaps[r, 0] = (u[a_row] - u[r]) % length
+            gaps[r, 1] = (u[r] - u[b_row]) % length
 
 
 def nearest_grouped(positions: NDArray[np.float64], starts: NDArray[np.int64], k: int,
@@ -243,12 +258,16 @@ def ring_rows_grouped(target: NDArray[np.int64], u: NDArray[np.float64],
 
 @numba.njit(cache=True)
 def _grouped_ring(target, u, admitted, lengths, uid, starts):  # pragma: no cover
+    """Each group through `_ring_uid_into` straight into its rows of the output, one set of
+    scratch arrays for all groups."""
     n = target.shape[0]
     ring_uid = np.empty((n, 2), dtype=np.int64)
     ring_gap = np.empty((n, 2))
+    ahead = np.empty(n, dtype=np.int64)
+    behind = np.empty(n, dtype=np.int64)
     for g in range(starts.shape[0] - 1):
         a, b = starts[g], starts[g + 1]
         if b > a:
-            ring_uid[a:b], ring_gap[a:b] = _ring_uid(target[a:b], u[a:b], admitted[a:b],
-                                                     lengths, uid[a:b])
+            _ring_uid_into(target[a:b], u[a:b], admitted[a:b], lengths, uid[a:b], ahead, behind,
+                           ring_uid[a:b], ring_gap[a:b])
     return ring_uid, ring_gap

@@ -177,7 +177,7 @@ class BatchedCurveEnv:
             if s is not None:
                 self._rngs[b] = seeding.np_random(s)[0]
                 self.arena_seeds[b] = s
-        self._pipe = Pipeline(self.task, B, self._rngs)
+        self._pipe = Pipeline(self.task, B, self._rngs, keep_obs=False)  # no leaver's obs
         self.episodes[:] = 0
         self.cycles[:] = 0
         self.clock = 0

@@ -14,8 +14,8 @@ per arena). Arenas never see each other, without a loop over arenas in Python:
   positions are enough);
 - observations use local positions and local uids, as a single arena does.
 
-The per-robot memory between steps (projection hints, target curves, last observations) is held
-here, indexed by global row. Message loss draws from each arena's own generator.
+The per-robot memory between steps (projection hints, target curves, last observations if
+kept) is held here, indexed by global row. Message loss draws from each arena's own generator.
 """
 
 from __future__ import annotations
@@ -95,9 +95,12 @@ class Observed:
 class Pipeline:
     """The step's phases after physics for B arenas of S slots each (one task, one bus)."""
 
-    def __init__(self, task: CurveTask, n_arenas: int, rngs: list[np.random.Generator]) -> None:
+    def __init__(self, task: CurveTask, n_arenas: int, rngs: list[np.random.Generator],
+                 keep_obs: bool = True) -> None:
         """`rngs` holds each arena's generator (message loss draws from it); the caller may
-        replace an arena's entry in that list when the arena starts a new episode."""
+        replace an arena's entry in that list when the arena starts a new episode.
+        `keep_obs`: keep each row's last observation (`last_obs`; the PettingZoo env returns
+        it for a robot that leaves), else `last_obs` is None."""
         cfg = task.cfg
         self.task = task
         self.cfg = cfg
@@ -120,8 +123,9 @@ class Pipeline:
         self.hinted = np.zeros(rows, dtype=bool)
         self.target = np.full(rows, -1, dtype=np.int64)
         """each row's last target curve (local index), -1 none"""
-        self.last_obs = np.zeros((rows, task.layout.size), dtype=np.float32)
-        """each row's last observation"""
+        self.last_obs = (np.zeros((rows, task.layout.size), dtype=np.float32) if keep_obs
+                         else None)
+        """each row's last observation (None unless `keep_obs`)"""
 
     # ------------------------------------------------------------------ memory
     def joined(self, rows: NDArray[np.int64]) -> None:
@@ -135,7 +139,8 @@ class Pipeline:
         self.hint[rows] = 0.0
         self.hinted[rows] = False
         self.target[rows] = -1
-        self.last_obs[rows] = 0.0
+        if self.last_obs is not None:
+            self.last_obs[rows] = 0.0
         self.bus.forget(rows)
 
     def assigned_local(self, rows: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -161,7 +166,8 @@ class Pipeline:
 
         Only a step (`acted` given) sends and delivers messages; without it (an episode's
         start, robots added) the inboxes are empty. The rows' memory (hints, targets, last
-        observations) is updated for every row, or for the global rows `only` if given."""
+        observations, if kept) is updated for every row, or for the global rows `only` if
+        given."""
         cfg = self.cfg
         S, C = self.n_slots, self.n_curves
         n = m.slot.size
@@ -243,7 +249,8 @@ class Pipeline:
             implicit_f=field_f, implicit_grad=field_grad,
         )
         obs = self.task.observe(inp)
-        self.last_obs[mem] = obs[joined]
+        if self.last_obs is not None:
+            self.last_obs[mem] = obs[joined]
         along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
         contacts = m.robot_contacts + m.wall_contacts
         has_ring = ring_uid[:, 0] >= 0

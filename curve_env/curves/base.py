@@ -565,24 +565,38 @@ def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length, 
            rank, boxes, h_max):  # pragma: no cover
     """`_local_search`, `_global_search` for the points it lost, then `_closest`:
     (u, point, distance, tangent, finite); nothing is computed (empty arrays, finite False)
-    if a point or hint is not finite."""
-    for r in range(p.shape[0]):
+    if a point or hint is not finite. One pass: each point's closest point follows its window
+    search at once (the lost ones' after the global search)."""
+    n = p.shape[0]
+    for r in range(n):
         if not (math.isfinite(p[r, 0]) and math.isfinite(p[r, 1]) and math.isfinite(hint[r])):
             e = np.empty(0)
             return e, np.empty((0, 2)), e, np.empty((0, 2)), False
-    seg, frac, lost = _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length)
+    u = np.empty(n)
+    q = np.empty((n, 2))
+    dist = np.empty(n)
+    tangent = np.empty((n, 2))
+    lost = np.empty(n, dtype=np.intp)
     n_lost = 0
-    for r in range(p.shape[0]):
-        if lost[r]:
+    for r in range(n):
+        px, py = p[r, 0], p[r, 1]
+        s, t, is_lost = _window_one(px, py, hint[r], arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
+                                    length)
+        if is_lost:
+            lost[n_lost] = r
             n_lost += 1
+            continue
+        u[r], q[r, 0], q[r, 1], dist[r], tangent[r, 0], tangent[r, 1] = _closest_one(
+            px, py, s, t, arc, vx, vy, sx, sy, seglen, direc, vtan, length, orientation)
     if n_lost:
-        where = np.nonzero(lost)[0]
+        where = lost[:n_lost]
         g_seg, g_frac = _global_search(p[where], vx, vy, sx, sy, inv_len2, arc, seglen, rank,
                                        boxes, h_max, length)
         for k in range(n_lost):
-            seg[where[k]], frac[where[k]] = g_seg[k], g_frac[k]
-    u, q, dist, tangent = _closest(p, seg, frac, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
-                                   orientation)
+            r = where[k]
+            u[r], q[r, 0], q[r, 1], dist[r], tangent[r, 0], tangent[r, 1] = _closest_one(
+                p[r, 0], p[r, 1], g_seg[k], g_frac[k], arc, vx, vy, sx, sy, seglen, direc, vtan,
+                length, orientation)
     return u, q, dist, tangent, True
 
 

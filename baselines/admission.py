@@ -91,9 +91,18 @@ BUSY_GIVE_UP = 5
 """protocol 'safe': after this many busy answers a requester treats the curve as refused by
 itself (not by the curve: no refused flag) and tries the next one; when no curve is left that
 has not refused it, it asks the first one it gave up again; `retry_after` clears it"""
-TRACK, APPROACH, HOLD, CLEAR, STOP = "track", "approach", "hold", "clear", "stop"
+ENTRY_OFFSET = 0.1
+"""protocol 'safe': a requester asks only a ring robot within this distance of the curve's
+tangent line at its own closest point (and within `request_range` of that point along it), so
+it enters the curve next to the robot it asked, never across a bend or a waist [m]"""
+CHAIN_MEMORY = 5.0
+"""protocol 'safe': how long a robot that saw its ring is not a loop (it passed a leg's token,
+or its own loop did not come back) answers a request with both ring neighbours in reach busy
+at once instead of starting a loop that would not close and lock the robots a leg needs [s]"""
+TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = "track", "approach", "hold", "clear", "stop", "slide"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
-standoff; move away from every curve; stand still"""
+standoff; move away from every curve; stand still; (protocol 'safe') move along the standoff
+against the ring's direction at `Preset.slide_speed`"""
 
 
 @dataclass(frozen=True)
@@ -111,6 +120,8 @@ class View:
     neighbours: NDArray  # (K, 8) NEIGHBOUR_FIELDS
     curves: NDArray  # (C, 5) CURVE_FIELDS
     inbox: NDArray  # (B, 7) INBOX_FIELDS
+    curve_point: NDArray = None  # (2,) closest point of obs_target, robot frame [m]
+    tangent: NDArray = None  # (2,) unit tangent there, robot frame
 
 
 @dataclass(frozen=True)
@@ -163,6 +174,7 @@ class RobotProtocol:
     queued: list = field(default_factory=list)  # safe: requesters j holds for its running pass
     now: float = 0.0  # the time of the current step [s]
     was_admitted: bool = False  # admitted at the last step
+    chain_at: float = -1e9  # safe: when this robot last saw that its ring is not a loop [s]
 
     @property
     def protocol(self) -> str:
@@ -189,13 +201,19 @@ class RobotProtocol:
                 return c
         return -1
 
-    def _admitted_near(self, v: View, curve: int, radius: float, skip=()) -> int:
+    def _admitted_near(self, v: View, curve: int, radius: float, skip=(), entry: bool = False) -> int:
         """uid of the nearest admitted robot of `curve` in the neighbour slots within radius,
-        other than those in `skip`."""
+        other than those in `skip`; `entry`: only one beside this robot's entry point (within
+        ENTRY_OFFSET of the tangent line at its closest point, within `radius` along it)."""
         nb = v.neighbours
         nearest, nearest_d = -1, np.inf  # the first of equally near ones
+        px, py = (float(x) for x in v.curve_point) if entry else (0.0, 0.0)
+        tx, ty = (float(x) for x in v.tangent) if entry else (1.0, 0.0)
         # a loop over the K slots: numpy calls on (K,) arrays cost more than this per step
         for row, d in zip(nb.tolist(), np.hypot(nb[:, 1], nb[:, 2]).tolist()):
+            if entry and (abs((row[1] - px) * ty - (row[2] - py) * tx) > ENTRY_OFFSET
+                          or abs((row[1] - px) * tx + (row[2] - py) * ty) > radius):
+                continue
             if row[0] > 0.5 and row[7] > 0.5 and round(row[6]) == curve and d <= radius:
                 uid = round(row[5])
                 if uid not in skip and (nearest < 0 or d < nearest_d):
@@ -267,6 +285,8 @@ class RobotProtocol:
         if self.waiting_since is not None and now - self.waiting_since > self._reply_wait():
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
         if self.origin_at is not None and now - self.origin_at > self.lock_len:
+            if self.lock_len == self._lock_time(v):  # a loop that did not close
+                self.chain_at = now
             self._answer(v, self.lock_k, -1)  # the token did not come back: busy
 
     # ------------------------------------------------------------------ admitted robots
@@ -419,7 +439,12 @@ class RobotProtocol:
         behind = int(v.ring_uid[1])
         reach_a = self._reachable(v, ahead)
         reach_b = reach_a if ahead == behind else self._reachable(v, behind)
-        if reach_a and reach_b:
+        if reach_a and reach_b and now - self.chain_at < CHAIN_MEMORY:
+            # a loop that would not close: another robot has a gap out of reach (a leg passed
+            # here) or this robot's last loop did not come back; busy, no pass, no lock
+            self.lock_k, self.lock_at = -1, -1e9
+            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
+        elif reach_a and reach_b:
             self.origin_at = now
             self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))
         elif ahead == behind:  # a ring of two out of each other's reach: n = 2
@@ -439,12 +464,11 @@ class RobotProtocol:
         if self.origin_at is not None and k == self.lock_k:  # j: round the whole ring ahead
             self._answer(v, k, hops + 1 if sender == behind else -1)  # (else the ring changed)
             return
-        if self._locked(v, now) or sender != behind:
-            return
+        if self._locked(v, now) or sender != behind or not self._reachable(v, ahead):
+            return  # (the robot ahead out of reach: the loop cannot close, j's pass ends busy;
+            # a pass that cannot grant needs no lock here)
         self.lock_k, self.lock_at, self.lock_len = k, now, self._lock_time(v)
-        if self._reachable(v, ahead):
-            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=hops + 1))
-        # else the loop cannot close: j's pass times out (busy)
+        self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=hops + 1))
 
     def _leg_out(self, v: View, now: float, sender: int, k: int, find: int) -> None:
         """A one-leg token RING [k, find, 0, 1] from a ring neighbour: pass it on, away from the
@@ -461,6 +485,7 @@ class RobotProtocol:
             return
         nxt = behind if sender == ahead else ahead
         self.lock_k, self.lock_at, self.lock_len = k, now, self._leg_time(v)
+        self.chain_at = now  # a leg: its origin has a gap out of reach
         self.leg_from = sender
         me = v.uid
         if me != find and nxt != sender and self._reachable(v, nxt):
@@ -531,15 +556,18 @@ class RobotProtocol:
         self.off_curve = {u: t for u, t in self.off_curve.items() if now - t < self.preset.reply_timeout}
         if self.waiting_since is not None:
             return Decision(c, msg, HOLD)
-        j = self._admitted_near(v, c, self.preset.request_range, skip=self.off_curve)
+        j = self._admitted_near(v, c, self.preset.request_range, skip=self.off_curve,
+                                entry=self.protocol == "safe")
         if (j >= 0 and msg.type == MsgType.NONE and now - self.last_reply >= self.preset.claim_retry
                 and now >= self.busy_until):
             self.waiting_since, self.waiting_for, self.waiting_curve = now, j, c
             return Decision(c, Message(MsgType.REQUEST, to=j, uid_k=v.uid), HOLD)
+        # safe: nobody to ask now, move against the ring to meet its robots (a chain's ends)
+        idle = SLIDE if self.protocol == "safe" else HOLD
         if self._admitted_near(v, c, np.inf) >= 0:  # an admitted robot of c in sight
-            return Decision(c, msg, HOLD)
+            return Decision(c, msg, idle)
         if self.protocol == "safe" and now - self.last_claim < self.preset.reply_timeout:
-            return Decision(c, msg, HOLD)  # the claim found c taken: wait for a ring robot
+            return Decision(c, msg, idle)  # the claim found c taken: wait for a ring robot
         if (abs(v.distance) < 0.8 * self.claim_tolerance and msg.type == MsgType.NONE
                 and now - self.last_claim >= self.preset.claim_retry):
             self.last_claim = now

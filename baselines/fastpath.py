@@ -25,9 +25,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.admission import BUSY_GIVE_UP
+from baselines.admission import BUSY_GIVE_UP, CHAIN_MEMORY, ENTRY_OFFSET
 
-TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
+TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = range(6)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
 
 
@@ -36,7 +36,7 @@ TRACK, APPROACH, HOLD, CLEAR, STOP = range(5)
  ORIGIN, BUSY_N, WAS_ADMITTED, LEG_FROM) = range(14)
 # columns of ProtocolState.times [s]
 (WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL,
- LOCK_LEN) = range(8)
+ LOCK_LEN, CHAIN_AT) = range(9)
 REFUSED, GAVE_UP = 1, 2
 """ProtocolState.refused codes: refused by the curve; given up on (`RobotProtocol.gave_up`)"""
 PROTOCOL_CODES = ("paper", "short", "safe")
@@ -53,8 +53,8 @@ class ProtocolState:
     passed entries (safe: queued requesters), off_curve entries, reservations; safe: locked
     for, started that pass, busy answers; admitted at the last step; safe: the robot a one-leg
     token came from (-1 none).
-    times (U, 8) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
-    no request before (safe), how long the lock holds (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
+    times (U, 9) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
+    no request before (safe), how long the lock holds (safe), saw its ring is not a loop (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
     safe, the robot gave it up after BUSY_GIVE_UP busy answers (GAVE_UP), else 0. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
     passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0; protocol safe: (uid_k, 0) of the
@@ -66,7 +66,7 @@ class ProtocolState:
 
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
         self.ints = np.zeros((size, 14), dtype=np.int64)
-        self.times = np.zeros((size, 8))
+        self.times = np.zeros((size, 9))
         self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.int8)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
         self.passed = np.zeros((size, capacity, 2), dtype=np.int64)
@@ -114,7 +114,7 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
 (F_K, F_K_U, F_K_R, F_B, F_OMEGA, F_D_S, F_YIELD, F_STANDOFF, F_CLEAR_DISTANCE, F_LOOKAHEAD,
  F_NOMINAL_SPEED, F_TOP_SPEED, F_DT, F_MAX_SPEED, F_MAX_OMEGA, F_HALF_AXLE, F_MAX_ACCEL,
  F_CLAIM_TOLERANCE, F_GAP_MARGIN, F_REPLY_TIMEOUT, F_RESERVE_TIMEOUT, F_CLAIM_RETRY,
- F_REQUEST_RANGE, F_RETRY_AFTER, F_HOP_TIMEOUT, F_COMM_RADIUS) = range(26)
+ F_REQUEST_RANGE, F_RETRY_AFTER, F_HOP_TIMEOUT, F_COMM_RADIUS, F_SLIDE_SPEED) = range(27)
 
 
 def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
@@ -137,7 +137,7 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
         p.lookahead, policy.nominal_speed, policy.top_speed, policy.dt, robot.max_speed,
         robot.max_omega, 0.5 * robot.axle_length, robot.max_accel, policy.claim_tolerance,
         p.gap_margin, p.reply_timeout, p.reserve_timeout, p.claim_retry, p.request_range,
-        p.retry_after, p.hop_timeout, policy.comm_radius], dtype=np.float64)
+        p.retry_after, p.hop_timeout, policy.comm_radius, p.slide_speed], dtype=np.float64)
     codec = policy.codec
     bins = np.concatenate((codec.bin_centres(codec.n_curves + 1),
                            codec.bin_centres(codec.max_robots + 1)))
@@ -256,12 +256,18 @@ def _target_curve(refused, u, n_curves):
 
 
 @numba.njit(cache=True)
-def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip):
+def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip, entry, px, py, tx, ty):
     """RobotProtocol._admitted_near: uid of the nearest admitted robot of `curve` within
-    radius, not among skip[:n_skip], -1 if none."""
+    radius, not among skip[:n_skip], -1 if none; `entry`: only beside the entry point (px, py)
+    with tangent (tx, ty), robot frame."""
     nearest, nearest_d = -1, np.inf
     for s in range(n_nb):
         q = o_nb + 8 * s
+        if entry:
+            rx = np.float64(o[q + 1]) - px
+            ry = np.float64(o[q + 2]) - py
+            if abs(rx * ty - ry * tx) > ENTRY_OFFSET or abs(rx * tx + ry * ty) > radius:
+                continue
         if (np.float64(o[q]) > 0.5 and np.float64(o[q + 7]) > 0.5
                 and np.rint(np.float64(o[q + 6])) == curve):
             d = math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2]))
@@ -333,6 +339,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             times[u, ORIGIN_AT] = 0.0
             times[u, LOCK_LEN] = 0.0
             times[u, BUSY_UNTIL] = -1e9
+            times[u, CHAIN_AT] = -1e9
             refused[u, :] = 0
         # each inbox message adds at most one entry to one list, a pass's end or timeout a
         # reply to each queued requester and one more
@@ -399,7 +406,11 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 if ahead != behind:
                     reach_b = _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a,
                                          gap_b)
-                if reach_a and reach_b:
+                if reach_a and reach_b and now - times[u, CHAIN_AT] < CHAIN_MEMORY:
+                    t[LOCK_K] = -1  # a loop that would not close: busy, no pass, no lock
+                    times[u, LOCK_AT] = -1e9
+                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 1)
+                elif reach_a and reach_b:
                     t[ORIGIN] = 1
                     times[u, ORIGIN_AT] = now
                     _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
@@ -440,6 +451,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
                 times[u, LOCK_LEN] = leg_time
+                times[u, CHAIN_AT] = now
                 t[LEG_FROM] = sender
                 if (me != j and nxt != sender
                         and _reachable(o, o_nb, n_nb, me, nxt, comm_radius, ahead, gap_a, gap_b)):
@@ -455,13 +467,14 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                             n_cap, now, hop)
                     continue
                 if (t[ORIGIN] != 0 or now - times[u, LOCK_AT] < times[u, LOCK_LEN]
-                        or sender != behind):
+                        or sender != behind
+                        or not _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a,
+                                          gap_b)):
                     continue
                 t[LOCK_K] = k
                 times[u, LOCK_AT] = now
                 times[u, LOCK_LEN] = loop_time
-                if _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b):
-                    _send(outbox, ints, u, MSG_RING, ahead, k, j + 1, 0, 0)
+                _send(outbox, ints, u, MSG_RING, ahead, k, j + 1, 0, 0)
             elif kind == MSG_REQUEST:  # Algorithm 1
                 if not admitted or abs(distance) > claim_tol:
                     _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
@@ -571,6 +584,8 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1
         if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > times[u, LOCK_LEN]:
+            if times[u, LOCK_LEN] == loop_time:  # a loop that did not close
+                times[u, CHAIN_AT] = now
             _answer(outbox, ints, times, passed, u, t[LOCK_K], me, -1, n_cap, now,
                     hop)  # busy: no token back
         if admitted:
@@ -615,7 +630,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             mode[r] = HOLD
             continue
         none = msg[r, 0] == MSG_NONE
-        j = _admitted_near(o, o_nb, n_nb, c, request_range, offc[u], t[N_OFF])
+        j = _admitted_near(o, o_nb, n_nb, c, request_range, offc[u], t[N_OFF], safe,
+                           np.float64(o[off[_CP]]), np.float64(o[off[_CP] + 1]),
+                           np.float64(o[off[_TAN]]), np.float64(o[off[_TAN] + 1]))
         if (j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry
                 and now >= times[u, BUSY_UNTIL]):
             t[WAITING] = 1
@@ -627,11 +644,11 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             msg[r, 1] = j
             msg[r, 2] = me
             continue
-        if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0) >= 0:
-            mode[r] = HOLD
+        if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0, False, 0.0, 0.0, 1.0, 0.0) >= 0:
+            mode[r] = SLIDE if safe else HOLD
             continue
         if safe and now - times[u, LAST_CLAIM] < reply_timeout:
-            mode[r] = HOLD
+            mode[r] = SLIDE
             continue
         if (abs(distance) < 0.8 * claim_tol and none
                 and now - times[u, LAST_CLAIM] >= claim_retry):
@@ -670,6 +687,7 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
     own_field = icfg[C_OWN_FIELD] != 0
     K, K_u, K_r, b, omega = fcfg[F_K], fcfg[F_K_U], fcfg[F_K_R], fcfg[F_B], fcfg[F_OMEGA]
     d_s, yield_distance, standoff = fcfg[F_D_S], fcfg[F_YIELD], fcfg[F_STANDOFF]
+    slide_speed = fcfg[F_SLIDE_SPEED]
     clear_distance, lookahead = fcfg[F_CLEAR_DISTANCE], fcfg[F_LOOKAHEAD]
     nominal_speed, top_speed, dt = fcfg[F_NOMINAL_SPEED], fcfg[F_TOP_SPEED], fcfg[F_DT]
     max_speed, max_omega = fcfg[F_MAX_SPEED], fcfg[F_MAX_OMEGA]
@@ -773,7 +791,7 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
         gx_, gy_ = 0.0, 0.0
         if m == TRACK or m == APPROACH:
             gx_, gy_ = ax, ay
-        elif m == HOLD:
+        elif m == HOLD or m == SLIDE:
             t = target[r]
             if t >= 0 and t != obs_target:
                 q = o_curves + 5 * min(max(t, 0), n_curves - 1)
@@ -785,6 +803,9 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
                 side = -1.0 if dist < 0.0 else 1.0
                 gx_ = K * (cpx + side * standoff * nx)
                 gy_ = K * (cpy + side * standoff * ny)
+                if m == SLIDE:
+                    gx_ = gx_ - (b * slide_speed) * tx
+                    gy_ = gy_ - (b * slide_speed) * ty
         elif m == CLEAR:
             sx, sy = 0.0, 0.0
             for ci in range(n_curves):

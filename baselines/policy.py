@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from baselines import controller as law
 from baselines import fastpath
-from baselines.admission import APPROACH, CLEAR, HOLD, TRACK, RobotProtocol, View
+from baselines.admission import APPROACH, CLEAR, HOLD, SLIDE, TRACK, RobotProtocol, View
 from baselines.arenas import ArenaStates, arenas_step
 from baselines.presets import BUS_RULES, Preset, get
 
@@ -226,10 +226,12 @@ class ReferencePolicy:
         ring_gap = obs[:, L["ring_gap"]]
         ring_uid = np.rint(obs[:, L["ring_uid"]]).astype(np.int64)
         nbs, curves, inbox = L.neighbours(obs), L.curves(obs), L.inbox(obs)
+        point, tangent = obs[:, L["curve_point"]], obs[:, L["curve_tangent"]]
         return [
             View(uid=uid, admitted=s[0] > 0.5, assigned=round(s[3]), obs_target=round(s[2]),
                  distance=distance[r], spacing=spacing[r], ring_gap=ring_gap[r],
-                 ring_uid=ring_uid[r], neighbours=nbs[r], curves=curves[r], inbox=inbox[r])
+                 ring_uid=ring_uid[r], neighbours=nbs[r], curves=curves[r], inbox=inbox[r],
+                 curve_point=point[r], tangent=tangent[r])
             for r, (uid, s) in enumerate(zip(uids.tolist(), status))
         ]
 
@@ -297,6 +299,7 @@ class ReferencePolicy:
         goal = np.zeros((n, 2))
         goal = np.where((modes == TRACK)[:, None] | (modes == APPROACH)[:, None], attract, goal)
         goal = np.where((modes == HOLD)[:, None], hold, goal)
+        goal = np.where((modes == SLIDE)[:, None], hold - (p.b * p.slide_speed) * tan, goal)
         goal = np.where((modes == CLEAR)[:, None], away, goal)
         if p.dynamics == "velocity":
             # the goal term saturates at the top speed, so f_r and f_q always dominate it

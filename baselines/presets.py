@@ -71,6 +71,10 @@ class Preset:
     paper_variant: str = "short"
     """the protocol a preset that follows the env runs when the env's protocol is 'paper':
     'short' (fewer messages, what the e-puck preset always ran) or 'paper' (the paper preset)"""
+    slide_speed: float = 0.04
+    """protocol 'safe': the speed at which a requester that has nobody to ask moves along the
+    curve at the standoff against the ring's direction (mode SLIDE), so ring robots pass it
+    faster and it meets a chain's end robot, the robots that can count a chain [m/s]"""
     hop_timeout: float = 0.05
     """protocol 'safe': the longest one ring hop or reply may take (radio delay plus a control
     step) [s]; a loop of a ring of N takes N hops, a robot that passed it stays locked (N + 2)"""
@@ -108,7 +112,8 @@ class Preset:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
-            if v < 0 or (v == 0 and f.name not in ("gap_margin", "K_u", "K_r", "yield_distance")):
+            if v < 0 or (v == 0 and f.name not in ("gap_margin", "K_u", "K_r", "yield_distance",
+                                                   "slide_speed")):
                 raise ValueError(f"Preset.{f.name} must be > 0, got {v!r}")
 
 

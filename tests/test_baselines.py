@@ -11,8 +11,10 @@ from baselines import controller as law
 from baselines.admission import (
     APPROACH,
     BUSY_GIVE_UP,
+    CHAIN_MEMORY,
     CLEAR,
     HOLD,
+    SLIDE,
     STOP,
     TRACK,
     RobotProtocol,
@@ -263,8 +265,9 @@ U_D = 0.25
 
 
 def view(uid=0, admitted=True, gaps=(0.25, 0.25), ring=(1, 2), distance=0.0, nb=(), inbox=(),
-         obs_target=0, curves=None) -> View:
-    """A robot on curve 0 (if admitted) with neighbour slots nb = [(uid, x, y, curve, admitted)]."""
+         obs_target=0, curves=None, curve_point=(0.0, 0.1), tangent=(1.0, 0.0)) -> View:
+    """A robot on curve 0 (if admitted) with neighbour slots nb = [(uid, x, y, curve, admitted)];
+    its closest curve point and the tangent there (robot frame)."""
     slots = np.zeros((6, 8))
     slots[:, 5:7] = -1.0
     for i, (u, x, y, c, a) in enumerate(nb):
@@ -276,7 +279,9 @@ def view(uid=0, admitted=True, gaps=(0.25, 0.25), ring=(1, 2), distance=0.0, nb=
         curves = np.array([[1.0, distance, 0.0, 1.0, 0.0], [1.0, 0.5, 0.0, -1.0, 0.0]])
     return View(uid=uid, admitted=admitted, assigned=0 if admitted else -1, obs_target=obs_target,
                 distance=distance, spacing=U_D, ring_gap=np.asarray(gaps, dtype=float),
-                ring_uid=np.asarray(ring), neighbours=slots, curves=np.asarray(curves), inbox=box)
+                ring_uid=np.asarray(ring), neighbours=slots, curves=np.asarray(curves), inbox=box,
+                curve_point=np.asarray(curve_point, dtype=float),
+                tangent=np.asarray(tangent, dtype=float))
 
 
 ALG = get("paper", protocol="paper")
@@ -482,12 +487,14 @@ def test_safe_newcomer_takes_part_in_no_pass_for_a_lock_time():
 
 def test_safe_protocol_counts_only_a_loop():
     """A ring robot whose robot ahead is out of reach (0.8 m along the curve, not in sight)
-    drops the token: no loop, so no count, and j answers busy when its lock time (N + 2) h is
-    over; a token from the robot ahead (not a loop's) is dropped too."""
+    drops the token without locking (the pass cannot close, so it grants nothing): no loop, so
+    no count, and j answers busy when its lock time (N + 2) h is over; a token from the robot
+    ahead (not a loop's) is dropped too. j then knows its ring is not a loop: for
+    CHAIN_MEMORY it answers the next request busy at once, with no pass and no lock."""
     j, i = proto(), proto()
     wide = (0.8, 0.3)
     d = i.step(view(uid=1, ring=(2, 5), gaps=wide, inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.0)
-    assert d.message.type == MsgType.NONE and i.lock_k == 9
+    assert d.message.type == MsgType.NONE and i.lock_k == -1 and not i._locked(None, 0.0)
     d = proto().step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 2, 9, 0, 0, 0)]), 0.0)
     assert d.message.type == MsgType.NONE
     j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
@@ -495,6 +502,12 @@ def test_safe_protocol_counts_only_a_loop():
     assert d.message.type == MsgType.NONE
     d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * EPUCK.hop_timeout + 0.01)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
+    t = (3 + 2) * EPUCK.hop_timeout + 0.05
+    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), t)
+    assert msg(d) == (MsgType.REPLY, 8, 8, 5, False, True) and not j._locked(None, t)
+    t += CHAIN_MEMORY
+    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), t)
+    assert msg(d) == (MsgType.RING, 1, 8, 0, False, False)  # the memory is over: a loop again
 
 
 def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
@@ -585,6 +598,41 @@ def test_requester_backs_off_after_busy():
     assert d.message.type == MsgType.NONE
     d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), later + 0.01)
     assert msg(d)[:2] == (MsgType.REQUEST, 4)
+
+
+def test_safe_requester_asks_only_a_ring_robot_beside_its_entry_point():
+    """protocol 'safe': the requester asks the nearest ring robot within ENTRY_OFFSET of the
+    tangent line at its own closest curve point (and within request_range along it), so it
+    enters the curve next to the robot that counts it; a nearer robot across a waist is not
+    asked. With nobody to ask it slides along the standoff against the ring (SLIDE)."""
+    across = (4, 0.0, 0.3, 0, 1)  # 0.3 m away, across the curve's tangent line
+    beside = (6, 0.3, 0.12, 0, 1)  # 0.32 m away, on the curve beside the entry point
+    p = proto()
+    d = p.step(view(uid=7, admitted=False, distance=0.1, nb=[across, beside]), 1.0)
+    assert msg(d)[:2] == (MsgType.REQUEST, 6)
+    p = proto()
+    d = p.step(view(uid=7, admitted=False, distance=0.1, nb=[across]), 1.0)
+    assert d.message.type == MsgType.NONE and d.mode == SLIDE
+    p = proto(get("epuck", protocol="short"))  # the paper's requester: the nearest, and HOLD
+    d = p.step(view(uid=7, admitted=False, distance=0.1, nb=[across, beside]), 1.0)
+    assert msg(d)[:2] == (MsgType.REQUEST, 4)
+
+
+def test_slide_moves_against_the_ring_at_the_standoff():
+    """SLIDE: the standoff attraction plus b slide_speed against the tangent, so at the
+    standoff the velocity command is -slide_speed along the tangent."""
+    env = CurveTrackingEnv(curves="circle", n_robots=1, protocol="safe")
+    policy = ReferencePolicy(env, fast=False)
+    L = policy.layout
+    obs = np.zeros((2, L.size))
+    obs[:, L["curve_distance"]] = 0.15  # at the standoff, outside
+    obs[:, L["curve_point"]] = [0.0, 0.15]  # the curve 0.15 m to the left
+    obs[:, L["curve_tangent"]] = [1.0, 0.0]
+    obs[:, L["status"]] = [0.0, 0.0, 0.0, -1.0]
+    cmd = policy.motion(obs, np.array([HOLD, SLIDE]), np.zeros(2, dtype=np.int64))
+    assert abs(cmd[0, 0]) < 1e-9  # held still
+    v = cmd[1, 0] * policy.robot.max_speed
+    assert v == pytest.approx(-policy.preset.slide_speed)
 
 
 def test_preset_protocol_must_match_the_env():

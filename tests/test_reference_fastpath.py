@@ -46,6 +46,11 @@ CASES = {
         "epuck", 2, 600),
     "safe protocol, a circle filling up (requesters queued for one count)": (
         {"curves": "circle", "n_robots": 13, "protocol": "safe"}, "epuck", 7, 600),
+    "safe protocol, paper preset, holonomic (sliding requesters, acceleration law)": (
+        {**paper_env_config(curves=TWO_CURVES), "n_robots": 12, "protocol": "safe"},
+        "paper", 3, 400),
+    "safe protocol, peanut filling up (entry beside the asked robot, chain memory)": (
+        {"curves": "peanut", "n_robots": 16, "protocol": "safe"}, "epuck", 7, 800),
     "circle full, joins and leaves": (
         {"curves": "circle", "n_robots": 12,
          "schedule": [{"t": 3, "add": 2}, {"t": 6, "remove": 2}, {"t": 9, "add": 1}]},

@@ -2,7 +2,7 @@
 
     python -m benchmarks.admission                  # all tables, 100 episodes per protocol
     python -m benchmarks.admission --episodes 20 --bridged-episodes 10 --radio-episodes 10 \
-        --horizon-episodes 0
+        --horizon-episodes 0 --fill-episodes 0
 
 Scenario (seeded, referee off): two disjoint circles of capacities N = 5 and 4, 12 robots at
 reset, two random leavers at 8 s and 3 simultaneous joiners at 10 s, 2 more leavers at 16 s and
@@ -22,6 +22,9 @@ undecided
     robots alive at the end neither admitted nor refused by every curve;
 time to admission
     from a robot's first observation to its admission [s];
+curve from empty
+    the claims' full-curve scenario (N robots from random starts on one built-in curve, the
+    referee off): the time until the curve first holds N, and whether it ever held more;
 horizon
     the same scenario run longer (60 s, 120 s: the last joiners, at 18 s, have 42 s and 102 s):
     undecided robots then are not a matter of the 30 s episode being short.
@@ -200,6 +203,33 @@ def horizons(episodes: int, seed0: int = 2000) -> list[tuple]:
     return rows
 
 
+FILL_CURVES = ("circle", "ellipse", "rounded_rectangle", "warehouse_loop", "flower", "peanut")
+"""the claims table's uniformly discretized built-ins (`tests/test_claims.py`)"""
+FILL_SECONDS = 120.0
+"""how long a curve from empty is given to fill [s]"""
+
+
+def fill_time(curve: str, protocol: str, seed: int, seconds: float = FILL_SECONDS) -> tuple:
+    """A curve from empty, as in the claims' full-curve tests: N robots from seeded random
+    starts, referee off; returns (time [s] at which the curve first holds N, inf if never;
+    whether it ever held more than N)."""
+    n = int(CurveTrackingEnv(curves=curve).capacities[0])
+    env = CurveTrackingEnv(curves=curve, n_robots=n, max_cycles=round(seconds / 0.05),
+                           protocol=env_protocol(protocol), referee=False)
+    policy = ReferencePolicy(env, get("epuck", protocol=protocol))
+    obs, _ = env.reset(seed=seed)
+    policy.reset()
+    full, over = np.inf, False
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+        held = int((env.record.assigned >= 0).sum())
+        over |= held > n
+        if held >= n and full == np.inf:
+            full = env.record.time
+    env.close()
+    return full, over
+
+
 def _mean(x) -> str:
     return f"{np.mean(x):.2f}" if len(x) else "-"
 
@@ -217,10 +247,13 @@ def main() -> None:
                         help="the episode length [s] of the radio table")
     parser.add_argument("--horizon-episodes", type=int, default=20,
                         help="episodes per episode length (30, 60, 120 s) of the safe protocol")
+    parser.add_argument("--fill-episodes", type=int, default=4,
+                        help="seeds per built-in curve and protocol of the 'curve from empty' table")
     args = parser.parse_args()
-    if min(args.episodes, args.bridged_episodes, args.radio_episodes, args.horizon_episodes) < 0:
-        raise ValueError("--episodes, --bridged-episodes, --radio-episodes and "
-                         "--horizon-episodes must be >= 0")
+    if min(args.episodes, args.bridged_episodes, args.radio_episodes, args.horizon_episodes,
+           args.fill_episodes) < 0:
+        raise ValueError("--episodes, --bridged-episodes, --radio-episodes, "
+                         "--horizon-episodes and --fill-episodes must be >= 0")
     t0 = time.perf_counter()
     print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
           "joins and leaves\n")
@@ -255,6 +288,21 @@ def main() -> None:
             rng = "0.5" if radius is None else f"{radius}"
             print(f"| {rng} | {seconds:.0f} | {t.episodes_over} / {t.episodes} "
                   f"| {t.undecided} / {t.robots} | {t.false_refusals} / {t.refusals} |")
+    if args.fill_episodes:
+        print(f"\na curve from empty: N robots, referee off, {FILL_SECONDS:.0f} s, seeds "
+              f"0-{args.fill_episodes - 1}; time until the curve first holds N [s] (- never)\n")
+        print("| curve | N | protocol | times to full [s] | median | never full | over N |")
+        print("|---|---|---|---|---|---|---|")
+        for curve in FILL_CURVES:
+            n = int(CurveTrackingEnv(curves=curve).capacities[0])
+            for protocol in ("safe", "paper"):
+                runs = [fill_time(curve, protocol, seed) for seed in range(args.fill_episodes)]
+                times = [t for t, _ in runs]
+                shown = ", ".join("-" if t == np.inf else f"{t:.0f}" for t in times)
+                med = np.median(times)
+                print(f"| {curve} | {n} | {protocol} | {shown} | "
+                      f"{'-' if med == np.inf else f'{med:.0f}'} "
+                      f"| {sum(t == np.inf for t in times)} | {sum(o for _, o in runs)} |")
     print(f"\n({time.perf_counter() - t0:.0f} s)")
 
 

@@ -53,17 +53,28 @@ Admitted robot j, on REQUEST from k
     reach -> n = 2. Otherwise, by which of its ring neighbours are within radio range (its arc
     gap is at most the radius, or it is in the neighbour slots within it):
     both: a loop, RING [k, 0, 0, 0] to the robot ahead (uid_j counts the robots the token
-    reached); one: a leg away from the gap out of reach, RING [k, X, 0, 1] to the neighbour in
-    reach, X = the neighbour across the gap (the robot the leg looks for); none: busy.
+    reached) -- unless within CHAIN_MEMORY it saw that its ring is not a loop (it passed a
+    leg's token, or its own loop did not come back): then busy at once, no pass and no lock,
+    so it does not lock the robots an end robot's leg needs; one: a leg away from the gap out
+    of reach, RING [k, X, 0, 1] to the neighbour in reach, X = the neighbour across the gap
+    (the robot the leg looks for); none: busy.
 Ring robot i, on RING [k, c, 0, 0] from its robot behind (a loop)
-    locked: drop it (another pass runs, or the token came round twice); else lock and pass
-    RING [k, c + 1, 0, 0] to the robot ahead if it is within range, else drop it (no loop).
+    locked: drop it (another pass runs, or the token came round twice); else, if the robot
+    ahead is within range, lock and pass RING [k, c + 1, 0, 0] to it, else drop it without
+    locking (no loop: the pass cannot grant, so it needs no lock here).
 Ring robot i, on RING [k, X, 0, 1] from a ring neighbour (a leg out)
     locked, or the sender is neither neighbour: drop it; else lock and pass it on to the
     neighbour on the other side if that one is within range and i is not X; else i ends the
     leg and sends it back, RING [k, 1, 1, i == X].
 Ring robot i, on RING [k, c, 1, f] (a leg back)
     passes RING [k, c + 1, 1, f] to the robot it got the leg's token from.
+Requester (safe)
+    asks only a ring robot beside its own entry point: within ENTRY_OFFSET of the curve's
+    tangent line at its closest point and within `request_range` along it, so it enters the
+    curve next to the robot that counts it, never across a bend or a waist (two gaps out of
+    reach could not be counted again); with nobody to ask it slides along the standoff against
+    the ring's direction at `Preset.slide_speed` (mode SLIDE), so it meets a chain's end robots,
+    the ones whose legs count it, sooner.
 j, when its token comes back with c
     a loop from behind: the ring holds n = c + 1 robots, exactly; a leg with f = 1: the leg
     went from j round the ring to the robot across j's gap, so n = c + 1 exactly (the ring

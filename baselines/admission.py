@@ -54,7 +54,7 @@ Admitted robot j, on REQUEST from k
     gap is at most the radius, or it is in the neighbour slots within it):
     both: a loop, RING [k, 0, 0, 0] to the robot ahead (uid_j counts the robots the token
     reached) -- unless within CHAIN_MEMORY it saw that its ring is not a loop (it passed a
-    leg's token, or its own loop did not come back): then busy at once, no pass and no lock,
+    leg's token, whose origin has a gap out of reach): then busy at once, no pass and no lock,
     so it does not lock the robots an end robot's leg needs; one: a leg away from the gap out
     of reach, RING [k, X, 0, 1] to the neighbour in reach, X = the neighbour across the gap
     (the robot the leg looks for); none: busy.
@@ -69,8 +69,9 @@ Ring robot i, on RING [k, X, 0, 1] from a ring neighbour (a leg out)
 Ring robot i, on RING [k, c, 1, f] (a leg back)
     passes RING [k, c + 1, 1, f] to the robot it got the leg's token from.
 Requester (safe)
-    asks only a ring robot beside its own entry point: within ENTRY_OFFSET of the curve's
-    tangent line at its closest point and within `request_range` along it, so it enters the
+    asks only a ring robot beside its own entry point: within ENTRY_OFFSET of the curve near
+    its closest point (the tangent line bent by the curvature there) and within `request_range`
+    along it, so it enters the
     curve next to the robot that counts it, never across a bend or a waist (two gaps out of
     reach could not be counted again); with nobody to ask it slides along the standoff against
     the ring's direction at `Preset.slide_speed` (mode SLIDE), so it meets a chain's end robots,
@@ -103,12 +104,13 @@ BUSY_GIVE_UP = 5
 itself (not by the curve: no refused flag) and tries the next one; when no curve is left that
 has not refused it, it asks the first one it gave up again; `retry_after` clears it"""
 ENTRY_OFFSET = 0.1
-"""protocol 'safe': a requester asks only a ring robot within this distance of the curve's
-tangent line at its own closest point (and within `request_range` of that point along it), so
+"""protocol 'safe': a requester asks only a ring robot within this distance of the curve near
+its own closest point (the tangent line there bent by the curvature; within `request_range`
+along it), so
 it enters the curve next to the robot it asked, never across a bend or a waist [m]"""
 CHAIN_MEMORY = 5.0
 """protocol 'safe': how long a robot that saw its ring is not a loop (it passed a leg's token,
-or its own loop did not come back) answers a request with both ring neighbours in reach busy
+whose origin has a gap out of reach) answers a request with both ring neighbours in reach busy
 at once instead of starting a loop that would not close and lock the robots a leg needs [s]"""
 TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = "track", "approach", "hold", "clear", "stop", "slide"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
@@ -133,6 +135,7 @@ class View:
     inbox: NDArray  # (B, 7) INBOX_FIELDS
     curve_point: NDArray = None  # (2,) closest point of obs_target, robot frame [m]
     tangent: NDArray = None  # (2,) unit tangent there, robot frame
+    curvature: float = 0.0  # signed curvature there [1/m]
 
 
 @dataclass(frozen=True)
@@ -215,15 +218,18 @@ class RobotProtocol:
     def _admitted_near(self, v: View, curve: int, radius: float, skip=(), entry: bool = False) -> int:
         """uid of the nearest admitted robot of `curve` in the neighbour slots within radius,
         other than those in `skip`; `entry`: only one beside this robot's entry point (within
-        ENTRY_OFFSET of the tangent line at its closest point, within `radius` along it)."""
+        ENTRY_OFFSET of the curve near its closest point -- the tangent line bent by the
+        curvature there, s^2 |kappa| / 2 at s along it -- and within `radius` along it)."""
         nb = v.neighbours
         nearest, nearest_d = -1, np.inf  # the first of equally near ones
         px, py = (float(x) for x in v.curve_point) if entry else (0.0, 0.0)
         tx, ty = (float(x) for x in v.tangent) if entry else (1.0, 0.0)
+        bend = 0.5 * abs(float(v.curvature)) if entry else 0.0
         # a loop over the K slots: numpy calls on (K,) arrays cost more than this per step
         for row, d in zip(nb.tolist(), np.hypot(nb[:, 1], nb[:, 2]).tolist()):
-            if entry and (abs((row[1] - px) * ty - (row[2] - py) * tx) > ENTRY_OFFSET
-                          or abs((row[1] - px) * tx + (row[2] - py) * ty) > radius):
+            along = (row[1] - px) * tx + (row[2] - py) * ty
+            across = abs((row[1] - px) * ty - (row[2] - py) * tx)
+            if entry and (across > ENTRY_OFFSET + bend * along * along or abs(along) > radius):
                 continue
             if row[0] > 0.5 and row[7] > 0.5 and round(row[6]) == curve and d <= radius:
                 uid = round(row[5])
@@ -296,8 +302,6 @@ class RobotProtocol:
         if self.waiting_since is not None and now - self.waiting_since > self._reply_wait():
             self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
         if self.origin_at is not None and now - self.origin_at > self.lock_len:
-            if self.lock_len == self._lock_time(v):  # a loop that did not close
-                self.chain_at = now
             self._answer(v, self.lock_k, -1)  # the token did not come back: busy
 
     # ------------------------------------------------------------------ admitted robots

@@ -256,7 +256,7 @@ def _target_curve(refused, u, n_curves):
 
 
 @numba.njit(cache=True)
-def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip, entry, px, py, tx, ty):
+def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip, entry, px, py, tx, ty, bend):
     """RobotProtocol._admitted_near: uid of the nearest admitted robot of `curve` within
     radius, not among skip[:n_skip], -1 if none; `entry`: only beside the entry point (px, py)
     with tangent (tx, ty), robot frame."""
@@ -266,7 +266,8 @@ def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip, entry, px, py, tx
         if entry:
             rx = np.float64(o[q + 1]) - px
             ry = np.float64(o[q + 2]) - py
-            if abs(rx * ty - ry * tx) > ENTRY_OFFSET or abs(rx * tx + ry * ty) > radius:
+            along = rx * tx + ry * ty
+            if abs(rx * ty - ry * tx) > ENTRY_OFFSET + bend * along * along or abs(along) > radius:
                 continue
         if (np.float64(o[q]) > 0.5 and np.float64(o[q + 7]) > 0.5
                 and np.rint(np.float64(o[q + 6])) == curve):
@@ -584,8 +585,6 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             t[WAITING_FOR] = -1
             t[WAITING_CURVE] = -1
         if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > times[u, LOCK_LEN]:
-            if times[u, LOCK_LEN] == loop_time:  # a loop that did not close
-                times[u, CHAIN_AT] = now
             _answer(outbox, ints, times, passed, u, t[LOCK_K], me, -1, n_cap, now,
                     hop)  # busy: no token back
         if admitted:
@@ -632,7 +631,8 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         none = msg[r, 0] == MSG_NONE
         j = _admitted_near(o, o_nb, n_nb, c, request_range, offc[u], t[N_OFF], safe,
                            np.float64(o[off[_CP]]), np.float64(o[off[_CP] + 1]),
-                           np.float64(o[off[_TAN]]), np.float64(o[off[_TAN] + 1]))
+                           np.float64(o[off[_TAN]]), np.float64(o[off[_TAN] + 1]),
+                           0.5 * abs(np.float64(o[off[_KAPPA]])))
         if (j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry
                 and now >= times[u, BUSY_UNTIL]):
             t[WAITING] = 1
@@ -644,7 +644,8 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             msg[r, 1] = j
             msg[r, 2] = me
             continue
-        if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0, False, 0.0, 0.0, 1.0, 0.0) >= 0:
+        if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0, False, 0.0, 0.0, 1.0, 0.0,
+                          0.0) >= 0:
             mode[r] = SLIDE if safe else HOLD
             continue
         if safe and now - times[u, LAST_CLAIM] < reply_timeout:

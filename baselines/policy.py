@@ -227,11 +227,12 @@ class ReferencePolicy:
         ring_uid = np.rint(obs[:, L["ring_uid"]]).astype(np.int64)
         nbs, curves, inbox = L.neighbours(obs), L.curves(obs), L.inbox(obs)
         point, tangent = obs[:, L["curve_point"]], obs[:, L["curve_tangent"]]
+        kappa = obs[:, L["curve_curvature"].start].tolist()
         return [
             View(uid=uid, admitted=s[0] > 0.5, assigned=round(s[3]), obs_target=round(s[2]),
                  distance=distance[r], spacing=spacing[r], ring_gap=ring_gap[r],
                  ring_uid=ring_uid[r], neighbours=nbs[r], curves=curves[r], inbox=inbox[r],
-                 curve_point=point[r], tangent=tangent[r])
+                 curve_point=point[r], tangent=tangent[r], curvature=kappa[r])
             for r, (uid, s) in enumerate(zip(uids.tolist(), status))
         ]
 

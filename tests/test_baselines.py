@@ -265,7 +265,8 @@ U_D = 0.25
 
 
 def view(uid=0, admitted=True, gaps=(0.25, 0.25), ring=(1, 2), distance=0.0, nb=(), inbox=(),
-         obs_target=0, curves=None, curve_point=(0.0, 0.1), tangent=(1.0, 0.0)) -> View:
+         obs_target=0, curves=None, curve_point=(0.0, 0.1), tangent=(1.0, 0.0),
+         curvature=0.0) -> View:
     """A robot on curve 0 (if admitted) with neighbour slots nb = [(uid, x, y, curve, admitted)];
     its closest curve point and the tangent there (robot frame)."""
     slots = np.zeros((6, 8))
@@ -281,7 +282,7 @@ def view(uid=0, admitted=True, gaps=(0.25, 0.25), ring=(1, 2), distance=0.0, nb=
                 distance=distance, spacing=U_D, ring_gap=np.asarray(gaps, dtype=float),
                 ring_uid=np.asarray(ring), neighbours=slots, curves=np.asarray(curves), inbox=box,
                 curve_point=np.asarray(curve_point, dtype=float),
-                tangent=np.asarray(tangent, dtype=float))
+                tangent=np.asarray(tangent, dtype=float), curvature=curvature)
 
 
 ALG = get("paper", protocol="paper")
@@ -489,8 +490,10 @@ def test_safe_protocol_counts_only_a_loop():
     """A ring robot whose robot ahead is out of reach (0.8 m along the curve, not in sight)
     drops the token without locking (the pass cannot close, so it grants nothing): no loop, so
     no count, and j answers busy when its lock time (N + 2) h is over; a token from the robot
-    ahead (not a loop's) is dropped too. j then knows its ring is not a loop: for
-    CHAIN_MEMORY it answers the next request busy at once, with no pass and no lock."""
+    ahead (not a loop's) is dropped too. A loop that did not come back is no proof of a gap
+    (passes collide), so j starts a loop for the next request; a robot that passed a leg's token
+    (whose origin has a gap out of reach) answers busy at once for CHAIN_MEMORY instead, with
+    no pass and no lock."""
     j, i = proto(), proto()
     wide = (0.8, 0.3)
     d = i.step(view(uid=1, ring=(2, 5), gaps=wide, inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.0)
@@ -504,10 +507,16 @@ def test_safe_protocol_counts_only_a_loop():
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
     t = (3 + 2) * EPUCK.hop_timeout + 0.05
     d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), t)
-    assert msg(d) == (MsgType.REPLY, 8, 8, 5, False, True) and not j._locked(None, t)
-    t += CHAIN_MEMORY
-    d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), t)
-    assert msg(d) == (MsgType.RING, 1, 8, 0, False, False)  # the memory is over: a loop again
+    assert msg(d) == (MsgType.RING, 1, 8, 0, False, False)
+    r = proto()  # passes a leg's token on: its ring is not a loop
+    d = r.step(view(uid=2, ring=(3, 1), inbox=[(MsgType.RING, 1, 9, 4, 0, 1)]), 0.0)
+    assert msg(d) == (MsgType.RING, 3, 9, 4, False, True)
+    t = (2 * 3 - 1) * EPUCK.hop_timeout + 0.01  # the leg's lock is over
+    d = r.step(view(uid=2, ring=(3, 1), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), t)
+    assert msg(d) == (MsgType.REPLY, 8, 8, 2, False, True) and not r._locked(None, t)
+    t = CHAIN_MEMORY + 0.01
+    d = r.step(view(uid=2, ring=(3, 1), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), t)
+    assert msg(d) == (MsgType.RING, 3, 8, 0, False, False)  # the memory is over: a loop again
 
 
 def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
@@ -602,7 +611,8 @@ def test_requester_backs_off_after_busy():
 
 def test_safe_requester_asks_only_a_ring_robot_beside_its_entry_point():
     """protocol 'safe': the requester asks the nearest ring robot within ENTRY_OFFSET of the
-    tangent line at its own closest curve point (and within request_range along it), so it
+    curve near its own closest point (the tangent line bent by the curvature there, within
+    request_range along it), so it
     enters the curve next to the robot that counts it; a nearer robot across a waist is not
     asked. With nobody to ask it slides along the standoff against the ring (SLIDE)."""
     across = (4, 0.0, 0.3, 0, 1)  # 0.3 m away, across the curve's tangent line
@@ -613,6 +623,14 @@ def test_safe_requester_asks_only_a_ring_robot_beside_its_entry_point():
     p = proto()
     d = p.step(view(uid=7, admitted=False, distance=0.1, nb=[across]), 1.0)
     assert d.message.type == MsgType.NONE and d.mode == SLIDE
+    bent = (6, 0.25, 0.17, 0, 1)  # 0.17 m off the tangent line, 0.25 m along it
+    on = {"distance": 0.0, "curve_point": (0.0, 0.0)}
+    p = proto()
+    d = p.step(view(uid=7, admitted=False, nb=[bent], **on), 1.0)
+    assert d.message.type == MsgType.NONE  # a straight curve: not beside the entry point
+    p = proto()
+    d = p.step(view(uid=7, admitted=False, nb=[bent], curvature=1 / 0.3, **on), 1.0)
+    assert msg(d)[:2] == (MsgType.REQUEST, 6)  # a 0.3 m circle bends 0.25^2 / 0.6 = 0.1 m there
     p = proto(get("epuck", protocol="short"))  # the paper's requester: the nearest, and HOLD
     d = p.step(view(uid=7, admitted=False, distance=0.1, nb=[across, beside]), 1.0)
     assert msg(d)[:2] == (MsgType.REQUEST, 4)

@@ -283,19 +283,474 @@ def _admitted_near(o, o_nb, n_nb, curve, radius, skip, n_skip, entry, px, py, tx
 
 
 @numba.njit(cache=True)
+def _locked(ints, times, u, now):
+    """RobotProtocol._locked: robot u's own pass runs, or its last lock still holds at now [s]."""
+    return ints[u, ORIGIN] != 0 or now - times[u, LOCK_AT] < times[u, LOCK_LEN]
+
+
+@numba.njit(cache=True)
+def _lock(ints, times, u, k, now, length):
+    """Lock robot u for k's pass from now for `length` [s]."""
+    ints[u, LOCK_K] = k
+    times[u, LOCK_AT] = now
+    times[u, LOCK_LEN] = length
+
+
+@numba.njit(cache=True)
+def _start_pass(ints, times, u, now):
+    """Robot u starts its own pass (RobotProtocol.origin_at = now [s])."""
+    ints[u, ORIGIN] = 1
+    times[u, ORIGIN_AT] = now
+
+
+@numba.njit(cache=True)
+def _add_passed(ints, passed, passed_t, u, k, j, now):
+    """Append (k, j) at now [s] to robot u's passed list (protocol safe: the queue, j = 0)."""
+    i = ints[u, N_PASSED]
+    passed[u, i, 0] = k
+    passed[u, i, 1] = j
+    passed_t[u, i] = now
+    ints[u, N_PASSED] = i + 1
+
+
+@numba.njit(cache=True)
+def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, admitted, distance,
+                 claim_tol, ahead, behind, gap_a, gap_b, n_cap, loop_time, leg_time, now, hop,
+                 comm_radius):
+    """RobotProtocol._safe_request: admitted robot u answers k's REQUEST (protocol safe).
+
+    Off the curve (|distance| > claim_tol [m]): [0, 0]. Locked: queue k for the running pass,
+    else busy [0, 1]. The higher uid of a ring of two: busy. Otherwise lock and count: alone,
+    n = 1; a ring of two out of reach, n = 2; both neighbours in reach (gaps [m] within
+    comm_radius [m]), a loop token ahead, unless the ring was seen not to be a loop within
+    CHAIN_MEMORY (busy, no lock); one in reach, a leg token towards it; none, busy.
+    loop_time, leg_time, now, hop [s]."""
+    if not admitted or abs(distance) > claim_tol:
+        _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 0)
+        return
+    if _locked(ints, times, u, now):
+        queued = False
+        for i in range(ints[u, N_PASSED]):
+            if passed[u, i, 0] == k:
+                queued = True
+        if (ints[u, ORIGIN] != 0 and k != ints[u, LOCK_K] and not queued
+                and ints[u, N_PASSED] < n_cap - 1):
+            _add_passed(ints, passed, passed_t, u, k, 0, now)
+        else:
+            _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 1)
+        return
+    if ahead >= 0 and ahead == behind and u > ahead:  # a ring of two: the lower uid counts
+        _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 1)
+        return
+    _lock(ints, times, u, k, now, loop_time)
+    if ahead < 0 or ahead == u:
+        _answer(outbox, ints, times, passed, u, k, u, 1, n_cap, now, hop)
+        return
+    reach_a = _reachable(o, o_nb, n_nb, u, ahead, comm_radius, ahead, gap_a, gap_b)
+    reach_b = reach_a
+    if ahead != behind:
+        reach_b = _reachable(o, o_nb, n_nb, u, behind, comm_radius, ahead, gap_a, gap_b)
+    if reach_a and reach_b and now - times[u, CHAIN_AT] < CHAIN_MEMORY:
+        ints[u, LOCK_K] = -1  # a loop that would not close: busy, no pass, no lock
+        times[u, LOCK_AT] = -1e9
+        _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 1)
+    elif reach_a and reach_b:
+        _start_pass(ints, times, u, now)
+        _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
+    elif ahead == behind:  # a ring of two out of each other's reach: n = 2
+        _answer(outbox, ints, times, passed, u, k, u, 2, n_cap, now, hop)
+    elif reach_a or reach_b:  # one leg away from the gap out of reach
+        _start_pass(ints, times, u, now)
+        times[u, LOCK_LEN] = leg_time
+        if reach_a:
+            _send(outbox, ints, u, MSG_RING, ahead, k, behind, 0, 1)
+        else:
+            _send(outbox, ints, u, MSG_RING, behind, k, ahead, 0, 1)
+    else:  # both gaps out of reach: no loop, no leg, no count
+        _answer(outbox, ints, times, passed, u, k, u, -1, n_cap, now, hop)
+
+
+@numba.njit(cache=True)
+def safe_leg_back(ints, times, outbox, passed, u, k, c, found, admitted, n_cap, now, hop):
+    """RobotProtocol._leg_back: a leg's token on its way back, RING [k, c, 1, found].
+
+    At j, the pass's origin: answer k for n = c + 1 robots (exact if found, else a lower bound,
+    enough only to refuse). Elsewhere: pass RING [k, c + 1, 1, found] to the robot the token
+    came from. now, hop [s]."""
+    if not admitted:
+        return
+    if ints[u, ORIGIN] != 0 and k == ints[u, LOCK_K]:
+        n = c + 1
+        _answer(outbox, ints, times, passed, u, k, u, n if (found or n >= n_cap) else -1, n_cap,
+                now, hop)
+        return
+    if ints[u, LOCK_K] != k or ints[u, LEG_FROM] < 0:
+        return
+    _send(outbox, ints, u, MSG_RING, ints[u, LEG_FROM], k, c + 1, 1, 1 if found else 0)
+    ints[u, LEG_FROM] = -1
+
+
+@numba.njit(cache=True)
+def safe_leg_out(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, find, admitted, ahead,
+                 behind, gap_a, gap_b, n_cap, leg_time, now, hop, comm_radius):
+    """RobotProtocol._leg_out: a leg's token RING [k, find, 0, 1] from a ring neighbour.
+
+    At j: the ring changed, busy. Locked, or from neither neighbour: drop it. Else lock for
+    leg_time [s], remember the ring is not a loop, and pass it on away from the sender if that
+    robot is in reach and u is not `find`, else send it back, RING [k, 1, 1, u == find].
+    Gaps [m] and comm_radius [m] decide the reach; now, hop [s]."""
+    if not admitted:
+        return
+    if ints[u, ORIGIN] != 0 and k == ints[u, LOCK_K]:
+        _answer(outbox, ints, times, passed, u, k, u, -1, n_cap, now, hop)
+        return
+    if _locked(ints, times, u, now) or (sender != ahead and sender != behind):
+        return
+    nxt = behind if sender == ahead else ahead
+    _lock(ints, times, u, k, now, leg_time)
+    times[u, CHAIN_AT] = now
+    ints[u, LEG_FROM] = sender
+    if (u != find and nxt != sender
+            and _reachable(o, o_nb, n_nb, u, nxt, comm_radius, ahead, gap_a, gap_b)):
+        _send(outbox, ints, u, MSG_RING, nxt, k, find, 0, 1)
+    else:
+        _send(outbox, ints, u, MSG_RING, sender, k, 1, 1, 1 if u == find else 0)
+        ints[u, LEG_FROM] = -1
+
+
+@numba.njit(cache=True)
+def safe_loop_ring(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, hops, admitted,
+                   ahead, behind, gap_a, gap_b, n_cap, loop_time, now, hop, comm_radius):
+    """RobotProtocol._safe_ring: a loop's token RING [k, hops, 0, 0].
+
+    At j: back round the whole ring from behind, answer k for n = hops + 1, else (the ring
+    changed) busy. Elsewhere: locked, not from behind, or the robot ahead out of reach (gaps
+    [m], comm_radius [m]): drop it; else lock for loop_time [s] and pass RING [k, hops + 1, 0,
+    0] ahead. now, hop [s]."""
+    if not admitted:
+        return
+    if ints[u, ORIGIN] != 0 and k == ints[u, LOCK_K]:
+        _answer(outbox, ints, times, passed, u, k, u, hops + 1 if sender == behind else -1,
+                n_cap, now, hop)
+        return
+    if (_locked(ints, times, u, now) or sender != behind
+            or not _reachable(o, o_nb, n_nb, u, ahead, comm_radius, ahead, gap_a, gap_b)):
+        return
+    _lock(ints, times, u, k, now, loop_time)
+    _send(outbox, ints, u, MSG_RING, ahead, k, hops + 1, 0, 0)
+
+
+@numba.njit(cache=True)
+def algorithm_1_request(ints, outbox, res, u, k, admitted, distance, claim_tol, spacing, gap_a,
+                        gap_b, margin, short, ahead, reserve_until):
+    """RobotProtocol._on_request, Algorithm 1: admitted robot u answers k's REQUEST.
+
+    Off the curve (|distance| > claim_tol [m]): [0, 0]. Both ring gaps [m] free (more than
+    u_d = spacing [m] times 1 + margin after the reservations; protocol short: either): reserve
+    until reserve_until [s] and grant [1, 1]. Alone on the curve: refuse [1, 0]. Else RING
+    [k, u, 0] to the robot ahead."""
+    if not admitted or abs(distance) > claim_tol:
+        _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 0)
+        return
+    free_a = _free(gap_a, spacing, ints[u, N_RES], margin)
+    free_b = _free(gap_b, spacing, ints[u, N_RES], margin)
+    if (free_a and free_b) or (short and (free_a or free_b)):
+        _reserve(res, ints, u, k, min(gap_a, gap_b), False, reserve_until)
+        _send(outbox, ints, u, MSG_REPLY, k, k, u, 1, 1)
+        return
+    if ahead < 0 or ahead == u:
+        _send(outbox, ints, u, MSG_REPLY, k, k, u, 1, 0)
+        return
+    _send(outbox, ints, u, MSG_RING, ahead, k, u, 0, 0)
+
+
+@numba.njit(cache=True)
+def _back_to(o, o_nb, n_nb, j, behind, short, request_range):
+    """RobotProtocol._back_to: where a RING with m = 1 goes: j when it is in the neighbour slots
+    within request_range [m] (protocol short), else the robot behind."""
+    if short:
+        for s in range(n_nb):
+            q = o_nb + 8 * s
+            if (np.float64(o[q]) > 0.5 and np.rint(np.float64(o[q + 5])) == j
+                    and math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2])) <= request_range):
+                return j
+    return behind
+
+
+@numba.njit(cache=True)
+def algorithm_2_ring(o, o_nb, n_nb, ints, outbox, passed, passed_t, res, u, k, j, m, admitted,
+                     spacing, gap_a, ahead, behind, margin, short, request_range, now,
+                     reserve_until):
+    """RobotProtocol._on_ring, Algorithm 2: ring robot u on RING [k, j, m].
+
+    u is j: reply [1, m] to k. m = 1: pass it back (`_back_to`). A (k, j) already passed on:
+    drop it. The gap ahead [m] free (more than spacing [m] times 1 + margin after the
+    reservations): reserve until reserve_until [s] and turn it back with m = 1; else remember
+    (k, j) at now [s] and pass it ahead with m = 0. request_range [m]."""
+    if not admitted:
+        return
+    if j == u:
+        _send(outbox, ints, u, MSG_REPLY, k, k, u, 1, 1 if m else 0)
+        return
+    back = _back_to(o, o_nb, n_nb, j, behind, short, request_range)
+    if m:
+        if back >= 0:
+            _send(outbox, ints, u, MSG_RING, back, k, j, 1, 0)
+        return
+    for i in range(ints[u, N_PASSED]):
+        if passed[u, i, 0] == k and passed[u, i, 1] == j:
+            return
+    if _free(gap_a, spacing, ints[u, N_RES], margin) and back >= 0:
+        _reserve(res, ints, u, k, gap_a, True, reserve_until)
+        _send(outbox, ints, u, MSG_RING, back, k, j, 1, 0)
+        return
+    if ahead >= 0:
+        _add_passed(ints, passed, passed_t, u, k, j, now)
+        _send(outbox, ints, u, MSG_RING, ahead, k, j, 0, 0)
+
+
+@numba.njit(cache=True)
+def on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1, n_curves, now,
+             hop):
+    """RobotProtocol._on_reply: requester u gets a REPLY [b0, b1] from sender.
+
+    Only the asked robot's reply counts; it ends the wait. [1, 0]: the curve refused u. [0, 1]
+    (safe, busy): back off (N + 3) hop (1 + u mod 3) [s] and after BUSY_GIVE_UP busy answers
+    give the curve up. [0, 0]: sender is not on the curve, not asked for a while (off list).
+    capacity (C,): each curve's N; now, hop [s]."""
+    if ints[u, WAITING_FOR] != -1 and ints[u, WAITING_FOR] != sender:
+        return
+    c = ints[u, WAITING_CURVE]
+    if c < 0:
+        c = _target_curve(refused, u, n_curves)
+    ints[u, WAITING] = 0
+    ints[u, WAITING_FOR] = -1
+    ints[u, WAITING_CURVE] = -1
+    times[u, LAST_REPLY] = now
+    if b0 and not b1 and c >= 0:
+        refused[u, c] = REFUSED
+    if b1 and not b0:
+        nc = capacity[c] if c >= 0 else 0
+        times[u, BUSY_UNTIL] = now + (nc + 3) * hop * (1 + u % 3)
+        ints[u, BUSY_N] += 1
+        if ints[u, BUSY_N] >= BUSY_GIVE_UP and c >= 0:
+            refused[u, c] = GAVE_UP
+            ints[u, BUSY_N] = 0
+    elif not b0:
+        for i in range(ints[u, N_OFF]):
+            if offc[u, i] == sender:
+                offc_t[u, i] = now
+                return
+        i = ints[u, N_OFF]
+        offc[u, i] = sender
+        offc_t[u, i] = now
+        ints[u, N_OFF] = i + 1
+
+
+@numba.njit(cache=True)
+def _expire_reservations(ints, res, u, admitted, spacing, gap_a, gap_b, ahead, behind, now):
+    """Keep robot u's reservations that are in time, whose newcomer is no ring neighbour and
+    whose gap [m] has not shrunk by spacing / 2 [m], while u is admitted; now [s]."""
+    kept = 0
+    for i in range(ints[u, N_RES]):
+        gap = gap_a if res[u, i, 2] != 0.0 else min(gap_a, gap_b)
+        shrunk = gap < res[u, i, 1] - 0.5 * spacing
+        kk = np.int64(res[u, i, 0])
+        if now < res[u, i, 3] and kk != ahead and kk != behind and not shrunk and admitted:
+            for c in range(4):
+                res[u, kept, c] = res[u, i, c]
+            kept += 1
+    ints[u, N_RES] = kept
+
+
+@numba.njit(cache=True)
+def _expire_passed(ints, passed, passed_t, u, now, horizon):
+    """Keep robot u's passed entries younger than horizon [s] at now [s]."""
+    kept = 0
+    for i in range(ints[u, N_PASSED]):
+        if now - passed_t[u, i] < horizon:
+            passed[u, kept, 0] = passed[u, i, 0]
+            passed[u, kept, 1] = passed[u, i, 1]
+            passed_t[u, kept] = passed_t[u, i]
+            kept += 1
+    ints[u, N_PASSED] = kept
+
+
+@numba.njit(cache=True)
+def _reply_wait(ints, capacity, u, safe, reply_timeout, hop):
+    """RobotProtocol._reply_wait: how long requester u waits for its reply [s]: reply_timeout
+    [s]; protocol safe at most (max(N + 2, 2 N - 1) + 3) hop [s] for the curve asked."""
+    if safe and ints[u, WAITING_CURVE] >= 0:
+        wc = capacity[ints[u, WAITING_CURVE]]
+        return min(reply_timeout, (max(wc + 2, 2 * wc - 1) + 3) * hop)
+    return reply_timeout
+
+
+@numba.njit(cache=True)
+def expire(ints, times, outbox, passed, passed_t, res, capacity, u, admitted, spacing, gap_a,
+           gap_b, ahead, behind, n_cap, loop_time, now, reply_timeout, hop, safe):
+    """RobotProtocol._expire: robot u forgets what timed out at now [s].
+
+    Reservations (`_expire_reservations`), passed entries older than reply_timeout [s], a
+    request unanswered for `_reply_wait`, and (safe) its own pass still running after its lock
+    time: answered busy, and a loop's (lock time loop_time [s]) remembered as not closing."""
+    _expire_reservations(ints, res, u, admitted, spacing, gap_a, gap_b, ahead, behind, now)
+    _expire_passed(ints, passed, passed_t, u, now, reply_timeout)
+    if (ints[u, WAITING] != 0
+            and now - times[u, WAITING_SINCE] > _reply_wait(ints, capacity, u, safe,
+                                                            reply_timeout, hop)):
+        ints[u, WAITING] = 0
+        ints[u, WAITING_FOR] = -1
+        ints[u, WAITING_CURVE] = -1
+    if ints[u, ORIGIN] != 0 and now - times[u, ORIGIN_AT] > times[u, LOCK_LEN]:
+        if times[u, LOCK_LEN] == loop_time:  # a loop that did not close
+            times[u, CHAIN_AT] = now
+        _answer(outbox, ints, times, passed, u, ints[u, LOCK_K], u, -1, n_cap, now,
+                hop)  # busy: no token back
+
+
+@numba.njit(cache=True)
+def _expire_off_curve(ints, offc, offc_t, u, now, horizon):
+    """Keep robot u's off-curve entries younger than horizon [s] at now [s]."""
+    kept = 0
+    for i in range(ints[u, N_OFF]):
+        if now - offc_t[u, i] < horizon:
+            offc[u, kept] = offc[u, i]
+            offc_t[u, kept] = offc_t[u, i]
+            kept += 1
+    ints[u, N_OFF] = kept
+
+
+@numba.njit(cache=True)
+def _all_clear(o, o_curves, n_curves, clear_distance):
+    """Whether every curve is at least clear_distance [m] away (its curve slot's distance)."""
+    for ci in range(n_curves):
+        if not (abs(np.float64(o[o_curves + 5 * ci + 1])) >= clear_distance):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def seek(o, off, n_nb, n_curves, ints, times, refused, outbox, offc, offc_t, msg, r, u,
+         obs_target, distance, now, fcfg, claim_tol, safe):
+    """RobotProtocol._seek: what requester u (row r) does: returns (target curve, mode) and
+    writes its message to msg[r].
+
+    Refused by every curve: clear the curves and stop, retry after F_RETRY_AFTER [s]. The
+    observation on another curve: hold. Waiting for a reply: hold. An admitted robot of the
+    target within F_REQUEST_RANGE [m] (safe: beside the entry point), no message queued,
+    F_CLAIM_RETRY [s] since the last reply and no busy back-off: REQUEST it and hold. Another
+    admitted robot in sight, or (safe) a claim within F_REPLY_TIMEOUT [s]: hold (safe: slide).
+    On the curve (|distance| < 0.8 claim_tol [m]) with nothing queued: CLAIM it every
+    F_CLAIM_RETRY [s]; else approach. now [s]."""
+    reply_timeout = fcfg[F_REPLY_TIMEOUT]
+    claim_retry = fcfg[F_CLAIM_RETRY]
+    if ints[u, RETRY] != 0 and now >= times[u, RETRY_AT]:
+        refused[u, :] = 0
+        ints[u, RETRY] = 0
+    c = _target_curve(refused, u, n_curves)
+    if c < 0:
+        if ints[u, RETRY] == 0:
+            ints[u, RETRY] = 1
+            times[u, RETRY_AT] = now + fcfg[F_RETRY_AFTER]
+        clear = _all_clear(o, off[_CURVES], n_curves, fcfg[F_CLEAR_DISTANCE])
+        _pop(outbox, ints, u, msg, r)
+        return -1, STOP if clear else CLEAR
+    if obs_target != c:
+        _pop(outbox, ints, u, msg, r)
+        return c, HOLD
+    _pop(outbox, ints, u, msg, r)
+    _expire_off_curve(ints, offc, offc_t, u, now, reply_timeout)
+    if ints[u, WAITING] != 0:
+        return c, HOLD
+    none = msg[r, 0] == MSG_NONE
+    j = _admitted_near(o, off[_NB], n_nb, c, fcfg[F_REQUEST_RANGE], offc[u], ints[u, N_OFF], safe,
+                       np.float64(o[off[_CP]]), np.float64(o[off[_CP] + 1]),
+                       np.float64(o[off[_TAN]]), np.float64(o[off[_TAN] + 1]))
+    if (j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry
+            and now >= times[u, BUSY_UNTIL]):
+        ints[u, WAITING] = 1
+        times[u, WAITING_SINCE] = now
+        ints[u, WAITING_FOR] = j
+        ints[u, WAITING_CURVE] = c
+        msg[r, 0] = MSG_REQUEST
+        msg[r, 1] = j
+        msg[r, 2] = u
+        return c, HOLD
+    if _admitted_near(o, off[_NB], n_nb, c, np.inf, offc[u], 0, False, 0.0, 0.0, 1.0, 0.0) >= 0:
+        return c, SLIDE if safe else HOLD
+    if safe and now - times[u, LAST_CLAIM] < reply_timeout:
+        return c, SLIDE
+    if abs(distance) < 0.8 * claim_tol and none and now - times[u, LAST_CLAIM] >= claim_retry:
+        times[u, LAST_CLAIM] = now
+        msg[r, 0] = MSG_CLAIM
+        return c, APPROACH
+    return c, APPROACH
+
+
+@numba.njit(cache=True)
+def _forget_gone(uids, ints):
+    """Forget the robots not in uids (gone since the last step); False if a uid is outside the
+    arrays (nothing changed)."""
+    for r in range(uids.shape[0]):
+        if uids[r] < 0 or uids[r] >= ints.shape[0]:
+            return False
+    present = np.zeros(ints.shape[0], dtype=np.bool_)
+    for r in range(uids.shape[0]):
+        present[uids[r]] = True
+    for u in range(ints.shape[0]):
+        if not present[u]:
+            ints[u, KNOWN] = 0
+    return True
+
+
+@numba.njit(cache=True)
+def _fresh(ints, times, refused, u):
+    """Robot u's memory as a fresh RobotProtocol's."""
+    ints[u, :] = 0
+    ints[u, KNOWN] = 1
+    ints[u, WAITING_FOR] = -1
+    ints[u, WAITING_CURVE] = -1
+    ints[u, LOCK_K] = -1
+    ints[u, LEG_FROM] = -1
+    times[u, WAITING_SINCE] = 0.0
+    times[u, RETRY_AT] = 0.0
+    times[u, LAST_CLAIM] = -1e9
+    times[u, LAST_REPLY] = -1e9
+    times[u, LOCK_AT] = -1e9
+    times[u, ORIGIN_AT] = 0.0
+    times[u, LOCK_LEN] = 0.0
+    times[u, BUSY_UNTIL] = -1e9
+    times[u, CHAIN_AT] = -1e9
+    refused[u, :] = 0
+
+
+@numba.njit(cache=True)
+def _could_overflow(ints, u, n_inbox, cap):
+    """Whether robot u's step could overflow a list of capacity cap: each of n_inbox messages
+    adds at most one entry to one list, a pass's end or timeout a reply to each queued
+    requester and one more."""
+    return (ints[u, OUT_N] + ints[u, N_PASSED] + n_inbox + 1 > cap
+            or ints[u, N_PASSED] + n_inbox > cap or ints[u, N_OFF] + n_inbox > cap
+            or ints[u, N_RES] + n_inbox > cap)
+
+
+@numba.njit(cache=True)
 def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times, refused, outbox,
                   passed, passed_t, offc, offc_t, res, mode, target, msg):
     """`RobotProtocol.step` for rows start.. of obs (n, D), writing mode (n,), target (n,) and
-    msg (n, 6); capacity (C,) holds each curve's N; the memory is the `ProtocolState` arrays. Returns -1 when done, the row whose
-    step could overflow a capacity (nothing of that row changed: grow and call again from it),
-    or -2 if a uid is outside the arrays (nothing changed)."""
+    msg (n, 6); capacity (C,) holds each curve's N; the memory is the `ProtocolState` arrays.
+    Each inbox message goes to the rule it is for (`safe_request`, `safe_leg_back`,
+    `safe_leg_out`, `safe_loop_ring`, `algorithm_1_request`, `algorithm_2_ring`, `on_reply`),
+    then `expire`, then an admitted robot tracks its curve and the others `seek`. Returns -1
+    when done, the row whose step could overflow a capacity (nothing of that row changed: grow
+    and call again from it), or -2 if a uid is outside the arrays (nothing changed)."""
     # field offsets as locals: loads from `off` inside the loops are not hoisted
     o_dist = off[_DIST]
     o_spacing = off[_SPACING]
     o_gap = off[_GAP]
     o_ring = off[_RING]
     o_nb = off[_NB]
-    o_curves = off[_CURVES]
     o_status = off[_STATUS]
     o_inbox = off[_INBOX]
     n = obs.shape[0]
@@ -305,48 +760,20 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
     margin = fcfg[F_GAP_MARGIN]
     reply_timeout = fcfg[F_REPLY_TIMEOUT]
     request_range = fcfg[F_REQUEST_RANGE]
-    claim_retry = fcfg[F_CLAIM_RETRY]
+    reserve_until = now + fcfg[F_RESERVE_TIMEOUT]
     short = icfg[C_PROTOCOL] == 1
     safe = icfg[C_PROTOCOL] == 2
     hop = fcfg[F_HOP_TIMEOUT]
     comm_radius = fcfg[F_COMM_RADIUS]
-    if start == 0:  # robots gone since the last step: forget them
-        for r in range(n):
-            if uids[r] < 0 or uids[r] >= ints.shape[0]:
-                return -2
-        present = np.zeros(ints.shape[0], dtype=np.bool_)
-        for r in range(n):
-            present[uids[r]] = True
-        for u in range(ints.shape[0]):
-            if not present[u]:
-                ints[u, KNOWN] = 0
+    if start == 0 and not _forget_gone(uids[:n], ints):
+        return -2
     for r in range(start, n):
         o = obs[r]
         u = uids[r]
-        t = ints[u]
-        if t[KNOWN] == 0:  # a fresh RobotProtocol
-            t[:] = 0
-            t[KNOWN] = 1
-            t[WAITING_FOR] = -1
-            t[WAITING_CURVE] = -1
-            times[u, 0] = 0.0
-            times[u, 1] = 0.0
-            times[u, LAST_CLAIM] = -1e9
-            times[u, LAST_REPLY] = -1e9
-            t[LOCK_K] = -1
-            t[LEG_FROM] = -1
-            times[u, LOCK_AT] = -1e9
-            times[u, ORIGIN_AT] = 0.0
-            times[u, LOCK_LEN] = 0.0
-            times[u, BUSY_UNTIL] = -1e9
-            times[u, CHAIN_AT] = -1e9
-            refused[u, :] = 0
-        # each inbox message adds at most one entry to one list, a pass's end or timeout a
-        # reply to each queued requester and one more
-        if (t[OUT_N] + t[N_PASSED] + n_inbox + 1 > cap or t[N_PASSED] + n_inbox > cap or t[N_OFF] + n_inbox > cap
-                or t[N_RES] + n_inbox > cap):
+        if ints[u, KNOWN] == 0:
+            _fresh(ints, times, refused, u)
+        if _could_overflow(ints, u, n_inbox, cap):
             return r
-        me = u
         admitted = np.float64(o[o_status]) > 0.5
         assigned = np.int64(np.rint(np.float64(o[o_status + 3])))
         obs_target = np.int64(np.rint(np.float64(o[o_status + 2])))
@@ -359,11 +786,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         n_cap = capacity[min(max(assigned, 0), capacity.shape[0] - 1)]  # N of the own curve
         loop_time = (n_cap + 2) * hop  # RobotProtocol._lock_time
         leg_time = (2 * n_cap - 1) * hop  # RobotProtocol._leg_time
-        if safe and admitted and t[WAS_ADMITTED] == 0:  # a newcomer: no pass for a lock time
-            t[LOCK_K] = -1
-            times[u, LOCK_AT] = now
-            times[u, LOCK_LEN] = max(loop_time, leg_time)
-        t[WAS_ADMITTED] = 1 if admitted else 0
+        if safe and admitted and ints[u, WAS_ADMITTED] == 0:  # a newcomer: no pass for a while
+            _lock(ints, times, u, -1, now, max(loop_time, leg_time))
+        ints[u, WAS_ADMITTED] = 1 if admitted else 0
         for b in range(n_inbox):
             q = o_inbox + 7 * b
             if np.float64(o[q]) < 0.5:
@@ -374,289 +799,44 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             j = np.int64(np.rint(np.float64(o[q + 4])))
             b0 = np.float64(o[q + 5]) > 0.5
             b1 = np.float64(o[q + 6]) > 0.5
-            if safe and kind == MSG_REQUEST:  # RobotProtocol._safe_request
-                if not admitted or abs(distance) > claim_tol:
-                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
-                    continue
-                if t[ORIGIN] != 0 or now - times[u, LOCK_AT] < times[u, LOCK_LEN]:
-                    queued = False
-                    for i in range(t[N_PASSED]):
-                        if passed[u, i, 0] == k:
-                            queued = True
-                    if t[ORIGIN] != 0 and k != t[LOCK_K] and not queued and t[N_PASSED] < n_cap - 1:
-                        i = t[N_PASSED]
-                        passed[u, i, 0] = k
-                        passed[u, i, 1] = 0
-                        passed_t[u, i] = now
-                        t[N_PASSED] = i + 1
-                    else:
-                        _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 1)
-                    continue
-                if ahead >= 0 and ahead == behind and me > ahead:  # a ring of two: lower uid
-                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 1)
-                    continue
-                t[LOCK_K] = k
-                times[u, LOCK_AT] = now
-                times[u, LOCK_LEN] = loop_time
-                if ahead < 0 or ahead == me:
-                    _answer(outbox, ints, times, passed, u, k, me, 1, n_cap, now, hop)
-                    continue
-                reach_a = _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a, gap_b)
-                reach_b = reach_a
-                if ahead != behind:
-                    reach_b = _reachable(o, o_nb, n_nb, me, behind, comm_radius, ahead, gap_a,
-                                         gap_b)
-                if reach_a and reach_b and now - times[u, CHAIN_AT] < CHAIN_MEMORY:
-                    t[LOCK_K] = -1  # a loop that would not close: busy, no pass, no lock
-                    times[u, LOCK_AT] = -1e9
-                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 1)
-                elif reach_a and reach_b:
-                    t[ORIGIN] = 1
-                    times[u, ORIGIN_AT] = now
-                    _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
-                elif ahead == behind:  # a ring of two out of each other's reach: n = 2
-                    _answer(outbox, ints, times, passed, u, k, me, 2, n_cap, now, hop)
-                elif reach_a or reach_b:  # one leg away from the gap out of reach
-                    t[ORIGIN] = 1
-                    times[u, ORIGIN_AT] = now
-                    times[u, LOCK_LEN] = leg_time
-                    if reach_a:
-                        _send(outbox, ints, u, MSG_RING, ahead, k, behind, 0, 1)
-                    else:
-                        _send(outbox, ints, u, MSG_RING, behind, k, ahead, 0, 1)
-                else:  # both gaps out of reach: no loop, no leg, no count
-                    _answer(outbox, ints, times, passed, u, k, me, -1, n_cap, now, hop)
-            elif safe and kind == MSG_RING and b0:  # RobotProtocol._leg_back
-                if not admitted:
-                    continue
-                if t[ORIGIN] != 0 and k == t[LOCK_K]:  # j
-                    nn = j + 1
-                    _answer(outbox, ints, times, passed, u, k, me,
-                            nn if (b1 or nn >= n_cap) else -1, n_cap, now, hop)
-                    continue
-                if t[LOCK_K] != k or t[LEG_FROM] < 0:
-                    continue
-                _send(outbox, ints, u, MSG_RING, t[LEG_FROM], k, j + 1, 1, 1 if b1 else 0)
-                t[LEG_FROM] = -1
-            elif safe and kind == MSG_RING and b1:  # RobotProtocol._leg_out
-                if not admitted:
-                    continue
-                if t[ORIGIN] != 0 and k == t[LOCK_K]:  # j: the ring changed
-                    _answer(outbox, ints, times, passed, u, k, me, -1, n_cap, now, hop)
-                    continue
-                if (t[ORIGIN] != 0 or now - times[u, LOCK_AT] < times[u, LOCK_LEN]
-                        or (sender != ahead and sender != behind)):
-                    continue
-                nxt = behind if sender == ahead else ahead
-                t[LOCK_K] = k
-                times[u, LOCK_AT] = now
-                times[u, LOCK_LEN] = leg_time
-                times[u, CHAIN_AT] = now
-                t[LEG_FROM] = sender
-                if (me != j and nxt != sender
-                        and _reachable(o, o_nb, n_nb, me, nxt, comm_radius, ahead, gap_a, gap_b)):
-                    _send(outbox, ints, u, MSG_RING, nxt, k, j, 0, 1)
-                else:
-                    _send(outbox, ints, u, MSG_RING, sender, k, 1, 1, 1 if me == j else 0)
-                    t[LEG_FROM] = -1
-            elif safe and kind == MSG_RING:  # RobotProtocol._safe_ring
-                if not admitted:
-                    continue
-                if t[ORIGIN] != 0 and k == t[LOCK_K]:  # round the whole ring (else it changed)
-                    _answer(outbox, ints, times, passed, u, k, me, j + 1 if sender == behind else -1,
-                            n_cap, now, hop)
-                    continue
-                if (t[ORIGIN] != 0 or now - times[u, LOCK_AT] < times[u, LOCK_LEN]
-                        or sender != behind
-                        or not _reachable(o, o_nb, n_nb, me, ahead, comm_radius, ahead, gap_a,
-                                          gap_b)):
-                    continue
-                t[LOCK_K] = k
-                times[u, LOCK_AT] = now
-                times[u, LOCK_LEN] = loop_time
-                _send(outbox, ints, u, MSG_RING, ahead, k, j + 1, 0, 0)
-            elif kind == MSG_REQUEST:  # Algorithm 1
-                if not admitted or abs(distance) > claim_tol:
-                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 0, 0)
-                    continue
-                free_a = _free(gap_a, spacing, t[N_RES], margin)
-                free_b = _free(gap_b, spacing, t[N_RES], margin)
-                if (free_a and free_b) or (short and (free_a or free_b)):
-                    _reserve(res, ints, u, k, min(gap_a, gap_b), False,
-                             now + fcfg[F_RESERVE_TIMEOUT])
-                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 1, 1)
-                    continue
-                if ahead < 0 or ahead == me:
-                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 1, 0)
-                    continue
-                _send(outbox, ints, u, MSG_RING, ahead, k, me, 0, 0)
-            elif kind == MSG_RING:  # Algorithm 2
-                if not admitted:
-                    continue
-                if j == me:
-                    _send(outbox, ints, u, MSG_REPLY, k, k, me, 1, 1 if b0 else 0)
-                    continue
-                back = behind  # RobotProtocol._back_to
-                if short:
-                    for s in range(n_nb):
-                        qq = o_nb + 8 * s
-                        if (np.float64(o[qq]) > 0.5 and np.rint(np.float64(o[qq + 5])) == j
-                                and math.hypot(np.float64(o[qq + 1]), np.float64(o[qq + 2]))
-                                <= request_range):
-                            back = j
-                            break
-                if b0:
-                    if back >= 0:
-                        _send(outbox, ints, u, MSG_RING, back, k, j, 1, 0)
-                    continue
-                known = False
-                for i in range(t[N_PASSED]):
-                    if passed[u, i, 0] == k and passed[u, i, 1] == j:
-                        known = True
-                if known:
-                    continue
-                if _free(gap_a, spacing, t[N_RES], margin) and back >= 0:
-                    _reserve(res, ints, u, k, gap_a, True, now + fcfg[F_RESERVE_TIMEOUT])
-                    _send(outbox, ints, u, MSG_RING, back, k, j, 1, 0)
-                    continue
-                if ahead >= 0:
-                    i = t[N_PASSED]
-                    passed[u, i, 0] = k
-                    passed[u, i, 1] = j
-                    passed_t[u, i] = now
-                    t[N_PASSED] = i + 1
-                    _send(outbox, ints, u, MSG_RING, ahead, k, j, 0, 0)
+            if safe and kind == MSG_REQUEST:
+                safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k,
+                             admitted, distance, claim_tol, ahead, behind, gap_a, gap_b, n_cap,
+                             loop_time, leg_time, now, hop, comm_radius)
+            elif safe and kind == MSG_RING and b0:
+                safe_leg_back(ints, times, outbox, passed, u, k, j, b1, admitted, n_cap, now,
+                              hop)
+            elif safe and kind == MSG_RING and b1:
+                safe_leg_out(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, j,
+                             admitted, ahead, behind, gap_a, gap_b, n_cap, leg_time, now, hop,
+                             comm_radius)
+            elif safe and kind == MSG_RING:
+                safe_loop_ring(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, j,
+                               admitted, ahead, behind, gap_a, gap_b, n_cap, loop_time, now,
+                               hop, comm_radius)
+            elif kind == MSG_REQUEST:
+                algorithm_1_request(ints, outbox, res, u, k, admitted, distance, claim_tol,
+                                    spacing, gap_a, gap_b, margin, short, ahead, reserve_until)
+            elif kind == MSG_RING:
+                algorithm_2_ring(o, o_nb, n_nb, ints, outbox, passed, passed_t, res, u, k, j, b0,
+                                 admitted, spacing, gap_a, ahead, behind, margin, short,
+                                 request_range, now, reserve_until)
             elif kind == MSG_REPLY:
-                if t[WAITING_FOR] != -1 and t[WAITING_FOR] != sender:
-                    continue
-                c = t[WAITING_CURVE]
-                if c < 0:
-                    c = _target_curve(refused, u, n_curves)
-                t[WAITING] = 0
-                t[WAITING_FOR] = -1
-                t[WAITING_CURVE] = -1
-                times[u, LAST_REPLY] = now
-                if b0 and not b1 and c >= 0:
-                    refused[u, c] = REFUSED
-                if b1 and not b0:
-                    nc = capacity[c] if c >= 0 else 0
-                    times[u, BUSY_UNTIL] = now + (nc + 3) * hop * (1 + me % 3)
-                    t[BUSY_N] += 1
-                    if t[BUSY_N] >= BUSY_GIVE_UP and c >= 0:
-                        refused[u, c] = GAVE_UP
-                        t[BUSY_N] = 0
-                elif not b0:
-                    found = False
-                    for i in range(t[N_OFF]):
-                        if offc[u, i] == sender:
-                            offc_t[u, i] = now
-                            found = True
-                    if not found:
-                        i = t[N_OFF]
-                        offc[u, i] = sender
-                        offc_t[u, i] = now
-                        t[N_OFF] = i + 1
-        # _expire
-        kept = 0
-        for i in range(t[N_RES]):
-            gap = gap_a if res[u, i, 2] != 0.0 else min(gap_a, gap_b)
-            shrunk = gap < res[u, i, 1] - 0.5 * spacing
-            kk = np.int64(res[u, i, 0])
-            if now < res[u, i, 3] and kk != ahead and kk != behind and not shrunk and admitted:
-                for c in range(4):
-                    res[u, kept, c] = res[u, i, c]
-                kept += 1
-        t[N_RES] = kept
-        kept = 0
-        for i in range(t[N_PASSED]):
-            if now - passed_t[u, i] < reply_timeout:
-                passed[u, kept, 0] = passed[u, i, 0]
-                passed[u, kept, 1] = passed[u, i, 1]
-                passed_t[u, kept] = passed_t[u, i]
-                kept += 1
-        t[N_PASSED] = kept
-        wait = reply_timeout  # RobotProtocol._reply_wait
-        if safe and t[WAITING_CURVE] >= 0:
-            wc = capacity[t[WAITING_CURVE]]
-            wait = min(reply_timeout, (max(wc + 2, 2 * wc - 1) + 3) * hop)
-        if t[WAITING] != 0 and now - times[u, WAITING_SINCE] > wait:
-            t[WAITING] = 0
-            t[WAITING_FOR] = -1
-            t[WAITING_CURVE] = -1
-        if t[ORIGIN] != 0 and now - times[u, ORIGIN_AT] > times[u, LOCK_LEN]:
-            if times[u, LOCK_LEN] == loop_time:  # a loop that did not close
-                times[u, CHAIN_AT] = now
-            _answer(outbox, ints, times, passed, u, t[LOCK_K], me, -1, n_cap, now,
-                    hop)  # busy: no token back
+                on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1,
+                         n_curves, now, hop)
+        expire(ints, times, outbox, passed, passed_t, res, capacity, u, admitted, spacing, gap_a,
+               gap_b, ahead, behind, n_cap, loop_time, now, reply_timeout, hop, safe)
         if admitted:
             refused[u, :] = 0
-            t[WAITING] = 0
-            t[RETRY] = 0
+            ints[u, WAITING] = 0
+            ints[u, RETRY] = 0
             target[r] = assigned
             mode[r] = TRACK
             _pop(outbox, ints, u, msg, r)
-            continue
-        # _seek
-        if t[RETRY] != 0 and now >= times[u, RETRY_AT]:
-            refused[u, :] = 0
-            t[RETRY] = 0
-        c = _target_curve(refused, u, n_curves)
-        if c < 0:
-            if t[RETRY] == 0:
-                t[RETRY] = 1
-                times[u, RETRY_AT] = now + fcfg[F_RETRY_AFTER]
-            clear = True
-            for ci in range(n_curves):
-                if not (abs(np.float64(o[o_curves + 5 * ci + 1])) >= fcfg[F_CLEAR_DISTANCE]):
-                    clear = False
-            target[r] = -1
-            mode[r] = STOP if clear else CLEAR
-            _pop(outbox, ints, u, msg, r)
-            continue
-        target[r] = c
-        if obs_target != c:
-            mode[r] = HOLD
-            _pop(outbox, ints, u, msg, r)
-            continue
-        _pop(outbox, ints, u, msg, r)
-        kept = 0
-        for i in range(t[N_OFF]):
-            if now - offc_t[u, i] < reply_timeout:
-                offc[u, kept] = offc[u, i]
-                offc_t[u, kept] = offc_t[u, i]
-                kept += 1
-        t[N_OFF] = kept
-        if t[WAITING] != 0:
-            mode[r] = HOLD
-            continue
-        none = msg[r, 0] == MSG_NONE
-        j = _admitted_near(o, o_nb, n_nb, c, request_range, offc[u], t[N_OFF], safe,
-                           np.float64(o[off[_CP]]), np.float64(o[off[_CP] + 1]),
-                           np.float64(o[off[_TAN]]), np.float64(o[off[_TAN] + 1]))
-        if (j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry
-                and now >= times[u, BUSY_UNTIL]):
-            t[WAITING] = 1
-            times[u, WAITING_SINCE] = now
-            t[WAITING_FOR] = j
-            t[WAITING_CURVE] = c
-            mode[r] = HOLD
-            msg[r, 0] = MSG_REQUEST
-            msg[r, 1] = j
-            msg[r, 2] = me
-            continue
-        if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0, False, 0.0, 0.0, 1.0, 0.0) >= 0:
-            mode[r] = SLIDE if safe else HOLD
-            continue
-        if safe and now - times[u, LAST_CLAIM] < reply_timeout:
-            mode[r] = SLIDE
-            continue
-        if (abs(distance) < 0.8 * claim_tol and none
-                and now - times[u, LAST_CLAIM] >= claim_retry):
-            times[u, LAST_CLAIM] = now
-            mode[r] = APPROACH
-            msg[r, 0] = MSG_CLAIM
-            continue
-        mode[r] = APPROACH
+        else:
+            target[r], mode[r] = seek(o, off, n_nb, n_curves, ints, times, refused, outbox, offc,
+                                      offc_t, msg, r, u, obs_target, distance, now, fcfg,
+                                      claim_tol, safe)
     return -1
 
 

@@ -631,20 +631,21 @@ def _all_clear(o, o_curves, n_curves, clear_distance):
 
 
 @numba.njit(cache=True)
-def seek(o, off, n_nb, n_curves, ints, times, refused, outbox, offc, offc_t, msg, r, u,
-         obs_target, distance, now, fcfg, claim_tol, safe):
+def seek(o, o_nb, o_curves, n_nb, n_curves, ints, times, refused, outbox, offc, offc_t, msg, r,
+         u, obs_target, distance, cpx, cpy, tx, ty, now, claim_tol, claim_retry, reply_timeout,
+         request_range, retry_after, clear_distance, safe):
     """RobotProtocol._seek: what requester u (row r) does: returns (target curve, mode) and
     writes its message to msg[r].
 
-    Refused by every curve: clear the curves and stop, retry after F_RETRY_AFTER [s]. The
-    observation on another curve: hold. Waiting for a reply: hold. An admitted robot of the
-    target within F_REQUEST_RANGE [m] (safe: beside the entry point), no message queued,
-    F_CLAIM_RETRY [s] since the last reply and no busy back-off: REQUEST it and hold. Another
-    admitted robot in sight, or (safe) a claim within F_REPLY_TIMEOUT [s]: hold (safe: slide).
+    Refused by every curve: move clear_distance [m] off every curve and stop, retry after
+    retry_after [s]. The observation on another curve: hold. Waiting for a reply: hold. An
+    admitted robot of the target within request_range [m] (safe: beside the entry point, the
+    closest point (cpx, cpy) [m] with tangent (tx, ty), robot frame), no message queued,
+    claim_retry [s] since the last reply and no busy back-off: REQUEST it and hold. Another
+    admitted robot in sight, or (safe) a claim within reply_timeout [s]: hold (safe: slide).
     On the curve (|distance| < 0.8 claim_tol [m]) with nothing queued: CLAIM it every
-    F_CLAIM_RETRY [s]; else approach. now [s]."""
-    reply_timeout = fcfg[F_REPLY_TIMEOUT]
-    claim_retry = fcfg[F_CLAIM_RETRY]
+    claim_retry [s]; else approach. now [s]. The arrays are passed, not the observation's
+    offsets or the config: each array argument costs this per-robot call a reference count."""
     if ints[u, RETRY] != 0 and now >= times[u, RETRY_AT]:
         refused[u, :] = 0
         ints[u, RETRY] = 0
@@ -652,8 +653,8 @@ def seek(o, off, n_nb, n_curves, ints, times, refused, outbox, offc, offc_t, msg
     if c < 0:
         if ints[u, RETRY] == 0:
             ints[u, RETRY] = 1
-            times[u, RETRY_AT] = now + fcfg[F_RETRY_AFTER]
-        clear = _all_clear(o, off[_CURVES], n_curves, fcfg[F_CLEAR_DISTANCE])
+            times[u, RETRY_AT] = now + retry_after
+        clear = _all_clear(o, o_curves, n_curves, clear_distance)
         _pop(outbox, ints, u, msg, r)
         return -1, STOP if clear else CLEAR
     if obs_target != c:
@@ -664,9 +665,8 @@ def seek(o, off, n_nb, n_curves, ints, times, refused, outbox, offc, offc_t, msg
     if ints[u, WAITING] != 0:
         return c, HOLD
     none = msg[r, 0] == MSG_NONE
-    j = _admitted_near(o, off[_NB], n_nb, c, fcfg[F_REQUEST_RANGE], offc[u], ints[u, N_OFF], safe,
-                       np.float64(o[off[_CP]]), np.float64(o[off[_CP] + 1]),
-                       np.float64(o[off[_TAN]]), np.float64(o[off[_TAN] + 1]))
+    j = _admitted_near(o, o_nb, n_nb, c, request_range, offc[u], ints[u, N_OFF], safe, cpx, cpy,
+                       tx, ty)
     if (j >= 0 and none and now - times[u, LAST_REPLY] >= claim_retry
             and now >= times[u, BUSY_UNTIL]):
         ints[u, WAITING] = 1
@@ -677,7 +677,7 @@ def seek(o, off, n_nb, n_curves, ints, times, refused, outbox, offc, offc_t, msg
         msg[r, 1] = j
         msg[r, 2] = u
         return c, HOLD
-    if _admitted_near(o, off[_NB], n_nb, c, np.inf, offc[u], 0, False, 0.0, 0.0, 1.0, 0.0) >= 0:
+    if _admitted_near(o, o_nb, n_nb, c, np.inf, offc[u], 0, False, 0.0, 0.0, 1.0, 0.0) >= 0:
         return c, SLIDE if safe else HOLD
     if safe and now - times[u, LAST_CLAIM] < reply_timeout:
         return c, SLIDE
@@ -753,6 +753,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
     o_nb = off[_NB]
     o_status = off[_STATUS]
     o_inbox = off[_INBOX]
+    o_curves = off[_CURVES]
+    o_cp = off[_CP]
+    o_tan = off[_TAN]
     n = obs.shape[0]
     n_nb, n_curves, n_inbox = icfg[C_NB], icfg[C_CURVES], icfg[C_INBOX]
     cap = outbox.shape[1]
@@ -760,6 +763,9 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
     margin = fcfg[F_GAP_MARGIN]
     reply_timeout = fcfg[F_REPLY_TIMEOUT]
     request_range = fcfg[F_REQUEST_RANGE]
+    claim_retry = fcfg[F_CLAIM_RETRY]
+    retry_after = fcfg[F_RETRY_AFTER]
+    clear_distance = fcfg[F_CLEAR_DISTANCE]
     reserve_until = now + fcfg[F_RESERVE_TIMEOUT]
     short = icfg[C_PROTOCOL] == 1
     safe = icfg[C_PROTOCOL] == 2
@@ -824,8 +830,10 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             elif kind == MSG_REPLY:
                 on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1,
                          n_curves, now, hop)
-        expire(ints, times, outbox, passed, passed_t, res, capacity, u, admitted, spacing, gap_a,
-               gap_b, ahead, behind, n_cap, loop_time, now, reply_timeout, hop, safe)
+        if (ints[u, N_RES] != 0 or ints[u, N_PASSED] != 0 or ints[u, WAITING] != 0
+                or ints[u, ORIGIN] != 0):  # else nothing to expire: skip the call's cost
+            expire(ints, times, outbox, passed, passed_t, res, capacity, u, admitted, spacing,
+                   gap_a, gap_b, ahead, behind, n_cap, loop_time, now, reply_timeout, hop, safe)
         if admitted:
             refused[u, :] = 0
             ints[u, WAITING] = 0
@@ -834,9 +842,11 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             mode[r] = TRACK
             _pop(outbox, ints, u, msg, r)
         else:
-            target[r], mode[r] = seek(o, off, n_nb, n_curves, ints, times, refused, outbox, offc,
-                                      offc_t, msg, r, u, obs_target, distance, now, fcfg,
-                                      claim_tol, safe)
+            target[r], mode[r] = seek(
+                o, o_nb, o_curves, n_nb, n_curves, ints, times, refused, outbox, offc, offc_t, msg,
+                r, u, obs_target, distance, np.float64(o[o_cp]), np.float64(o[o_cp + 1]),
+                np.float64(o[o_tan]), np.float64(o[o_tan + 1]), now, claim_tol, claim_retry,
+                reply_timeout, request_range, retry_after, clear_distance, safe)
     return -1
 
 

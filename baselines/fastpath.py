@@ -5,7 +5,13 @@ Numba kernels over the batch of observations (n, D), one call per step (`policy_
 `protocol_step`
     `baselines.admission.RobotProtocol.step` (the safe protocol, or Algorithms 1 and 2, requests,
     claims, timeouts, reservations) for every robot, its memory held in the arrays of `ProtocolState` instead of
-    one Python object per robot; the same rules in the same order.
+    one Python object per robot; the same rules in the same order. It decodes each inbox row
+    and hands it to the rule it is for, one compiled function each, named after it:
+    `algorithm_1_request`, `algorithm_2_ring` (protocols paper and short), `safe_request`,
+    `safe_loop_ring`, `safe_leg_out`, `safe_leg_back` (protocol safe), `on_reply`; then
+    `expire`, and for a robot not admitted `seek`. A rule takes the memory arrays it changes
+    and the robot's observation as scalars: every array argument of a call costs reference
+    counts, so the per-robot calls (`seek`, `expire`) take no more arrays than they need.
 `motion_actions`
     `ReferencePolicy.motion` and `_encode` fused, row by row: the control laws of
     `baselines.controller` (the same float64 operations in the same order) and the action

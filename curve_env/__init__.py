@@ -11,6 +11,10 @@ AEC function) when first imported. Without pymunk the curve geometry (`curve_env
 imports; making an env then raises the ImportError.
 """
 
+from curve_env.numba_cache import refresh as _refresh_numba_cache
+
+_refresh_numba_cache()  # before any kernel loads: numba does not see other files change
+
 try:
     import curve_env.env  # noqa: F401  (binds the submodule first; the function rebinds the name)
 except ImportError as _err:

@@ -180,10 +180,16 @@ def _reachable(o, o_nb, n_nb, me, uid, comm_radius, ahead, gap_a, gap_b):
         return False
     if (gap_a if uid == ahead else gap_b) <= comm_radius:
         return True
+    return _in_slots(o, o_nb, n_nb, uid, comm_radius)
+
+
+@numba.njit(cache=True)
+def _in_slots(o, o_nb, n_nb, uid, radius):
+    """Whether robot uid is in the neighbour slots of observation row o within radius [m]."""
     for s in range(n_nb):
         q = o_nb + 8 * s
         if (np.float64(o[q]) > 0.5 and np.rint(np.float64(o[q + 5])) == uid
-                and math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2])) <= comm_radius):
+                and math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2])) <= radius):
             return True
     return False
 
@@ -475,12 +481,8 @@ def algorithm_1_request(ints, outbox, res, u, k, admitted, distance, claim_tol, 
 def _back_to(o, o_nb, n_nb, j, behind, short, request_range):
     """RobotProtocol._back_to: where a RING with m = 1 goes: j when it is in the neighbour slots
     within request_range [m] (protocol short), else the robot behind."""
-    if short:
-        for s in range(n_nb):
-            q = o_nb + 8 * s
-            if (np.float64(o[q]) > 0.5 and np.rint(np.float64(o[q + 5])) == j
-                    and math.hypot(np.float64(o[q + 1]), np.float64(o[q + 2])) <= request_range):
-                return j
+    if short and _in_slots(o, o_nb, n_nb, j, request_range):
+        return j
     return behind
 
 

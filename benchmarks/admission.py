@@ -211,7 +211,7 @@ FILL_SECONDS = 120.0
 
 def fill_time(curve: str, protocol: str, seed: int, seconds: float = FILL_SECONDS) -> tuple:
     """A curve from empty, as in the claims' full-curve tests: N robots from seeded random
-    starts, referee off; returns (time [s] at which the curve first holds N, inf if never;
+    starts, referee off; returns (N, time [s] at which the curve first holds N, inf if never,
     whether it ever held more than N)."""
     n = int(CurveTrackingEnv(curves=curve).capacities[0])
     env = CurveTrackingEnv(curves=curve, n_robots=n, max_cycles=round(seconds / 0.05),
@@ -227,7 +227,7 @@ def fill_time(curve: str, protocol: str, seed: int, seconds: float = FILL_SECOND
         if held >= n and full == np.inf:
             full = env.record.time
     env.close()
-    return full, over
+    return n, full, over
 
 
 def _mean(x) -> str:
@@ -294,15 +294,15 @@ def main() -> None:
         print("| curve | N | protocol | times to full [s] | median | never full | over N |")
         print("|---|---|---|---|---|---|---|")
         for curve in FILL_CURVES:
-            n = int(CurveTrackingEnv(curves=curve).capacities[0])
             for protocol in ("safe", "paper"):
                 runs = [fill_time(curve, protocol, seed) for seed in range(args.fill_episodes)]
-                times = [t for t, _ in runs]
+                n = runs[0][0]
+                times = [t for _, t, _ in runs]
                 shown = ", ".join("-" if t == np.inf else f"{t:.0f}" for t in times)
                 med = np.median(times)
                 print(f"| {curve} | {n} | {protocol} | {shown} | "
                       f"{'-' if med == np.inf else f'{med:.0f}'} "
-                      f"| {sum(t == np.inf for t in times)} | {sum(o for _, o in runs)} |")
+                      f"| {sum(t == np.inf for t in times)} | {sum(o for *_, o in runs)} |")
     print(f"\n({time.perf_counter() - t0:.0f} s)")
 
 

@@ -36,15 +36,17 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from curve_env.spaces import MsgType
+
 # ---------------------------------------------------------------------- the state tuple
 (IN_ASSIGNED, IN_REFUSED, IN_CAPACITIES, IN_COUNTS, IN_ATT, IN_LEG, IN_HIST, IN_HIST_LEG,
  IN_TALLY) = range(9)
 """positions in the `bus` tuple the rules take (the arrays of the table above)"""
 
 # ---------------------------------------------------------------------- message types
-NONE, REQUEST, REPLY, RING, CLAIM = 0, 1, 2, 3, 4
-"""`curve_env.spaces.MsgType` values"""
-N_TYPES = 5
+NONE, REQUEST, REPLY, RING, CLAIM = (int(t) for t in MsgType)
+"""`curve_env.spaces.MsgType` values, as plain ints for the kernels"""
+N_TYPES = len(MsgType)
 
 # ---------------------------------------------------------------------- attempt columns
 K, CURVE, N_ON, START, MESSAGES, OUTCOME, UID_J, HOLDER, RINGS, COUNT = range(10)

@@ -62,8 +62,8 @@ class Preset:
     request_range: float = 0.35
     """a waiting robot requests admission from an admitted robot closer than this [m]"""
     protocol: str | None = None
-    """None: follow the env's `protocol` ('paper' by default: then `paper_variant`; 'safe':
-    'safe', `docs/admission.md`); 'safe': a counting
+    """None: follow the env's `protocol` ('safe', the default: 'safe', `docs/admission.md`;
+    'paper': then `paper_variant`); 'safe': a counting
     ring token with locks (never above N, no false refusal); 'paper': Algorithms 1 and 2 as
     printed; 'short': the paper's answers with fewer messages -- Algorithm 1 grants if either gap
     is free, and a message turned back (m = 1) goes straight to j when j is in sight. 'paper' and
@@ -123,7 +123,8 @@ PAPER = Preset(
 )
 """The paper's parameters (Section V): K=100, K_u=K_r=500, b=15, omega=5 points (curves of 400
 points, env `curve_resolution=400`), for holonomic point masses (env `actuation="holonomic"`).
-Its admission protocol is the env's: env `protocol="paper"` gives Algorithms 1 and 2 as printed.
+Its admission protocol is the env's: env `protocol="paper"` (which `paper_env_config` sets) gives
+Algorithms 1 and 2 as printed.
 The steady speed is K * 5 * h / b for point spacing h (0.26 m/s on the 400-point circle). The
 paper integrates its law in continuous time; sampled, these gains need a short control period
 (env `control_dt`, `substeps`): on the env's integrator the ring's alternating mode (stiffness
@@ -162,7 +163,8 @@ def get(preset: str | Preset, **overrides) -> Preset:
 def paper_env_config(**config) -> dict:
     """Env config reproducing the paper's setting (Section V) for the PAPER preset.
 
-    Starts from `config` (env keys) and sets: holonomic point masses, curves of 400 points,
+    Starts from `config` (env keys) and sets: the paper's admission protocol (Algorithms 1 and
+    2, env `protocol="paper"`), holonomic point masses, curves of 400 points,
     200 Hz control with 4 substeps (the fastest rate at which every mode of the paper's
     linearised law decays with a margin of 1.2 in dt, docs/stability.md), and the desired speed the
     paper's omega = 5 points implies on the first (preferred) curve, K * 5 * h / b with
@@ -170,7 +172,8 @@ def paper_env_config(**config) -> dict:
     """
     from curve_env.env import CurveTrackingEnv
 
-    base = {"actuation": "holonomic", "curve_resolution": 400, "control_dt": 0.005, "substeps": 4}
+    base = {"protocol": "paper", "actuation": "holonomic", "curve_resolution": 400,
+            "control_dt": 0.005, "substeps": 4}
     cfg = {**base, **config}
     curve = CurveTrackingEnv(**{k: v for k, v in cfg.items() if k != "desired_speed"}).curves[0]
     speed = PAPER.K * PAPER.omega * (curve.length / len(curve.vertices)) / PAPER.b

@@ -181,13 +181,14 @@ class EnvConfig:
     MAX_CURVE_RESOLUTION]; 0 keeps the native one"""
     claim_tolerance: float = 0.05
     """how close to its target curve a robot must be to claim a place [m]"""
-    protocol: str = "paper"
-    """admission exchanges the message bus vouches for: 'paper' (Algorithms 1 and 2 as printed,
-    the default) or 'safe' (a ring token that grants only on an exact count -- a loop, or a
-    one-leg count that ends at the robot across the one gap the radio does not bridge --
-    `docs/admission.md`: never above N and no false refusal, by an argument under stated
-    assumptions, but not live enough to be the default: a curve fills from empty slowly and a
-    ring with two or more gaps out of reach is never counted); the reference policy follows it"""
+    protocol: str = "safe"
+    """admission exchanges the message bus vouches for: 'safe' (the default: a ring token that
+    grants only on an exact count -- a loop, or a one-leg count that ends at the robot across
+    the one gap the radio does not bridge -- `docs/admission.md`: never above N and no false
+    refusal without the referee, by an argument under stated assumptions; a curve fills from
+    empty 6-11 times slower than with 'paper', and a ring with two or more gaps out of reach is
+    never counted) or 'paper' (Algorithms 1 and 2 as printed: fast, but they over-grant without
+    the referee and can refuse a curve with room); the reference policy follows it"""
     referee: bool = True
     """the bus never lets a curve hold more than N robots (overrides counted); False: the protocol alone"""
     message_loss: float = 0.0

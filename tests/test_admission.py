@@ -299,25 +299,3 @@ def test_paper_protocol_over_grants_without_referee():
     for seed in range(3):
         episode(seed, "paper", t)
     assert t.episodes_over >= 1
-
-
-@pytest.mark.parametrize("scenario", ["two curves", "join and leave"])
-def test_referee_never_steps_in_with_the_safe_protocol(scenario):
-    """The claims' scenarios (`tests/test_claims.py`) with the referee on: the safe protocol
-    alone keeps every curve at N, so the referee overrides nothing (the default, 'paper', needs
-    the referee here: `benchmarks.admission`)."""
-    from tests.test_claims import TWO_CURVES as CLAIM_CURVES
-    from tests.test_claims import capacity, run
-
-    if scenario == "two curves":
-        m = run({"curves": CLAIM_CURVES, "n_robots": 12, "protocol": "safe"}, seconds=60.0, seed=1,
-                settle=30.0)
-    else:
-        n = capacity("circle") - 1
-        m = run({"curves": "circle", "n_robots": n, "protocol": "safe",
-                 "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]},
-                seconds=75.0, seed=5, settle=55.0)
-    print(f"\n[{scenario}] admitted={m['admitted']} refused={m['refused']} "
-          f"referee overrides={m['referee_overrides']}")
-    assert m["referee_overrides"] == 0
-    assert max(m["load_max"][i] - c for i, c in enumerate(m["capacities"])) <= 0

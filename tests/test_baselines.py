@@ -654,12 +654,13 @@ def test_slide_moves_against_the_ring_at_the_standoff():
 
 
 def test_preset_protocol_must_match_the_env():
-    env = CurveTrackingEnv(curves="circle", n_robots=2, protocol="safe")
+    env = CurveTrackingEnv(curves="circle", n_robots=2)  # the default: protocol "safe"
+    assert env.cfg.protocol == "safe"
     assert ReferencePolicy(env).preset.protocol == "safe"
     assert ReferencePolicy(env, "paper").preset.protocol == "safe"
     with pytest.raises(ValueError, match="protocol"):
         ReferencePolicy(env, get("epuck", protocol="paper"))
-    paper_env = CurveTrackingEnv(curves="circle", n_robots=2)  # the default
+    paper_env = CurveTrackingEnv(curves="circle", n_robots=2, protocol="paper")
     assert ReferencePolicy(paper_env, SHORT).preset.protocol == "short"
     assert ReferencePolicy(paper_env).preset.protocol == "short"  # EPUCK's paper_variant
     assert ReferencePolicy(paper_env, "paper").preset.protocol == "paper"

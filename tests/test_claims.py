@@ -27,12 +27,18 @@ from curve_env.metrics import EpisodeRecorder, compute
 
 SETTLE = 30.0
 """settling time [s]"""
+PAPER_PROTOCOL = {"protocol": "paper"}
+"""The paper's claims are measured with its own admission protocol, Algorithms 1 and 2 (env
+`protocol="paper"`; `paper_env_config` sets it too), which fills a curve from empty in seconds.
+The env's default, protocol 'safe', fills it 6-11 times slower (README, "Admission you can
+trust"): `test_the_default_protocol_needs_no_referee` runs it on every scenario here."""
 KINDS = ["circle", "ellipse", "rounded_rectangle", "warehouse_loop", "flower", "peanut"]
 """uniformly discretized built-ins of every kind (parametric, B-spline with a tight bend, implicit)"""
 
 
 def run(config: dict, seconds: float, seed: int, preset="epuck", settle: float = SETTLE) -> dict:
-    """Run one episode; returns the metrics plus per-attempt message counts and curve loads."""
+    """Run one episode; returns the metrics plus per-attempt message counts, curve loads and
+    the time [s] at which each curve first held N (None: never)."""
     env = CurveTrackingEnv(max_cycles=round(seconds / config.get("control_dt", 0.05)), **config)
     policy = ReferencePolicy(env, preset)
     recorder = EpisodeRecorder()
@@ -60,6 +66,9 @@ def run(config: dict, seconds: float, seed: int, preset="epuck", settle: float =
     m["attempts"] = attempts
     m["load_max"] = load_max.tolist()
     m["capacities"] = env.capacities.tolist()
+    dt = env.cfg.control_dt
+    m["full_at"] = [next(((i + 1) * dt for i, ld in enumerate(loads) if ld[c] >= cap), None)
+                    for c, cap in enumerate(env.capacities.tolist())]
     m["referee_rejected"] = env.message_counters.referee_rejected
     m["rows"] = recorder.rows()
     env.close()
@@ -124,11 +133,40 @@ def test_a_spacing_below_two_radii_is_refused(spacing):
     assert CurveTrackingEnv(curves=[square], spacing=0.07).capacities.tolist() == [42]
 
 
+def full_curve(curve: str) -> tuple:
+    """The full-curve run: (config, seconds, seed, preset, settle)."""
+    return {"curves": curve, "n_robots": capacity(curve), **PAPER_PROTOCOL}, 60.0, 7, "epuck", SETTLE
+
+
+def implicit_run(curve: str) -> tuple:
+    return ({"curves": curve, "n_robots": capacity(curve), **PAPER_PROTOCOL}, 60.0, 8,
+            get("epuck", law="implicit", name="epuck-implicit"), SETTLE)
+
+
+def holonomic_paper_run(curve: str, seed: int) -> tuple:
+    cfg = paper_env_config(curves=curve)
+    cfg["n_robots"] = capacity(curve, **cfg)
+    return cfg, 40.0, seed, "paper", 20.0
+
+
+def paper_peanut_run() -> tuple:
+    cfg = paper_env_config(curves="peanut")
+    cfg["n_robots"] = capacity("peanut", **cfg)
+    return cfg, 40.0, 11, get("paper", law="implicit"), 20.0
+
+
+def join_leave_run() -> tuple:
+    cfg = {"curves": "circle", "n_robots": capacity("circle") - 1, **PAPER_PROTOCOL,
+           "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]}
+    return cfg, 75.0, 5, "epuck", 55.0
+
+
 @pytest.mark.parametrize("curve", KINDS)
 def test_tracking_spacing_full_curve(curve):
     """Propositions 1 and 2 and spacing with the curve at capacity (n = N), e-puck, unicycle."""
-    n = capacity(curve)
-    m = run({"curves": curve, "n_robots": n}, seconds=60.0, seed=7)
+    cfg, seconds, seed, preset, settle = full_curve(curve)
+    n = cfg["n_robots"]
+    m = run(cfg, seconds, seed, preset, settle)
     report(f"{curve} n={n}", m)
     assert m["admitted"][curve] == n
     check_tracking(m)
@@ -139,9 +177,9 @@ def test_tracking_spacing_full_curve(curve):
 def test_implicit_law(curve):
     """The implicit-curve law (eqs. 2-6) with f the signed distance (the e-puck preset's
     `implicit_field`) on the implicit curve and on the non-convex loop, n = N."""
-    n = capacity(curve)
-    m = run({"curves": curve, "n_robots": n}, seconds=60.0, seed=8,
-            preset=get("epuck", law="implicit", name="epuck-implicit"))
+    cfg, seconds, seed, preset, settle = implicit_run(curve)
+    n = cfg["n_robots"]
+    m = run(cfg, seconds, seed, preset, settle)
     report(f"implicit law {curve} n={n}", m)
     assert m["admitted"][curve] == n
     check_tracking(m)
@@ -170,6 +208,13 @@ def bend_offset(env, speed: float, K: float, field: str) -> float:
     return float(np.mean(speed**2 * kappa / (2.0 * K * grad2)))
 
 
+def warped_run(field: str) -> tuple:
+    cfg = paper_env_config(curves=WARPED)
+    cfg["n_robots"] = capacity(WARPED, **cfg)
+    preset = get("paper", law="implicit", implicit_field=field, name=f"paper-{field}")
+    return cfg, 40.0, 11, preset, 20.0
+
+
 def test_paper_law_as_printed_on_a_field_of_varying_slope():
     """The implicit law with the curve's own f (eqs. 2-6 as printed), paper preset, holonomic,
     at the paper rate, n = N, on a curve whose |grad f| varies 10-fold; and the same with the
@@ -177,17 +222,15 @@ def test_paper_law_as_printed_on_a_field_of_varying_slope():
     v^2 kappa / (2 K |grad f|^2) outside the bend, 6 mm where |grad f| = 0.34 (stiffness 23 /s^2)
     against 0.7 mm for the signed distance (|grad f| = 1). The measured mean distance matches
     that offset within 25 % for both fields."""
-    cfg = paper_env_config(curves=WARPED)
-    env = CurveTrackingEnv(**cfg)
+    env = CurveTrackingEnv(**paper_env_config(curves=WARPED))
     _, g = env.fields[0].evaluate(env.curves[0].vertices)
     slope = np.hypot(g[:, 0], g[:, 1])
     assert slope.max() / slope.min() >= 10.0
-    n = int(env.capacities[0])
-    cfg["n_robots"] = n
     measured = {}
     for field in ("f", "signed_distance"):
-        preset = get("paper", law="implicit", implicit_field=field, name=f"paper-{field}")
-        m = run(cfg, seconds=40.0, seed=11, preset=preset, settle=20.0)
+        cfg, seconds, seed, preset, settle = warped_run(field)
+        n = cfg["n_robots"]
+        m = run(cfg, seconds, seed, preset, settle)
         report(f"paper law, {field}, warped circle n={n}", m)
         predicted = bend_offset(env, cfg["desired_speed"], PAPER.K, field)
         print(f"  predicted mean offset {1e3 * predicted:.2f} mm")
@@ -207,16 +250,20 @@ def test_paper_law_as_printed_on_the_peanut():
     """The implicit law with the peanut's own f (a Cassini oval, |grad f| from 0.23 at the
     waist to 1.06), paper preset, holonomic, n = N: on the curve within 15 mm (the waist's
     stiffness 2 K |grad f|^2 is 11 /s^2), at the desired speed, spaced, without contacts."""
-    cfg = paper_env_config(curves="peanut")
-    n = capacity("peanut", **cfg)
-    cfg["n_robots"] = n
-    m = run(cfg, seconds=40.0, seed=11, preset=get("paper", law="implicit"), settle=20.0)
+    cfg, seconds, seed, preset, settle = paper_peanut_run()
+    n = cfg["n_robots"]
+    m = run(cfg, seconds, seed, preset, settle)
     report(f"paper law, f, peanut n={n}", m)
     assert m["admitted"]["peanut"] == n
     assert m["curve_distance_max"] < 0.015 and m["curve_distance_mean"] < 0.005
     assert m["speed_error"] < 0.10 and m["speed_cv"] < 0.10
     assert m["spacing_min_ratio"] >= 0.9 and m["contacts"] == 0
     check_messages(m)
+
+
+def station_run() -> tuple:
+    cfg = {"curves": "station_loop", "n_robots": 4, "desired_speed": 0.06, **PAPER_PROTOCOL}
+    return cfg, 60.0, 3, "epuck", SETTLE
 
 
 def test_speed_profile_station_loop():
@@ -226,9 +273,13 @@ def test_speed_profile_station_loop():
     e-puck's 0.129 m/s. Few robots (4 of N = 18): constant spacing and a varying speed cannot
     both hold (gaps shrink where robots slow), and the claim is about speed.
     """
-    m = run({"curves": "station_loop", "n_robots": 4, "desired_speed": 0.06}, seconds=60.0, seed=3)
+    m = run(*station_run())
     report("station_loop profile n=4", m)
     check_tracking(m, profile=True)
+
+
+HOLONOMIC_RUNS = (("circle", 11), ("warehouse_loop", 12))
+"""the holonomic paper preset's curves and seeds"""
 
 
 def test_holonomic_paper_preset():
@@ -241,12 +292,10 @@ def test_holonomic_paper_preset():
     1.07 at 50 Hz (8 substeps); at 200 Hz every mode of the linearised law decays
     (docs/stability.md); the paper integrates its law in continuous time.
     """
-    for curve, seed in (("circle", 11), ("warehouse_loop", 12)):
-        cfg = paper_env_config(curves=curve)
-        n = capacity(curve, **cfg)
-        speed = cfg["desired_speed"]
-        cfg["n_robots"] = n
-        m = run(cfg, seconds=40.0, seed=seed, preset="paper", settle=20.0)
+    for curve, seed in HOLONOMIC_RUNS:
+        cfg, seconds, seed, preset, settle = holonomic_paper_run(curve, seed)
+        n, speed = cfg["n_robots"], cfg["desired_speed"]
+        m = run(cfg, seconds, seed, preset, settle)
         report(f"holonomic paper {curve} n={n} v={speed:.3f} m/s", m)
         assert m["admitted"][curve] == n
         check_tracking(m)
@@ -258,10 +307,9 @@ def test_join_and_leave():
 
     The joiner is admitted through the ring and settles (within 10 mm from 15 s after its
     admission); all robots keep tracking with the same guarantees from 55 s on."""
-    n = capacity("circle") - 1
-    cfg = {"curves": "circle", "n_robots": n,
-           "schedule": [{"t": 30, "add": 1}, {"t": 40, "remove": 1}]}
-    m = run(cfg, seconds=75.0, seed=5, settle=55.0)
+    cfg, seconds, seed, preset, settle = join_leave_run()
+    n = cfg["n_robots"]
+    m = run(cfg, seconds, seed, preset, settle)
     rows = m["rows"]
     t = rows.time[rows.step]
     mine = rows.slots == n  # the joiner is robot_<n>
@@ -289,10 +337,14 @@ TWO_CURVES = [
 """two disjoint circles with capacities N1 = 5 and N2 = 4"""
 
 
+def two_curves_run() -> tuple:
+    return {"curves": TWO_CURVES, "n_robots": 12, **PAPER_PROTOCOL}, 60.0, 1, "epuck", 30.0
+
+
 def test_admission_two_curves():
     """12 robots, capacities 5 and 4: exactly 5 on the preferred curve, 4 on the other, 3 refused;
     never more than N on a curve; every admission within 2n messages."""
-    m = run({"curves": TWO_CURVES, "n_robots": 12}, seconds=60.0, seed=1, settle=30.0)
+    m = run(*two_curves_run())
     report("admission 12 robots, N=(5, 4)", m)
     counts = list(m["admitted"].values())
     assert m["capacities"] == [5, 4]
@@ -301,6 +353,42 @@ def test_admission_two_curves():
     assert m["load_max"] == [5, 4]
     check_messages(m)
     check_tracking(m)
+
+
+DEFAULT_PROTOCOL_RUNS = {
+    **{curve: (lambda c=curve: full_curve(c)) for curve in KINDS},
+    **{f"implicit law {curve}": (lambda c=curve: implicit_run(c)) for curve in ("peanut", "warehouse_loop")},
+    **{f"paper law {field}, warped circle": (lambda f=field: warped_run(f))
+       for field in ("f", "signed_distance")},
+    "paper law f, peanut": paper_peanut_run,
+    "station_loop profile": station_run,
+    **{f"holonomic paper {curve}": (lambda c=curve, s=seed: holonomic_paper_run(c, s))
+       for curve, seed in HOLONOMIC_RUNS},
+    "join and leave": join_leave_run,
+    "two curves": two_curves_run,
+}
+"""every run above, by the claims table's row names"""
+
+
+@pytest.mark.parametrize("name", list(DEFAULT_PROTOCOL_RUNS))
+def test_the_default_protocol_needs_no_referee(name):
+    """Each run above with the env's default protocol ('safe') instead of the paper's, referee
+    on (the default): the referee never has to turn a grant into a refusal -- the protocol alone
+    keeps every curve at N (issue 14) -- and every admission takes at most 2n messages. The
+    claims' thresholds are checked with the paper's protocol (`PAPER_PROTOCOL`): the safe one
+    fills a curve later than these runs' settling times; printed here are the robots admitted
+    and when each curve first held N."""
+    cfg, seconds, seed, preset, settle = DEFAULT_PROTOCOL_RUNS[name]()
+    cfg = {key: value for key, value in cfg.items() if key != "protocol"}
+    assert CurveTrackingEnv(**cfg).cfg.protocol == "safe"
+    m = run(cfg, seconds, seed, preset, settle)
+    full = ", ".join("-" if t is None else f"{t:.1f} s" for t in m["full_at"])
+    print(f"\n[default protocol, {name}] admitted={m['admitted']} N={m['capacities']} "
+          f"not admitted={m['refused']} refusals={m['refusals']} full at {full} "
+          f"referee overrides={m['referee_rejected']}")
+    assert m["referee_rejected"] == 0
+    assert sum(m["admitted"].values()) > 0
+    check_messages(m)
 
 
 CLEAR_TIME = 5.0

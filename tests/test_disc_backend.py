@@ -229,19 +229,26 @@ def test_turning_into_a_wall_is_the_known_exception():
         env.close()
 
 
-def test_reference_admission_outcomes_equal_on_both_backends():
+@pytest.mark.parametrize("protocol", ["paper", "safe"])
+def test_reference_admission_outcomes_equal_on_both_backends(protocol):
     """Two curves (N = 5 and 4), 10 robots, 2 join at 20 s and one leaves at 35 s: the reference
-    controller admits the same robots per curve and leaves the same number refused."""
+    controller admits the same robots per curve on both backends and leaves the same number
+    refused, with the paper's protocol (5 + 4, 2 refused) and with the default, 'safe' (which
+    fills the curves more slowly: 4 + 4 at 50 s), the referee never overriding it."""
     results = []
     for physics in ("pymunk", "disc"):
-        cfg = {"curves": TWO_CURVES, "n_robots": 10, "physics": physics,
+        cfg = {"curves": TWO_CURVES, "n_robots": 10, "physics": physics, "protocol": protocol,
                "schedule": [{"t": 20, "add": 2}, {"t": 35, "remove": 1}]}
         m = run(cfg, seconds=50.0, seed=1, settle=30.0)
-        results.append((m["admitted"], m["refused"], m["refusals"], list(m["load_max"])))
+        results.append((m["admitted"], m["refused"], m["refusals"], list(m["load_max"]),
+                        m["referee_rejected"]))
     assert results[0] == results[1]
-    admitted, refused, _, load_max = results[0]
-    assert list(admitted.values()) == [5, 4] and load_max == [5, 4]
-    assert refused == 2
+    admitted, refused, _, load_max, overrides = results[0]
+    if protocol == "paper":
+        assert list(admitted.values()) == [5, 4] and load_max == [5, 4]
+        assert refused == 2
+    else:
+        assert overrides == 0 and load_max[1] == 4 and sum(admitted.values()) >= 8
 
 
 @pytest.mark.parametrize("actuation", ["unicycle", "holonomic"])

@@ -3,6 +3,7 @@
     python -m benchmarks.batched_env                  # 1,024 arenas x 10 robots
     python -m benchmarks.batched_env --arenas 64 --steps 100
     python -m benchmarks.batched_env --physics disc
+    python -m benchmarks.batched_env --protocol paper    # the admission run's protocol
 
 Two runs on one core (numba, BLAS and OpenMP threads 1; torch is not imported):
 
@@ -34,6 +35,7 @@ import numpy as np
 
 import curve_env
 from baselines import ReferencePolicy
+from curve_env.config import PROTOCOLS, EnvConfig
 from curve_env.spaces import MOTION, ActionCodec, MsgType
 
 ROBOTS = 10
@@ -131,13 +133,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--warmup", type=int, default=20, help="untimed steps first")
     parser.add_argument("--physics", choices=("pymunk", "disc"), default="pymunk",
                         help="the arenas' physics backend (config key physics)")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default=EnvConfig().protocol,
+                        help="the admission protocol of the admission run (config key protocol; "
+                             "default: the env's)")
     args = parser.parse_args(argv)
     print(f"{args.arenas} arenas x {ROBOTS} robots, circle, one thread; {args.steps} timed steps "
           f"after {args.warmup}")
-    print(f"physics: {args.physics}")
+    print(f"physics: {args.physics}, protocol: {args.protocol}")
     _show("admission + joins/leaves, ReferencePolicy",
-          run({**ADMISSION, "physics": args.physics}, args.arenas, args.steps, args.warmup,
-              policy=True))
+          run({**ADMISSION, "physics": args.physics, "protocol": args.protocol}, args.arenas,
+              args.steps, args.warmup, policy=True))
     _show("motion only, random motion actions",
           run({**MOTION_ONLY, "physics": args.physics}, args.arenas, args.steps, args.warmup,
               policy=False))

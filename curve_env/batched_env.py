@@ -145,6 +145,8 @@ class BatchedCurveEnv:
         self._pipe: Pipeline | None = None
         self._rngs: list[np.random.Generator | None] = [None] * B
         self._runs = [ScheduleRun(self._plan) for _ in range(B)]
+        self._joining: dict[int, tuple[NDArray[np.int64], NDArray, NDArray]] = {}
+        """arena -> (slots, positions [m], headings [rad]) of robots placed, not yet added"""
         self._due = np.zeros(B, dtype=np.int64)
         """(B,) the control step of its episode before which an arena's schedule has nothing due"""
 
@@ -184,6 +186,7 @@ class BatchedCurveEnv:
         self.alive[:] = False
         for b in range(B):
             self._start(b)
+        self._add_joining()
         out = self._pipe.observe(self._physics.live(), self.clock, None)
         obs = self._per_slot(out.rows, out.obs, np.float32)
         infos = self._infos(out)
@@ -209,10 +212,12 @@ class BatchedCurveEnv:
         obs = self._per_slot(out.rows, out.obs, np.float32, owned=True)
         reward = self._per_slot(out.rows, out.reward, np.float64)
         term = np.zeros(B * S, dtype=bool)
-        for b, gone in leavers:
-            self._physics.remove(b, gone)
-            self._pipe.bus.leave(b * S + gone)
-            term[b * S + gone] = True
+        if leavers:
+            arenas = np.repeat([b for b, _ in leavers], [gone.size for _, gone in leavers])
+            slots = np.concatenate([gone for _, gone in leavers])
+            self._physics.remove_many(arenas, slots)
+            self._pipe.bus.leave(arenas * S + slots)  # arena-major: the order of one by one
+            term[arenas * S + slots] = True
         infos = self._infos(out)
         self.alive.reshape(-1)[:] = False
         self.alive.reshape(-1)[out.rows] = True
@@ -256,11 +261,12 @@ class BatchedCurveEnv:
         for b in np.flatnonzero(self.cycles >= self._due).tolist():
             run, cycle = self._runs[b], int(self.cycles[b])
             if run.pending(cycle):
-                gone = run.apply(cycle, self._rngs[b], lambda b=b: self._physics.slots(b),
+                gone = run.apply(cycle, self._rngs[b], lambda b=b: self._slots(b),
                                  lambda slots, b=b: self._place(b, slots))
                 if gone.size:
                     leavers.append((b, gone))
             self._due[b] = self._next_due(b)
+        self._add_joining()
         return leavers
 
     def _next_due(self, b: int) -> int:
@@ -278,7 +284,7 @@ class BatchedCurveEnv:
         self._physics.restart(b)
         self._runs[b] = ScheduleRun(self._plan)
         self.cycles[b] = 0
-        poses = self.task.spawn(self._rngs[b], self._physics.positions(b), n)
+        poses = self.task.spawn(self._rngs[b], self._positions(b), n)
         if len(poses) < n:
             raise ValueError(f"could not place n_robots={n} robots clear of each other in "
                              f"arena {b} (seed {int(self.arena_seeds[b])})")
@@ -287,19 +293,56 @@ class BatchedCurveEnv:
         self._due[b] = self._next_due(b)
 
     def _admit(self, b: int, slots: NDArray[np.int64], positions: NDArray) -> None:
-        """Put robots into arena b's empty `slots` (k,) at `positions` (k, 2) [m]."""
+        """Put robots into arena b's empty `slots` (k,) at `positions` (k, 2) [m]: their
+        headings drawn now, the robots kept in `_joining` until `_add_joining` adds those of
+        every arena at once."""
         k = slots.size
         if k == 0:
             return
         headings = self.task.headings(self._rngs[b], k)
-        add_robots(partial(self._physics.add, b), slots, positions, headings)
-        self._pipe.joined(b * self.n_slots + slots)
-        self.alive[b, slots] = True
+        if b in self._joining:  # one entry per arena (`_slots`, `_positions` add it first)
+            self._add_joining()
+        self._joining[b] = (slots, positions, headings)
+
+    def _add_joining(self) -> None:
+        """Add the robots `_admit` kept, of every arena in one call where the physics can
+        (else, or where a check fails, arena by arena as `add_robots`: the same errors)."""
+        if not self._joining:
+            return
+        joining, self._joining = self._joining, {}
+        order = sorted(joining)
+        slots = [joining[b][0] for b in order]
+        arenas = np.repeat(np.asarray(order, dtype=np.int64), [s.size for s in slots])
+        slots = np.concatenate(slots).astype(np.int64)
+        try:
+            positions = np.concatenate([joining[b][1] for b in order]).astype(np.float64)
+            headings = np.concatenate([joining[b][2] for b in order]).astype(np.float64)
+            added = self._physics.add_many(arenas, slots, positions, headings)
+        except ValueError:  # shapes that do not concatenate: `add` names the problem
+            added = False
+        if not added:
+            for b in order:
+                add_robots(partial(self._physics.add, b), *joining[b])
+        rows = arenas * self.n_slots + slots
+        self._pipe.joined(rows)
+        self.alive.reshape(-1)[rows] = True
+
+    def _slots(self, b: int) -> NDArray[np.int64]:
+        """(n,) arena b's occupied slots, robots kept in `_joining` included (ascending)."""
+        if b in self._joining:
+            self._add_joining()
+        return self._physics.slots(b)
+
+    def _positions(self, b: int) -> NDArray[np.float64]:
+        """(n, 2) [m] arena b's robots' positions, robots kept in `_joining` included."""
+        if b in self._joining:
+            self._add_joining()
+        return self._physics.positions(b)
 
     def _place(self, b: int, slots: NDArray[np.int64]) -> int:
         """Admit the first of `slots` (arena b's scheduled joiners) as far as clear poses are
         found; returns how many."""
-        poses = self.task.spawn(self._rngs[b], self._physics.positions(b), slots.size)
+        poses = self.task.spawn(self._rngs[b], self._positions(b), slots.size)
         if len(poses):
             self._admit(b, slots[:len(poses)], poses)
         return len(poses)
@@ -312,6 +355,7 @@ class BatchedCurveEnv:
         self.alive[arenas] = False
         for b in arenas.tolist():
             self._start(b)
+        self._add_joining()
         out = self._pipe.observe(self._physics.live(arenas), self.clock, None)
         S = self.n_slots
         rows = (arenas[:, None] * S + np.arange(S)).reshape(-1)

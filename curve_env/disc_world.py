@@ -50,6 +50,8 @@ from curve_env.physics import (
     check_slots,
     check_world_args,
     holonomic_dv,
+    overlapping,
+    pose_faults,
     world_state,
 )
 from curve_env.pipeline import Measured
@@ -154,10 +156,61 @@ class DiscStack:
         self._occupied[rows] = True
         self._rows = None
 
+    def add_many(self, arenas: NDArray[np.int64], slots: NDArray[np.int64],
+                 positions: NDArray[np.float64], headings: NDArray[np.float64]) -> bool:
+        """`add` of robots into several arenas at once, bitwise `add` per arena: robot i into
+        arena arenas[i]'s empty slot slots[i] at positions[i] (k, 2) [m], headings[i] (k,)
+        [rad] (int64, float64 arrays). Returns False, adding nothing, where some check of
+        `add` would fail (the caller then adds arena by arena, for `add`'s error)."""
+        rows = arenas * self.n_slots + slots
+        if self._add_faults(arenas, slots, rows, positions, headings):
+            return False
+        self._rec[rows] = 0.0
+        self._rec[rows, 0], self._rec[rows, 1:3] = headings, positions
+        self._drive[rows] = 0.0  # the warm start of a new robot's drive
+        self._occupied[rows] = True
+        self._rows = None
+        return True
+
+    def _add_faults(self, arenas: NDArray[np.int64], slots: NDArray[np.int64],
+                    rows: NDArray[np.int64], positions: NDArray[np.float64],
+                    headings: NDArray[np.float64]) -> bool:
+        """Whether `add_many(arenas, slots, positions, headings)` (global `rows`) breaks a
+        check of `add`: a slot out of range, twice or occupied, a pose not finite or not
+        inside, or a robot overlapping a live or new robot of its arena."""
+        S, k = self.n_slots, rows.size
+        if k == 0:
+            return False
+        if (positions.shape != (k, 2) or headings.shape != (k,) or slots.min() < 0
+                or slots.max() >= S or np.unique(rows).size != k or self._occupied[rows].any()):
+            return True
+        if pose_faults(positions, headings, self.robot.radius, self.arena).any():
+            return True
+        peers = arenas[:, None] * S + np.arange(S)  # (k, S) every slot of each robot's arena
+        new_at = np.full(self._occupied.size, -1, dtype=np.int64)
+        new_at[rows] = np.arange(k)
+        new = new_at[peers]  # (k, S) the new robot in that slot, -1 none
+        others = np.where((new >= 0)[..., None], positions[new], self._rec[peers, 1:3])
+        valid = (self._occupied[peers] | (new >= 0)) & (peers != rows[:, None])
+        return bool(overlapping(positions, others, valid, self.robot.radius).any())
+
     def remove(self, b: int, slots: ArrayLike) -> None:
         """Take the robots in arena b's occupied `slots` (k,) out."""
         slots = check_slots(slots, self._occupied[self._arena_slots(b)], alive=True)
         self._empty(b * self.n_slots + slots)
+
+    def remove_many(self, arenas: NDArray[np.int64], slots: NDArray[np.int64]) -> None:
+        """`remove` of the robots in arena arenas[i]'s occupied slot slots[i] (int64 arrays,
+        an arena's slots in one run, arenas ascending); where a check of `remove` would fail
+        the arenas go through `remove` one by one (the first faulty one raises its error)."""
+        rows = arenas * self.n_slots + slots
+        if rows.size and (slots.min() < 0 or slots.max() >= self.n_slots
+                          or np.unique(rows).size != rows.size
+                          or not self._occupied[rows].all()):
+            for b in np.unique(arenas).tolist():
+                self.remove(b, slots[arenas == b])
+            return
+        self._empty(rows)
 
     # ------------------------------------------------------------------ stepping
 

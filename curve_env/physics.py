@@ -581,24 +581,41 @@ def check_new_robots(slots: NDArray[np.int64], positions: ArrayLike, headings: A
         raise ValueError(f"positions must have shape ({k}, 2), got {pos.shape}")
     if head.shape != (k,):
         raise ValueError(f"headings must have shape ({k},), got {head.shape}")
-    r = radius
-    for i, s in enumerate(slots):
-        if not (np.all(np.isfinite(pos[i])) and np.isfinite(head[i])):
-            raise ValueError(f"slot {int(s)}: non-finite pose {pos[i].tolist()}, {head[i]!r}")
-        x, y = pos[i]
-        if not (r <= x <= arena[0] - r and r <= y <= arena[1] - r):
-            raise ValueError(f"slot {int(s)}: robot at {pos[i].tolist()} not inside the arena")
+    faults = pose_faults(pos, head, radius, arena)
+    if faults.any():
+        i = int(np.flatnonzero(faults)[0])
+        if faults[i] == 1:
+            raise ValueError(f"slot {int(slots[i])}: non-finite pose {pos[i].tolist()}, {head[i]!r}")
+        raise ValueError(f"slot {int(slots[i])}: robot at {pos[i].tolist()} not inside the arena")
     if k:  # each new robot against every live robot and every other new one
         others = np.concatenate([live_positions, pos])
-        d = np.linalg.norm(pos[:, None, :] - others[None, :, :], axis=-1)
-        d[np.arange(k), others.shape[0] - k + np.arange(k)] = np.inf
-        hit = np.flatnonzero(np.any(d < 2.0 * r, axis=1))
+        valid = np.ones((k, others.shape[0]), dtype=bool)
+        valid[np.arange(k), others.shape[0] - k + np.arange(k)] = False  # not itself
+        hit = np.flatnonzero(overlapping(pos, others[None, :, :], valid, radius))
         if hit.size:
             j = int(hit[-1])
             raise ValueError(
                 f"slot {int(slots[j])}: robot at {pos[j].tolist()} overlaps another robot"
             )
     return pos, head
+
+
+def pose_faults(positions: NDArray[np.float64], headings: NDArray[np.float64], radius: float,
+                arena: tuple[float, float]) -> NDArray[np.int8]:
+    """(k,) what is wrong with each pose to add, `positions` (k, 2) [m], `headings` (k,) [rad]:
+    0 nothing, 1 not finite, 2 a robot of `radius` [m] not fully inside the arena (W, H) [m]."""
+    finite = np.isfinite(positions).all(axis=1) & np.isfinite(headings)
+    x, y = positions[:, 0], positions[:, 1]
+    inside = (radius <= x) & (x <= arena[0] - radius) & (radius <= y) & (y <= arena[1] - radius)
+    return np.where(finite, np.where(inside, 0, 2), 1).astype(np.int8)
+
+
+def overlapping(positions: NDArray[np.float64], others: NDArray[np.float64],
+                valid: NDArray[np.bool_], radius: float) -> NDArray[np.bool_]:
+    """(k,) whether each robot at `positions` (k, 2) [m] overlaps (centres closer than 2
+    `radius` [m]) one of the robots at `others` (k or 1, m, 2) [m] where `valid` (k, m)."""
+    d = np.linalg.norm(positions[:, None, :] - others, axis=-1)
+    return np.any((d < 2.0 * radius) & valid, axis=1)
 
 
 def check_commands(commands: ArrayLike, n_slots: int, live_slots: NDArray[np.int64]

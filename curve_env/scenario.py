@@ -21,6 +21,9 @@ with new reward terms registered by `curve_env.rewards.term` and weighed by name
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -69,21 +72,13 @@ class CurveTask:
         if not (lo[0] < hi[0] and lo[1] < hi[1]):
             raise ValueError(f"spawn region {region!r} m leaves no room for a robot in the arena")
         min_d = 2 * r + SPAWN_CLEARANCE
+        placed = np.ascontiguousarray(placed, dtype=np.float64).reshape(-1, 2)
         new = np.empty((k, 2))
         m = 0
         for _ in range(SPAWN_ROUNDS + 2 * k):
-            cand = rng.uniform(lo, hi, size=(64, 2))
-            clear = np.ones(len(cand), dtype=bool)
-            if placed.size:
-                d = np.hypot(cand[:, None, 0] - placed[None, :, 0],
-                             cand[:, None, 1] - placed[None, :, 1])
-                clear = d.min(axis=1) >= min_d
-            for p in cand[clear]:
-                if m == 0 or np.min(np.hypot(*(new[:m] - p).T)) >= min_d:
-                    new[m] = p
-                    m += 1
-                    if m == k:
-                        return new
+            m = _take_clear(rng.uniform(lo, hi, size=(64, 2)), placed, new, m, min_d)
+            if m == k:
+                return new
         return new[:m]
 
     def headings(self, rng: np.random.Generator, k: int) -> NDArray[np.float64]:
@@ -108,3 +103,30 @@ class CurveTask:
     def reward_terms(self) -> tuple[str, ...]:
         """The terms this task weighs and the env reports as `reward_<term>`."""
         return tuple(self.cfg.reward)
+
+
+@numba.njit(cache=True)
+def _take_clear(cand, placed, new, m, min_d):  # pragma: no cover
+    """Append to `new[:m]` (k, 2) [m], in order, each candidate of `cand` (c, 2) [m] at least
+    `min_d` [m] from every robot at `placed` (p, 2) [m] and from the ones taken before, until
+    `new` is full; returns how many `new` holds. Distances are libm's hypot, as np.hypot."""
+    k = new.shape[0]
+    for c in range(cand.shape[0]):
+        x, y = cand[c, 0], cand[c, 1]
+        if placed.shape[0]:
+            nearest = math.inf
+            for j in range(placed.shape[0]):
+                nearest = min(nearest, math.hypot(x - placed[j, 0], y - placed[j, 1]))
+            if not nearest >= min_d:
+                continue
+        if m:
+            nearest = math.inf
+            for j in range(m):
+                nearest = min(nearest, math.hypot(new[j, 0] - x, new[j, 1] - y))
+            if not nearest >= min_d:
+                continue
+        new[m, 0], new[m, 1] = x, y
+        m += 1
+        if m == k:
+            break
+    return m

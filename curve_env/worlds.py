@@ -80,9 +80,21 @@ class WorldStack:
         [rad], at rest."""
         self.worlds[b].add(slots, positions, headings)
 
+    def add_many(self, arenas: NDArray[np.int64], slots: NDArray[np.int64],
+                 positions: NDArray, headings: NDArray) -> bool:
+        """No batched add (pymunk worlds take robots one arena at a time): returns False, so
+        the caller adds arena by arena (`DiscStack.add_many`'s contract)."""
+        return False
+
     def remove(self, b: int, slots: NDArray[np.int64]) -> None:
         """Take the robots of arena b's `slots` out."""
         self.worlds[b].remove(slots)
+
+    def remove_many(self, arenas: NDArray[np.int64], slots: NDArray[np.int64]) -> None:
+        """`remove` of arena arenas[i]'s slot slots[i] (an arena's slots in one run, arenas
+        ascending), arena by arena."""
+        for b in np.unique(arenas).tolist():
+            self.remove(b, slots[arenas == b])
 
     def step(self, commands: NDArray[np.float64]) -> None:
         """Step every arena one control period with `commands` (n, 2) (`robot.drive_commands`)

@@ -116,3 +116,47 @@ def test_add_robots_hands_over_chunks_in_order():
     assert [c[0].size for c in calls] == [ADD_CHUNK, ADD_CHUNK, 3]
     assert np.concatenate([c[0] for c in calls]).tolist() == slots.tolist()
     assert all(c[1] == (c[0].size, 2) and c[2] == (c[0].size,) for c in calls)
+
+
+def test_add_many_and_remove_many_are_add_and_remove_per_arena():
+    """`add_many` gives bitwise the records `add` gives arena by arena, and adds nothing (False)
+    where a check of `add` would fail (occupied, out of the arena, overlapping a live or a new
+    robot of its own arena, not one of another arena's); `remove_many` removes per arena and
+    lets `remove` raise for a faulty arena."""
+    rng = np.random.default_rng(3)
+    one, many = (DiscStack(P, n_arenas=3, n_slots=SLOTS, arena=ARENA) for _ in range(2))
+    for b in range(3):
+        one.add(b, np.arange(4), clear_poses(rng, np.zeros((0, 2)), 4), rng.uniform(-3, 3, 4))
+        many.add(b, np.arange(4), one.positions(b), one._rec[b * SLOTS:b * SLOTS + 4, 0])
+    arenas, slots, pos, head = [], [], [], []
+    for b in (0, 2):
+        p = clear_poses(rng, one.positions(b), 3)
+        h = rng.uniform(-3, 3, len(p))
+        one.add(b, np.arange(4, 4 + len(p)), p, h)
+        arenas += [b] * len(p)
+        slots += list(range(4, 4 + len(p)))
+        pos.append(p)
+        head.append(h)
+    arenas, slots = np.array(arenas), np.array(slots)
+    pos, head = np.concatenate(pos), np.concatenate(head)
+    assert many.add_many(arenas, slots, pos, head)
+    assert np.array_equal(many._rec, one._rec) and np.array_equal(many._occupied, one._occupied)
+    before = many._rec.copy(), many._occupied.copy()
+    free = np.array([10])
+    at = many.positions(1)[:1]  # arena 1's robot 0
+    far = np.array([[0.5 * ARENA[0], 0.5 * ARENA[1]]])
+    for b, s, p in [(0, np.array([0]), far),  # occupied
+                    (1, free, np.array([[0.0, 0.0]])),  # not inside
+                    (2, free, many.positions(2)[:1] + [0.5 * P.radius, 0.0])]:  # a live robot
+        assert not many.add_many(np.array([b]), s, p, np.zeros(1))
+    two = np.array([[0.3, 0.25], [0.3 + P.radius, 0.25]])  # two new robots overlapping
+    assert not many.add_many(np.array([1, 1]), np.array([10, 11]), two, np.zeros(2))
+    assert np.array_equal(many._rec, before[0]) and np.array_equal(many._occupied, before[1])
+    if np.all(np.linalg.norm(many.positions(0) - at, axis=1) >= 2 * P.radius):
+        # on arena 1's robot, clear in arena 0: another arena's robot is no obstacle
+        assert many.add_many(np.array([0]), free, at, np.zeros(1))
+    many.remove_many(np.array([0, 2, 2]), np.array([1, 0, 5]))
+    assert not many._occupied[[1, 2 * SLOTS, 2 * SLOTS + 5]].any()
+    with pytest.raises(ValueError, match="slot 0 is empty"):
+        many.remove_many(np.array([1, 2]), np.array([2, 0]))
+    assert not many._occupied[SLOTS + 2]  # arena 1, before the faulty one, was removed

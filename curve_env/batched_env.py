@@ -414,14 +414,17 @@ class BatchedCurveEnv:
 def _scatter_rows(values, rows, m):  # pragma: no cover
     """(m, k) zeros with row rows[i] = values[i] (values (n, k), rows (n,) ascending): one
     pass over the output instead of zeros and a scattered write."""
-    out = np.empty((m, values.shape[1]), dtype=values.dtype)
+    k = values.shape[1]
+    out = np.empty((m, k), dtype=values.dtype)
     i = 0
-    for r in range(m):
+    for r in range(m):  # element loops: a row slice per row costs more than its copy
         if i < rows.shape[0] and rows[i] == r:
-            out[r] = values[i]
+            for c in range(k):
+                out[r, c] = values[i, c]
             i += 1
         else:
-            out[r] = 0
+            for c in range(k):
+                out[r, c] = 0
     return out
 
 

@@ -53,28 +53,26 @@ def arenas_step(obs, alive, now, start_arena, start_row, off, icfg, fcfg, bins, 
     it changed: grow and call again from (b, row)), or row -2, a uid outside the memory."""
     n_arenas, n_slots, d = obs.shape
     no_uids = np.empty(0, dtype=np.int64)
+    slots = np.empty(n_slots, dtype=np.int64)
+    alive_obs = np.empty((n_slots, d), dtype=obs.dtype)
     for b in range(start_arena, n_arenas):
         n = 0
         for s in range(n_slots):
             if alive[b, s]:
+                slots[n] = s
+                for f in range(d):  # element copies: a row slice per row costs more
+                    alive_obs[n, f] = obs[b, s, f]
                 n += 1
         if n == 0:
             continue
-        slots = np.empty(n, dtype=np.int64)
-        rows = np.empty((n, d), dtype=obs.dtype)
-        k = 0
-        for s in range(n_slots):
-            if alive[b, s]:
-                slots[k] = s
-                rows[k] = obs[b, s]
-                k += 1
         row, actions = fastpath.policy_step(
-            rows, no_uids, now[b], start_row if b == start_arena else 0, off, icfg, fcfg, bins,
+            alive_obs[:n], no_uids, now[b], start_row if b == start_arena else 0, off, icfg, fcfg, bins,
             curve_info, preview_arc, capacity, ints[b], times[b], refused[b], outbox[b],
             passed[b], passed_t[b], offc[b], offc_t[b], res[b], mode[b, :n], target[b, :n],
             msg[b, :n])
         if row != -1:
             return b, row
         for i in range(n):
-            out[b, slots[i]] = actions[i]
+            for f in range(actions.shape[1]):
+                out[b, slots[i], f] = actions[i, f]
     return -1, -1

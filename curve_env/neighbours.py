@@ -153,16 +153,18 @@ def _ring_uid(target, u, admitted, lengths, uid):  # pragma: no cover
     ring_uid = np.empty((n, 2), dtype=np.int64)
     ring_gap = np.empty((n, 2))
     _ring_uid_into(target, u, admitted, lengths, uid, np.empty(n, dtype=np.int64),
-                   np.empty(n, dtype=np.int64), ring_uid, ring_gap)
+                   np.empty(n, dtype=np.int64), ring_uid, ring_gap, np.empty(n, dtype=np.int64),
+                   np.empty(n))
     return ring_uid, ring_gap
 
 
 @numba.njit(cache=True)
-def _ring_uid_into(target, u, admitted, lengths, uid, ahead, behind, ring_uid,
-                   ring_gap):  # pragma: no cover
-    """`_ring_uid` into `ring_uid`, `ring_gap` (n, 2), scratch `ahead`, `behind` (>= n,)."""
+def _ring_uid_into(target, u, admitted, lengths, uid, ahead, behind, ring_uid, ring_gap,
+                   order, ring_u):  # pragma: no cover
+    """`_ring_uid` into `ring_uid`, `ring_gap` (n, 2), scratch `ahead`, `behind`, `order`
+    (int64) and `ring_u` (float64), each (>= n,)."""
     n = target.shape[0]
-    _ring_into(target, u, admitted, lengths, ahead, behind, ring_gap)
+    _ring_into(target, u, admitted, lengths, ahead, behind, ring_gap, order, ring_u)
     for r in range(n):
         ring_uid[r, 0] = uid[ahead[r]] if ahead[r] >= 0 else -1
         ring_uid[r, 1] = uid[behind[r]] if behind[r] >= 0 else -1
@@ -174,47 +176,69 @@ def _ring(target, u, admitted, lengths):  # pragma: no cover
     ahead = np.empty(n, dtype=np.int64)
     behind = np.empty(n, dtype=np.int64)
     gaps = np.empty((n, 2))
-    _ring_into(target, u, admitted, lengths, ahead, behind, gaps)
+    _ring_into(target, u, admitted, lengths, ahead, behind, gaps, np.empty(n, dtype=np.int64),
+               np.empty(n))
     return ahead, behind, gaps[:, 0].copy(), gaps[:, 1].copy()
 
 
 @numba.njit(cache=True)
-def _ring_into(target, u, admitted, lengths, ahead, behind, gaps):  # pragma: no cover
+def _ring_into(target, u, admitted, lengths, ahead, behind, gaps, order,
+               ring_u):  # pragma: no cover
     """Per curve: its admitted robots sorted by u (stable), each robot with that target finds
     the members after and before its u (a member skips itself); gaps mod L. Rows (n,) into
-    `ahead`, `behind` (>= n,) and `gaps` (>= n, 2) (ahead, behind)."""
+    `ahead`, `behind` (>= n,) and `gaps` (>= n, 2) (ahead, behind); scratch `order` (int64)
+    and `ring_u` (float64) (>= n,): the members' rows and u in ring order."""
     n = target.shape[0]
     for r in range(n):
         ahead[r] = behind[r] = -1
         gaps[r, 0] = gaps[r, 1] = lengths[target[r]]
     for c in range(lengths.shape[0]):
-        m = 0
-        for r in range(n):
-            if target[r] == c and admitted[r]:
-                m += 1
+        m = _sorted_members(target, u, admitted, c, order, ring_u)
         if m == 0:
             continue
-        members = np.empty(m, dtype=np.int64)
-        k = 0
-        for r in range(n):
-            if target[r] == c and admitted[r]:
-                members[k] = r
-                k += 1
-        order = members[np.argsort(u[members], kind="mergesort")]
-        ring_u = u[order]
+        members_u = ring_u[:m]
         length = lengths[c]
         for r in range(n):
             if target[r] != c:
                 continue
             if admitted[r] and m == 1:
                 continue  # alone on its ring: no neighbours, gaps L
-            right = np.searchsorted(ring_u, u[r], side="right")
-            left = np.searchsorted(ring_u, u[r], side="left") if admitted[r] else right
+            right = np.searchsorted(members_u, u[r], side="right")
+            left = np.searchsorted(members_u, u[r], side="left") if admitted[r] else right
             a_row = order[right % m]
             b_row = order[(left - 1) % m]
             ahead[r], behind[r] = a_row, b_row
             gaps[r, 0] = (u[a_row] - u[r]) % length
             gaps[r, 1] = (u[r] - u[b_row]) % length
+
+
+_INSERTION_SORT = 32
+"""rings of at most this many members are sorted by insertion (no allocation), larger ones by
+numpy's stable argsort: both give the one stable order"""
+
+
+@numba.njit(cache=True)
+def _sorted_members(target, u, admitted, c, order, ring_u):  # pragma: no cover
+    """The rows of the robots admitted to curve c sorted by u, stably (numpy's order: NaN
+    last), into `order` and their u into `ring_u`; returns how many."""
+    m = 0
+    for r in range(target.shape[0]):
+        if target[r] == c and admitted[r]:
+            order[m], ring_u[m] = r, u[r]
+            m += 1
+    if m > _INSERTION_SORT:
+        rows = order[:m][np.argsort(ring_u[:m], kind="mergesort")]
+        for q in range(m):
+            order[q], ring_u[q] = rows[q], u[rows[q]]
+        return m
+    for i in range(1, m):
+        x, row = ring_u[i], order[i]
+        q = i
+        while q > 0 and (x < ring_u[q - 1] or (ring_u[q - 1] != ring_u[q - 1] and x == x)):
+            ring_u[q], order[q] = ring_u[q - 1], order[q - 1]
+            q -= 1
+        ring_u[q], order[q] = x, row
+    return m
 
 
 def nearest_grouped(positions: NDArray[np.float64], starts: NDArray[np.int64], k: int,
@@ -265,9 +289,11 @@ def _grouped_ring(target, u, admitted, lengths, uid, starts):  # pragma: no cove
     ring_gap = np.empty((n, 2))
     ahead = np.empty(n, dtype=np.int64)
     behind = np.empty(n, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    ring_u = np.empty(n)
     for g in range(starts.shape[0] - 1):
         a, b = starts[g], starts[g + 1]
         if b > a:
             _ring_uid_into(target[a:b], u[a:b], admitted[a:b], lengths, uid[a:b], ahead, behind,
-                           ring_uid[a:b], ring_gap[a:b])
+                           ring_uid[a:b], ring_gap[a:b], order, ring_u)
     return ring_uid, ring_gap

@@ -490,13 +490,17 @@ def _window_one(px, py, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
     best_s, best_t = 0, 0.0
     for _round in range(_WINDOW_ROUNDS):
         best_k, best_d2 = 0, 0.0
+        first = centre - _WINDOW
+        wraps = first < 0 or first + 2 * _WINDOW >= m  # else segments first .. first + 2 W
         for k in range(2 * _WINDOW + 1):
-            s = centre + k - _WINDOW
-            if s < 0:
-                s += m
-            elif s >= m:
-                s -= m
-            t, d2 = _segment_one(px, py, s, vx, vy, sx, sy, inv_len2)
+            s = first + k
+            if wraps:
+                if s < 0:
+                    s += m
+                elif s >= m:
+                    s -= m
+            # an unsigned index: 0 <= s < m, no negative-index wrap on each of its loads
+            t, d2 = _segment_one(px, py, np.uint64(s), vx, vy, sx, sy, inv_len2)
             if k == 0 or d2 < best_d2:
                 best_k, best_d2, best_s, best_t = k, d2, s, t
         centre = best_s

@@ -154,8 +154,9 @@ class Pipeline:
         """(n, C) each of global `rows` was refused by that curve (local indices)."""
         if self.n_arenas == 1:
             return self.bus.refused[rows]
+        refused = self.bus.refused
         cols = (rows // self.n_slots)[:, None] * self.n_curves + np.arange(self.n_curves)
-        return self.bus.refused[rows[:, None], cols]
+        return np.take(refused, rows[:, None] * refused.shape[1] + cols)  # flat: one gather
 
     # ------------------------------------------------------------------ phases
     def observe(self, m: Measured, cycle: int,

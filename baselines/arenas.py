@@ -66,8 +66,8 @@ def arenas_step(obs, alive, now, start_arena, start_row, off, icfg, fcfg, bins, 
         if n == 0:
             continue
         row, actions = fastpath.policy_step(
-            alive_obs[:n], no_uids, now[b], start_row if b == start_arena else 0, off, icfg, fcfg, bins,
-            curve_info, preview_arc, capacity, ints[b], times[b], refused[b], outbox[b],
+            alive_obs[:n], no_uids, now[b], start_row if b == start_arena else 0, off, icfg, fcfg,
+            bins, curve_info, preview_arc, capacity, ints[b], times[b], refused[b], outbox[b],
             passed[b], passed_t[b], offc[b], offc_t[b], res[b], mode[b, :n], target[b, :n],
             msg[b, :n])
         if row != -1:

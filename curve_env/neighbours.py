@@ -234,7 +234,8 @@ def _sorted_members(target, u, admitted, c, order, ring_u):  # pragma: no cover
     for i in range(1, m):
         x, row = ring_u[i], order[i]
         q = i
-        while q > 0 and (x < ring_u[q - 1] or (ring_u[q - 1] != ring_u[q - 1] and x == x)):
+        while q > 0 and (x < ring_u[q - 1]
+                         or (math.isnan(ring_u[q - 1]) and not math.isnan(x))):
             ring_u[q], order[q] = ring_u[q - 1], order[q - 1]
             q -= 1
         ring_u[q], order[q] = x, row

@@ -120,6 +120,19 @@ def info_keys(terms: tuple[str, ...], infos: str) -> tuple[str, ...]:
     return (*reward_keys, *TRACKING_INFO_KEYS, "left") if infos == "full" else (*reward_keys, "left")
 
 
+def info_builder(keys: tuple[str, ...]):
+    """A function of len(`keys`) values returning the info dict {keys[i]: value i}.
+
+    Its body is one dict display with `keys` as constants, which CPython builds presized in one
+    instruction: about half the time of `dict(zip(keys, values))` for the 16 keys of
+    `infos="full"`, and `map(builder, *columns)` needs no row tuples."""
+    args = ", ".join(f"v{i}" for i in range(len(keys)))
+    items = ", ".join(f"{k!r}: v{i}" for i, k in enumerate(keys))
+    scope: dict = {}
+    exec(f"def info_row({args}):\n    return {{{items}}}\n", scope)  # noqa: S102 (keys are str)
+    return scope["info_row"]
+
+
 def check_seed(seed) -> int | None:
     """`seed` as an int (or None); ValueError unless None or an integer >= 0."""
     if seed is None:
@@ -162,6 +175,11 @@ class StepRecord:
     links: NDArray[np.int64]  # (m, 3) sender row, receiver row, message type
 
 
+_ARENA0 = np.zeros(1, dtype=np.int64)
+"""the one arena's index, for `Measured.of` (read only)"""
+_ARENA0.flags.writeable = False
+
+
 class CurveTrackingEnv(ParallelEnv, EzPickle):
     """Robots tracking closed curves; see the module docstring for the specification."""
 
@@ -198,6 +216,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         """the reward terms this env weighs and reports (`reward_<term>` infos), in order"""
         self.info_keys = info_keys(self.reward_terms, cfg.infos)
         """every agent's info keys (the same each step)"""
+        self._info_row = info_builder(self.info_keys)
         self._plan = SchedulePlan.for_config(cfg)
         """the schedule as control steps and slots (`curve_env.schedule`)"""
         self.agents: list[str] = []
@@ -207,7 +226,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._ended = False
         self._renderer = None
         self._rng: np.random.Generator | None = None
-        self.record: StepRecord | None = None
+        self.record = None
 
     # ----------------------------------------------------------------- API
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
@@ -272,7 +291,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         self._world.step_live(drive_commands(dec.motion, self.cfg.robot, self.cfg.actuation))
         self._cycle += 1
         scheduled_leavers = self._apply_schedule()
-        prev = self.record  # the leavers' last step
+        prev = self.record if leavers else None  # the leavers' last step
         obs, rew, infos = self._observe((slots, dec))
         for s in leavers:
             name = self.possible_agents[s]
@@ -504,52 +523,63 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         `add_robots` (`only` = the joiners' slots) changes the stored state of no robot but the
         joiners (their target, last observation) and keeps the last step's `record`."""
         st = self._world.live()
-        out: Observed = self._pipe.observe(Measured.of(np.zeros(1, dtype=np.int64), [st]),
-                                           self._cycle, acted, only)
-        slots = st.slots
-        terms = dict(zip(self.reward_terms, out.terms))
-        rec = StepRecord(
-            time=self._cycle * self.cfg.control_dt, slots=slots, position=st.position,
+        out: Observed = self._pipe.observe(Measured.of(_ARENA0, [st]), self._cycle, acted, only)
+        if only is None:
+            self._record, self._record_of = None, (self._cycle, st, out)  # built when read
+            keep = slice(None)  # every row: views, no gathers
+        else:
+            keep = np.flatnonzero(np.isin(st.slots, only))
+        obs_d, rew_d, info_d = self._agent_dicts(keep, st.slots, out)
+        if self.cfg.obs_mode == "dict":
+            obs_d = {a: self.layout.as_dict(o) for a, o in obs_d.items()}
+        return obs_d, rew_d, info_d
+
+    @property
+    def record(self) -> StepRecord | None:
+        """The last step's `StepRecord` (None before the first reset); built when first read
+        after the step, from the arrays the step produced."""
+        if self._record is None and self._record_of is not None:
+            self._record = self._step_record(*self._record_of)
+        return self._record
+
+    @record.setter
+    def record(self, rec: StepRecord | None) -> None:
+        self._record, self._record_of = rec, None
+
+    def _step_record(self, cycle: int, st, out: Observed) -> StepRecord:
+        """The `StepRecord` of control step `cycle` from the world's live state `st` after it
+        and what the pipeline made of it (`out`)."""
+        return StepRecord(
+            time=cycle * self.cfg.control_dt, slots=st.slots, position=st.position,
             heading=st.heading, velocity=st.velocity, target=out.target, assigned=out.assigned,
             u=out.u, distance=out.distance, along_speed=out.along_speed,
             desired_speed=out.desired_speed, ring_gap=out.ring_gap, has_ring=out.has_ring,
             robot_contacts=st.robot_contacts, wall_contacts=st.wall_contacts,
-            reward=out.reward, terms=terms, links=out.links,
+            reward=out.reward, terms=dict(zip(self.reward_terms, out.terms)), links=out.links,
         )
-        if only is None:
-            self.record = rec
-            keep = slice(None)  # every row: views, no gathers
-        else:
-            keep = np.flatnonzero(np.isin(slots, only))
-        obs_d, rew_d, info_d = self._agent_dicts(keep, out.obs, rec, out.terms, out.sent)
-        if self.cfg.obs_mode == "dict":
-            obs_d = {a: self.layout.as_dict(o) for a, o in obs_d.items()}
-        return obs_d, rew_d, info_d
 
     def _obs_out(self, row: NDArray[np.float32]):
         """A stored (D,) observation row (normalised already) as the env returns it."""
         return self.layout.as_dict(row) if self.cfg.obs_mode == "dict" else row
 
-    def _agent_dicts(self, keep: NDArray[np.int64] | slice, obs: NDArray[np.float32], rec: StepRecord,
-                     terms: NDArray[np.float64], sent: NDArray[np.int64]):
-        """The observation, reward and info dicts of rows `keep` of the step in `rec`."""
-        names = [self.possible_agents[s] for s in rec.slots[keep].tolist()]
-        obs_d = dict(zip(names, obs[keep]))
-        rew_d = dict(zip(names, rec.reward[keep].tolist()))
+    def _agent_dicts(self, keep: NDArray[np.int64] | slice, slots: NDArray[np.int64],
+                     out: Observed):
+        """The observation, reward and info dicts of rows `keep` of a step's rows (robots in
+        `slots`, the pipeline's results `out`)."""
+        names = list(map(self.possible_agents.__getitem__, slots[keep].tolist()))
+        obs_d = dict(zip(names, out.obs[keep]))
+        rew_d = dict(zip(names, out.reward[keep].tolist()))
         mode = self.cfg.infos
         if mode == "none":
-            info_d = {a: {} for a in names}
-        else:
-            cols = terms[:, keep].tolist()
-            if mode == "full":
-                cols += [rec.u[keep].tolist(), rec.distance[keep].tolist(),
-                         rec.along_speed[keep].tolist(), rec.target[keep].tolist(),
-                         rec.assigned[keep].tolist(), rec.robot_contacts[keep].tolist(),
-                         rec.wall_contacts[keep].tolist(), sent[keep].tolist()]
-            cols.append(repeat(False))  # left: only a departure row has it True
-            keys = self.info_keys
-            info_d = {a: dict(zip(keys, row)) for a, row in zip(names, zip(*cols))}
-        return obs_d, rew_d, info_d
+            return obs_d, rew_d, {a: {} for a in names}
+        cols = out.terms[:, keep].tolist()
+        if mode == "full":
+            cols += [out.u[keep].tolist(), out.distance[keep].tolist(),
+                     out.along_speed[keep].tolist(), out.target[keep].tolist(),
+                     out.assigned[keep].tolist(), out.robot_contacts[keep].tolist(),
+                     out.wall_contacts[keep].tolist(), out.sent[keep].tolist()]
+        cols.append(repeat(False))  # left: only a departure row has it True
+        return obs_d, rew_d, dict(zip(names, map(self._info_row, *cols)))
 
     def _departure_info(self, slot: int, prev: StepRecord) -> dict:
         """The info of a robot taken out by `remove_robots` in the step it did not act in."""

@@ -95,7 +95,7 @@ from curve_env.pipeline import Measured, Observed, Pipeline
 from curve_env.robot import drive_commands
 from curve_env.scenario import CurveTask
 from curve_env.schedule import NO_SLOTS, SchedulePlan, ScheduleRun
-from curve_env.spaces import ACTION_DIM, ActionCodec, Message, action_space
+from curve_env.spaces import ACTION_DIM, ActionCodec, DecodedActions, Message, action_space
 from curve_env.worlds import add_robots, make_world
 
 STATE_FIELDS = 8
@@ -279,7 +279,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         pending = self._pending_leave
         acting = ([a for a in self.agents if self._slot_of[a] not in pending] if pending
                   else list(self.agents))
-        act = self._action_array(actions, acting)
+        dec = self._action_array(actions, acting)
         leavers = list(self._pending_leave)
         self._pending_leave = []
         if leavers:
@@ -287,7 +287,6 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             self._bus.leave(np.asarray(leavers, dtype=np.int64))
         # the acting robots' slots, ascending: the world's slots, without asking the world
         slots = np.fromiter(map(self._slot_of.__getitem__, acting), np.int64, len(acting))
-        dec = self.codec.decode(act)
         self._world.step_live(drive_commands(dec.motion, self.cfg.robot, self.cfg.actuation))
         self._cycle += 1
         scheduled_leavers = self._apply_schedule()
@@ -453,7 +452,9 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             self._world = None
 
     # ------------------------------------------------------------ internals
-    def _action_array(self, actions: dict, acting: list[str]) -> NDArray[np.float64]:
+    def _action_array(self, actions: dict, acting: list[str]) -> DecodedActions:
+        """The decoded actions of the agents `acting`, in order, from `actions` (agent ->
+        action); ValueError naming the first stray, missing, malformed or non-finite one."""
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         stray = actions.keys() - set(self.agents)  # a set operation, no per-agent loop
@@ -463,12 +464,20 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                 name = next(a for a in actions if a in bad)  # the first one, in the dict's order
                 kind = "unknown" if name not in self._slot_of else "not alive"
                 raise ValueError(f"action for {kind} agent {name!r}")
-        try:  # fast path: every action present, numeric, of the right shape and finite
+        try:  # fast path: every action present, numeric and of the right shape
             out = np.array([actions[name] for name in acting], dtype=np.float64)
-            if out.shape == (len(acting), ACTION_DIM) and np.isfinite(out).all():
-                return out
         except (KeyError, TypeError, ValueError):
-            pass  # the loop below names the first offending agent
+            out = None  # `_checked_actions` names the first offending agent
+        if out is not None and out.shape == (len(acting), ACTION_DIM):
+            dec = self.codec.decode_finite(out)  # None: a NaN or inf, named below
+            if dec is not None:
+                return dec
+        return self.codec.decode(self._checked_actions(actions, acting))
+
+    @staticmethod
+    def _checked_actions(actions: dict, acting: list[str]) -> NDArray[np.float64]:
+        """(n, ACTION_DIM) the actions of `acting`, one at a time; ValueError naming the first
+        agent whose action is missing, not numeric, of the wrong shape, or not finite."""
         out = np.zeros((len(acting), ACTION_DIM), dtype=np.float64)
         for r, name in enumerate(acting):
             if name not in actions:

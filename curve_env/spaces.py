@@ -128,14 +128,17 @@ class DecodedActions:
 @numba.njit(cache=True)
 def _decode(a, n_target, n_type, n_uid):  # pragma: no cover
     """Clip (n, 9) actions to [-1, 1]; motion (n, 2), the five binned fields (5, n) as bin - 1
-    (bin for the message type) and the two bits (2, n). A field of B bins decodes x in [-1, 1]
-    to bin clip(floor((x + 1) / 2 * B), 0, B - 1)."""
+    (bin for the message type), the two bits (2, n), and whether every value of `a` is finite.
+    A field of B bins decodes x in [-1, 1] to bin clip(floor((x + 1) / 2 * B), 0, B - 1)."""
     n = a.shape[0]
     motion = np.empty((n, 2))
     bins = np.empty((5, n), dtype=np.int64)
     bits = np.empty((2, n), dtype=np.bool_)
     sizes = (n_target, n_type, n_uid, n_uid, n_uid)
+    finite = True
     for r in range(n):
+        for c in range(a.shape[1]):
+            finite = finite and math.isfinite(a[r, c])
         for c in range(2):
             motion[r, c] = min(max(a[r, c], -1.0), 1.0)
         for f in range(5):
@@ -144,7 +147,7 @@ def _decode(a, n_target, n_type, n_uid):  # pragma: no cover
             bins[f, r] = np.int64(b) - (0 if f == 1 else 1)
         bits[0, r] = min(max(a[r, MSG_B0], -1.0), 1.0) > 0.0
         bits[1, r] = min(max(a[r, MSG_B1], -1.0), 1.0) > 0.0
-    return motion, bins, bits
+    return motion, bins, bits, finite
 
 
 @dataclass(frozen=True)
@@ -154,15 +157,28 @@ class ActionCodec:
     n_curves: int
     max_robots: int
 
+    def __post_init__(self) -> None:
+        # the bin counts of the target, message type and uid fields, as `_decode` takes them
+        object.__setattr__(self, "_sizes", (float(self.n_curves + 1), float(len(MsgType)),
+                                            float(self.max_robots + 1)))
+
     def decode(self, actions: NDArray) -> DecodedActions:
         """Decode (n, 9) actions in [-1, 1] (values outside are clipped first)."""
+        return self._decoded(actions)[0]
+
+    def decode_finite(self, actions: NDArray) -> DecodedActions | None:
+        """`decode`, or None if `actions` holds a NaN or an infinity."""
+        dec, finite = self._decoded(actions)
+        return dec if finite else None
+
+    def _decoded(self, actions: NDArray) -> tuple[DecodedActions, bool]:
+        """(`decode`, whether every value of `actions` is finite)."""
         a = np.asarray(actions, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != ACTION_DIM:
             raise ValueError(f"actions must have shape (n, {ACTION_DIM}), got {a.shape}")
-        motion, bins, bits = _decode(a, float(self.n_curves + 1), float(len(MsgType)),
-                                     float(self.max_robots + 1))
+        motion, bins, bits, finite = _decode(a, *self._sizes)
         return DecodedActions(motion=motion, target=bins[0], msg_type=bins[1], to=bins[2],
-                              uid_k=bins[3], uid_j=bins[4], b0=bits[0], b1=bits[1])
+                              uid_k=bins[3], uid_j=bins[4], b0=bits[0], b1=bits[1]), finite
 
     @staticmethod
     def bin_centres(n_bins: int) -> NDArray[np.float64]:

@@ -77,6 +77,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 import pymunk
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 from numpy.typing import ArrayLike, NDArray
 from pymunk import batch
 
@@ -154,12 +157,6 @@ def _address(cdata) -> int:
     return int(_ffi.cast("uintptr_t", cdata))
 
 
-def _c_function(name: str, *argtypes):
-    """A ctypes handle on one of pymunk's C functions, callable from numba kernels (pointers
-    are passed as uint64 addresses: same calling convention as `void *` on 64-bit targets)."""
-    return ctypes.CFUNCTYPE(None, *argtypes)(_address(_ffi.addressof(_lib, name)))
-
-
 @dataclass(frozen=True)
 class _Handles:
     """pymunk's C functions that the compiled path calls (made once, after the probe)."""
@@ -167,9 +164,9 @@ class _Handles:
     get_bodies: object
     set_bodies: object
     get_arbiters: object
-    space_step: object
-    each_body: object
-    each_arbiter: object
+    functions: NDArray[np.uint64]
+    """addresses of cpSpaceStep, cpSpaceEachBody, cpSpaceEachCachedArbiter and the C library's
+    memmove, as `_run_substeps` takes them (`_c_call` calls an address)"""
     callbacks: NDArray[np.uint64]
 
 
@@ -178,14 +175,34 @@ def _handles() -> _Handles:
     get_b = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
     set_b = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
     get_a = _ffi.addressof(_lib, "pmSpaceArbiterIteratorFuncBatched")
-    u64, f64 = ctypes.c_uint64, ctypes.c_double
+    functions = [_address(_ffi.addressof(_lib, name))
+                 for name in ("cpSpaceStep", "cpSpaceEachBody", "cpSpaceEachCachedArbiter")]
     return _Handles(
         get_bodies=get_b, set_bodies=set_b, get_arbiters=get_a,
-        space_step=_c_function("cpSpaceStep", u64, f64),
-        each_body=_c_function("cpSpaceEachBody", u64, u64, u64),
-        each_arbiter=_c_function("cpSpaceEachCachedArbiter", u64, u64, u64),
+        functions=np.array([*functions, _C_MEMMOVE], dtype=np.uint64),
         callbacks=np.array([_address(get_b), _address(set_b), _address(get_a)], dtype=np.uint64),
     )
+
+
+@intrinsic
+def _c_call(typingctx, address, args):  # pragma: no cover (compiled)
+    """Call the C function at `address` (an integer) with the values of the tuple `args`
+    (pointers as uint64 addresses, doubles as float64), ignoring what it returns.
+
+    The callee's C prototype is read off the argument types: uint64 is a pointer or size_t
+    (the same calling convention as `void *` on 64-bit targets), float64 a double. Taking an
+    address, not a ctypes function object, keeps kernels cacheable and spares each call of
+    the kernel numba's typing of ctypes objects (about 3 us per such argument)."""
+    if not isinstance(address, types.Integer) or not isinstance(args, types.BaseTuple):
+        return None
+
+    def codegen(context, builder, signature, llargs):
+        values = cgutils.unpack_tuple(builder, llargs[1], len(args))
+        proto = ir.FunctionType(ir.VoidType(), [context.get_value_type(t) for t in args])
+        builder.call(builder.inttoptr(llargs[0], proto.as_pointer()), values)
+        return context.get_dummy_value()
+
+    return types.none(address, args), codegen
 
 
 _ARRAY_LAYOUT = {"num": 0, "max": 4, "arr": 8}
@@ -398,13 +415,13 @@ def _holonomic_substep(rec, write, robot_rows, control_rows, dv, vmax):  # pragm
         write[c, 2] = 0.0
 
 
-# the C library's memmove, through ctypes' own handle on it (portable, no libc lookup)
-_C_MEMCPY = ctypes.CFUNCTYPE(ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint64)(
-    ctypes.cast(ctypes.memmove, ctypes.c_void_p).value)
+_C_MEMMOVE = ctypes.cast(ctypes.memmove, ctypes.c_void_p).value
+"""address of the C library's memmove, through ctypes' own handle on it (portable, no libc
+lookup)"""
 
 
 @numba.njit(cache=True)
-def _run_substeps(space_step, each_body, each_arbiter, memcpy, ptrs, callbacks,  # pragma: no cover
+def _run_substeps(functions, ptrs, callbacks,  # pragma: no cover
                   read_hdr, write_hdr, arb_hdr, read_rec, write, robot_rows, control_rows,
                   unicycle, v, omega, dv, vmax, dt, substeps, n_read, n_written, keys,
                   node_ids, node_vals, n_nodes):
@@ -416,15 +433,18 @@ def _run_substeps(space_step, each_body, each_arbiter, memcpy, ptrs, callbacks, 
     lo * n_nodes + hi per pair to `keys` (nodes: robot slots, then walls). The same C calls in the
     same order as the Python loop they replace, so results are bitwise identical.
 
+    functions: addresses of (cpSpaceStep, cpSpaceEachBody, cpSpaceEachCachedArbiter, memmove);
     ptrs: (space, get data, set data, arbiter data) addresses; *_hdr: int32 (num, max) views of
     the batch arrays' headers (arb_hdr as uint64: num|max, data address). Returns (keys,
     n_keys), keys grown as needed, or n_keys = -1 if pymunk returned an unexpected body count.
     """
+    space_step, each_body, each_arbiter, memmove = (functions[0], functions[1], functions[2],
+                                                    functions[3])
     space, get_data, set_data, arb_data = ptrs[0], ptrs[1], ptrs[2], ptrs[3]
     n_keys = 0
     for _ in range(substeps):
         read_hdr[0] = 0
-        each_body(space, callbacks[0], get_data)
+        _c_call(each_body, (space, callbacks[0], get_data))
         if read_hdr[0] != n_read:
             return keys, -1
         if unicycle:
@@ -432,16 +452,16 @@ def _run_substeps(space_step, each_body, each_arbiter, memcpy, ptrs, callbacks, 
         else:
             _holonomic_substep(read_rec, write, robot_rows, control_rows, dv, vmax)
         write_hdr[0] = 0  # the set iterator reads records from the start
-        each_body(space, callbacks[1], set_data)
+        _c_call(each_body, (space, callbacks[1], set_data))
         write_hdr[0] = n_written
-        space_step(space, dt)
+        _c_call(space_step, (space, dt))
         arb_hdr[0] = arb_hdr[0] & np.uint64(0xFFFFFFFF00000000)  # num = 0, keep max
-        each_arbiter(space, callbacks[2], arb_data)
+        _c_call(each_arbiter, (space, callbacks[2], arb_data))
         n_ids = np.int64(arb_hdr[0] & np.uint64(0xFFFFFFFF))
         if n_ids == 0:
             continue
         ids = np.empty(n_ids, dtype=np.uint64)
-        memcpy(ids.ctypes.data, arb_hdr[1], n_ids * 8)
+        _c_call(memmove, (np.uint64(ids.ctypes.data), arb_hdr[1], np.uint64(n_ids * 8)))
         keys, n_keys = _append_pair_keys(ids, keys, n_keys, node_ids, node_vals, n_nodes)
     return keys, n_keys
 
@@ -618,6 +638,17 @@ def check_commands(commands: ArrayLike, n_slots: int, live_slots: NDArray[np.int
     return live
 
 
+@numba.njit(cache=True)
+def _all_finite(a):  # pragma: no cover
+    """Whether every value of the 2-d array `a` is finite (one pass, no temporaries: a quarter
+    of the time of `np.isfinite(a).all()` for a few robots)."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not math.isfinite(a[i, j]):
+                return False
+    return True
+
+
 def check_live_commands(live: ArrayLike, live_slots: NDArray[np.int64]) -> NDArray[np.float64]:
     """`live` (n, 2) commands of the occupied `live_slots` as float64; ValueError for a bad
     shape or a non-finite row (naming its slot)."""
@@ -625,7 +656,7 @@ def check_live_commands(live: ArrayLike, live_slots: NDArray[np.int64]) -> NDArr
     if live.shape != (live_slots.size, 2):
         raise ValueError(f"live commands must have shape ({live_slots.size}, 2), "
                          f"got {live.shape}")
-    if not np.isfinite(live).all():
+    if not _all_finite(live):
         row = int(np.flatnonzero(~np.isfinite(live).all(axis=1))[0])
         raise ValueError(f"slot {int(live_slots[row])}: non-finite command "
                          f"{live[row].tolist()}")
@@ -916,7 +947,7 @@ class World:
             return
         h = _handles()
         keys, n_keys = _run_substeps(
-            h.space_step, h.each_body, h.each_arbiter, _C_MEMCPY, self._ptrs, h.callbacks,
+            h.functions, self._ptrs, h.callbacks,
             self._read_hdr, self._write_hdr, self._arb_hdr, self._rec, write, robot_rows,
             control_rows, unicycle, v, omega, dv, vmax, dt, self.substeps,
             self._n_rows * _READ_STRIDE, self._n_written, self._keys, self._node_ids,

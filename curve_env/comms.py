@@ -254,11 +254,12 @@ class MessageBus:
         self._step = step
         slots = _ints(slots)
         n = slots.shape[0]
-        kind, to = _ints(dec.msg_type), _ints(dec.to)
+        kind = _ints(dec.msg_type)
         if self._queue[1] == self._queue[0] and not kind.any():  # nothing sent, none in flight
             return CommsStep(inbox=np.zeros((n, self.n_inbox, 7), dtype=np.float32),
                              sent=np.zeros(n, dtype=np.int64),
                              links=np.zeros((0, 3), dtype=np.int64))
+        to = _ints(dec.to)
         positions = np.ascontiguousarray(positions)
         fate, row_of, sent = ex.radio(self.assigned.size, slots, positions, kind, to,
                                       self.comm_radius)

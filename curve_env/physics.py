@@ -77,11 +77,19 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 import pymunk
-from llvmlite import ir
-from numba.core import cgutils, types
-from numba.extending import intrinsic
 from numpy.typing import ArrayLike, NDArray
 from pymunk import batch
+
+try:  # numba's extension API, for `_c_call` (the compiled path only)
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic
+    _EXTENSION_ERROR = None
+except ImportError as _err:  # pragma: no cover - depends on numba's layout
+    _EXTENSION_ERROR = f"numba's extension API is not importable ({_err})"
+
+    def intrinsic(fn):
+        return fn
 
 try:  # pymunk's private C layer, used by the compiled path only (see `compiled_path_status`)
     from pymunk._chipmunk import ffi as _ffi
@@ -288,6 +296,8 @@ def _layout_problem() -> str | None:
     """Why the private layout differs from what the compiled path assumes, or None."""
     if _ffi is None:
         return "pymunk._chipmunk is not importable"
+    if _EXTENSION_ERROR is not None:
+        return _EXTENSION_ERROR
     if ctypes.sizeof(ctypes.c_void_p) != 8 or _ffi.sizeof("void *") != 8:
         return "pointers are not 64-bit"
     if _ffi.sizeof("uintptr_t") != 8 or _ffi.sizeof("cpFloat") != 8:

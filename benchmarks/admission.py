@@ -209,14 +209,15 @@ FILL_SECONDS = 120.0
 """how long a curve from empty is given to fill [s]"""
 
 
-def fill_time(curve: str, protocol: str, seed: int, seconds: float = FILL_SECONDS) -> tuple:
+def fill_time(curve: str, protocol: str, seed: int, seconds: float = FILL_SECONDS,
+              fast: bool = True) -> tuple:
     """A curve from empty, as in the claims' full-curve tests: N robots from seeded random
     starts, referee off; returns (N, time [s] at which the curve first holds N, inf if never,
-    whether it ever held more than N)."""
+    whether it ever held more than N). `fast=False`: the reference's per-robot path."""
     n = int(CurveTrackingEnv(curves=curve).capacities[0])
     env = CurveTrackingEnv(curves=curve, n_robots=n, max_cycles=round(seconds / 0.05),
                            protocol=env_protocol(protocol), referee=False)
-    policy = ReferencePolicy(env, get("epuck", protocol=protocol))
+    policy = ReferencePolicy(env, get("epuck", protocol=protocol), fast=fast)
     obs, _ = env.reset(seed=seed)
     policy.reset()
     full, over = np.inf, False

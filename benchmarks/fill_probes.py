@@ -33,11 +33,10 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MK
 
 import numpy as np
 
-from baselines import ReferencePolicy
 from baselines import admission as adm
 from baselines import controller as law
 from baselines.presets import get
-from benchmarks.admission import FILL_CURVES
+from benchmarks.admission import FILL_CURVES, fill_time
 from curve_env.env import CurveTrackingEnv
 from curve_env.spaces import Message, MsgType
 
@@ -107,23 +106,10 @@ def _spread(comm_radius: float, b: float) -> None:
 
 
 def fill(curve: str, seed: int, seconds: float) -> str:
-    """Time to full [s] of `curve` from empty, '-' if never, with '!' if it held more than N."""
-    n = int(CurveTrackingEnv(curves=curve).capacities[0])
-    env = CurveTrackingEnv(curves=curve, n_robots=n, max_cycles=round(seconds / 0.05),
-                           protocol="safe", referee=False)
-    policy = ReferencePolicy(env, get("epuck", protocol="safe"), fast=False)
-    obs, _ = env.reset(seed=seed)
-    policy.reset()
-    full, over = "-", False
-    while env.agents:
-        obs, *_ = env.step(policy(obs))
-        held = int((env.record.assigned >= 0).sum())
-        over |= held > n
-        if held >= n:
-            full = f"{env.record.time:.0f}"
-            break
-    env.close()
-    return full + ("!" if over else "")
+    """Time to full [s] of `curve` from empty, '-' if never, with '!' if it held more than N
+    (`benchmarks.admission.fill_time` on the per-robot path, where the patches act)."""
+    _, full, over = fill_time(curve, "safe", seed, seconds, fast=False)
+    return ("-" if full == np.inf else f"{full:.0f}") + ("!" if over else "")
 
 
 def main() -> None:

@@ -143,16 +143,17 @@ def implicit_run(curve: str) -> tuple:
             get("epuck", law="implicit", name="epuck-implicit"), SETTLE)
 
 
-def holonomic_paper_run(curve: str, seed: int) -> tuple:
+def holonomic_paper_run(curve, seed: int) -> tuple:
+    """The paper preset's run at its setting (`paper_env_config`), n = N, on `curve` (a name or
+    a spec)."""
     cfg = paper_env_config(curves=curve)
     cfg["n_robots"] = capacity(curve, **cfg)
     return cfg, 40.0, seed, "paper", 20.0
 
 
 def paper_peanut_run() -> tuple:
-    cfg = paper_env_config(curves="peanut")
-    cfg["n_robots"] = capacity("peanut", **cfg)
-    return cfg, 40.0, 11, get("paper", law="implicit"), 20.0
+    cfg, seconds, seed, _, settle = holonomic_paper_run("peanut", 11)
+    return cfg, seconds, seed, get("paper", law="implicit"), settle
 
 
 def join_leave_run() -> tuple:
@@ -209,10 +210,9 @@ def bend_offset(env, speed: float, K: float, field: str) -> float:
 
 
 def warped_run(field: str) -> tuple:
-    cfg = paper_env_config(curves=WARPED)
-    cfg["n_robots"] = capacity(WARPED, **cfg)
+    cfg, seconds, seed, _, settle = holonomic_paper_run(WARPED, 11)
     preset = get("paper", law="implicit", implicit_field=field, name=f"paper-{field}")
-    return cfg, 40.0, 11, preset, 20.0
+    return cfg, seconds, seed, preset, settle
 
 
 def test_paper_law_as_printed_on_a_field_of_varying_slope():

@@ -36,8 +36,9 @@ per-agent keys: `reward_<term>`, and with `infos="full"` u, distance, ..., messa
 * "ended" (B,) bool: the arena's episode ended at this step and it has started the next one;
 * on a step where some arena ended only: "final_obs" (B, S, D), this step's observations of
   every arena before any restart (for an ended arena its episode's last ones; `obs` holds its
-  next episode's first), and "episode_length" (B,) int64, the control steps of the episodes
-  that ended (0 for the arenas that go on).
+  next episode's first), "episode_length" (B,) int64, the control steps of the episodes
+  that ended (0 for the arenas that go on), and "final_counters" (B, T) int64, the message
+  counters of the episodes that ended (as `arena_counters`; 0 for the arenas that go on).
 
 Episode End
 -----------
@@ -61,7 +62,10 @@ Arguments
 ---------
 n_arenas: B >= 1; every other key is `curve_env.config.EnvConfig`'s (render_mode must be None,
 obs_mode "raw" or "normalized"; `add_robots` / `remove_robots` have no batched form).
-Message counters (`message_counters`) are totals over every arena since `reset`.
+Message counters: `arena_counters` (B, T) int64 counts each arena's current episode, columns
+`counter_names` (`curve_env.comms.COUNTER_NAMES`: `Counters`' fields, by_type_<type> and
+outcome_<outcome> spelled out, as `Counters.flat()`); `message_counters` (a `Counters`) totals
+every arena's episodes since `reset`.
 """
 
 from __future__ import annotations
@@ -73,7 +77,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
-from curve_env.comms import Counters
+from curve_env.comms import COUNTER_NAMES, Counters
 from curve_env.config import EnvConfig, shown
 from curve_env.env import check_comm_radius, check_seed, info_keys
 from curve_env.pipeline import Observed, Pipeline
@@ -127,6 +131,8 @@ class BatchedCurveEnv:
         self.single_observation_space = self.layout.space(cfg.obs_mode)
         self.single_action_space = action_space()
         self.reward_terms: tuple[str, ...] = self.task.reward_terms
+        self.counter_names = COUNTER_NAMES
+        """the columns of `arena_counters` and infos["final_counters"]"""
         self.info_keys = info_keys(self.reward_terms, cfg.infos)
         """the per-robot info keys, each a (B, S) array in `infos`"""
         self._plan = SchedulePlan.for_config(cfg)
@@ -231,6 +237,7 @@ class BatchedCurveEnv:
         if ended.any():
             infos["final_obs"] = obs.reshape(B, S, -1).copy()
             infos["episode_length"] = np.where(ended, self.cycles, 0)
+            infos["final_counters"] = np.where(ended[:, None], self.arena_counters, 0)
             obs = self._restart(np.flatnonzero(ended), obs)
         infos["alive"] = self.alive.copy()
         infos["ended"] = ended
@@ -239,8 +246,16 @@ class BatchedCurveEnv:
 
     @property
     def message_counters(self) -> Counters:
-        """Totals of the message bus over every arena since `reset`."""
+        """Totals of the message bus over every arena's episodes since `reset`."""
         return Counters() if self._pipe is None else self._pipe.bus.counters
+
+    @property
+    def arena_counters(self) -> NDArray[np.int64]:
+        """(B, T) each arena's message counters in its current episode, columns
+        `counter_names`."""
+        if self._pipe is None:
+            return np.zeros((self.n_arenas, len(COUNTER_NAMES)), dtype=np.int64)
+        return self._pipe.bus.arena_counters()
 
     def assigned(self) -> NDArray[np.int64]:
         """(B, S) the curve each slot's robot is admitted to, -1 none (or no robot)."""

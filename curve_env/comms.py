@@ -109,7 +109,8 @@ class CommsStep:
 
 @dataclass
 class Counters:
-    """Totals over an episode."""
+    """Totals over an episode (the single env) or over every arena since `reset` (the batched
+    env, whose `arena_counters` has each arena's current episode)."""
 
     sent: int = 0
     delivered: int = 0
@@ -126,6 +127,31 @@ class Counters:
     def referee_rejected(self) -> int:
         """The old name of `referee_overrides`."""
         return self.referee_overrides
+
+    @classmethod
+    def from_tally(cls, tally: NDArray[np.int64]) -> Counters:
+        """The counters of one row of the bus's tally (`curve_env.exchanges`, (T,))."""
+        t = tally.tolist()
+        cnt = cls(*t[:ex.BY_TYPE0])
+        for kind in MsgType:
+            cnt.by_type[kind.name.lower()] = t[ex.BY_TYPE0 + int(kind)]
+        for o, name in enumerate(OUTCOMES):
+            cnt.outcomes[name] = t[ex.OUTCOMES0 + o]
+        return cnt
+
+    def flat(self) -> dict[str, int]:
+        """{name: count} in `COUNTER_NAMES` order (by_type and outcomes spelled out)."""
+        values = ([self.sent, self.delivered, self.out_of_range, self.lost, self.malformed,
+                   self.referee_overrides, self.inbox_overflow]
+                  + [self.by_type[t.name.lower()] for t in MsgType]
+                  + [self.outcomes[o] for o in OUTCOMES])
+        return dict(zip(COUNTER_NAMES, values))
+
+
+COUNTER_NAMES = (("sent", "delivered", "out_of_range", "lost", "malformed", "referee_overrides",
+                  "inbox_overflow") + tuple(f"by_type_{t.name.lower()}" for t in MsgType)
+                 + tuple(f"outcome_{o}" for o in OUTCOMES))
+"""the tally's columns as flat names (`Counters`' fields, by_type and outcomes spelled out)"""
 
 
 class MessageBus:
@@ -160,11 +186,11 @@ class MessageBus:
         """rows of one arena: a leg's X is a uid of its sender's arena, a leg at most this long"""
         self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
         self.refused = np.zeros((n_slots, self.capacities.size), dtype=bool)  # (S, C)
-        self.counters = Counters()
-        """the episode's totals, updated after every `step` and `leave`"""
         self._counts = np.zeros(self.capacities.size, dtype=np.int64)
-        self._att, self._leg, self._hist, self._hist_leg, self._tally = ex.new_state(
-            n_slots, max(self._arena_size, 1), MAX_CLOSED)
+        self._att, self._leg, self._hist, self._hist_leg, self._tally, self._book = ex.new_state(
+            n_slots, max(self._arena_size, 1), MAX_CLOSED, n_slots // max(self._arena_size, 1))
+        self._restarted = np.zeros(ex.N_TALLY, dtype=np.int64)
+        """the tally rows of arenas' episodes that ended (`restart`), summed"""
         self._flight = np.zeros((n_slots + 16, 8), dtype=np.int64)
         self._queue = np.zeros(2, dtype=np.int64)  # the flight rows [head, tail)
         self._closed: deque[Attempt] = deque(maxlen=MAX_CLOSED)
@@ -174,7 +200,7 @@ class MessageBus:
     def _bus(self) -> tuple:
         """The state arrays the rules read and write (`curve_env.exchanges`)."""
         return (self.assigned, self.refused, self.capacities, self._counts, self._att,
-                self._leg, self._hist, self._hist_leg, self._tally)
+                self._leg, self._hist, self._hist_leg, self._tally, self._book)
 
     def counts(self) -> NDArray[np.int64]:
         """(C,) robots admitted to each curve."""
@@ -192,7 +218,7 @@ class MessageBus:
     @property
     def closed(self) -> deque[Attempt]:
         """The last `MAX_CLOSED` closed attempts, oldest first (records added when read)."""
-        total = int(self._tally[ex.N_CLOSED])
+        total = int(self._book[ex.N_CLOSED])
         first = max(self._closed_seen, total - MAX_CLOSED)
         for i in range(first, total):
             row = i % MAX_CLOSED
@@ -210,22 +236,28 @@ class MessageBus:
                        leg=leg[:a[ex.LEG_LEN]].tolist(), leg_find=int(a[ex.LEG_FIND]),
                        leg_back=int(a[ex.LEG_BACK]), end_step=int(a[ex.END]))
 
-    def _sync_counters(self) -> None:
-        """Copy the tally into `counters` (the same object throughout)."""
-        t = self._tally.tolist()
-        cnt = self.counters
-        (cnt.sent, cnt.delivered, cnt.out_of_range, cnt.lost, cnt.malformed,
-         cnt.referee_overrides, cnt.inbox_overflow) = t[:ex.BY_TYPE0]
-        for kind in MsgType:
-            cnt.by_type[kind.name.lower()] = t[ex.BY_TYPE0 + int(kind)]
-        for o, name in enumerate(OUTCOMES):
-            cnt.outcomes[name] = t[ex.OUTCOMES0 + o]
+    @property
+    def counters(self) -> Counters:
+        """The totals since the bus was made, every arena's (a record built when read)."""
+        return Counters.from_tally(self._tally.sum(axis=0) + self._restarted)
+
+    def arena_counters(self) -> NDArray[np.int64]:
+        """(A, T) each arena's counters since its episode began (columns `COUNTER_NAMES`; one
+        arena of all rows unless the bus was made with `rng_slots`)."""
+        return self._tally.copy()
 
     # ------------------------------------------------------------------ robots come and go
     def leave(self, slots: NDArray[np.int64]) -> None:
         """Robots leaving free their places; their open attempts end."""
         ex.leave(self._bus(), np.asarray(slots, dtype=np.int64).reshape(-1), self._step)
-        self.counters.outcomes["left"] = int(self._tally[ex.OUTCOMES0 + ex.LEFT])  # all it changes
+
+    def restart(self, arenas: NDArray[np.int64]) -> None:
+        """Arenas start a new episode: their rows `forget`, their counters start from 0 (the
+        totals in `counters` keep what they counted)."""
+        arenas = np.asarray(arenas, dtype=np.int64).reshape(-1)
+        self.forget((arenas[:, None] * self._arena_size + np.arange(self._arena_size)).reshape(-1))
+        self._restarted += self._tally[arenas].sum(axis=0)
+        self._tally[arenas] = 0
 
     def forget(self, slots: NDArray[np.int64]) -> None:
         """Slots start afresh (an arena's new episode): not admitted, never refused, no open
@@ -275,7 +307,6 @@ class MessageBus:
         inbox = np.zeros((n, self.n_inbox, 7), dtype=np.float32)
         links = ex.deliver(bus, step, self._flight, self._queue, row_of, inbox, safe,
                            self.referee, self._arena_size)
-        self._sync_counters()
         return CommsStep(inbox=inbox, sent=sent, links=links)
 
     def _draw_losses(self, slots: NDArray[np.int64], fate: NDArray[np.int64]) -> NDArray[np.bool_]:

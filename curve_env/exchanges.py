@@ -24,7 +24,8 @@ State (every array int64 unless said)
 | `leg` | (S, L) | row k: the robots k's one-leg pass went to on its way out (`LEG_LEN`) |
 | `hist` | (H, F) | closed attempts, a ring buffer (the i-th at i mod H), with `OUTCOME` |
 | `hist_leg` | (H, L) | their legs |
-| `tally` | (T,) | the counters (`SENT` ... `OUTCOMES0 + o`), `N_CLOSED`, `N_OPENED` (ever) |
+| `tally` | (A, T) | each arena's counters (`SENT` ... `OUTCOMES0 + o`); a row's arena is row // (S // A) |
+| `book` | (2,) | attempts ever closed (`N_CLOSED`: the next `hist` row) and opened (`N_OPENED`) |
 | `flight` | (Q, 8) | messages in flight (`DUE` ... `B1`), a FIFO: rows `queue[0]:queue[1]` |
 
 Attempt records hold at most one open attempt per robot and a leg of at most one entry per
@@ -40,7 +41,7 @@ from curve_env.spaces import MsgType
 
 # ---------------------------------------------------------------------- the state tuple
 (IN_ASSIGNED, IN_REFUSED, IN_CAPACITIES, IN_COUNTS, IN_ATT, IN_LEG, IN_HIST, IN_HIST_LEG,
- IN_TALLY) = range(9)
+ IN_TALLY, IN_BOOK) = range(10)
 """positions in the `bus` tuple the rules take (the arrays of the table above)"""
 
 # ---------------------------------------------------------------------- message types
@@ -62,12 +63,12 @@ ADMITTED, REFUSED, NOT_ON_CURVE, BUSY, ABANDONED, LEFT, CLAIMED = range(7)
 # ---------------------------------------------------------------------- tally entries
 SENT, DELIVERED, OUT_OF_RANGE, LOST, MALFORMED, REFEREE_OVERRIDES, INBOX_OVERFLOW = range(7)
 BY_TYPE0 = 7
-"""`tally[BY_TYPE0 + t]`: messages sent of type t"""
+"""`tally[a, BY_TYPE0 + t]`: messages of arena a sent of type t"""
 OUTCOMES0 = BY_TYPE0 + N_TYPES
-"""`tally[OUTCOMES0 + o]`: attempts closed with outcome o"""
-N_CLOSED = OUTCOMES0 + 7
-N_OPENED = N_CLOSED + 1
-N_TALLY = N_OPENED + 1
+"""`tally[a, OUTCOMES0 + o]`: attempts of arena a's robots closed with outcome o"""
+N_TALLY = OUTCOMES0 + 7
+N_CLOSED, N_OPENED = 0, 1
+"""`book` entries"""
 
 # ---------------------------------------------------------------------- in-flight columns
 DUE, SENDER, TO, KIND, UID_K, MSG_UID_J, B0, B1 = range(8)
@@ -78,36 +79,43 @@ SILENT, CLAIMED_NOW, NO_RECIPIENT, TOO_FAR, ON_AIR = range(5)
 the communication radius, on the air (the loss draw decides)"""
 
 
-def new_state(n_rows: int, leg_size: int, n_closed: int) -> tuple:
-    """Fresh (att, leg, hist, hist_leg, tally) for `n_rows` robots, legs of `leg_size`, the last
-    `n_closed` closed attempts."""
+def new_state(n_rows: int, leg_size: int, n_closed: int, n_arenas: int = 1) -> tuple:
+    """Fresh (att, leg, hist, hist_leg, tally, book) for `n_rows` robots in `n_arenas` arenas
+    of equal size, legs of `leg_size`, the last `n_closed` closed attempts."""
     att = np.zeros((n_rows, N_FIELDS), dtype=np.int64)
     att[:, OUTCOME] = NO_ATTEMPT
     return (att, np.zeros((n_rows, leg_size), dtype=np.int64),
             np.zeros((n_closed, N_FIELDS), dtype=np.int64),
-            np.zeros((n_closed, leg_size), dtype=np.int64), np.zeros(N_TALLY, dtype=np.int64))
+            np.zeros((n_closed, leg_size), dtype=np.int64),
+            np.zeros((n_arenas, N_TALLY), dtype=np.int64), np.zeros(2, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def _arena(bus, row):  # pragma: no cover
+    """The arena of robot `row` (the tally's row it counts in)."""
+    return row // (bus[IN_ATT].shape[0] // bus[IN_TALLY].shape[0])
 
 
 # ---------------------------------------------------------------------- attempts
 @numba.njit(cache=True)
-def _record(att_row, leg_row, hist, hist_leg, tally, outcome, step):  # pragma: no cover
-    """Append the attempt `att_row` (leg `leg_row`) to the closed ones with `outcome`."""
-    i = tally[N_CLOSED] % hist.shape[0]
-    hist[i, :] = att_row
+def _record(bus, k, outcome, step):  # pragma: no cover
+    """Append robot k's attempt to the closed ones with `outcome`."""
+    hist, hist_leg, book = bus[IN_HIST], bus[IN_HIST_LEG], bus[IN_BOOK]
+    i = book[N_CLOSED] % hist.shape[0]
+    hist[i, :] = bus[IN_ATT][k]
     hist[i, OUTCOME] = outcome
     hist[i, END] = step
-    hist_leg[i, :] = leg_row
-    tally[N_CLOSED] += 1
-    tally[OUTCOMES0 + outcome] += 1
+    hist_leg[i, :] = bus[IN_LEG][k]
+    book[N_CLOSED] += 1
+    bus[IN_TALLY][_arena(bus, k), OUTCOMES0 + outcome] += 1
 
 
 @numba.njit(cache=True)
 def end(bus, k, outcome, step):  # pragma: no cover
     """Close robot k's open attempt, if any, with `outcome`."""
-    att, leg, tally = bus[IN_ATT], bus[IN_LEG], bus[IN_TALLY]
-    hist, hist_leg = bus[IN_HIST], bus[IN_HIST_LEG]
+    att = bus[IN_ATT]
     if 0 <= k < att.shape[0] and att[k, OUTCOME] == OPEN:
-        _record(att[k], leg[k], hist, hist_leg, tally, outcome, step)
+        _record(bus, k, outcome, step)
         att[k, OUTCOME] = NO_ATTEMPT
 
 
@@ -124,13 +132,13 @@ def _assign(assigned, counts, k, c):  # pragma: no cover
 @numba.njit(cache=True)
 def _open(bus, k, j, c, n_on, step):  # pragma: no cover
     """Open robot k's attempt addressed to j, for curve c holding n_on robots."""
-    att, leg, tally = bus[IN_ATT], bus[IN_LEG], bus[IN_TALLY]
+    att, leg, book = bus[IN_ATT], bus[IN_LEG], bus[IN_BOOK]
     a = att[k]
     a[:] = 0
     a[K], a[CURVE], a[N_ON], a[START], a[MESSAGES], a[OUTCOME] = k, c, n_on, step, 1, OPEN
     a[UID_J], a[HOLDER], a[LEG_FIND], a[LEG_BACK], a[END] = j, j, -1, -1, -1
-    a[SEQ] = tally[N_OPENED]
-    tally[N_OPENED] += 1
+    a[SEQ] = book[N_OPENED]
+    book[N_OPENED] += 1
     leg[k, :] = 0
 
 
@@ -172,7 +180,7 @@ def reply(bus, m, step, safe, referee):  # pragma: no cover
         return False
     admit = b0 and b1
     if admit and referee and counts[c] >= capacities[c]:
-        tally[REFEREE_OVERRIDES] += 1
+        tally[_arena(bus, to), REFEREE_OVERRIDES] += 1
         m[B1] = 0
         admit = b1 = False
     a[MESSAGES] += 1
@@ -301,7 +309,7 @@ def claim(bus, step, r, me, positions, slots, c, distance, safe, referee, tolera
     if not valid:
         return False
     if referee and counts[c] >= capacities[c]:
-        tally[REFEREE_OVERRIDES] += 1
+        tally[_arena(bus, me), REFEREE_OVERRIDES] += 1
         return True
     end(bus, me, ABANDONED, step)
     n_on = counts[c]
@@ -360,19 +368,20 @@ def send(bus, step, slots, positions, kind, to, uid_k, uid_j, b0, b1, target, di
         if f == SILENT:
             continue
         kd = kind[r]
-        tally[SENT] += 1
-        tally[BY_TYPE0 + kd] += 1
+        t = tally[_arena(bus, slots[r])]
+        t[SENT] += 1
+        t[BY_TYPE0 + kd] += 1
         if f == CLAIMED_NOW:
             if (to[r] != -1 or uid_k[r] != -1 or uid_j[r] != -1 or b0[r] or b1[r]
                     or not claim(bus, step, r, slots[r], positions, slots, target[r],
                                  distance[r], safe, referee, tolerance, radius)):
-                tally[MALFORMED] += 1
+                t[MALFORMED] += 1
         elif f == NO_RECIPIENT:
-            tally[MALFORMED] += 1
+            t[MALFORMED] += 1
         elif f == TOO_FAR:
-            tally[OUT_OF_RANGE] += 1
+            t[OUT_OF_RANGE] += 1
         elif lost[r]:
-            tally[LOST] += 1
+            t[LOST] += 1
         else:
             q = flight[tail]
             q[DUE], q[SENDER], q[TO], q[KIND] = step + delay, slots[r], to[r], kd
@@ -396,9 +405,10 @@ def deliver(bus, step, flight, queue, row_of, inbox, safe, referee,
     while head < tail and flight[head, DUE] <= step:
         m = flight[head]
         head += 1
+        t = tally[_arena(bus, m[SENDER])]
         rr = row_of[m[TO]] if 0 <= m[TO] < n_rows else -1
         if rr < 0:  # the recipient left while the message was in flight
-            tally[LOST] += 1
+            t[LOST] += 1
             continue
         kd = m[KIND]
         if kd == REQUEST:
@@ -408,16 +418,16 @@ def deliver(bus, step, flight, queue, row_of, inbox, safe, referee,
         else:
             valid = ring(bus, m, safe, arena_size)
         if not valid:
-            tally[MALFORMED] += 1
+            t[MALFORMED] += 1
             continue
         if filled[rr] >= inbox.shape[1]:
-            tally[INBOX_OVERFLOW] += 1
+            t[INBOX_OVERFLOW] += 1
             continue
         slot = inbox[rr, filled[rr]]
         slot[0], slot[1], slot[2] = 1.0, kd, m[SENDER]
         slot[3], slot[4], slot[5], slot[6] = m[UID_K], m[MSG_UID_J], m[B0], m[B1]
         filled[rr] += 1
-        tally[DELIVERED] += 1
+        t[DELIVERED] += 1
         sr = row_of[m[SENDER]] if 0 <= m[SENDER] < n_rows else -1
         if sr >= 0:
             links[n_links, 0], links[n_links, 1], links[n_links, 2] = sr, rr, kd

@@ -141,7 +141,7 @@ class Pipeline:
         self.target[rows] = -1
         if self.last_obs is not None:
             self.last_obs[rows] = 0.0
-        self.bus.forget(rows)
+        self.bus.restart(arenas)
 
     def assigned_local(self, rows: NDArray[np.int64]) -> NDArray[np.int64]:
         """(n,) the curve (local index) each of global `rows` is admitted to, -1 none."""

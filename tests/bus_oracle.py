@@ -57,7 +57,9 @@ class OracleBus:
         self._rng_slots = int(rng_slots)
         self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
         self.refused = np.zeros((n_slots, self.capacities.size), dtype=bool)  # (S, C)
-        self.counters = Counters()
+        self._size = self._rng_slots or n_slots  # rows of one arena
+        self._arenas = [Counters() for _ in range(n_slots // max(self._size, 1))]
+        self._restarted: list[Counters] = []
         self.open: dict[int, Attempt] = {}
         self.closed: deque[Attempt] = deque(maxlen=MAX_CLOSED)
         self._flight: deque[_InFlight] = deque()
@@ -73,6 +75,25 @@ class OracleBus:
         for s in np.asarray(slots, dtype=np.int64):
             self.assigned[s] = -1
             self._end(int(s), "left")
+
+    @property
+    def counters(self) -> Counters:
+        """The totals of every arena since the bus was made."""
+        return _sum(self._arenas + self._restarted)
+
+    def arena_counters(self) -> NDArray[np.int64]:
+        """(A, T) each arena's counters since its episode began (columns `COUNTER_NAMES`)."""
+        return np.array([list(c.flat().values()) for c in self._arenas], dtype=np.int64)
+
+    def _cnt(self, row: int) -> Counters:
+        return self._arenas[row // self._size]
+
+    def restart(self, arenas: NDArray[np.int64]) -> None:
+        """Arenas start a new episode: their rows forget, their counters start from 0."""
+        for b in np.asarray(arenas, dtype=np.int64).reshape(-1).tolist():
+            self.forget(np.arange(b * self._size, (b + 1) * self._size))
+            self._restarted.append(self._arenas[b])
+            self._arenas[b] = Counters()
 
     def forget(self, slots: NDArray[np.int64]) -> None:
         """Slots start afresh (an arena's new episode): not admitted, never refused, no open
@@ -97,11 +118,11 @@ class OracleBus:
         self._step = step
         n = slots.shape[0]
         sent = (dec.msg_type != MsgType.NONE).astype(np.int64)
-        cnt = self.counters
         row_of = {int(s): r for r, s in enumerate(slots)} if (sent.any() or self._flight) else {}
         for r in np.flatnonzero(sent):
             kind = MsgType(int(dec.msg_type[r]))
             me = int(slots[r])
+            cnt = self._cnt(me)
             cnt.sent += 1
             cnt.by_type[kind.name.lower()] += 1
             k, j, to = int(dec.uid_k[r]), int(dec.uid_j[r]), int(dec.to[r])
@@ -129,6 +150,7 @@ class OracleBus:
         links: list[tuple[int, int, int]] = []
         while self._flight and self._flight[0].due <= step:
             m = self._flight.popleft()
+            cnt = self._cnt(m.sender)
             rr = row_of.get(m.to)
             if rr is None:  # the recipient left while the message was in flight
                 cnt.lost += 1
@@ -181,7 +203,7 @@ class OracleBus:
             return False
         admit = m.b0 and m.b1
         if admit and self.referee and self.counts()[c] >= self.capacities[c]:
-            self.counters.referee_overrides += 1
+            self._cnt(m.to).referee_overrides += 1
             m.b1 = admit = False
         att.messages += 1
         if admit:
@@ -252,7 +274,7 @@ class OracleBus:
         att.outcome = outcome
         att.end_step = self._step
         self.closed.append(att)
-        self.counters.outcomes[outcome] += 1
+        self._cnt(att.uid_k).outcomes[outcome] += 1
 
     def _claim(self, step: int, r: int, me: int, positions: NDArray, slots: NDArray,
                c: int, distance: float) -> None:
@@ -269,11 +291,24 @@ class OracleBus:
             d = np.hypot(*(positions[on_c] - positions[r]).T) if on_c.any() else np.zeros(0)
             valid = not np.any(d <= self.comm_radius)
         if not valid:
-            self.counters.malformed += 1
+            self._cnt(me).malformed += 1
             return
         if self.referee and counts[c] >= self.capacities[c]:
-            self.counters.referee_overrides += 1
+            self._cnt(me).referee_overrides += 1
             return
         self._end(me, "abandoned")
         self.assigned[me] = c
         self._record(Attempt(me, c, int(counts[c]), step, 1), "claimed")
+
+
+def _sum(counters: list[Counters]) -> Counters:
+    total = Counters()
+    for c in counters:
+        for name in ("sent", "delivered", "out_of_range", "lost", "malformed",
+                     "referee_overrides", "inbox_overflow"):
+            setattr(total, name, getattr(total, name) + getattr(c, name))
+        for k, v in c.by_type.items():
+            total.by_type[k] += v
+        for k, v in c.outcomes.items():
+            total.outcomes[k] += v
+    return total

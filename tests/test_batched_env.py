@@ -165,9 +165,12 @@ def run_episodes(cfg: dict, n_arenas: int, seed: int, steps: int):
             over = not env.agents
             assert bool(binfos["ended"][b]) == over
             assert_arena_equals(out, bout, b, over, env.info_keys)
+            counters = env.message_counters.flat()
             if not over:
+                assert dict(zip(benv.counter_names, benv.arena_counters[b].tolist())) == counters
                 continue
             assert binfos["episode_length"][b] == cycles[b]
+            assert dict(zip(benv.counter_names, binfos["final_counters"][b].tolist())) == counters
             lengths[b].append(int(cycles[b]))
             cycles[b] = 0
             obs, _ = env.reset()  # the next episode continues the env's generator
@@ -177,6 +180,7 @@ def run_episodes(cfg: dict, n_arenas: int, seed: int, steps: int):
             assert not np.delete(bobs[b], slots, axis=0).any()
         if "episode_length" in binfos:
             assert not binfos["episode_length"][~binfos["ended"]].any()
+            assert not binfos["final_counters"][~binfos["ended"]].any()
         assert benv.cycles.tolist() == cycles.tolist()
         ended.append(binfos["ended"].copy())
     assert benv.episodes.tolist() == [len(x) + 1 for x in lengths]

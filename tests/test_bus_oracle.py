@@ -207,11 +207,11 @@ def test_batched_env_with_the_oracle_bus_is_the_same(monkeypatch, protocol, loss
             trace.append((obs.copy(), reward.copy()))
         bus = env._pipe.bus
         assert isinstance(bus, cls)
-        runs.append((trace, repr(bus.counters), [dataclasses.astuple(a) for a in bus.closed],
-                     list(bus.open.items())))
+        runs.append((trace, repr(bus.counters), bus.arena_counters().tolist(),
+                     [dataclasses.astuple(a) for a in bus.closed], list(bus.open.items())))
         env.close()
     (trace_a, *rest_a), (trace_b, *rest_b) = runs
     for (oa, ra), (ob, rb) in zip(trace_a, trace_b):
         assert np.array_equal(oa, ob) and np.array_equal(ra, rb)
     assert rest_a == rest_b
-    assert "admitted" in rest_a[0] and rest_a[1]
+    assert "admitted" in rest_a[0] and rest_a[2]

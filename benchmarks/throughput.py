@@ -1,8 +1,8 @@
-"""Throughput benchmark of the env step, with the issue's targets.
+"""Throughput benchmark of the env step, with issue 13's single-env targets.
 
-    python -m benchmarks.throughput            # full run (about 5 minutes)
-    python -m benchmarks.throughput --quick    # fewer steps and repeats (about 1.5 minutes)
-    python -m benchmarks.throughput --backends # section 9 only (about 1 minute)
+    python -m benchmarks.throughput            # full run (about 7 minutes)
+    python -m benchmarks.throughput --quick    # fewer steps and repeats (about 3 minutes)
+    python -m benchmarks.throughput --backends # sections 8 and 9 only (about 2 minutes)
 
 Prints figures only: medians over repeats in one process, no rendering, a 400-point circle,
 unicycle actuation with the default 16 physics substeps, random in-bounds actions without
@@ -20,10 +20,13 @@ messages. Sections:
 7. batched training's VecEnv (`training.batched_vec_env.BatchedCurveVecEnv` on the batched env,
    disc physics, the reference's admission messages, 2 joins and 2 leaves per arena; 1,024
    arenas x 10 robots);
-8. the targets of the performance issue against these figures;
-9. the physics backends (`physics="pymunk"` and `"disc"`) at n = 10 and 100 beside mpe2's
-   simple_spread at N = 10, runs alternating in one process, and the split of a disc step into
-   physics and the rest.
+8. the physics backends (`physics="pymunk"` and `"disc"`) at n = 10, 100 and 1000 beside mpe2's
+   simple_spread at N = 10, runs alternating in one process (the ratios are medians of the
+   per-repeat ratios), pymunk's own step beside each, and the split of a step of each backend
+   into physics and the rest;
+9. issue 13's single-env targets against section 8's figures (n = 10 >= 12x mpe2 and, with
+   `physics="disc"`, >= 40x; n = 100 >= 1,000 and n = 1,000 >= 90 steps/s, for each backend),
+   and the earlier issue's properties (cost exponent, resolution, the reference's share).
 
 The arena grows with n beyond 100 so the robot density stays that of n = 100 in 2.0 x 1.5 m.
 Benchmarks print; tests never assert timings.
@@ -270,17 +273,23 @@ def mpe2_ratio(n: int, steps: int, repeats: int) -> tuple[float, float, float] |
     return statistics.median(m_rates), statistics.median(o_rates), statistics.median(ratios)
 
 
-def backend_rates(steps: int, repeats: int) -> None:
-    """Print section 9: median env steps/s of physics="pymunk" and "disc" at n = 10 and 100 and
-    of mpe2's simple_spread at N = 10, one repeat of each in turn (noise hits all alike), the
-    median of the per-repeat ratios, and the split of a step of each backend (physics vs the
-    rest)."""
+BACKEND_SIZES = (10, 100, 1000)
+
+
+def backend_rates(steps: int, repeats: int) -> dict[str, float]:
+    """Print section 8: median env steps/s of physics="pymunk" and "disc" at n = 10, 100 and
+    1000 and of mpe2's simple_spread at N = 10, one repeat of each in turn (noise hits all
+    alike), the medians of the per-repeat ratios, pymunk's own step at each n, and the split of
+    a step of each backend (physics vs the rest). Returns {"<physics>_<n>": steps/s,
+    "<physics>_mpe2_10": ratio at n = 10 (if mpe2 is installed), "floor_<n>": pymunk's steps/s
+    cap}."""
     try:
         mpe = Mpe2(10)
     except ImportError:
         mpe = None
         print("  mpe2 not installed (pip install 'curve_env[bench]'): no mpe2 column")
-    for n in (10, 100):
+    out: dict[str, float] = {}
+    for n in BACKEND_SIZES:
         runners = {p: Runner(n, physics=p) for p in ("pymunk", "disc")}
         k = _steps_for(n, steps)
         rates: dict[str, list[float]] = {"mpe2": [], "pymunk": [], "disc": []}
@@ -292,12 +301,19 @@ def backend_rates(steps: int, repeats: int) -> None:
         for r in runners.values():
             r.close()
         med = {p: statistics.median(v) for p, v in rates.items() if v}
-        line = (f"  n={n:4d}: pymunk {med['pymunk']:8,.0f} steps/s, disc {med['disc']:8,.0f} "
-                f"steps/s ({n * med['disc']:,.0f} robot-steps/s), disc / pymunk "
+        out.update({f"{p}_{n}": med[p] for p in ("pymunk", "disc")})
+        out[f"floor_{n}"] = 1.0 / pymunk_floor(n, max(50, k))
+        line = (f"  n={n:4d}: pymunk {med['pymunk']:8,.0f} steps/s (pymunk's own step caps it at "
+                f"{out[f'floor_{n}']:,.0f}), disc {med['disc']:8,.0f} steps/s "
+                f"({n * med['disc']:,.0f} robot-steps/s), disc / pymunk "
                 f"{statistics.median(d / p for d, p in zip(rates['disc'], rates['pymunk'])):.2f}")
         if mpe is not None:
-            ratio = statistics.median(d / m for d, m in zip(rates["disc"], rates["mpe2"]))
-            line += f"; mpe2 N=10 alongside {med['mpe2']:8,.0f} steps/s, disc / mpe2 {ratio:.2f}"
+            ratios = {p: statistics.median(x / m for x, m in zip(rates[p], rates["mpe2"]))
+                      for p in ("pymunk", "disc")}
+            if n == 10:
+                out.update({f"{p}_mpe2_10": v for p, v in ratios.items()})
+            line += (f"; mpe2 N=10 alongside {med['mpe2']:8,.0f} steps/s, pymunk / mpe2 "
+                     f"{ratios['pymunk']:.2f}, disc / mpe2 {ratios['disc']:.2f}")
         print(line)
     for n in (10, 100):
         for physics in ("pymunk", "disc"):
@@ -309,6 +325,20 @@ def backend_rates(steps: int, repeats: int) -> None:
                   + ", ".join(f"{k} {v * 1e6:.0f}" for k, v in split.items() if k != "physics"))
     if mpe is not None:
         mpe.env.close()
+    return out
+
+
+def target_rows(b: dict[str, float]) -> list[tuple[str, float, bool]]:
+    """Issue 13's single-env targets against `backend_rates`' figures."""
+    rows = []
+    for p, ratio in (("pymunk", 12.0), ("disc", 40.0)):
+        if f"{p}_mpe2_10" in b:
+            rows.append((f"n = 10 {p} >= {ratio:.0f}x mpe2 N = 10", b[f"{p}_mpe2_10"],
+                         b[f"{p}_mpe2_10"] >= ratio))
+    for n, goal in ((100, 1000.0), (1000, 90.0)):
+        for p in ("pymunk", "disc"):
+            rows.append((f"n = {n} {p} steps/s >= {goal:,.0f}", b[f"{p}_{n}"], b[f"{p}_{n}"] >= goal))
+    return rows
 
 
 _RSS_CODE = """
@@ -353,9 +383,9 @@ def main(argv: list[str] | None = None) -> None:
     reps = 3 if args.quick else 7
     base = 200 if args.quick else 800
     if args.backends:
-        print(f"9. physics backends, env steps/s (median of {reps}), random actions, 400-point "
+        print(f"8. physics backends, env steps/s (median of {reps}), random actions, 400-point "
               "circle, unicycle, 16 substeps")
-        backend_rates(base, reps)
+        _print_targets(target_rows(backend_rates(base, reps)))
         return
     results: dict[str, float] = {}
 
@@ -422,24 +452,19 @@ def main(argv: list[str] | None = None) -> None:
         print(f"\n7. batched VecEnv, 1,024 arenas x 10 robots, disc, admission and joins/leaves: "
               f"{vec:,.0f} robot-steps/s (python -m benchmarks.batched for more sizes)")
 
-    print("\n8. targets of the performance issue (one core)")
-    rows = [
-        ("n = 10 steps/s >= 20,000", rates[10], rates[10] >= 20000),
-        ("n = 100 steps/s >= 5,000", rates[100], rates[100] >= 5000),
-        ("n = 1000 steps/s >= 400", rates[1000], rates[1000] >= 400),
+    print("\n8. physics backends (physics='pymunk' / 'disc') beside mpe2 simple_spread N = 10")
+    rows = target_rows(backend_rates(base, reps)) + [
         ("cost exponent in n <= 1.1", exp_n, exp_n <= 1.1),
         ("resolution 400 -> 40k growth < 1.2x", results["resolution"], results["resolution"] < 1.2),
         ("reference adds <= 30% at n = 100", 100 * results["ref_100"], results["ref_100"] <= 0.3),
     ]
-    if vec is not None:
-        rows.append(("batched >= 300,000 robot-steps/s", vec, vec >= 300000))
+    _print_targets(rows)
+
+
+def _print_targets(rows: list[tuple[str, float, bool]]) -> None:
+    print("\n9. issue 13's single-env targets (one core)")
     for name, value, ok in rows:
         print(f"  {name:38s} {value:12,.2f}  {'met' if ok else 'NOT met'}")
-    print(f"  pymunk alone caps the step at {1 / floors[10]:,.0f} / {1 / floors[100]:,.0f} / "
-          f"{1 / floors[1000]:,.0f} steps/s at n = 10 / 100 / 1000")
-
-    print("\n9. physics backends (physics='pymunk' / 'disc') beside mpe2 simple_spread N = 10")
-    backend_rates(base, reps)
 
 
 if __name__ == "__main__":

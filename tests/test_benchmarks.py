@@ -52,3 +52,27 @@ def test_phase_split_of_the_disc_backend_covers_every_phase():
     _, split = throughput.phase_split(10, 5, physics="disc")
     assert all(split[p] > 0 for p in throughput.PHASES), split
     assert throughput.make_env(2, physics="disc").unwrapped.cfg.physics == "disc"
+
+
+def test_target_rows_judge_issue_13s_single_env_targets():
+    """Each target row compares the figure it names with its goal: met exactly at the goal."""
+    figures = {"pymunk_mpe2_10": 12.0, "disc_mpe2_10": 39.9, "pymunk_100": 999.0,
+               "disc_100": 1000.0, "pymunk_1000": 83.0, "disc_1000": 95.0}
+    rows = {name: (value, ok) for name, value, ok in throughput.target_rows(figures)}
+    assert rows == {"n = 10 pymunk >= 12x mpe2 N = 10": (12.0, True),
+                    "n = 10 disc >= 40x mpe2 N = 10": (39.9, False),
+                    "n = 100 pymunk steps/s >= 1,000": (999.0, False),
+                    "n = 100 disc steps/s >= 1,000": (1000.0, True),
+                    "n = 1000 pymunk steps/s >= 90": (83.0, False),
+                    "n = 1000 disc steps/s >= 90": (95.0, True)}
+    without_mpe2 = {k: v for k, v in figures.items() if "mpe2" not in k}
+    assert len(throughput.target_rows(without_mpe2)) == 4
+
+
+def test_vmas_peer_steps_navigation():
+    pytest.importorskip("vmas")
+    from benchmarks.vmas_peer import VmasNavigation
+
+    peer = VmasNavigation(n_envs=4, n_agents=3, pool=2)
+    rate = peer.agent_steps_per_s(3)
+    assert rate > 0 and peer._i == 3

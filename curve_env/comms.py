@@ -27,8 +27,8 @@ and it changes nothing)
     (Algorithm 2), b1 = 0. Protocol 'safe', one attempt's ring messages all of one pass:
     a loop, b0 = b1 = 0, uid_j = the token's count (the robots it reached before this
     message, each message adds one); or one leg: out (b0 = 0, b1 = 1) with uid_j = the robot
-    it looks for, named by j's first message (admitted to the curve, not j; a uid of the
-    sender's arena) and the same on every hop, each to a robot the leg has not reached; then back (b0 = 1) along the same
+    it looks for, named by j's first message (admitted to the curve, not j) and the same on
+    every hop, each to a robot the leg has not reached; then back (b0 = 1) along the same
     robots in reverse, each message from the robot holding the token to the one before it on
     the way out, uid_j = the robots from its sender to the leg's end (1 from the end robot)
     and b1 = whether the end robot is the robot looked for (the bus checks it).
@@ -183,7 +183,7 @@ class MessageBus:
         self._rng = rng
         self._rng_slots = int(rng_slots)
         self._arena_size = self._rng_slots or int(n_slots)
-        """rows of one arena: a leg's X is a uid of its sender's arena, a leg at most this long"""
+        """rows of one arena (a leg is at most this long)"""
         self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
         self.refused = np.zeros((n_slots, self.capacities.size), dtype=bool)  # (S, C)
         self._counts = np.zeros(self.capacities.size, dtype=np.int64)
@@ -306,7 +306,7 @@ class MessageBus:
                 self.comm_radius)
         inbox = np.zeros((n, self.n_inbox, 7), dtype=np.float32)
         links = ex.deliver(bus, step, self._flight, self._queue, row_of, inbox, safe,
-                           self.referee, self._arena_size)
+                           self.referee)
         return CommsStep(inbox=inbox, sent=sent, links=links)
 
     def _draw_losses(self, slots: NDArray[np.int64], fate: NDArray[np.int64]) -> NDArray[np.bool_]:
@@ -345,10 +345,13 @@ def _ints(a: NDArray) -> NDArray[np.int64]:
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
-def uid_j_names_robot(kind: NDArray[np.int64], protocol: str) -> NDArray[np.bool_]:
-    """Whether the uid_j field of messages of type `kind` (n,) names a robot (REQUEST, REPLY;
-    RING under 'paper'), rather than carrying a count (RING under 'safe'; a one-leg token on its
-    way out names a robot there too, as a uid of its arena, which the bus reads as such)."""
+def uid_j_names_robot(kind: NDArray[np.int64], b0: NDArray[np.bool_], b1: NDArray[np.bool_],
+                      protocol: str) -> NDArray[np.bool_]:
+    """Whether the uid_j field of messages of type `kind` (n,) with bits `b0`, `b1` (n,) names a
+    robot (REQUEST, REPLY; RING under 'paper', and under 'safe' a one-leg token on its way out,
+    b0 = 0 and b1 = 1), rather than carrying a count (the other RINGs under 'safe')."""
     kind = np.asarray(kind)
-    names = (kind == MsgType.REQUEST) | (kind == MsgType.REPLY)
-    return names | (kind == MsgType.RING) if protocol == "paper" else names
+    ring = kind == MsgType.RING
+    if protocol == "safe":
+        ring &= ~np.asarray(b0, dtype=bool) & np.asarray(b1, dtype=bool)
+    return (kind == MsgType.REQUEST) | (kind == MsgType.REPLY) | ring

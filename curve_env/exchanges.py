@@ -194,7 +194,7 @@ def reply(bus, m, step, safe, referee):  # pragma: no cover
 
 
 @numba.njit(cache=True)
-def ring(bus, m, safe, arena_size):  # pragma: no cover
+def ring(bus, m, safe):  # pragma: no cover
     """RING (uid_k = k) belongs to k's open attempt and follows its chain: the sender holds the
     token (the robot the attempt's last ring message went to, j for the first), sender and
     recipient are admitted to the attempt's curve; then the protocol's pass rules."""
@@ -216,7 +216,7 @@ def ring(bus, m, safe, arena_size):  # pragma: no cover
     elif a[COUNT] != 0:  # a loop already runs in this attempt
         return False
     elif m[B0] == 0:
-        if not ring_leg_out(a, leg[k], assigned, m, arena_size):
+        if not ring_leg_out(a, leg[k], assigned, m):
             return False
     elif not ring_leg_back(a, leg[k], m):
         return False
@@ -243,17 +243,15 @@ def ring_loop(a, m):  # pragma: no cover
 
 
 @numba.njit(cache=True)
-def ring_leg_out(a, leg, assigned, m, arena_size):  # pragma: no cover
+def ring_leg_out(a, leg, assigned, m):  # pragma: no cover
     """Protocol 'safe', a leg on its way out (b0 = 0, b1 = 1): uid_j = X, the robot it looks
-    for, named by j's first message (admitted to the curve, not j, a uid of the sender's arena:
-    `arena_size` rows from the arena's first) and the same on every hop, each to a robot the leg
-    has not reached."""
+    for, named by j's first message (admitted to the curve, so of j's arena, and not j) and the
+    same on every hop, each to a robot the leg has not reached."""
     sender, to = m[SENDER], m[TO]
-    base = sender // arena_size * arena_size
-    find = m[MSG_UID_J] + base
+    find = m[MSG_UID_J]
     n = a[LEG_LEN]
     if n == 0:
-        if (find == sender or not 0 <= m[MSG_UID_J] < arena_size
+        if (find == sender or not 0 <= find < assigned.shape[0]
                 or assigned[find] != a[CURVE]):
             return False
         leg[0] = sender
@@ -391,8 +389,7 @@ def send(bus, step, slots, positions, kind, to, uid_k, uid_j, b0, b1, target, di
 
 
 @numba.njit(cache=True)
-def deliver(bus, step, flight, queue, row_of, inbox, safe, referee,
-            arena_size):  # pragma: no cover
+def deliver(bus, step, flight, queue, row_of, inbox, safe, referee):  # pragma: no cover
     """Deliver the messages due by `step`, oldest first: a recipient gone loses it, a message
     that breaks the rules is malformed, a full inbox overflows; the others go into `inbox`
     (n, B, 7). Returns the links (m, 3): sender row (if alive), receiver row, type."""
@@ -416,7 +413,7 @@ def deliver(bus, step, flight, queue, row_of, inbox, safe, referee,
         elif kd == REPLY:
             valid = reply(bus, m, step, safe, referee)
         else:
-            valid = ring(bus, m, safe, arena_size)
+            valid = ring(bus, m, safe)
         if not valid:
             t[MALFORMED] += 1
             continue

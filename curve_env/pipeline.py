@@ -312,7 +312,7 @@ def _run_of(rows: NDArray[np.int64]) -> slice | NDArray[np.int64]:
 def _uids_global(dec: DecodedActions, base: NDArray[np.int64], protocol: str) -> DecodedActions:
     """`dec` with the uids it names (local slots) as global rows (`base` (n,): each row's
     arena's first row); -1 (none) and counts stay as they are."""
-    names_j = uid_j_names_robot(dec.msg_type, protocol) & (dec.uid_j >= 0)
+    names_j = uid_j_names_robot(dec.msg_type, dec.b0, dec.b1, protocol) & (dec.uid_j >= 0)
     return replace(dec, to=np.where(dec.to >= 0, dec.to + base, dec.to),
                    uid_k=np.where(dec.uid_k >= 0, dec.uid_k + base, dec.uid_k),
                    uid_j=np.where(names_j, dec.uid_j + base, dec.uid_j))
@@ -321,14 +321,17 @@ def _uids_global(dec: DecodedActions, base: NDArray[np.int64], protocol: str) ->
 def _inbox_local(inbox: NDArray[np.float32], base: NDArray[np.int64], protocol: str) -> None:
     """Turn the global rows the delivered messages in `inbox` (n, K, 7) name back into local
     slots, in place (sender, uid_k, and uid_j where it names a robot)."""
-    names_j = uid_j_names_robot(np.arange(len(MsgType)), protocol)
+    bits = np.array([False, True])
+    kinds, b0, b1 = (a.ravel() for a in np.meshgrid(np.arange(len(MsgType)), bits, bits,
+                                                    indexing="ij"))
+    names_j = uid_j_names_robot(kinds, b0, b1, protocol).reshape(len(MsgType), 2, 2)
     _shift_inbox(inbox, base.astype(np.float32), names_j)
 
 
 @numba.njit(cache=True)
 def _shift_inbox(inbox, base, names_j):  # pragma: no cover
-    """`_inbox_local` for float32 `base` (n,) and `names_j` (message types,): whether a type's
-    uid_j names a robot. Fields of absent messages are left as they are."""
+    """`_inbox_local` for float32 `base` (n,) and `names_j` (message type, b0, b1): whether
+    such a message's uid_j names a robot. Fields of absent messages are left as they are."""
     zero = np.float32(0.0)
     for i in range(inbox.shape[0]):
         b = base[i]
@@ -339,7 +342,9 @@ def _shift_inbox(inbox, base, names_j):  # pragma: no cover
             inbox[i, k, 2] -= b
             if inbox[i, k, 3] >= zero:
                 inbox[i, k, 3] -= b
-            if 0 <= kind < names_j.shape[0] and names_j[kind] and inbox[i, k, 4] >= zero:
+            b0, b1 = inbox[i, k, 5] > zero, inbox[i, k, 6] > zero
+            if (0 <= kind < names_j.shape[0] and names_j[kind, int(b0), int(b1)]
+                    and inbox[i, k, 4] >= zero):
                 inbox[i, k, 4] -= b
 
 

@@ -241,13 +241,9 @@ class OracleBus:
         if att.count:  # a loop already runs in this attempt
             return False
         if not m.b0:  # a leg on its way out
-            # X is a uid of the sender's arena: the pipeline turns the uids of a batched env's
-            # arenas into its rows, but not a RING's uid_j (a count in loops and on the way back)
-            size = self._rng_slots or self.assigned.size
-            base = m.sender // size * size
-            find = m.uid_j + base
+            find = m.uid_j  # X, a row (the pipeline turns an arena's uids into rows)
             if not att.leg:
-                if (find == m.sender or not 0 <= m.uid_j < size
+                if (find == m.sender or not 0 <= find < self.assigned.size
                         or self.assigned[find] != att.curve):
                     return False
                 att.leg, att.leg_find = [m.sender], find

@@ -4,6 +4,7 @@
     python -m benchmarks.batched_env --arenas 64 --steps 100
     python -m benchmarks.batched_env --physics disc
     python -m benchmarks.batched_env --protocol paper    # the admission run's protocol
+    python -m benchmarks.batched_env --physics disc --vmas --repeats 3   # beside VMAS
 
 Two runs on one core (numba, BLAS and OpenMP threads 1; torch is not imported):
 
@@ -20,6 +21,11 @@ arena), reading the worlds' state, the pipeline's
 measure/observe/reward (`Pipeline.observe` less the bus), the message bus (`MessageBus.step`),
 the policy, and the rest of `step` (actions, decoding, the schedule, output arrays). Benchmarks
 print; tests never assert timings.
+
+`--vmas` runs VMAS's `navigation` (`benchmarks.vmas_peer`: 1,024 envs x 10 agents, CPU, one
+torch thread; the peer of issue 13's targets, >= 4x VMAS with admission) in the same process,
+alternating with the two runs `--repeats` times (VMAS, admission, VMAS, motion only, ...), and
+prints each run's ratio to the VMAS runs beside it (the median of the per-repeat ratios).
 """
 
 from __future__ import annotations
@@ -126,6 +132,32 @@ def _show(name: str, r: dict) -> None:
         print(f"    {part:<13} {sec * 1e3:8.2f} ms  {100 * sec / r['step']:5.1f} %")
 
 
+def _beside_vmas(args, configs: dict[str, tuple[dict, bool]]) -> None:
+    """Each of `configs` (name: (config, policy)) alternating with VMAS navigation, `--repeats`
+    times; prints the median rates and ratios."""
+    import statistics
+
+    from benchmarks.vmas_peer import VmasNavigation
+
+    peer = VmasNavigation(args.arenas, ROBOTS)
+    peer.run(5)  # warm-up
+    vmas_steps = max(10, args.steps // 2)
+    for name, (config, policy) in configs.items():
+        ours, theirs, ratios = [], [], []
+        for _ in range(args.repeats):
+            v = peer.agent_steps_per_s(vmas_steps)
+            r = run(config, args.arenas, args.steps, args.warmup, policy=policy)
+            ours.append(r["rate"])
+            theirs.append(v)
+            ratios.append(r["rate"] / v)
+        print(f"{name}: {statistics.median(ours):,.0f} robot-steps/s (runs "
+              + ", ".join(f"{x:,.0f}" for x in ours) + f"); VMAS navigation alongside "
+              f"{statistics.median(theirs):,.0f} agent-steps/s (runs "
+              + ", ".join(f"{x:,.0f}" for x in theirs)
+              + f"); ratio {statistics.median(ratios):.2f} (runs "
+              + ", ".join(f"{x:.2f}" for x in ratios) + ")")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--arenas", type=int, default=1024)
@@ -136,10 +168,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--protocol", choices=PROTOCOLS, default=EnvConfig().protocol,
                         help="the admission protocol of the admission run (config key protocol; "
                              "default: the env's)")
+    parser.add_argument("--vmas", action="store_true",
+                        help="alternate each run with VMAS navigation in this process")
+    parser.add_argument("--repeats", type=int, default=3, help="with --vmas: runs of each")
     args = parser.parse_args(argv)
     print(f"{args.arenas} arenas x {ROBOTS} robots, circle, one thread; {args.steps} timed steps "
           f"after {args.warmup}")
     print(f"physics: {args.physics}, protocol: {args.protocol}")
+    if args.vmas:
+        _beside_vmas(args, {
+            "admission + joins/leaves, ReferencePolicy": (
+                {**ADMISSION, "physics": args.physics, "protocol": args.protocol}, True),
+            "motion only, random motion actions": ({**MOTION_ONLY, "physics": args.physics},
+                                                   False)})
+        return
     _show("admission + joins/leaves, ReferencePolicy",
           run({**ADMISSION, "physics": args.physics, "protocol": args.protocol}, args.arenas,
               args.steps, args.warmup, policy=True))

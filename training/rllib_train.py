@@ -4,6 +4,7 @@
 python -m training.rllib_train --config circle --iterations 50 --seed 0
 python -m training.rllib_train --curves circle --robots 6 --schedule '[{"t": 20, "add": 2}]'
 python -m training.rllib_train --address auto --num-env-runners 16 --iterations 500   # cluster
+python -m training.rllib_train --config circle_schedule --batched 16 --hp n_steps=8   # batched env
 ```
 
 The configuration is the SB3 script's (`training.train.resolve`: defaults < `--config` YAML <
@@ -13,6 +14,15 @@ flags), with the same env and adapter flags: `--curves`, `--robots`, `--max-robo
 both engines (`training.rllib_env.AdaptedParallelEnv`); robots that join mid-episode get their
 spaces from `possible_agents` (`training.rllib_env.JoinerParallelPettingZooEnv`). Every robot maps
 to the one module `shared` (parameter sharing).
+
+`--batched N` trains on N arenas of `curve_env.batched_env` per env runner instead
+(`training.rllib_env.BatchedRLlibVectorEnv`: RLlib's single-agent runner over a gymnasium
+`VectorEnv` of N x max_robots sub-envs, one per robot slot, one module `default_policy`; the
+SB3 batched VecEnv's observations, actions, rewards and infos, and the NEXT_STEP autoreset
+its docstring describes). Physics is "disc" unless the env section names one. An env step is
+then one robot slot's step, so `n_steps` x N x max_robots env steps make a batch, as SB3's
+`--batched` rollout; `robot_steps` and `rollout/ep_rew_mean` count robots only (the env's
+counters, `BatchedRLlibVectorEnv.robot_steps` and `pop_robot_returns`).
 
 Hyperparameters: the YAML `ppo` section and `--hp NAME=VALUE` use SB3 names, translated by
 `SB3_TO_RLLIB` (`n_steps` x the config's `train.n_envs` = env steps per batch); a name not in
@@ -101,6 +111,9 @@ class Args(EnvArgs):
     runner_resource: list[str] | None = None
     """custom Ray resource NAME=AMOUNT each env runner needs (repeatable), e.g. a per-node slot
     to spread the runners over the nodes that offer it"""
+    batched: int = 0
+    """arenas of the batched env per env runner (`BatchedRLlibVectorEnv`, one sub-env per robot
+    slot); 0 trains on the PettingZoo env"""
     hp: list[str] | None = None
     """hyperparameter override NAME=VALUE (repeatable; SB3 names are translated, others passed on)"""
 
@@ -114,9 +127,11 @@ def resolve(given: dict[str, Any]) -> dict[str, Any]:
     shared = {f.name for f in fields(sb3_train.Args)}
     base = sb3_train.resolve({k: v for k, v in given.items() if k in shared})
     doc = load_config(given["config"]) if given.get("config") else {}
-    training, ignored = rllib_training(base["hyperparameters"], int(base["train"]["n_envs"]))
+    env_cfg = EnvConfig.from_kwargs(**base["env"])  # fail here, with the env's message, not in an actor
+    arenas = int(base["train"].get("batched") or 0)
+    per_batch = arenas * max(env_cfg.max_robots, 1) if arenas else int(base["train"]["n_envs"])
+    training, ignored = rllib_training(base["hyperparameters"], per_batch)
     training.update((doc or {}).get("rllib") or {})
-    EnvConfig.from_kwargs(**base["env"])  # fail here, with the env's message, not in an actor
     args = Args(**given)
     for name, low in (("iterations", 1), ("num_env_runners", 0), ("checkpoint_every", 0)):
         if getattr(args, name) < low:
@@ -124,6 +139,12 @@ def resolve(given: dict[str, Any]) -> dict[str, Any]:
     run = {k: getattr(args, k) for k in ("iterations", "num_env_runners", "checkpoint_every",
                                           "address", "run_dir")}
     run["runner_resources"] = runner_resources(args.runner_resource or [])
+    run["batched"] = arenas
+    if arenas:
+        from training.batched_vec_env import DEFAULT_PHYSICS
+
+        run["physics"] = base["env"].get("physics", DEFAULT_PHYSICS)
+    run["num_envs_per_env_runner"] = per_batch if arenas else 1
     return {"scenario": base["scenario"], "algo": "rllib_ppo", "seed": args.seed,
             "config_file": args.config, "env": base["env"], "adapter": base["adapter"],
             "training": training, "ignored_hyperparameters": ignored, "run": run}
@@ -167,23 +188,32 @@ def rllib_training(hp: dict[str, Any], n_envs: int = 1) -> tuple[dict[str, Any],
 
 
 def ppo_config(config: dict[str, Any]):
-    """The PPOConfig: one shared module, `num_env_runners` samplers, seeded."""
+    """The PPOConfig: one shared module, `num_env_runners` samplers, seeded; with
+    `run.batched` the batched env as one vector env per runner."""
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-    from training.rllib_env import ADAPTER_KEY, ENV_NAME
+    from training.rllib_env import ADAPTER_KEY, ARENAS_KEY, BATCHED_ENV_NAME, ENV_NAME
 
     training = dict(config["training"])
+    run = config["run"]
     module = RLModuleSpec(model_config=training.pop(MODEL_CONFIG, None))
+    env_config = {**config["env"], ADAPTER_KEY: config["adapter"]}
+    ppo = PPOConfig()
+    if run.get("batched"):
+        ppo = (ppo.environment(BATCHED_ENV_NAME, env_config={**env_config, ARENAS_KEY: run["batched"]})
+               .env_runners(num_envs_per_env_runner=run["num_envs_per_env_runner"],
+                            gym_env_vectorize_mode="vector_entry_point")
+               .rl_module(rl_module_spec=module))
+    else:
+        ppo = (ppo.environment(ENV_NAME, env_config=env_config)
+               .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, *a, **kw: SHARED)
+               .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: module})))
     return (
-        PPOConfig()
-        .environment(ENV_NAME, env_config={**config["env"], ADAPTER_KEY: config["adapter"]})
-        .env_runners(num_env_runners=config["run"]["num_env_runners"], num_cpus_per_env_runner=1,
-                     custom_resources_per_env_runner=config["run"]["runner_resources"])
+        ppo.env_runners(num_env_runners=run["num_env_runners"], num_cpus_per_env_runner=1,
+                        custom_resources_per_env_runner=run["runner_resources"])
         .learners(num_learners=0)
-        .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, *a, **kw: SHARED)
-        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: module}))
         .training(**training)
         .debugging(seed=config["seed"])
     )
@@ -199,7 +229,7 @@ def env_runner_placement(algo) -> list[dict[str, Any]]:
 
         import ray
 
-        envs = getattr(runner.env, "envs", ())
+        envs = getattr(runner.env, "envs", None) or [runner.env]  # a vector env of ours: itself
         return {"node_id": ray.get_runtime_context().get_node_id(),
                 "node_ip": ray.util.get_node_ip_address(), "pid": os.getpid(),
                 "env_steps": sum(getattr(e.unwrapped, "env_steps", 0) for e in envs)}
@@ -207,15 +237,35 @@ def env_runner_placement(algo) -> list[dict[str, Any]]:
     return algo.env_runner_group.foreach_env_runner(where, local_env_runner=False)
 
 
-def progress_row(it: int, result: dict[str, Any], seconds: float) -> dict[str, Any]:
-    """One progress.csv row; SB3's column names let evaluate's learning-curve plot read it."""
+def batched_counts(algo) -> tuple[int, list[float]]:
+    """(robot steps sampled so far, robot episode returns since the last call) over every env
+    runner's `BatchedRLlibVectorEnv` (the driver's own when there are no remote runners)."""
+
+    def counts(runner) -> tuple[int, list[float]]:
+        env = runner.env.unwrapped
+        return env.robot_steps, env.pop_robot_returns()
+
+    local = algo.config.num_env_runners == 0
+    got = algo.env_runner_group.foreach_env_runner(counts, local_env_runner=local)
+    return sum(n for n, _ in got), [r for _, rs in got for r in rs]
+
+
+def progress_row(it: int, result: dict[str, Any], seconds: float,
+                 batched: tuple[int, list[float]] | None = None) -> dict[str, Any]:
+    """One progress.csv row; SB3's column names let evaluate's learning-curve plot read it.
+    `batched`: `batched_counts` (the robots' steps and returns; RLlib's count empty slots)."""
     runners = result.get("env_runners", {})
-    per_agent = runners.get("agent_episode_returns_mean") or {}
-    robot_return = (sum(per_agent.values()) / len(per_agent)) if per_agent else None
+    if batched is None:
+        per_agent = runners.get("agent_episode_returns_mean") or {}
+        robot_return = (sum(per_agent.values()) / len(per_agent)) if per_agent else None
+        robot_steps = int(sum((runners.get("num_agent_steps_sampled_lifetime") or {}).values()))
+    else:
+        robot_steps, returns = batched
+        robot_return = sum(returns) / len(returns) if returns else None
     return {
         "iteration": it,
         "time/total_timesteps": int(result.get("num_env_steps_sampled_lifetime", 0)),
-        "robot_steps": int(sum((runners.get("num_agent_steps_sampled_lifetime") or {}).values())),
+        "robot_steps": int(robot_steps),
         "rollout/ep_rew_mean": robot_return,
         "episode_return_mean": runners.get("episode_return_mean"),
         "episodes": int(runners.get("num_episodes_lifetime", 0)),
@@ -229,7 +279,7 @@ def main(argv: list[str] | None = None) -> Path:
     import torch
     from ray.tune.registry import register_env
 
-    from training.rllib_env import ENV_NAME, make_env
+    from training.rllib_env import BATCHED_ENV_NAME, ENV_NAME, make_batched_env, make_env
 
     given = parse_given(Args, argv, __doc__.split("\n\n")[0])
     config = resolve(given)
@@ -249,6 +299,7 @@ def main(argv: list[str] | None = None) -> Path:
     else:
         ray.init(address=run["address"])
     register_env(ENV_NAME, make_env)
+    register_env(BATCHED_ENV_NAME, make_batched_env)
     algo = None
     t0 = time.time()
     try:
@@ -256,7 +307,9 @@ def main(argv: list[str] | None = None) -> Path:
         with (run_dir / "progress.csv").open("w", newline="") as f:
             writer = None
             for it in range(1, run["iterations"] + 1):
-                row = progress_row(it, algo.train(), time.time() - t0)
+                result = algo.train()
+                counts = batched_counts(algo) if run["batched"] else None
+                row = progress_row(it, result, time.time() - t0, counts)
                 if writer is None:
                     writer = csv.DictWriter(f, fieldnames=list(row))
                     writer.writeheader()

@@ -25,14 +25,17 @@ from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
 import curve_env
 from training import rllib_train
+from training.batched_vec_env import BatchedCurveVecEnv
 from training.rllib_env import (
     AdaptedParallelEnv,
+    BatchedRLlibVectorEnv,
     JoinerParallelPettingZooEnv,
     RLlibPolicy,
     is_checkpoint,
+    make_batched_env,
     make_env,
 )
-from training.vec_env import AdapterOptions
+from training.vec_env import AdapterOptions, ObsTransform
 
 torch.set_num_threads(1)
 
@@ -41,6 +44,8 @@ ROOT = Path(__file__).resolve().parents[1]
 JOINING = {"curves": ["circle"], "n_robots": 2, "max_cycles": 30,
            "schedule": [{"t": 0.25, "add": 2}, {"t": 0.75, "remove": ["robot_0"]}]}
 """2 robots, 2 more join at step 5, robot_0 leaves at step 15 (control_dt 0.05 s)"""
+TWO_CURVES = dict(JOINING, curves=["circle", "ellipse"])
+"""JOINING on two curves"""
 
 
 SB3_CONFIG = """
@@ -128,6 +133,144 @@ def test_adapter_spaces_and_actions_with_joiners():
         if term["__all__"] or trunc["__all__"]:
             break
     assert seen == set(env.possible_agents)
+
+
+def test_batched_rllib_env_is_the_batched_env():
+    """With the adapter that changes nothing (full observation, learned Box(9) action), every
+    sub-env (arena b, slot s) reports what `curve_env.batched_env` gives for arena b, slot s
+    with the same seed and actions: its last observation and reward where a stretch ends (then
+    a reset step: filler action 0, the current observation, reward 0), joins, leaves and arena
+    restarts included; a second env with the same seed gives the same."""
+    B, seed, steps = 3, 7, 75  # two arena restarts (30-step episodes)
+    adapter = {"obs_mode": "full", "learn_comms": True, "comms": "none"}
+    envs = [make_batched_env({**TWO_CURVES, "adapter": adapter, "n_arenas": B}) for _ in range(2)]
+    ref = curve_env.batched_env(B, physics="disc", **TWO_CURVES)
+    S, N = ref.n_slots, B * ref.n_slots
+    outs = [e.reset(seed=seed) for e in envs]
+    robs, _ = ref.reset(options={"arena_seeds": [seed + b * S for b in range(B)]})
+    assert all(np.array_equal(o, robs.reshape(N, -1)) for o, _ in outs)
+    resetting = np.zeros(N, dtype=bool)
+    rng = np.random.default_rng(0)
+    seen = {"join": 0, "leave": 0, "time limit": 0, "robot reset step": 0}
+    for _ in range(steps):
+        actions = rng.uniform(-1.0, 1.0, size=(N, 9)).astype(np.float32)
+        acted = ref.alive.reshape(-1).copy()
+        outs = [e.step(actions) for e in envs]
+        full = np.where(resetting[:, None], 0.0, actions)
+        robs, rrew, rterm, rtrunc, rinf = ref.step(full.reshape(B, S, 9))
+        obs, rew, term, trunc, infos = outs[0]
+        for a, b in zip(outs[0][:4], outs[1][:4]):
+            assert np.array_equal(a, b)
+        now = robs.reshape(N, -1)
+        last = (rinf["final_obs"] if rinf["ended"].any() else robs).reshape(N, -1)
+        ended = np.repeat(rinf["ended"], S)
+        joined = ~acted & rinf["alive"].reshape(-1) & ~ended
+        robot = acted & ~resetting
+        np.testing.assert_array_equal(obs[resetting], now[resetting])
+        np.testing.assert_array_equal(obs[robot], last[robot])
+        np.testing.assert_array_equal(obs[~resetting & ~acted], 0.0)
+        np.testing.assert_array_equal(rew[robot], rrew.reshape(-1)[robot].astype(np.float32))
+        np.testing.assert_array_equal(rew[~robot], 0.0)
+        np.testing.assert_array_equal(term[robot], rterm.reshape(-1)[robot])
+        np.testing.assert_array_equal(trunc[robot], rtrunc.reshape(-1)[robot])
+        empty = ~resetting & ~acted
+        np.testing.assert_array_equal(term[empty], joined[empty])
+        np.testing.assert_array_equal(trunc[empty], ended[empty])
+        assert not (term | trunc)[resetting].any()
+        for key in ("reward_distance", "reward_spacing", "u", "distance"):
+            np.testing.assert_array_equal(infos[key][robot], rinf[key].reshape(-1)[robot])
+        assert infos["active"][robot].all() and not infos["active"][empty & ~joined].any()
+        seen["join"] += int((joined & ~resetting).sum())
+        seen["leave"] += int((robot & rterm.reshape(-1)).sum())
+        seen["time limit"] += int((robot & rtrunc.reshape(-1)).sum())
+        seen["robot reset step"] += int((resetting & acted).sum())
+        resetting = term | trunc
+    assert all(seen.values()), seen
+    assert envs[0].robot_returns == envs[1].robot_returns and envs[0].robot_returns
+
+
+def test_batched_rllib_env_takes_the_adapter_options():
+    """The training adapter (motion observations, motion actions, reference messages): the
+    spaces `AdapterOptions` and `ObsTransform` make, and between stretch ends the observations
+    and rewards of `BatchedCurveVecEnv` (the SB3 batched front end) driven by the same actions."""
+    B, seed = 2, 3
+    adapter = {"obs_mode": "motion", "comms": "reference", "residual": True}
+    env = make_batched_env({**TWO_CURVES, "adapter": adapter, "n_arenas": B})
+    sb3 = BatchedCurveVecEnv(TWO_CURVES, n_arenas=B, seed=None, options=AdapterOptions(**adapter))
+    transform = ObsTransform.for_env(sb3.env, "motion")
+    assert env.single_observation_space == transform.space()
+    assert env.single_action_space.shape == (2,) and env.num_envs == B * sb3.n_slots
+    assert env.observation_space.shape == (env.num_envs, transform.size)
+    obs, _ = env.reset(seed=seed)
+    sb3.seed(seed)
+    np.testing.assert_array_equal(obs, sb3.reset())
+    resetting = np.zeros(env.num_envs, dtype=bool)
+    rng = np.random.default_rng(1)
+    compared = 0
+    for _ in range(40):
+        actions = rng.uniform(-1.0, 1.0, size=(env.num_envs, 2))
+        obs, rew, term, trunc, _ = env.step(actions)
+        sobs, srew, sdone, _ = sb3.step(np.where(resetting[:, None], 0.0, actions))
+        same = ~resetting & ~sdone
+        np.testing.assert_array_equal(obs[same], sobs[same])
+        np.testing.assert_array_equal(rew[same], srew[same])
+        compared += int((same & sb3.active).sum())
+        resetting = term | trunc
+    assert compared > 0
+
+
+def test_batched_rllib_env_bad_input():
+    with pytest.raises(ValueError, match="num_envs_per_env_runner"):
+        make_batched_env({**JOINING, "n_arenas": 2, "num_envs": 5})
+    with pytest.raises(ValueError, match="n_arenas"):
+        make_batched_env({**JOINING, "n_arenas": 0})
+    env = make_batched_env({**JOINING, "n_arenas": 2})
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=-1)
+    with pytest.raises(ValueError, match="options"):
+        env.reset(options={"arena_seeds": [0, 1]})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="actions"):
+        env.step(np.zeros((env.num_envs, 9)))
+    with pytest.raises(ValueError, match="batched"):
+        rllib_train.main(["--batched", "-1", "--run-dir", "/nonexistent/never"])
+
+
+def test_batched_ppo_two_curves_joiners_same_seed_same_run(tmp_path, monkeypatch):
+    """`--batched`: PPO on 4 arenas of two curves with joins and leaves, twice with one seed:
+    the same progress and weights; the checkpoint then drives the PettingZoo env."""
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    argv = ["--curves", "circle", "--curves", "ellipse", "--robots", "2", "--max-cycles", "30",
+            "--schedule", json.dumps(JOINING["schedule"]), "--batched", "4", "--iterations", "2",
+            "--hp", "n_steps=16", "--hp", "batch_size=64", "--hp", "n_epochs=1", "--seed", "1",
+            "--checkpoint-every", "0"]
+    runs = [rllib_train.main(argv + ["--run-dir", str(tmp_path / f"run{i}")]) for i in range(2)]
+    config = json.loads((runs[0] / "config.json").read_text())
+    assert config["run"]["batched"] == 4 and config["run"]["num_envs_per_env_runner"] == 16
+    assert config["training"]["train_batch_size_per_learner"] == 16 * 4 * 4
+    rows = [list(csv.DictReader((r / "progress.csv").open())) for r in runs]
+    for row in rows:
+        for r in row:
+            del r["seconds"]
+    assert rows[0] == rows[1] and len(rows[0]) == 2
+    last = rows[0][-1]
+    assert int(last["time/total_timesteps"]) >= 2 * 256
+    assert 0 < int(last["robot_steps"]) < int(last["time/total_timesteps"])  # empty slots too
+    assert np.isfinite(float(last["rollout/ep_rew_mean"]))
+    policies = [RLlibPolicy(r / "checkpoint") for r in runs]
+    weights = [p.module.state_dict() for p in policies]
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    policy = policies[0]
+    assert policy.options == AdapterOptions(**config["adapter"])
+    env = curve_env.parallel_env(**TWO_CURVES)
+    obs, _ = env.reset(seed=5)
+    policy.reset(env, seed=5)
+    while env.agents:
+        actions = policy({a: obs[a] for a in env.agents})
+        assert set(actions) == set(env.agents)
+        assert all(a.shape == (9,) and np.all(np.abs(a) <= 1.0) for a in actions.values())
+        obs, *_ = env.step(actions)
 
 
 def test_packaged_config_by_name_and_runner_resources():

@@ -305,7 +305,8 @@ class BatchedRLlibVectorEnv(gymnasium.vector.VectorEnv):
         return out
 
     def close_extras(self, **kwargs) -> None:
-        self.venv.close()
+        if hasattr(self, "venv"):  # not when __init__ failed
+            self.venv.close()
 
     def _vector_infos(self, infos: list[dict[str, Any]]) -> dict[str, NDArray]:
         """gymnasium's vector infos ({key: (B S,) values, "_key": (B S,) has it}) of the
@@ -331,6 +332,7 @@ def make_batched_env(env_config: dict[str, Any] | None = None) -> BatchedRLlibVe
     num_envs = cfg.pop(NUM_ENVS_KEY, None)
     env = BatchedRLlibVectorEnv(cfg, n_arenas, AdapterOptions(**(adapter or {})))
     if num_envs is not None and num_envs != env.num_envs:
+        env.close()
         raise ValueError(f"num_envs_per_env_runner must be n_arenas x max_robots = "
                          f"{env.n_arenas} x {env.n_slots} = {env.num_envs}, got {num_envs!r}")
     return env

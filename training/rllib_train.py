@@ -210,6 +210,9 @@ def ppo_config(config: dict[str, Any]):
         ppo = (ppo.environment(ENV_NAME, env_config=env_config)
                .multi_agent(policies={SHARED}, policy_mapping_fn=lambda agent_id, *a, **kw: SHARED)
                .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={SHARED: module})))
+    # The adapter clips the policy's output into its Box(-1, 1) (`compose_actions`), so RLlib's
+    # per-item unsquash onto that same box (a deep copy and a tree map per robot) is not needed.
+    ppo = ppo.environment(normalize_actions=False, clip_actions=False)
     return (
         ppo.env_runners(num_env_runners=run["num_env_runners"], num_cpus_per_env_runner=1,
                         custom_resources_per_env_runner=run["runner_resources"])

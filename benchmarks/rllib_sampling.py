@@ -62,16 +62,17 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default="circle", help="training config (name or path)")
     parser.add_argument("--arenas", type=int, default=16, help="arenas of the batched env")
-    parser.add_argument("--steps", type=int, default=300,
-                        help="control steps per timed sample: of the one PettingZoo arena, and "
-                             "of all arenas together for the batched env")
+    parser.add_argument("--steps", type=int, default=40,
+                        help="control steps per timed sample of the batched env (every arena)")
+    parser.add_argument("--pz-steps", type=int, default=200,
+                        help="control steps per timed sample of the PettingZoo env")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--kinds", nargs="+", default=list(KINDS), choices=KINDS)
-    parser.add_argument("--quick", action="store_true", help="steps 60, repeats 2")
+    parser.add_argument("--quick", action="store_true", help="steps 10, pz-steps 60, repeats 2")
     args = parser.parse_args(argv)
     if args.quick:
-        args.steps, args.repeats = 60, 2
-    for name in ("arenas", "steps", "repeats"):
+        args.steps, args.pz_steps, args.repeats = 10, 60, 2
+    for name in ("arenas", "steps", "pz_steps", "repeats"):
         if getattr(args, name) < 1:
             raise ValueError(f"{name} must be >= 1, got {getattr(args, name)}")
 
@@ -90,9 +91,8 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         for kind in args.kinds:
             algo, count = build(kind, args.config, args.arenas)
             runner = algo.env_runner
-            # env steps per sample: the PettingZoo arena's, or one per slot of every arena
-            per_step = 1 if kind == "pettingzoo" else runner.num_envs // args.arenas
-            timesteps = args.steps * per_step
+            # RLlib counts env steps: the PettingZoo arena's, or one per sub-env (robot slot)
+            timesteps = args.pz_steps if kind == "pettingzoo" else args.steps * runner.num_envs
             runner.sample(num_timesteps=timesteps, explore=True)  # untimed: compile, warm up
             built[kind] = (algo, runner, count, timesteps)
         rates: dict[str, list[float]] = {k: [] for k in built}
@@ -106,8 +106,8 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         for algo, *_ in built.values():
             algo.stop()
         ray.shutdown()
-    print(f"config {args.config}, batched: {args.arenas} arenas, {args.steps} control steps per "
-          f"sample, median of {args.repeats}, 1 core")
+    print(f"config {args.config}; per sample: {args.pz_steps} control steps of the PettingZoo "
+          f"env, {args.steps} of {args.arenas} batched arenas; median of {args.repeats}, 1 core")
     out = {}
     for kind, r in rates.items():
         out[kind] = statistics.median(r)

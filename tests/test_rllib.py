@@ -135,23 +135,29 @@ def test_adapter_spaces_and_actions_with_joiners():
     assert seen == set(env.possible_agents)
 
 
-def test_batched_rllib_env_is_the_batched_env():
+EMPTIED = dict(TWO_CURVES, schedule=[{"t": 0.25, "add": 1},
+                                     {"t": 0.5, "remove": ["robot_0", "robot_1", "robot_2"]}])
+"""2 robots, 1 joins at step 5, all leave at step 10: the arenas end by emptying (terminated)"""
+
+
+@pytest.mark.parametrize("config", [TWO_CURVES, EMPTIED], ids=["time_limit", "emptied"])
+def test_batched_rllib_env_is_the_batched_env(config):
     """With the adapter that changes nothing (full observation, learned Box(9) action), every
     sub-env (arena b, slot s) reports what `curve_env.batched_env` gives for arena b, slot s
     with the same seed and actions: its last observation and reward where a stretch ends (then
     a reset step: filler action 0, the current observation, reward 0), joins, leaves and arena
     restarts included; a second env with the same seed gives the same."""
-    B, seed, steps = 3, 7, 75  # two arena restarts (30-step episodes)
+    B, seed, steps = 3, 7, 75  # at least two arena restarts
     adapter = {"obs_mode": "full", "learn_comms": True, "comms": "none"}
-    envs = [make_batched_env({**TWO_CURVES, "adapter": adapter, "n_arenas": B}) for _ in range(2)]
-    ref = curve_env.batched_env(B, physics="disc", **TWO_CURVES)
+    envs = [make_batched_env({**config, "adapter": adapter, "n_arenas": B}) for _ in range(2)]
+    ref = curve_env.batched_env(B, physics="disc", **config)
     S, N = ref.n_slots, B * ref.n_slots
     outs = [e.reset(seed=seed) for e in envs]
     robs, _ = ref.reset(options={"arena_seeds": [seed + b * S for b in range(B)]})
     assert all(np.array_equal(o, robs.reshape(N, -1)) for o, _ in outs)
     resetting = np.zeros(N, dtype=bool)
     rng = np.random.default_rng(0)
-    seen = {"join": 0, "leave": 0, "time limit": 0, "robot reset step": 0}
+    seen = {"join": 0, "leave": 0, "arena end": 0, "robot reset step": 0}
     for _ in range(steps):
         actions = rng.uniform(-1.0, 1.0, size=(N, 9)).astype(np.float32)
         acted = ref.alive.reshape(-1).copy()
@@ -182,7 +188,7 @@ def test_batched_rllib_env_is_the_batched_env():
         assert infos["active"][robot].all() and not infos["active"][empty & ~joined].any()
         seen["join"] += int((joined & ~resetting).sum())
         seen["leave"] += int((robot & rterm.reshape(-1)).sum())
-        seen["time limit"] += int((robot & rtrunc.reshape(-1)).sum())
+        seen["arena end"] += int(rinf["ended"].sum())
         seen["robot reset step"] += int((resetting & acted).sum())
         resetting = term | trunc
     assert all(seen.values()), seen

@@ -114,9 +114,9 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         print(f"{kind:16s} {out[kind]:10.0f} robot-steps/s   "
               f"(min {min(r):.0f}, max {max(r):.0f})")
     if "pettingzoo" in out:
-        for kind in out:
+        for kind, rate in out.items():
             if kind != "pettingzoo":
-                print(f"{kind} / pettingzoo: {out[kind] / out['pettingzoo']:.1f}x")
+                print(f"{kind} / pettingzoo: {rate / out['pettingzoo']:.1f}x")
     return out
 
 

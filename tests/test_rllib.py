@@ -28,7 +28,6 @@ from training import rllib_train
 from training.batched_vec_env import BatchedCurveVecEnv
 from training.rllib_env import (
     AdaptedParallelEnv,
-    BatchedRLlibVectorEnv,
     JoinerParallelPettingZooEnv,
     RLlibPolicy,
     is_checkpoint,

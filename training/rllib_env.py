@@ -74,7 +74,7 @@ Needs the `rllib` extra (`pip install -e '.[rllib]'`, in its own venv: Ray pins 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium
 import numpy as np
@@ -227,7 +227,8 @@ class BatchedRLlibVectorEnv(gymnasium.vector.VectorEnv):
         options: `AdapterOptions` (default: motion actions and observations, reference comms).
     """
 
-    metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.NEXT_STEP}
+    metadata: ClassVar[dict[str, Any]] = {
+        "autoreset_mode": gymnasium.vector.AutoresetMode.NEXT_STEP}
 
     def __init__(self, env_config: dict[str, Any] | None = None, n_arenas: int = 1,
                  options: AdapterOptions | None = None) -> None:
@@ -352,7 +353,8 @@ class RLlibPolicy:
     Loading unpickles Python objects: only load checkpoints you trust.
     """
 
-    def __init__(self, path: str | Path, module_id: str | None = None, name: str | None = None) -> None:
+    def __init__(self, path: str | Path, module_id: str | None = None,
+                 name: str | None = None) -> None:
         import torch
         from ray.rllib.core.rl_module.rl_module import RLModule
 
@@ -366,7 +368,8 @@ class RLlibPolicy:
             module_id = found[0] if len(found) == 1 else "shared"
         module_dir = self.path.joinpath(*MODULE_PATH, module_id)
         if not module_dir.is_dir():
-            raise ValueError(f"checkpoint {str(self.path)!r} has no module {module_id!r}; it has {found}")
+            raise ValueError(f"checkpoint {str(self.path)!r} has no module {module_id!r}; "
+                             f"it has {found}")
         adapter = find_run_config(self.path).get(ADAPTER_KEY)
         self.options = None if adapter is None else AdapterOptions(**adapter)
         self.module = RLModule.from_checkpoint(module_dir)

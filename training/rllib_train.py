@@ -127,7 +127,8 @@ def resolve(given: dict[str, Any]) -> dict[str, Any]:
     shared = {f.name for f in fields(sb3_train.Args)}
     base = sb3_train.resolve({k: v for k, v in given.items() if k in shared})
     doc = load_config(given["config"]) if given.get("config") else {}
-    env_cfg = EnvConfig.from_kwargs(**base["env"])  # fail here, with the env's message, not in an actor
+    # fail here, with the env's message, not in an actor
+    env_cfg = EnvConfig.from_kwargs(**base["env"])
     arenas = int(base["train"].get("batched") or 0)
     per_batch = arenas * max(env_cfg.max_robots, 1) if arenas else int(base["train"]["n_envs"])
     training, ignored = rllib_training(base["hyperparameters"], per_batch)
@@ -202,7 +203,8 @@ def ppo_config(config: dict[str, Any]):
     env_config = {**config["env"], ADAPTER_KEY: config["adapter"]}
     ppo = PPOConfig()
     if run.get("batched"):
-        ppo = (ppo.environment(BATCHED_ENV_NAME, env_config={**env_config, ARENAS_KEY: run["batched"]})
+        batched = {**env_config, ARENAS_KEY: run["batched"]}
+        ppo = (ppo.environment(BATCHED_ENV_NAME, env_config=batched)
                .env_runners(num_envs_per_env_runner=run["num_envs_per_env_runner"],
                             gym_env_vectorize_mode="vector_entry_point")
                .rl_module(rl_module_spec=module))

@@ -59,8 +59,9 @@ their own that RLlib counts in `episode_return_mean` and `num_episodes`; `robot_
 robots' episode returns as RLlib saw them), `robot_steps` (robot steps sampled, fillers not
 counted) and `env_steps` (batched steps) are counted by the env for `training.rllib_train`.
 Seeds: `reset(seed=s)` gives arena b the seed s + b S (SB3's `VecEnv.seed(s)`, index b S's
-seed); RLlib passes its runner's seed (`debugging(seed)` + worker index) on the first reset
-only, so later episodes continue the arenas' generators. Physics is "disc" unless the config
+seed); RLlib passes its runner's seed (`debugging(seed)` + worker index) on its first reset
+(and again when it samples whole episodes, `sample(num_episodes=...)`), so the episodes
+between continue the arenas' generators. Physics is "disc" unless the config
 names one (`training.batched_vec_env.DEFAULT_PHYSICS`).
 
 `RLlibPolicy` drives robots from a checkpoint of `training.rllib_train` with the two calls of

@@ -77,6 +77,9 @@ class Tally:
     order_changes: int = 0
     """steps at which some admitted robot's robot ahead changed while no robot joined or left
     the curves: assumption 1 (the ring keeps its order) fails at those steps"""
+    traces: list = field(default_factory=list)
+    """(seed, uid, its attempts) of each undecided robot: (start step, end step, asked robot,
+    curve, robots on it, outcome, ring messages) per attempt, oldest first"""
 
 
 def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay: int = 0,
@@ -144,6 +147,10 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
     alive = env.record.slots
     undecided = (bus.assigned[alive] < 0) & ~bus.refused[alive].all(axis=1)
     tally.undecided += int(undecided.sum())
+    for u in alive[undecided].tolist():
+        tally.traces.append((seed, u, [
+            (a.start_step, a.end_step, a.uid_j, a.curve, a.n_on_curve, a.outcome, a.rings)
+            for a in env.admission_attempts if a.uid_k == u]))
     tally.robots += int(alive.size)
     dt = env.cfg.control_dt
     tally.waits += [(admitted_at[s] - first_seen[s]) * dt for s in admitted_at]
@@ -179,11 +186,14 @@ def rates(episodes: int, bridged_episodes: int, seed0: int = 0) -> list[tuple]:
     return rows
 
 
+RADIO_ROWS = ((0.0, 0), (0.1, 0), (0.3, 0), (0.0, 1), (0.0, 3), (0.0, 5), (0.1, 3), (0.3, 5))
+"""the (message_loss, message_delay [steps]) settings of the radio table"""
+
+
 def radio(episodes: int, comm_radius: float | None = None, seconds: float = SECONDS,
-          seed0: int = 1000) -> list[tuple]:
+          seed0: int = 1000, rows_of: tuple = RADIO_ROWS) -> list[tuple]:
     rows = []
-    for loss, delay in [(0.0, 0), (0.1, 0), (0.3, 0), (0.0, 1), (0.0, 3), (0.0, 5), (0.1, 3),
-                        (0.3, 5)]:
+    for loss, delay in rows_of:
         t = Tally()
         for seed in range(seed0, seed0 + episodes):
             episode(seed, "safe", t, loss=loss, delay=delay, comm_radius=comm_radius,
@@ -231,6 +241,22 @@ def fill_time(curve: str, protocol: str, seed: int, seconds: float = FILL_SECOND
     return n, full, over
 
 
+def _radio_rows(text: str) -> tuple:
+    """--radio-rows 'loss:delay,...' as ((loss, delay), ...)."""
+    rows = []
+    for item in text.split(","):
+        loss, sep, delay = item.partition(":")
+        try:
+            row = (float(loss), int(delay))
+        except ValueError:
+            row = None
+        if not sep or row is None or not (0.0 <= row[0] < 1.0) or row[1] < 0:
+            raise ValueError(f"--radio-rows must be loss:delay,... with loss in [0, 1) and "
+                             f"delay >= 0, got {text!r}")
+        rows.append(row)
+    return tuple(rows)
+
+
 def _mean(x) -> str:
     return f"{np.mean(x):.2f}" if len(x) else "-"
 
@@ -246,6 +272,12 @@ def main() -> None:
                         help="the radio and sensing range [m] of the radio table (default: the env's)")
     parser.add_argument("--radio-seconds", type=float, default=SECONDS,
                         help="the episode length [s] of the radio table")
+    parser.add_argument("--radio-rows", type=str, default=None,
+                        help="the radio table's rows as loss:delay,... (default: all of "
+                             "RADIO_ROWS), e.g. 0.3:0,0:3")
+    parser.add_argument("--trace-undecided", action="store_true",
+                        help="print the admission attempts of each undecided robot of the radio "
+                             "table")
     parser.add_argument("--horizon-episodes", type=int, default=20,
                         help="episodes per episode length (30, 60, 120 s) of the safe protocol")
     parser.add_argument("--fill-episodes", type=int, default=4,
@@ -255,6 +287,7 @@ def main() -> None:
            args.fill_episodes) < 0:
         raise ValueError("--episodes, --bridged-episodes, --radio-episodes, "
                          "--horizon-episodes and --fill-episodes must be >= 0")
+    rows_of = RADIO_ROWS if args.radio_rows is None else _radio_rows(args.radio_rows)
     t0 = time.perf_counter()
     print(f"referee off, {SECONDS:.0f} s episodes, two curves N = (5, 4), 12 robots, "
           "joins and leaves\n")
@@ -276,10 +309,21 @@ def main() -> None:
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
               "msgs / 2n mean (max) | mean time to admission [s] | order changes |")
         print("|---|---|---|---|---|---|---|---|")
-        for loss, delay, t in radio(args.radio_episodes, args.radio_range, args.radio_seconds):
+        traces = []
+        for loss, delay, t in radio(args.radio_episodes, args.radio_range, args.radio_seconds,
+                                    rows_of=rows_of):
             print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
                   f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
                   f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} | {t.order_changes} |")
+            traces += [(loss, delay) + tr for tr in t.traces]
+        if args.trace_undecided:
+            print("\nundecided robots' attempts: (start step, end step, asked robot, curve, "
+                  "robots on it, outcome, ring messages)")
+            for loss, delay, seed, uid, attempts in traces:
+                print(f"\nloss {loss}, delay {delay}, seed {seed}, robot {uid}: "
+                      f"{len(attempts)} attempts")
+                for att in attempts:
+                    print(f"  {att}")
     if args.horizon_episodes:
         print("\nprotocol 'safe', longer episodes (the same joins and leaves, the last at 18 s)\n")
         print("| radio range [m] | episode [s] | episodes over N | undecided / robots | "

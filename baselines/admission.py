@@ -108,6 +108,18 @@ ENTRY_OFFSET = 0.1
 its own closest point (the tangent line there bent by the curvature; within `request_range`
 along it), so
 it enters the curve next to the robot it asked, never across a bend or a waist [m]"""
+BACKOFF_FACTORS = (1.0, 1.5, 2.0, 2.5, 3.0)
+"""protocol 'safe': a requester answered busy waits (N + 3) h times one of these before it asks
+again, picked by `backoff_slot` from its uid and the step of the answer: requesters whose
+passes collided, and so were answered at the same step, pick different waits (a wait fixed
+per robot, 1 + uid mod 3, kept three robots of equal uid mod 3 colliding for good)"""
+HASH_MULTIPLIER = 0x45D9F3B
+"""protocol 'safe': the multiplier of `backoff_slot`'s 32-bit integer hash"""
+HASH_MASK = 0xFFFFFFFF
+"""protocol 'safe': `backoff_slot` works on 32-bit integers"""
+HASH_UID_STRIDE = 65599
+"""protocol 'safe': `backoff_slot` hashes uid * HASH_UID_STRIDE + step (no two (uid, step)
+pairs of an episode shorter than this many steps share a key)"""
 CHAIN_MEMORY = 5.0
 """protocol 'safe': how long a robot that saw its ring is not a loop (it passed a leg's token,
 whose origin has a gap out of reach) answers a request with both ring neighbours in reach busy
@@ -116,6 +128,16 @@ TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = "track", "approach", "hold", "clear"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
 standoff; move away from every curve; stand still; (protocol 'safe') move along the standoff
 against the ring's direction at `Preset.slide_speed`"""
+
+
+def backoff_slot(uid: int, step: int) -> int:
+    """Index into BACKOFF_FACTORS for requester `uid` answered busy at control step `step`: a
+    32-bit integer hash of the two (the same in `baselines.fastpath`), so robots answered at
+    the same step spread their next requests."""
+    x = (uid * HASH_UID_STRIDE + step) & HASH_MASK
+    x = ((x ^ (x >> 16)) * HASH_MULTIPLIER) & HASH_MASK
+    x = ((x ^ (x >> 16)) * HASH_MULTIPLIER) & HASH_MASK
+    return (x ^ (x >> 16)) % len(BACKOFF_FACTORS)
 
 
 @dataclass(frozen=True)
@@ -546,11 +568,16 @@ class RobotProtocol:
             self.gave_up.discard(c)
         if b1 and not b0:  # safe: busy, ask again after a back-off that differs between robots
             n_cap = self.capacities[c] if c >= 0 else 0
-            self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * (1 + v.uid % 3)
+            factor = BACKOFF_FACTORS[backoff_slot(v.uid, round(now / self.control_dt))]
+            self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * factor
             self.busy_count += 1
             if self.busy_count >= BUSY_GIVE_UP and c >= 0:  # try the next curve meanwhile
                 self.refused[c], self.busy_count = now, 0
                 self.gave_up.add(c)
+                if len(self.refused) >= self.n_curves:  # none left: the others given up, in turn
+                    for g in self.gave_up - {c}:
+                        del self.refused[g]
+                    self.gave_up = {c}
         elif not b0:
             self.off_curve[sender] = now
 

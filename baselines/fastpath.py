@@ -31,7 +31,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.admission import BUSY_GIVE_UP, CHAIN_MEMORY, ENTRY_OFFSET
+from baselines.admission import (BACKOFF_FACTORS, BUSY_GIVE_UP, CHAIN_MEMORY, ENTRY_OFFSET,
+                                 HASH_MASK, HASH_MULTIPLIER, HASH_UID_STRIDE)
 
 TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = range(6)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
@@ -520,13 +521,15 @@ def algorithm_2_ring(o, o_nb, n_nb, ints, outbox, passed, passed_t, res, u, k, j
 
 @numba.njit(cache=True)
 def on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1, n_curves, now,
-             hop):
+             hop, dt):
     """RobotProtocol._on_reply: requester u gets a REPLY [b0, b1] from sender.
 
     Only the asked robot's reply counts; it ends the wait. [1, 0]: the curve refused u. [0, 1]
-    (safe, busy): back off (N + 3) hop (1 + u mod 3) [s] and after BUSY_GIVE_UP busy answers
-    give the curve up. [0, 0]: sender is not on the curve, not asked for a while (off list).
-    capacity (C,): each curve's N; now, hop [s]."""
+    (safe, busy): back off (N + 3) hop times BACKOFF_FACTORS[`_backoff_slot`(u, the step)]
+    [s] and after BUSY_GIVE_UP busy answers give the curve up (if that leaves no curve neither
+    refused nor given up, the other given-up curves are asked again). [0, 0]: sender is not on
+    the curve, not asked for a while (off list). capacity (C,): each curve's N; now, hop, dt
+    (the control step) [s]."""
     if ints[u, WAITING_FOR] != -1 and ints[u, WAITING_FOR] != sender:
         return
     c = ints[u, WAITING_CURVE]
@@ -540,11 +543,19 @@ def on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1, n_
         refused[u, c] = REFUSED
     if b1 and not b0:
         nc = capacity[c] if c >= 0 else 0
-        times[u, BUSY_UNTIL] = now + (nc + 3) * hop * (1 + u % 3)
+        factor = BACKOFF_FACTORS[_backoff_slot(u, np.int64(np.rint(now / dt)))]
+        times[u, BUSY_UNTIL] = now + (nc + 3) * hop * factor
         ints[u, BUSY_N] += 1
         if ints[u, BUSY_N] >= BUSY_GIVE_UP and c >= 0:
             refused[u, c] = GAVE_UP
             ints[u, BUSY_N] = 0
+            left = False
+            for g in range(n_curves):
+                left = left or refused[u, g] == 0
+            if not left:  # none left: the others given up, in turn
+                for g in range(n_curves):
+                    if g != c and refused[u, g] == GAVE_UP:
+                        refused[u, g] = 0
     elif not b0:
         for i in range(ints[u, N_OFF]):
             if offc[u, i] == sender:
@@ -554,6 +565,16 @@ def on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1, n_
         offc[u, i] = sender
         offc_t[u, i] = now
         ints[u, N_OFF] = i + 1
+
+
+@numba.njit(cache=True)
+def _backoff_slot(uid, step):
+    """RobotProtocol's `backoff_slot`: index into BACKOFF_FACTORS for requester uid answered
+    busy at control step `step` (a 32-bit integer hash of the two)."""
+    x = (uid * HASH_UID_STRIDE + step) & HASH_MASK
+    x = ((x ^ (x >> 16)) * HASH_MULTIPLIER) & HASH_MASK
+    x = ((x ^ (x >> 16)) * HASH_MULTIPLIER) & HASH_MASK
+    return (x ^ (x >> 16)) % len(BACKOFF_FACTORS)
 
 
 @numba.njit(cache=True)
@@ -779,6 +800,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
     short = icfg[C_PROTOCOL] == 1
     safe = icfg[C_PROTOCOL] == 2
     hop = fcfg[F_HOP_TIMEOUT]
+    dt = fcfg[F_DT]
     comm_radius = fcfg[F_COMM_RADIUS]
     if start == 0 and not _forget_gone(uids[:n], ints):
         return -2
@@ -838,7 +860,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
                                  request_range, now, reserve_until)
             elif kind == MSG_REPLY:
                 on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1,
-                         n_curves, now, hop)
+                         n_curves, now, hop, dt)
         if (ints[u, N_RES] != 0 or ints[u, N_PASSED] != 0 or ints[u, WAITING] != 0
                 or ints[u, ORIGIN] != 0):  # else nothing to expire: skip the call's cost
             expire(ints, times, outbox, passed, passed_t, res, capacity, u, admitted, spacing,

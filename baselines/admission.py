@@ -44,10 +44,12 @@ Locks
     pass's lock time (T for a loop, T1 for a leg), and for max(T, T1) after it was first
     admitted (a newcomer).
 Admitted robot j, on REQUEST from k
-    not on the curve -> [0, 0]; locked -> [0, 1] ("busy": k asks again after (N + 3) h
-    (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP` busy
-    answers tries the next curve as if refused, and the curve it gave up again once every curve
-    has refused it or been given up), except while j's own pass runs: then k is queued and
+    not on the curve -> [0, 0]; locked -> [0, 1] ("busy": k asks again after (N + 3) h times
+    one of BACKOFF_FACTORS hashed from k and the step (`backoff_slot`), so requesters answered
+    together wait differently, with no `claim_retry` after a busy answer; after `BUSY_GIVE_UP`
+    busy answers it tries the next curve as if refused, and once no curve is left that has
+    neither refused it nor been given up, the curves it gave up in turn), except while j's own
+    pass runs: then k is queued and
     answered from that pass's count; a ring of two (the same robot ahead and behind) of which j
     has the higher uid -> busy; alone on the curve -> n = 1; the ring of two, its robot out of
     reach -> n = 2. Otherwise, by which of its ring neighbours are within radio range (its arc
@@ -192,7 +194,7 @@ class RobotProtocol:
     waiting_curve: int = -1  # the curve asked for
     retry_at: float | None = None  # all refused: when to try again [s]
     last_claim: float = -1e9
-    last_reply: float = -1e9  # time of the last reply received [s]
+    last_reply: float = -1e9  # time of the last reply received, but for busy (safe) [s]
     busy_until: float = -1e9  # safe: no request before this [s] (j answered busy)
     busy_count: int = 0  # safe: busy answers since the last give-up
     originated: dict = field(default_factory=dict)  # uid_k -> time this robot started a ring pass
@@ -562,7 +564,8 @@ class RobotProtocol:
             return
         c = self.waiting_curve if self.waiting_curve >= 0 else self.target_curve()
         self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
-        self.last_reply = now
+        if not (b1 and not b0):  # safe, busy: the back-off alone says when to ask again
+            self.last_reply = now
         if b0 and not b1 and c >= 0:
             self.refused[c] = now
             self.gave_up.discard(c)

@@ -524,7 +524,8 @@ def on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1, n_
              hop, dt):
     """RobotProtocol._on_reply: requester u gets a REPLY [b0, b1] from sender.
 
-    Only the asked robot's reply counts; it ends the wait. [1, 0]: the curve refused u. [0, 1]
+    Only the asked robot's reply counts; it ends the wait (and, but for busy, starts
+    claim_retry before the next request). [1, 0]: the curve refused u. [0, 1]
     (safe, busy): back off (N + 3) hop times BACKOFF_FACTORS[`_backoff_slot`(u, the step)]
     [s] and after BUSY_GIVE_UP busy answers give the curve up (if that leaves no curve neither
     refused nor given up, the other given-up curves are asked again). [0, 0]: sender is not on
@@ -538,7 +539,8 @@ def on_reply(ints, times, refused, offc, offc_t, capacity, u, sender, b0, b1, n_
     ints[u, WAITING] = 0
     ints[u, WAITING_FOR] = -1
     ints[u, WAITING_CURVE] = -1
-    times[u, LAST_REPLY] = now
+    if not (b1 and not b0):  # busy: the back-off alone says when to ask again
+        times[u, LAST_REPLY] = now
     if b0 and not b1 and c >= 0:
         refused[u, c] = REFUSED
     if b1 and not b0:

@@ -13,10 +13,14 @@ import itertools
 import numpy as np
 import pytest
 
+from baselines import EPUCK
+from baselines.admission import BACKOFF_FACTORS, BUSY_GIVE_UP, backoff_slot
+from baselines.fastpath import _backoff_slot
 from benchmarks.admission import Tally, episode
 from curve_env.comms import MAX_CLOSED, MessageBus
 from curve_env.env import CurveTrackingEnv
 from curve_env.spaces import DecodedActions, MsgType
+from tests.test_baselines import proto, view
 
 R, K, J, I, A = 0, 1, 2, 3, 4
 """slots: R a requester, K another requester, J and I admitted to curve 0, A admitted to curve 1"""
@@ -291,6 +295,60 @@ def test_safe_protocol_without_referee(seed):
     assert t.false_refusals == 0
     assert max(t.ratios) <= 1.0
     assert t.overrides == 0  # the referee is off: nothing counted
+
+
+# ---------------------------------------------------------------------- the safe requester
+BUSY = (MsgType.REPLY, 4, 7, 4, 0, 1)
+"""robot 4's busy answer to requester 7 (protocol 'safe')"""
+
+
+def answered_busy(p, t: float, curve: int = 0, uid: int = 7):
+    """Requester `uid` of memory p, waiting for robot 4 on `curve`, gets a busy answer at t [s]."""
+    p.waiting_since, p.waiting_for, p.waiting_curve = t, 4, curve
+    return p.step(view(uid=uid, admitted=False, distance=0.15, obs_target=curve,
+                       nb=[(4, 0.3, 0.1, curve, 1)], inbox=[(BUSY[0], 4, uid, 4, 0, 1)]), t)
+
+
+def test_requesters_answered_busy_at_the_same_step_wait_differently():
+    """Three requesters of equal uid mod 3 (their passes collided, so they are answered at the
+    same step) wait different back-offs, from BACKOFF_FACTORS, and the compiled path hashes
+    the same slots (`tests/test_reference_fastpath.py` checks the actions)."""
+    waits = set()
+    for uid in (4, 10, 13):
+        p = proto()
+        answered_busy(p, 2.0, uid=uid)
+        waits.add(round((p.busy_until - 2.0) / ((3 + 3) * EPUCK.hop_timeout), 9))
+    assert len(waits) == 3 and waits <= set(BACKOFF_FACTORS)
+    keys = [(u, s) for u in range(0, 300, 7) for s in range(0, 50_000, 331)]
+    assert [backoff_slot(*k) for k in keys] == [_backoff_slot(*k) for k in keys]
+    assert {backoff_slot(*k) for k in keys} == set(range(len(BACKOFF_FACTORS)))
+
+
+def test_a_busy_answer_is_followed_by_the_back_off_alone():
+    """After a busy answer the requester asks again when its back-off ends, not claim_retry
+    after the answer (N = 3: the back-off is at most 6 h 3 = 0.9 s < claim_retry)."""
+    p = proto()
+    answered_busy(p, 1.0)
+    assert p.busy_until - 1.0 < EPUCK.claim_retry
+    d = p.step(view(uid=7, admitted=False, distance=0.15, nb=[(4, 0.3, 0.1, 0, 1)]),
+               p.busy_until)
+    assert msg_of(d) == (MsgType.REQUEST, 4, 7)
+
+
+def test_a_requester_that_gave_up_every_curve_asks_them_in_turn():
+    """Busy answers give curve 0 up (curve 1 next), then curve 1: no curve is left, so it asks
+    curve 0 again -- and after curve 0 once more, curve 1 (not curve 0 for good)."""
+    p, t = proto(), 0.0
+    for curve, then in ((0, 1), (1, 0), (0, 1), (1, 0)):
+        for _ in range(BUSY_GIVE_UP):
+            answered_busy(p, t, curve)
+            t += 0.1
+        assert p.target_curve() == then and p.gave_up == {curve}
+    assert p.retry_at is None and not p.busy_count
+
+
+def msg_of(d) -> tuple:
+    return (d.message.type, d.message.to, d.message.uid_k)
 
 
 def test_paper_protocol_over_grants_without_referee():

@@ -110,7 +110,7 @@ ENTRY_OFFSET = 0.1
 its own closest point (the tangent line there bent by the curvature; within `request_range`
 along it), so
 it enters the curve next to the robot it asked, never across a bend or a waist [m]"""
-BACKOFF_FACTORS = (1.0, 1.5, 2.0, 2.5, 3.0)
+BACKOFF_FACTORS = (1.0, 1.25, 1.5, 1.75, 2.0)
 """protocol 'safe': a requester answered busy waits (N + 3) h times one of these before it asks
 again, picked by `backoff_slot` from its uid and the step of the answer: requesters whose
 passes collided, and so were answered at the same step, pick different waits (a wait fixed

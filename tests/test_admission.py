@@ -326,7 +326,7 @@ def test_requesters_answered_busy_at_the_same_step_wait_differently():
 
 def test_a_busy_answer_is_followed_by_the_back_off_alone():
     """After a busy answer the requester asks again when its back-off ends, not claim_retry
-    after the answer (N = 3: the back-off is at most 6 h 3 = 0.9 s < claim_retry)."""
+    after the answer (N = 3: the back-off is at most 6 h 2 = 0.6 s < claim_retry)."""
     p = proto()
     answered_busy(p, 1.0)
     assert p.busy_until - 1.0 < EPUCK.claim_retry

@@ -10,6 +10,7 @@ from baselines import EPUCK, PAPER, Preset, ReferencePolicy
 from baselines import controller as law
 from baselines.admission import (
     APPROACH,
+    BACKOFF_FACTORS,
     BUSY_GIVE_UP,
     CHAIN_MEMORY,
     CLEAR,
@@ -19,6 +20,7 @@ from baselines.admission import (
     TRACK,
     RobotProtocol,
     View,
+    backoff_slot,
 )
 from baselines.presets import get, paper_env_config
 from curve_env.env import CurveTrackingEnv
@@ -601,8 +603,7 @@ def test_requester_backs_off_after_busy():
     p.step(view(uid=7, admitted=False, distance=0.15, nb=nb,
                 inbox=[(MsgType.REPLY, 4, 7, 4, 0, 1)]), 0.1)
     assert not p.refused and p.off_curve == {}
-    wait = 0.1 + (3 + 3) * EPUCK.hop_timeout * (1 + 7 % 3)
-    later = max(wait, 0.1 + EPUCK.claim_retry)
+    later = 0.1 + (3 + 3) * EPUCK.hop_timeout * BACKOFF_FACTORS[backoff_slot(7, 2)]
     d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), later - 0.01)
     assert d.message.type == MsgType.NONE
     d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), later + 0.01)

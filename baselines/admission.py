@@ -119,6 +119,8 @@ HASH_MULTIPLIER = 0x45D9F3B
 """protocol 'safe': the multiplier of `backoff_slot`'s 32-bit integer hash"""
 HASH_MASK = 0xFFFFFFFF
 """protocol 'safe': `backoff_slot` works on 32-bit integers"""
+HASH_SHIFT = 16
+"""protocol 'safe': `backoff_slot` folds the high half of its 32 bits into the low half"""
 HASH_UID_STRIDE = 65599
 """protocol 'safe': `backoff_slot` hashes uid * HASH_UID_STRIDE + step (no two (uid, step)
 pairs of an episode shorter than this many steps share a key)"""
@@ -137,9 +139,9 @@ def backoff_slot(uid: int, step: int) -> int:
     32-bit integer hash of the two (the same in `baselines.fastpath`), so robots answered at
     the same step spread their next requests."""
     x = (uid * HASH_UID_STRIDE + step) & HASH_MASK
-    x = ((x ^ (x >> 16)) * HASH_MULTIPLIER) & HASH_MASK
-    x = ((x ^ (x >> 16)) * HASH_MULTIPLIER) & HASH_MASK
-    return (x ^ (x >> 16)) % len(BACKOFF_FACTORS)
+    x = ((x ^ (x >> HASH_SHIFT)) * HASH_MULTIPLIER) & HASH_MASK
+    x = ((x ^ (x >> HASH_SHIFT)) * HASH_MULTIPLIER) & HASH_MASK
+    return (x ^ (x >> HASH_SHIFT)) % len(BACKOFF_FACTORS)
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.admission import (BACKOFF_FACTORS, BUSY_GIVE_UP, CHAIN_MEMORY, ENTRY_OFFSET,
-                                 HASH_MASK, HASH_MULTIPLIER, HASH_UID_STRIDE)
+                                 HASH_MASK, HASH_MULTIPLIER, HASH_SHIFT, HASH_UID_STRIDE)
 
 TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = range(6)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
@@ -574,9 +574,9 @@ def _backoff_slot(uid, step):
     """RobotProtocol's `backoff_slot`: index into BACKOFF_FACTORS for requester uid answered
     busy at control step `step` (a 32-bit integer hash of the two)."""
     x = (uid * HASH_UID_STRIDE + step) & HASH_MASK
-    x = ((x ^ (x >> 16)) * HASH_MULTIPLIER) & HASH_MASK
-    x = ((x ^ (x >> 16)) * HASH_MULTIPLIER) & HASH_MASK
-    return (x ^ (x >> 16)) % len(BACKOFF_FACTORS)
+    x = ((x ^ (x >> HASH_SHIFT)) * HASH_MULTIPLIER) & HASH_MASK
+    x = ((x ^ (x >> HASH_SHIFT)) * HASH_MULTIPLIER) & HASH_MASK
+    return (x ^ (x >> HASH_SHIFT)) % len(BACKOFF_FACTORS)
 
 
 @numba.njit(cache=True)

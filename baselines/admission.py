@@ -83,9 +83,10 @@ j, when its token comes back with c
     went from j round the ring to the robot across j's gap, so n = c + 1 exactly (the ring
     keeps its order); f = 0: n >= c + 1. n < N (exact) grants k and the queued requesters while
     the curve stays at most N and the grants arrive within the lock (T or T1) of the pass's
-    start (one per step, first in the outbox); n >= N (exact, or a lower bound) refuses k (the
-    queued: busy); no exact count, or nothing back within the lock: busy. Anything but a grant
-    unlocks j. Granting passes are then serial -- each starts after every grant of the one
+    start (one per step, first in the outbox); n >= N (exact, or a lower bound) refuses k
+    (the queued: busy), twice in a row (a lost refusal would waste the count; the bus drops
+    the copy after a delivered one as malformed); no exact count, or nothing back within the
+    lock: busy. Anything but a grant unlocks j. Granting passes are then serial -- each starts after every grant of the one
     before has arrived, so it counts the newcomers -- if the ring keeps its order during a pass
     and a hop takes at most h (`docs/admission.md` has the argument).
 """
@@ -423,9 +424,9 @@ class RobotProtocol:
     def _answer(self, v: View, k: int, n: int) -> None:
         """j's answer to k and to the requesters queued behind k, for the ring's n robots (n < 0:
         no count). n < N grants k and then queued requesters while the curve stays at most N
-        and their grants arrive within j's lock (`_grants_allowed`); n >= N refuses k (the
-        queued get busy: they asked after the count began); no count is busy. Grants go first
-        in the outbox; anything but a grant unlocks j."""
+        and their grants arrive within j's lock (`_grants_allowed`); n >= N refuses k, twice in
+        a row (the queued get busy: they asked after the count began); no count is busy. Grants
+        and refusals go first in the outbox; anything but a grant unlocks j."""
         cap = self._capacity(v)
         places = cap - n if n >= 0 else 0
         refused = n >= cap
@@ -440,6 +441,8 @@ class RobotProtocol:
                 self.outbox.insert(i, msg)
             else:
                 self.outbox.append(msg)
+            if no:  # twice, so one lost costs no count; the bus drops a copy that comes after
+                self.outbox.insert(1, msg)  # the first as malformed
         self.queued = []
         self.origin_at = None
         if not granted:

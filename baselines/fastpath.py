@@ -198,7 +198,8 @@ def _in_slots(o, o_nb, n_nb, uid, radius):
 @numba.njit(cache=True)
 def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop):
     """RobotProtocol._answer: grants to k and the queued requesters from the ring's n < N (as
-    many as fit within N and arrive within j's lock), [1, 0] to k if n >= N, else [0, 1]."""
+    many as fit within N and arrive within j's lock), [1, 0] to k twice if n >= N, else
+    [0, 1]."""
     places = n_cap - n if n >= 0 else 0
     refused = n >= n_cap
     allowed = 0
@@ -208,6 +209,8 @@ def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop):
     n_grants = min(1 + n_queued, places, allowed)
     _send_at(outbox, ints, u, 0, MSG_REPLY, k, k, me, 1 if (n_grants > 0 or refused) else 0,
              0 if refused else 1)
+    if refused:  # twice: the bus drops the copy after a delivered one
+        _send_at(outbox, ints, u, 1, MSG_REPLY, k, k, me, 1, 0)
     for i in range(1, 1 + n_queued):
         q = queue[u, i - 1, 0]
         if i < n_grants:
@@ -761,8 +764,8 @@ def _fresh(ints, times, refused, u):
 def _could_overflow(ints, u, n_inbox, cap):
     """Whether robot u's step could overflow a list of capacity cap: each of n_inbox messages
     adds at most one entry to one list, a pass's end or timeout a reply to each queued
-    requester and one more."""
-    return (ints[u, OUT_N] + ints[u, N_PASSED] + n_inbox + 1 > cap
+    requester and two more (a refusal goes twice)."""
+    return (ints[u, OUT_N] + ints[u, N_PASSED] + n_inbox + 2 > cap
             or ints[u, N_PASSED] + n_inbox > cap or ints[u, N_OFF] + n_inbox > cap
             or ints[u, N_RES] + n_inbox > cap)
 

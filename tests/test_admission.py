@@ -347,6 +347,29 @@ def test_a_requester_that_gave_up_every_curve_asks_them_in_turn():
     assert p.retry_at is None and not p.busy_count
 
 
+def test_a_refusal_goes_twice_and_the_bus_drops_the_copy():
+    """j counts a full ring (a loop back with n = N = 3) and refuses k twice in a row, so a lost
+    refusal costs no count; when the first arrives the bus drops the copy as malformed (the
+    attempt is closed) and nothing changes."""
+    p = proto()
+    d = p.step(view(uid=J, ring=(I, A), inbox=[(MsgType.REQUEST, R, R, -1, 0, 0)]), 0.0)
+    assert (d.message.type, d.message.to, d.message.uid_j) == (MsgType.RING, I, 0)
+    d = p.step(view(uid=J, ring=(I, A), inbox=[(MsgType.RING, A, R, 2, 0, 0)]), 0.05)
+    refusal = (MsgType.REPLY, R, R, J, True, False)
+    assert (d.message.type, d.message.to, d.message.uid_k, d.message.uid_j, d.message.b0,
+            d.message.b1) == refusal
+    d = p.step(view(uid=J, ring=(I, A)), 0.1)
+    assert (d.message.type, d.message.to, d.message.uid_k, d.message.uid_j, d.message.b0,
+            d.message.b1) == refusal
+    b = bus()
+    assert send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))[J, 0, 0] == 1.0
+    assert send(b, 2, (J, MsgType.REPLY, R, R, J, True, False))[R, 0, 0] == 1.0  # the first
+    before, malformed = state(b), b.counters.malformed
+    assert send(b, 3, (J, MsgType.REPLY, R, R, J, True, False))[R, 0, 0] == 0.0  # the copy
+    assert state(b) == before and b.counters.malformed == malformed + 1
+    assert b.refused[R, 0] and b.counters.outcomes["refused"] == 1
+
+
 def msg_of(d) -> tuple:
     return (d.message.type, d.message.to, d.message.uid_k)
 

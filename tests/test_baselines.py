@@ -437,6 +437,8 @@ def test_safe_protocol_counts_the_ring_with_a_token():
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)
     assert j.lock_k == -1  # a refusal unlocks j
     d = j.step(view(uid=5, ring=(1, 2)), 0.2)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, False)  # the refusal's copy
+    d = j.step(view(uid=5, ring=(1, 2)), 0.25)
     assert msg(d) == (MsgType.REPLY, 8, 8, 5, False, True)  # queued after the count began: busy
 
 

@@ -44,10 +44,12 @@ Locks
     pass's lock time (T for a loop, T1 for a leg), and for max(T, T1) after it was first
     admitted (a newcomer).
 Admitted robot j, on REQUEST from k
-    not on the curve -> [0, 0]; locked -> [0, 1] ("busy": k asks again after (N + 3) h
-    (1 + k mod 3), a back-off that differs between robots, and after `BUSY_GIVE_UP` busy
-    answers tries the next curve as if refused, and the curve it gave up again once every curve
-    has refused it or been given up), except while j's own pass runs: then k is queued and
+    not on the curve -> [0, 0]; locked -> [0, 1] ("busy": k asks again after (N + 3) h times
+    one of BACKOFF_FACTORS hashed from k and the step (`backoff_slot`), so requesters answered
+    together wait differently, with no `claim_retry` after a busy answer; after `BUSY_GIVE_UP`
+    busy answers it tries the next curve as if refused, and once no curve is left that has
+    neither refused it nor been given up, the curves it gave up in turn), except while j's own
+    pass runs: then k is queued and
     answered from that pass's count; a ring of two (the same robot ahead and behind) of which j
     has the higher uid -> busy; alone on the curve -> n = 1; the ring of two, its robot out of
     reach -> n = 2. Otherwise, by which of its ring neighbours are within radio range (its arc
@@ -81,9 +83,10 @@ j, when its token comes back with c
     went from j round the ring to the robot across j's gap, so n = c + 1 exactly (the ring
     keeps its order); f = 0: n >= c + 1. n < N (exact) grants k and the queued requesters while
     the curve stays at most N and the grants arrive within the lock (T or T1) of the pass's
-    start (one per step, first in the outbox); n >= N (exact, or a lower bound) refuses k (the
-    queued: busy); no exact count, or nothing back within the lock: busy. Anything but a grant
-    unlocks j. Granting passes are then serial -- each starts after every grant of the one
+    start (one per step, first in the outbox); n >= N (exact, or a lower bound) refuses k
+    (the queued: busy), twice in a row (a lost refusal would waste the count; the bus drops
+    the copy after a delivered one as malformed); no exact count, or nothing back within the
+    lock: busy. Anything but a grant unlocks j. Granting passes are then serial -- each starts after every grant of the one
     before has arrived, so it counts the newcomers -- if the ring keeps its order during a pass
     and a hop takes at most h (`docs/admission.md` has the argument).
 """
@@ -108,6 +111,20 @@ ENTRY_OFFSET = 0.1
 its own closest point (the tangent line there bent by the curvature; within `request_range`
 along it), so
 it enters the curve next to the robot it asked, never across a bend or a waist [m]"""
+BACKOFF_FACTORS = (1.0, 1.25, 1.5, 1.75, 2.0)
+"""protocol 'safe': a requester answered busy waits (N + 3) h times one of these before it asks
+again, picked by `backoff_slot` from its uid and the step of the answer: requesters whose
+passes collided, and so were answered at the same step, pick different waits (a wait fixed
+per robot, 1 + uid mod 3, kept three robots of equal uid mod 3 colliding for good)"""
+HASH_MULTIPLIER = 0x45D9F3B
+"""protocol 'safe': the multiplier of `backoff_slot`'s 32-bit integer hash"""
+HASH_MASK = 0xFFFFFFFF
+"""protocol 'safe': `backoff_slot` works on 32-bit integers"""
+HASH_SHIFT = 16
+"""protocol 'safe': `backoff_slot` folds the high half of its 32 bits into the low half"""
+HASH_UID_STRIDE = 65599
+"""protocol 'safe': `backoff_slot` hashes uid * HASH_UID_STRIDE + step (no two (uid, step)
+pairs of an episode shorter than this many steps share a key)"""
 CHAIN_MEMORY = 5.0
 """protocol 'safe': how long a robot that saw its ring is not a loop (it passed a leg's token,
 whose origin has a gap out of reach) answers a request with both ring neighbours in reach busy
@@ -116,6 +133,16 @@ TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = "track", "approach", "hold", "clear"
 """motion modes: follow the curve (admitted); go onto the curve (to claim it); wait at the
 standoff; move away from every curve; stand still; (protocol 'safe') move along the standoff
 against the ring's direction at `Preset.slide_speed`"""
+
+
+def backoff_slot(uid: int, step: int) -> int:
+    """Index into BACKOFF_FACTORS for requester `uid` answered busy at control step `step`: a
+    32-bit integer hash of the two (the same in `baselines.fastpath`), so robots answered at
+    the same step spread their next requests."""
+    x = (uid * HASH_UID_STRIDE + step) & HASH_MASK
+    x = ((x ^ (x >> HASH_SHIFT)) * HASH_MULTIPLIER) & HASH_MASK
+    x = ((x ^ (x >> HASH_SHIFT)) * HASH_MULTIPLIER) & HASH_MASK
+    return (x ^ (x >> HASH_SHIFT)) % len(BACKOFF_FACTORS)
 
 
 @dataclass(frozen=True)
@@ -170,7 +197,7 @@ class RobotProtocol:
     waiting_curve: int = -1  # the curve asked for
     retry_at: float | None = None  # all refused: when to try again [s]
     last_claim: float = -1e9
-    last_reply: float = -1e9  # time of the last reply received [s]
+    last_reply: float = -1e9  # time of the last reply received, but for busy (safe) [s]
     busy_until: float = -1e9  # safe: no request before this [s] (j answered busy)
     busy_count: int = 0  # safe: busy answers since the last give-up
     originated: dict = field(default_factory=dict)  # uid_k -> time this robot started a ring pass
@@ -397,9 +424,9 @@ class RobotProtocol:
     def _answer(self, v: View, k: int, n: int) -> None:
         """j's answer to k and to the requesters queued behind k, for the ring's n robots (n < 0:
         no count). n < N grants k and then queued requesters while the curve stays at most N
-        and their grants arrive within j's lock (`_grants_allowed`); n >= N refuses k (the
-        queued get busy: they asked after the count began); no count is busy. Grants go first
-        in the outbox; anything but a grant unlocks j."""
+        and their grants arrive within j's lock (`_grants_allowed`); n >= N refuses k, twice in
+        a row (the queued get busy: they asked after the count began); no count is busy. Grants
+        and refusals go first in the outbox; anything but a grant unlocks j."""
         cap = self._capacity(v)
         places = cap - n if n >= 0 else 0
         refused = n >= cap
@@ -414,6 +441,8 @@ class RobotProtocol:
                 self.outbox.insert(i, msg)
             else:
                 self.outbox.append(msg)
+            if no:  # twice, so one lost costs no count; the bus drops a copy that comes after
+                self.outbox.insert(1, msg)  # the first as malformed
         self.queued = []
         self.origin_at = None
         if not granted:
@@ -540,17 +569,23 @@ class RobotProtocol:
             return
         c = self.waiting_curve if self.waiting_curve >= 0 else self.target_curve()
         self.waiting_since, self.waiting_for, self.waiting_curve = None, -1, -1
-        self.last_reply = now
+        if not (b1 and not b0):  # safe, busy: the back-off alone says when to ask again
+            self.last_reply = now
         if b0 and not b1 and c >= 0:
             self.refused[c] = now
             self.gave_up.discard(c)
         if b1 and not b0:  # safe: busy, ask again after a back-off that differs between robots
             n_cap = self.capacities[c] if c >= 0 else 0
-            self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * (1 + v.uid % 3)
+            factor = BACKOFF_FACTORS[backoff_slot(v.uid, round(now / self.control_dt))]
+            self.busy_until = now + (n_cap + 3) * self.preset.hop_timeout * factor
             self.busy_count += 1
             if self.busy_count >= BUSY_GIVE_UP and c >= 0:  # try the next curve meanwhile
                 self.refused[c], self.busy_count = now, 0
                 self.gave_up.add(c)
+                if len(self.refused) >= self.n_curves:  # none left: the others given up, in turn
+                    for g in self.gave_up - {c}:
+                        del self.refused[g]
+                    self.gave_up = {c}
         elif not b0:
             self.off_curve[sender] = now
 

@@ -99,7 +99,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.presets import Preset
+from baselines.presets import Preset, hop_timeout
 from curve_env.spaces import Message, MsgType
 
 BUSY_GIVE_UP = 5
@@ -216,6 +216,10 @@ class RobotProtocol:
     now: float = 0.0  # the time of the current step [s]
     was_admitted: bool = False  # admitted at the last step
     chain_at: float = -1e9  # safe: when this robot last saw that its ring is not a loop [s]
+
+    def __post_init__(self) -> None:
+        # h None: a radio without delay (`ReferencePolicy` resolves it for its env's radio)
+        self.preset = hop_timeout(self.preset, self.control_dt, 0)
 
     @property
     def protocol(self) -> str:

@@ -32,7 +32,7 @@ from baselines import controller as law
 from baselines import fastpath
 from baselines.admission import APPROACH, CLEAR, HOLD, SLIDE, TRACK, RobotProtocol, View
 from baselines.arenas import ArenaStates, arenas_step
-from baselines.presets import BUS_RULES, Preset, get
+from baselines.presets import BUS_RULES, Preset, get, hop_timeout
 
 
 class ReferencePolicy:
@@ -47,7 +47,8 @@ class ReferencePolicy:
         if cfg.obs_mode != "raw":
             raise ValueError(f"ReferencePolicy reads raw observations: the env's obs_mode must be "
                              f"'raw', got {cfg.obs_mode!r}")
-        self.preset = _with_protocol(get(preset), cfg.protocol)
+        self.preset = hop_timeout(_with_protocol(get(preset), cfg.protocol), cfg.control_dt,
+                                  cfg.message_delay)
         self.robot = cfg.robot
         self.actuation = cfg.actuation
         self.dt = float(cfg.control_dt)

@@ -75,9 +75,11 @@ class Preset:
     """protocol 'safe': the speed at which a requester that has nobody to ask moves along the
     curve at the standoff against the ring's direction (mode SLIDE), so ring robots pass it
     faster and it meets a chain's end robot, the robots that can count a chain [m/s]"""
-    hop_timeout: float = 0.05
-    """protocol 'safe': the longest one ring hop or reply may take (radio delay plus a control
-    step) [s]; a loop of a ring of N takes N hops, a robot that passed it stays locked (N + 2)"""
+    hop_timeout: float | None = None
+    """protocol 'safe': h, the longest one ring hop or reply may take [s]; a loop of a ring of
+    N takes N hops, a robot that passed it stays locked (N + 2) h. None: the env's radio bound,
+    (message_delay + 1) control steps (`hop_timeout`); a value below that bound breaks the
+    safety argument's assumption 2 (docs/admission.md), and `ReferencePolicy` refuses it"""
     gap_margin: float = 0.03
     """a gap counts as free only if larger than u_d * (1 + gap_margin)"""
     reply_timeout: float = 4.0
@@ -108,7 +110,7 @@ class Preset:
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in ("name", "law", "implicit_field", "dynamics", "omega_unit", "paper_variant",
-                          "turn_feedforward", "protocol"):
+                          "turn_feedforward", "protocol") or (f.name == "hop_timeout" and v is None):
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
@@ -147,6 +149,25 @@ the curve's own f the approach rate 2 K |grad f|^2 / b reaches 950 /s on `implic
 speed error 80 %, against 0.04 % with the signed distance)."""
 
 PRESETS = {"paper": PAPER, "epuck": EPUCK}
+
+
+def radio_bound(control_dt: float, message_delay: int) -> float:
+    """The longest a message may take to be read [s]: its delay plus the step it is read in."""
+    return (int(message_delay) + 1) * float(control_dt)
+
+
+def hop_timeout(preset: Preset, control_dt: float, message_delay: int) -> Preset:
+    """`preset` with h resolved for an env of `control_dt` [s] and `message_delay` [steps]:
+    None becomes `radio_bound`; a 'safe' preset whose h is below it raises ValueError naming
+    hop_timeout (its locks would end before a hop is read)."""
+    bound = radio_bound(control_dt, message_delay)
+    if preset.hop_timeout is None:
+        return replace(preset, hop_timeout=bound)
+    if preset.protocol == "safe" and preset.hop_timeout < bound * (1.0 - 1e-9):
+        raise ValueError(f"hop_timeout={preset.hop_timeout!r} s is below the env's radio bound "
+                         f"(message_delay + 1) * control_dt = {bound!r} s: protocol 'safe' needs "
+                         "every hop read within hop_timeout (None takes the bound)")
+    return preset
 
 
 def get(preset: str | Preset, **overrides) -> Preset:

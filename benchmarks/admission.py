@@ -93,7 +93,7 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
                            max_cycles=round(seconds / 0.05), protocol=env_protocol(protocol),
                            referee=referee, message_loss=loss, message_delay=delay, **radio)
     # a hop takes the radio's delay plus the step the robot reads it in
-    preset = get("epuck", protocol=protocol, hop_timeout=0.05 * (delay + 1))
+    preset = get("epuck", protocol=protocol)  # h: the env's radio bound, delay + 1 steps
     policy = ReferencePolicy(env, preset)
     obs, _ = env.reset(seed=seed)
     policy.reset()

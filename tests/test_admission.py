@@ -317,7 +317,7 @@ def test_requesters_answered_busy_at_the_same_step_wait_differently():
     for uid in (4, 10, 13):
         p = proto()
         answered_busy(p, 2.0, uid=uid)
-        waits.add(round((p.busy_until - 2.0) / ((3 + 3) * EPUCK.hop_timeout), 9))
+        waits.add(round((p.busy_until - 2.0) / ((3 + 3) * p.preset.hop_timeout), 9))
     assert len(waits) == 3 and waits <= set(BACKOFF_FACTORS)
     keys = [(u, s) for u in range(0, 300, 7) for s in range(0, 50_000, 331)]
     assert [backoff_slot(*k) for k in keys] == [_backoff_slot(*k) for k in keys]

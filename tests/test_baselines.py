@@ -22,7 +22,7 @@ from baselines.admission import (
     View,
     backoff_slot,
 )
-from baselines.presets import get, paper_env_config
+from baselines.presets import get, paper_env_config, radio_bound
 from curve_env.env import CurveTrackingEnv
 from curve_env.robot import RobotParams
 from curve_env.spaces import MsgType
@@ -290,6 +290,8 @@ def view(uid=0, admitted=True, gaps=(0.25, 0.25), ring=(1, 2), distance=0.0, nb=
 ALG = get("paper", protocol="paper")
 """Algorithms 1 and 2 as printed"""
 SHORT = get("epuck", protocol="short")
+H = radio_bound(0.05, 0)
+"""h of these robots (control_dt 0.05 s, a radio without delay: `Preset.hop_timeout` None)"""
 
 
 def proto(preset=EPUCK, n_curves=2) -> RobotProtocol:
@@ -482,7 +484,7 @@ def test_safe_newcomer_takes_part_in_no_pass_for_a_lock_time():
     p.step(view(uid=1, admitted=False, distance=0.15), 0.0)
     d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 5, 9, 0, 0, 0)]), 0.05)
     assert d.message.type == MsgType.NONE
-    lock = (3 + 2) * EPUCK.hop_timeout
+    lock = (3 + 2) * H
     d = p.step(view(uid=1, ring=(2, 5), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]),
                0.05 + lock - 0.01)
     assert msg(d) == (MsgType.REPLY, 8, 8, 1, False, True)
@@ -505,17 +507,17 @@ def test_safe_protocol_counts_only_a_loop():
     d = proto().step(view(uid=1, ring=(2, 5), inbox=[(MsgType.RING, 2, 9, 0, 0, 0)]), 0.0)
     assert d.message.type == MsgType.NONE
     j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-    d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * EPUCK.hop_timeout - 0.01)
+    d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * H - 0.01)
     assert d.message.type == MsgType.NONE
-    d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * EPUCK.hop_timeout + 0.01)
+    d = j.step(view(uid=5, ring=(1, 3)), (3 + 2) * H + 0.01)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
-    t = (3 + 2) * EPUCK.hop_timeout + 0.05
+    t = (3 + 2) * H + 0.05
     d = j.step(view(uid=5, ring=(1, 3), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), t)
     assert msg(d) == (MsgType.RING, 1, 8, 0, False, False)
     r = proto()  # passes a leg's token on: its ring is not a loop
     d = r.step(view(uid=2, ring=(3, 1), inbox=[(MsgType.RING, 1, 9, 4, 0, 1)]), 0.0)
     assert msg(d) == (MsgType.RING, 3, 9, 4, False, True)
-    t = (2 * 3 - 1) * EPUCK.hop_timeout + 0.01  # the leg's lock is over
+    t = (2 * 3 - 1) * H + 0.01  # the leg's lock is over
     d = r.step(view(uid=2, ring=(3, 1), inbox=[(MsgType.REQUEST, 8, 8, -1, 0, 0)]), t)
     assert msg(d) == (MsgType.REPLY, 8, 8, 2, False, True) and not r._locked(None, t)
     t = CHAIN_MEMORY + 0.01
@@ -532,7 +534,7 @@ def test_safe_protocol_grants_below_n_and_answers_busy_when_the_token_is_lost():
     assert j.lock_k == 9  # a grant keeps j locked
     q = proto()
     q.step(view(uid=5, ring=(1, 2), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
-    d = q.step(view(uid=5, ring=(1, 2)), (3 + 2) * EPUCK.hop_timeout + 0.01)
+    d = q.step(view(uid=5, ring=(1, 2)), (3 + 2) * H + 0.01)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True)
 
 
@@ -582,7 +584,7 @@ def test_safe_leg_locks_for_its_own_time():
     than a loop's T = 7 h; j waits T1 for its leg to come back, then answers busy."""
     i = proto()
     i.capacities = (5, 5)
-    hop = EPUCK.hop_timeout
+    hop = H
     i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 5, 9, 1, 0, 1)]), 0.0)
     d = i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 1, 8, 3, 0, 0)]), 8 * hop)
     assert d.message.type == MsgType.NONE and i.lock_k == 9
@@ -605,7 +607,7 @@ def test_requester_backs_off_after_busy():
     p.step(view(uid=7, admitted=False, distance=0.15, nb=nb,
                 inbox=[(MsgType.REPLY, 4, 7, 4, 0, 1)]), 0.1)
     assert not p.refused and p.off_curve == {}
-    later = 0.1 + (3 + 3) * EPUCK.hop_timeout * BACKOFF_FACTORS[backoff_slot(7, 2)]
+    later = 0.1 + (3 + 3) * H * BACKOFF_FACTORS[backoff_slot(7, 2)]
     d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), later - 0.01)
     assert d.message.type == MsgType.NONE
     d = p.step(view(uid=7, admitted=False, distance=0.15, nb=nb), later + 0.01)
@@ -785,8 +787,28 @@ def test_requester_that_gave_every_curve_up_asks_again_and_waits_n_plus_5_hops()
     assert p.gave_up == {0} and p.target_curve() == 0 and p.retry_at is None
     q = proto()
     q.waiting_since, q.waiting_for, q.waiting_curve = 0.0, 4, 0
-    wait = (3 + 5) * EPUCK.hop_timeout
+    wait = (3 + 5) * H
     q.step(view(uid=7, admitted=False, distance=0.15), wait - 0.01)
     assert q.waiting_since == 0.0
     q.step(view(uid=7, admitted=False, distance=0.15), wait + 0.01)
     assert q.waiting_since is None and wait + 0.01 < EPUCK.reply_timeout
+
+
+def test_hop_timeout_follows_the_env_radio_and_refuses_a_shorter_one():
+    """h defaults to the env's radio bound, (message_delay + 1) control steps, so the safe
+    protocol's locks cover a delayed radio; a preset's h below the bound is a ValueError naming
+    hop_timeout (the paper's protocols, which have no locks, take any)."""
+    assert EPUCK.hop_timeout is None
+    for dt, delay in ((0.05, 0), (0.05, 3), (0.02, 5)):
+        env = CurveTrackingEnv(curves=["circle"], n_robots=2, control_dt=dt, message_delay=delay)
+        assert ReferencePolicy(env).preset.hop_timeout == pytest.approx((delay + 1) * dt)
+        longer = ReferencePolicy(env, get("epuck", hop_timeout=0.5)).preset.hop_timeout
+        assert longer == 0.5
+    env = CurveTrackingEnv(curves=["circle"], n_robots=2, message_delay=3)
+    with pytest.raises(ValueError, match="hop_timeout"):
+        ReferencePolicy(env, get("epuck", hop_timeout=0.05))
+    paper = CurveTrackingEnv(curves=["circle"], n_robots=2, message_delay=3, protocol="paper")
+    assert ReferencePolicy(paper, get("epuck", hop_timeout=0.05)).preset.hop_timeout == 0.05
+    for bad in (0.0, -1.0, float("nan"), "0.1"):
+        with pytest.raises(ValueError, match="hop_timeout"):
+            get("epuck", hop_timeout=bad)

@@ -29,20 +29,21 @@ _MAX_CELLS_PER_SIDE = 256
 
 
 @numba.njit(cache=True, inline="always")
-def insert_nearest(best, row, found, d2, j):  # pragma: no cover
-    """Insert candidate j at squared distance d2 into the sorted (d2, index) list of the k best
-    so far (`best` (k,) squared distances, `row` (k,) indices, `found` entries used); returns
-    the new count. Equal distances go by index."""
-    k = row.shape[0]
+def insert_nearest(best, out, r, found, d2, j):  # pragma: no cover
+    """Insert candidate j at squared distance d2 into row r's sorted (d2, index) list of the k
+    best so far (`best` (., k) squared distances, `out` (., k) indices, `found` entries used);
+    returns the new count. Equal distances go by index, so the list is the k smallest in that
+    order whatever the order the candidates come in."""
+    k = out.shape[1]
     q = min(found, k)
-    while q > 0 and (best[q - 1] > d2 or (best[q - 1] == d2 and row[q - 1] > j)):
+    while q > 0 and (best[r, q - 1] > d2 or (best[r, q - 1] == d2 and out[r, q - 1] > j)):
         if q < k:
-            best[q] = best[q - 1]
-            row[q] = row[q - 1]
+            best[r, q] = best[r, q - 1]
+            out[r, q] = out[r, q - 1]
         q -= 1
     if q < k:
-        best[q] = d2
-        row[q] = j
+        best[r, q] = d2
+        out[r, q] = j
         found = min(found + 1, k)
     return found
 
@@ -52,7 +53,7 @@ def _grid_nearest(p, k, radius):  # pragma: no cover
     n = p.shape[0]
     out_i = np.full((n, k), -1, dtype=np.int64)
     out_d = np.full((n, k), np.inf)
-    _grid_into(p, radius, out_i, out_d, 0, np.empty(k), np.empty((3, n), dtype=np.int64),
+    _grid_into(p, radius, out_i, out_d, 0, np.empty((n, k)), np.empty((3, n), dtype=np.int64),
                np.empty(0, dtype=np.int64))
     return out_i, out_d
 
@@ -61,8 +62,8 @@ def _grid_nearest(p, k, radius):  # pragma: no cover
 def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma: no cover
     """The k nearest of each of the n robots `p` (n, 2) into `out_i` (n, k), filled with -1,
     as indices plus `offset`, and their distances into `out_d` (n, k), filled with inf, unless
-    it has no rows. Scratch: `best` (k,), `per_row` (3, >= n) int64 and `cells` (int64, any
-    size); returns `cells`, reallocated if the grid needed more."""
+    it has no rows. Scratch: `best` (>= n, k), `per_row` (3, >= n) int64 and `cells` (int64,
+    any size); returns `cells`, reallocated if the grid needed more."""
     n = p.shape[0]
     r2 = radius * radius  # a neighbour is strictly closer than radius (as cKDTree's bound)
     x0, y0, x1, y1 = p[0, 0], p[0, 1], p[0, 0], p[0, 1]
@@ -90,7 +91,6 @@ def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma
         fill[c] += 1
     for i in range(n):
         found = 0
-        row = out_i[i]  # one view per robot, not one per candidate
         for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
             for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, nx)):
                 c = gy * nx + gx
@@ -102,10 +102,10 @@ def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma
                     d2 = dx * dx + dy * dy
                     if not d2 < r2:
                         continue
-                    found = insert_nearest(best, row, found, d2, j + offset)
+                    found = insert_nearest(best, out_i, i, found, d2, j + offset)
         if out_d.shape[0]:
             for q in range(found):
-                out_d[i, q] = math.sqrt(best[q])
+                out_d[i, q] = math.sqrt(best[i, q])
     return cells
 
 
@@ -251,15 +251,21 @@ def nearest_grouped(positions: NDArray[np.float64], starts: NDArray[np.int64], k
     return _grouped_nearest(positions, starts, int(k), float(radius))
 
 
+_DIRECT = 32
+"""groups of at most this many robots compare every pair once (building a grid costs more than
+it saves there); larger ones search the grid: the same neighbours either way"""
+
+
 @numba.njit(cache=True)
 def _grouped_nearest(p, starts, k, radius):  # pragma: no cover
-    """Each group through `_grid_into` straight into its rows of the output, one set of
-    scratch arrays for all groups."""
+    """Each group straight into its rows of the output, by `_pairs_into` or (more than
+    `_DIRECT` robots) `_grid_into`, one set of scratch arrays for all groups."""
     out = np.full((p.shape[0], k), -1, dtype=np.int64)
     width = 0
     for g in range(starts.shape[0] - 1):
         width = max(width, starts[g + 1] - starts[g])
-    best = np.empty(k)
+    best = np.empty((width, k))
+    found = np.empty(width, dtype=np.int64)
     per_row = np.empty((3, width), dtype=np.int64)
     cells = np.empty(0, dtype=np.int64)
     no_distances = np.empty((0, k))
@@ -267,8 +273,30 @@ def _grouped_nearest(p, starts, k, radius):  # pragma: no cover
         a, b = starts[g], starts[g + 1]
         if b - a <= 1:
             continue
-        cells = _grid_into(p[a:b], radius, out[a:b], no_distances, a, best, per_row, cells)
+        if b - a <= _DIRECT:
+            _pairs_into(p[a:b], radius, out[a:b], a, best, found)
+        else:
+            cells = _grid_into(p[a:b], radius, out[a:b], no_distances, a, best, per_row, cells)
     return out
+
+
+@numba.njit(cache=True)
+def _pairs_into(p, radius, out_i, offset, best, found):  # pragma: no cover
+    """`_grid_into` without distances by comparing every pair i < j once (its squared
+    distance is the same bit for bit both ways: p[i] - p[j] is -(p[j] - p[i])) and offering
+    each to the other's list. Scratch: `best` (>= n, k), `found` (>= n,) int64."""
+    n = p.shape[0]
+    r2 = radius * radius  # strictly closer than radius, as in `_grid_into`
+    for i in range(n):
+        found[i] = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx, dy = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1]
+            d2 = dx * dx + dy * dy
+            if not d2 < r2:
+                continue
+            found[i] = insert_nearest(best, out_i, i, found[i], d2, j + offset)
+            found[j] = insert_nearest(best, out_i, j, found[j], d2, i + offset)
 
 
 def ring_rows_grouped(target: NDArray[np.int64], u: NDArray[np.float64],

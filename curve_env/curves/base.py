@@ -441,21 +441,12 @@ def _tangent_one(i, f, vtan):  # pragma: no cover
 @numba.njit(cache=True)
 def _local_search(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length):  # pragma: no cover
     """Segment and fraction (n,) of the closest point in a window around each hint; `lost` (n,)
-    marks points whose minimum stayed on the window's edge for all rounds.
-
-    The window is centred by a Newton step from the hint: the point's tangential offset t from
-    the hinted curve point, divided by 1 - kappa * n (kappa: mean signed curvature over
-    u* +- |t|, n: the point's offset along the left normal), the arc-length change of the closest
-    point to first order; the divisor is kept >= 0.2 near the centre of curvature. Without the
-    curvature factor a robot 0.5 m outside a 0.5 m circle lands |t| * 0.55 off, tens of
-    segments on a 40,000-point curve."""
+    marks points whose minimum stayed on the window's edge for all rounds (`_window_into`)."""
     n = p.shape[0]
     seg = np.empty(n, dtype=np.intp)
     frac = np.empty(n)
     lost = np.zeros(n, dtype=np.bool_)
-    for r in range(n):
-        seg[r], frac[r], lost[r] = _window_one(p[r, 0], p[r, 1], hint[r], arc, vx, vy, sx, sy,
-                                               seglen, inv_len2, vtan, length)
+    _window_into(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length, seg, frac, lost)
     return seg, frac, lost
 
 
@@ -469,44 +460,60 @@ def _segment_one(px, py, s, vx, vy, sx, sy, inv_len2):  # pragma: no cover
 
 
 @numba.njit(cache=True)
-def _window_one(px, py, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
-                length):  # pragma: no cover
-    """`_local_search` for one point: (segment, fraction, lost)."""
+def _window_into(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length, seg, frac,
+                 lost):  # pragma: no cover
+    """`_local_search` into `seg`, `frac`, `lost` (n,): each point's segment and fraction in a
+    window of 2 `_WINDOW` + 1 segments, re-centred on its best segment up to `_WINDOW_ROUNDS`
+    times while that is on the window's edge (then `lost`).
+
+    The window is centred by a Newton step from the hint: the point's tangential offset t from
+    the hinted curve point, divided by 1 - kappa * n (kappa: mean signed curvature over
+    u* +- |t|, n: the point's offset along the left normal), the arc-length change of the closest
+    point to first order; the divisor is kept >= 0.2 near the centre of curvature. Without the
+    curvature factor a robot 0.5 m outside a 0.5 m circle lands |t| * 0.55 off, tens of
+    segments on a 40,000-point curve.
+
+    One loop over the points with no call per point that takes the curve's arrays: such a call
+    costs an atomic reference count per array in and out, which was most of its time."""
     m = seglen.shape[0]
-    i, f = _locate_one(hint, arc, seglen, length)
-    tx, ty = _tangent_one(i, f, vtan)
-    qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
-    along = (px - qx) * tx + (py - qy) * ty
-    normal_offset = (py - qy) * tx - (px - qx) * ty
-    # mean curvature over +-|along| (fine polylines lump their turn into few vertices)
-    half = max(abs(along), seglen[i])
-    ia, fa = _locate_one(hint - half, arc, seglen, length)
-    ib, fb = _locate_one(hint + half, arc, seglen, length)
-    ax, ay = _tangent_one(ia, fa, vtan)
-    bx, by = _tangent_one(ib, fb, vtan)
-    kappa = math.atan2(ax * by - ay * bx, ax * bx + ay * by) / (2.0 * half)
-    step = along / max(1.0 - kappa * normal_offset, 0.2)
-    centre, _ = _locate_one(hint + step, arc, seglen, length)
-    best_s, best_t = 0, 0.0
-    for _round in range(_WINDOW_ROUNDS):
-        best_k, best_d2 = 0, 0.0
-        first = centre - _WINDOW
-        wraps = first < 0 or first + 2 * _WINDOW >= m  # else segments first .. first + 2 W
-        for k in range(2 * _WINDOW + 1):
-            s = first + k
-            if wraps:
-                if s < 0:
-                    s += m
-                elif s >= m:
-                    s -= m
-            # an unsigned index: 0 <= s < m, no negative-index wrap on each of its loads
-            t, d2 = _segment_one(px, py, np.uint64(s), vx, vy, sx, sy, inv_len2)
-            if k == 0 or d2 < best_d2:
-                best_k, best_d2, best_s, best_t = k, d2, s, t
-        centre = best_s
-        if best_k != 0 and best_k != 2 * _WINDOW:
-            return best_s, best_t, False
-    return best_s, best_t, True
+    for r in range(p.shape[0]):
+        px, py, h = p[r, 0], p[r, 1], hint[r]
+        i, f = _locate_one(h, arc, seglen, length)
+        tx, ty = _tangent_one(i, f, vtan)
+        qx, qy = vx[i] + f * sx[i], vy[i] + f * sy[i]
+        along = (px - qx) * tx + (py - qy) * ty
+        normal_offset = (py - qy) * tx - (px - qx) * ty
+        # mean curvature over +-|along| (fine polylines lump their turn into few vertices)
+        half = max(abs(along), seglen[i])
+        ia, fa = _locate_one(h - half, arc, seglen, length)
+        ib, fb = _locate_one(h + half, arc, seglen, length)
+        ax, ay = _tangent_one(ia, fa, vtan)
+        bx, by = _tangent_one(ib, fb, vtan)
+        kappa = math.atan2(ax * by - ay * bx, ax * bx + ay * by) / (2.0 * half)
+        step = along / max(1.0 - kappa * normal_offset, 0.2)
+        centre, _ = _locate_one(h + step, arc, seglen, length)
+        best_s, best_t = 0, 0.0
+        inside = False
+        for _round in range(_WINDOW_ROUNDS):
+            best_k, best_d2 = 0, 0.0
+            first = centre - _WINDOW
+            wraps = first < 0 or first + 2 * _WINDOW >= m  # else segments first .. first + 2 W
+            for k in range(2 * _WINDOW + 1):
+                s = first + k
+                if wraps:
+                    if s < 0:
+                        s += m
+                    elif s >= m:
+                        s -= m
+                # an unsigned index: 0 <= s < m, no negative-index wrap on each of its loads
+                t, d2 = _segment_one(px, py, np.uint64(s), vx, vy, sx, sy, inv_len2)
+                if k == 0 or d2 < best_d2:
+                    best_k, best_d2, best_s, best_t = k, d2, s, t
+            centre = best_s
+            if best_k != 0 and best_k != 2 * _WINDOW:
+                inside = True
+                break
+        seg[r], frac[r], lost[r] = best_s, best_t, not inside
 
 
 @numba.njit(cache=True)
@@ -569,8 +576,7 @@ def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length, 
            rank, boxes, h_max):  # pragma: no cover
     """`_local_search`, `_global_search` for the points it lost, then `_closest`:
     (u, point, distance, tangent, finite); nothing is computed (empty arrays, finite False)
-    if a point or hint is not finite. One pass: each point's closest point follows its window
-    search at once (the lost ones' after the global search)."""
+    if a point or hint is not finite."""
     n = p.shape[0]
     for r in range(n):
         if not (math.isfinite(p[r, 0]) and math.isfinite(p[r, 1]) and math.isfinite(hint[r])):
@@ -580,18 +586,20 @@ def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length, 
     q = np.empty((n, 2))
     dist = np.empty(n)
     tangent = np.empty((n, 2))
+    seg = np.empty(n, dtype=np.intp)
+    frac = np.empty(n)
+    is_lost = np.empty(n, dtype=np.bool_)
+    _window_into(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length, seg, frac, is_lost)
     lost = np.empty(n, dtype=np.intp)
     n_lost = 0
     for r in range(n):
-        px, py = p[r, 0], p[r, 1]
-        s, t, is_lost = _window_one(px, py, hint[r], arc, vx, vy, sx, sy, seglen, inv_len2, vtan,
-                                    length)
-        if is_lost:
+        if is_lost[r]:
             lost[n_lost] = r
             n_lost += 1
             continue
         u[r], q[r, 0], q[r, 1], dist[r], tangent[r, 0], tangent[r, 1] = _closest_one(
-            px, py, s, t, arc, vx, vy, sx, sy, seglen, direc, vtan, length, orientation)
+            p[r, 0], p[r, 1], seg[r], frac[r], arc, vx, vy, sx, sy, seglen, direc, vtan, length,
+            orientation)
     if n_lost:
         where = lost[:n_lost]
         g_seg, g_frac = _global_search(p[where], vx, vy, sx, sy, inv_len2, arc, seglen, rank,

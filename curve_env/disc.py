@@ -76,6 +76,8 @@ POSITION_ITERATIONS = 8
 """Gauss-Seidel passes of the overlap projection per substep"""
 VELOCITY_ITERATIONS = 8
 """passes of the velocity contact solve per substep"""
+_SHORT_NEAR, _SHORT_CAND, _SHORT_LOG = 1, 2, 3
+"""`control_step`'s codes for a work array too small: near, cand and hit, log"""
 
 
 def drive_params(width: float, height: float, dt: float, holonomic: bool, max_accel: float,
@@ -88,7 +90,7 @@ def drive_params(width: float, height: float, dt: float, holonomic: bool, max_ac
 
 
 class Buffers:
-    """Work arrays of `control_step` for up to n robots (grown by the kernel as needed)."""
+    """Work arrays of `control_step` for up to n robots (grown by `arena_steps` as needed)."""
 
     def __init__(self, n: int, pairs: int | None = None) -> None:
         cap = max(1, 8 * n if pairs is None else pairs)
@@ -98,14 +100,6 @@ class Buffers:
         self.log = np.zeros(cap, dtype=np.int64)
         self.ref = np.zeros((max(n, 1), 2))
         self.wbits = np.zeros(max(n, 1), dtype=np.uint8)
-        self.drive = np.zeros((max(n, 1), 5))
-
-    def step(self, substeps, radius, phys, pos, ang, vel, angvel, cmd, robot_contacts,
-             wall_contacts) -> None:
-        """`control_step` on these buffers, keeping what it grew."""
-        self.near, self.cand, self.hit, self.log = control_step(
-            substeps, radius, phys, pos, ang, vel, angvel, cmd, self.near, self.cand, self.hit,
-            self.log, self.ref, self.wbits, self.drive, robot_contacts, wall_contacts)
 
     def step_arenas(self, substeps, radius, phys, rec, drive, rows, starts, cmd, robot_contacts,
                     wall_contacts) -> None:
@@ -151,7 +145,11 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
     `ref` (n, 2), `wbits` (n,), `drive` (n, 5: holonomic target velocity, the velocity change
     its drive applied in the last substep, the warm start of the next (zero it for new robots),
     and whether the robot touches a robot or wall in this substep).
-    Returns (near, cand, hit, log), grown if they were too small.
+    Returns (0, 0) when done, or (which, size) where a work array is too small to go on:
+    `which` `_SHORT_NEAR` (near), `_SHORT_CAND` (cand and hit) or `_SHORT_LOG` (log) needs
+    `size` rows; the robots are then partly stepped (the caller steps a copy and starts again
+    with the array grown: the work arrays are never reassigned here, as a reassigned array
+    costs atomic reference counts in every substep).
     """
     n = pos.shape[0]
     width, height, dt, dv_max, dw_max, vmax = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5]
@@ -186,16 +184,14 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
             for i in range(n):
                 ref[i, 0], ref[i, 1] = pos[i, 0], pos[i, 1]
             nn = _relist(pos, near, skin2)
-            while nn < 0:  # the list is full: grow it (arrays are not regrown in hot loops)
-                near = _grown(near, 2 * near.shape[0])
-                nn = _relist(pos, near, skin2)
+            if nn < 0:
+                return _SHORT_NEAR, 2 * near.shape[0]
             if hit.shape[0] < nn:
-                hit = _grown(hit, nn)
-                cand = _grown(cand, nn)
+                return _SHORT_CAND, nn
             for q in range(nn):
                 hit[q] = 0
         if log.shape[0] < n_log + nn:  # each listed pair is logged at most once per list
-            log = _grown(log, n_log + nn)
+            return _SHORT_LOG, n_log + nn
         nc = 0
         if holonomic:
             for i in range(n):
@@ -313,7 +309,7 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
             if holonomic and passes > 1:
                 _holonomic_pass(vel, drive, dv_max, False)
     _count(n, log, n_log, relisted, wbits, robot_contacts, wall_contacts)
-    return near, cand, hit, log
+    return 0, 0
 
 
 @numba.njit(cache=True)
@@ -325,8 +321,9 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
     `control_step`) of m slots; arena b's robots are the slots rows[starts[b]:starts[b + 1]]
     (ascending), stepped with commands cmd[starts[b]:starts[b + 1]] (units of `control_step`).
     Each arena's robots are gathered into compact rows, stepped by `control_step` (the work
-    arrays near .. wbits shared: each control step starts them afresh) and written back, so an
-    arena gives bitwise what `control_step` gives it alone. robot_contacts, wall_contacts (m,)
+    arrays near .. wbits shared: each control step starts them afresh; where one is too small
+    it is grown and the arena stepped again from its records) and written back, so an arena
+    gives bitwise what `control_step` gives it alone. robot_contacts, wall_contacts (m,)
     get the counts of the stepped slots. Returns (near, cand, hit, log), grown as needed."""
     n_arenas = starts.shape[0] - 1
     k_max = 0
@@ -344,15 +341,24 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
         k = starts[b + 1] - lo
         if k == 0:
             continue
-        for q in range(k):
-            s = rows[lo + q]
-            ang[q], pos[q, 0], pos[q, 1] = rec[s, 0], rec[s, 1], rec[s, 2]
-            vel[q, 0], vel[q, 1], angvel[q] = rec[s, 3], rec[s, 4], rec[s, 5]
-            for f in range(5):
-                loc_drive[q, f] = drive[s, f]
-        near, cand, hit, log = control_step(
-            substeps, radius, phys, pos[:k], ang[:k], vel[:k], angvel[:k], cmd[lo:lo + k], near,
-            cand, hit, log, ref, wbits, loc_drive[:k], rc[:k], wc[:k])
+        which = -1
+        while which != 0:  # a work array too small: grow it, step the arena again from rec
+            for q in range(k):
+                s = rows[lo + q]
+                ang[q], pos[q, 0], pos[q, 1] = rec[s, 0], rec[s, 1], rec[s, 2]
+                vel[q, 0], vel[q, 1], angvel[q] = rec[s, 3], rec[s, 4], rec[s, 5]
+                for f in range(5):
+                    loc_drive[q, f] = drive[s, f]
+            which, size = control_step(
+                substeps, radius, phys, pos[:k], ang[:k], vel[:k], angvel[:k], cmd[lo:lo + k],
+                near, cand, hit, log, ref, wbits, loc_drive[:k], rc[:k], wc[:k])
+            if which == _SHORT_NEAR:
+                near = _grown(near, size)
+            elif which == _SHORT_CAND:
+                hit = _grown(hit, size)
+                cand = _grown(cand, size)
+            elif which == _SHORT_LOG:
+                log = _grown(log, size)
         for q in range(k):
             s = rows[lo + q]
             rec[s, 0], rec[s, 1], rec[s, 2] = ang[q], pos[q, 0], pos[q, 1]

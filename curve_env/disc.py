@@ -131,7 +131,7 @@ def _towards_zero(v, dv):  # pragma: no cover
 
 @numba.njit(cache=True)
 def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand, hit, log, ref,
-                 wbits, drive, robot_contacts, wall_contacts):  # pragma: no cover
+                 wbits, drive, trig, robot_contacts, wall_contacts):  # pragma: no cover
     """One control step of `substeps` substeps of n robots (see the module docstring).
 
     pos (n, 2) [m], ang (n,) [rad], vel (n, 2) [m/s], angvel (n,) [rad/s] are advanced in
@@ -144,7 +144,7 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
     substep, in index order), `hit` (near pair touched), `log` (keys i n + j of touched pairs),
     `ref` (n, 2), `wbits` (n,), `drive` (n, 5: holonomic target velocity, the velocity change
     its drive applied in the last substep, the warm start of the next (zero it for new robots),
-    and whether the robot touches a robot or wall in this substep).
+    and whether the robot touches a robot or wall in this substep), `trig` (n, 2) scratch.
     Returns (0, 0) when done, or (which, size) where a work array is too small to go on:
     `which` `_SHORT_NEAR` (near), `_SHORT_CAND` (cand and hit) or `_SHORT_LOG` (log) needs
     `size` rows; the robots are then partly stepped (the caller steps a copy and starts again
@@ -255,10 +255,14 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
                 vel[i, 1] += drive[i, 3]
             _holonomic_pass(vel, drive, dv_max, True)
         else:
+            # the cosines and sines first: a libm call per robot between the square roots
+            # of the next loop would hold each robot's chain up until the call returns
             for i in range(n):
                 phi = ang[i] + cmd[i, 1] * half
-                dvx = cmd[i, 0] * math.cos(phi) - vel[i, 0]
-                dvy = cmd[i, 0] * math.sin(phi) - vel[i, 1]
+                trig[i, 0], trig[i, 1] = math.cos(phi), math.sin(phi)
+            for i in range(n):
+                dvx = cmd[i, 0] * trig[i, 0] - vel[i, 0]
+                dvy = cmd[i, 0] * trig[i, 1] - vel[i, 1]
                 norm = math.sqrt(dvx * dvx + dvy * dvy)
                 if norm > dv_max:
                     f = dv_max / norm
@@ -334,6 +338,7 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
     vel = np.empty((k_max, 2))
     angvel = np.empty(k_max)
     loc_drive = np.empty((k_max, 5))
+    trig = np.empty((k_max, 2))
     rc = np.empty(k_max, dtype=np.int64)
     wc = np.empty(k_max, dtype=np.int64)
     for b in range(n_arenas):
@@ -351,7 +356,7 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
                     loc_drive[q, f] = drive[s, f]
             which, size = control_step(
                 substeps, radius, phys, pos[:k], ang[:k], vel[:k], angvel[:k], cmd[lo:lo + k],
-                near, cand, hit, log, ref, wbits, loc_drive[:k], rc[:k], wc[:k])
+                near, cand, hit, log, ref, wbits, loc_drive[:k], trig, rc[:k], wc[:k])
             if which == _SHORT_NEAR:
                 near = _grown(near, size)
             elif which == _SHORT_CAND:

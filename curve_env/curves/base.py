@@ -473,8 +473,9 @@ def _window_into(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length, s
     curvature factor a robot 0.5 m outside a 0.5 m circle lands |t| * 0.55 off, tens of
     segments on a 40,000-point curve.
 
-    One loop over the points with no call per point that takes the curve's arrays: such a call
-    costs an atomic reference count per array in and out, which was most of its time."""
+    Loops over the points (the window centres, into `seg`; then the windows) with no call per
+    point that takes the curve's arrays: such a call costs an atomic reference count per array
+    in and out, which was most of its time."""
     m = seglen.shape[0]
     for r in range(p.shape[0]):
         px, py, h = p[r, 0], p[r, 1], hint[r]
@@ -491,7 +492,10 @@ def _window_into(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, vtan, length, s
         bx, by = _tangent_one(ib, fb, vtan)
         kappa = math.atan2(ax * by - ay * bx, ax * bx + ay * by) / (2.0 * half)
         step = along / max(1.0 - kappa * normal_offset, 0.2)
-        centre, _ = _locate_one(h + step, arc, seglen, length)
+        seg[r], _ = _locate_one(h + step, arc, seglen, length)
+    # the windows in a loop of their own: no libm call (atan2 above) between their loads
+    for r in range(p.shape[0]):
+        px, py, centre = p[r, 0], p[r, 1], seg[r]
         best_s, best_t = 0, 0.0
         inside = False
         for _round in range(_WINDOW_ROUNDS):

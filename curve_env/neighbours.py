@@ -158,7 +158,7 @@ def _ring_uid(target, u, admitted, lengths, uid):  # pragma: no cover
     return ring_uid, ring_gap
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _ring_uid_into(target, u, admitted, lengths, uid, ahead, behind, ring_uid, ring_gap,
                    order, ring_u):  # pragma: no cover
     """`_ring_uid` into `ring_uid`, `ring_gap` (n, 2), scratch `ahead`, `behind`, `order`
@@ -181,7 +181,7 @@ def _ring(target, u, admitted, lengths):  # pragma: no cover
     return ahead, behind, gaps[:, 0].copy(), gaps[:, 1].copy()
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _ring_into(target, u, admitted, lengths, ahead, behind, gaps, order,
                ring_u):  # pragma: no cover
     """Per curve: its admitted robots sorted by u (stable), each robot with that target finds
@@ -217,7 +217,7 @@ _INSERTION_SORT = 32
 numpy's stable argsort: both give the one stable order"""
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _sorted_members(target, u, admitted, c, order, ring_u):  # pragma: no cover
     """The rows of the robots admitted to curve c sorted by u, stably (numpy's order: NaN
     last), into `order` and their u into `ring_u`; returns how many."""
@@ -312,7 +312,8 @@ def ring_rows_grouped(target: NDArray[np.int64], u: NDArray[np.float64],
 @numba.njit(cache=True)
 def _grouped_ring(target, u, admitted, lengths, uid, starts):  # pragma: no cover
     """Each group through `_ring_uid_into` straight into its rows of the output, one set of
-    scratch arrays for all groups."""
+    scratch arrays for all groups. The ring kernels are inlined: a call per group and curve
+    paid an atomic reference count per array in and out (~30 % of this kernel at 10 robots)."""
     n = target.shape[0]
     ring_uid = np.empty((n, 2), dtype=np.int64)
     ring_gap = np.empty((n, 2))

@@ -13,8 +13,10 @@ Two runs on one core (numba, BLAS and OpenMP threads 1; torch is not imported):
 - motion only: the same arenas without a schedule, driven by seeded random motion actions with
   no message (drawn before timing), so the figure is the env's alone.
 
-Each run starts from `reset`, steps `--warmup` times untimed (compilation, caches) and then
-`--steps` times timed. The split comes from `perf_counter` timers around the env's phases:
+Each run first drives a 2-arena copy of its env through a whole episode (every schedule event
+and a restart), so that no kernel compiles (or loads from numba's cache) inside the timed steps
+(a join at 2 s comes after the warm-up; after a source edit numba's cache is empty); then it
+starts from `reset`, steps `--warmup` times untimed and then `--steps` times timed. The split comes from `perf_counter` timers around the env's phases:
 physics (`WorldStack.step`: B pymunk worlds; `DiscStack.step`: one compiled call for every
 arena), reading the worlds' state, the pipeline's
 measure/observe/reward (`Pipeline.observe` less the bus), the message bus (`MessageBus.step`),
@@ -76,6 +78,8 @@ class _Timers:
 
 def run(config: dict, arenas: int, steps: int, warmup: int, policy: bool, seed: int = 0) -> dict:
     """Robot-steps/s and the split [s per step] of `steps` timed steps."""
+    if warmup:
+        _compile(config, policy, seed)
     env = curve_env.batched_env(arenas, **config)
     obs, _ = env.reset(seed=seed)
     timers = _Timers()
@@ -83,22 +87,7 @@ def run(config: dict, arenas: int, steps: int, warmup: int, policy: bool, seed: 
     if policy:
         act = timers.wrap("policy", ReferencePolicy(env))
     else:
-        rng = np.random.default_rng(seed)
-        codec = ActionCodec(n_curves=env.cfg.max_curves, max_robots=env.n_slots)
-        pool = []
-        for _ in range(8):
-            a = np.zeros((arenas, env.n_slots, 9), dtype=np.float32)
-            a[..., MOTION] = rng.uniform(-1, 1, (arenas, env.n_slots, 2))
-            flat = a.reshape(-1, 9)
-            flat[:] = codec.encode_many(flat[:, MOTION], np.full(len(flat), -1),
-                                        np.full(len(flat), int(MsgType.NONE)),
-                                        *(np.full(len(flat), -1),) * 3,
-                                        np.zeros(len(flat), bool), np.zeros(len(flat), bool))
-            pool.append(a)
-        count = iter(range(10**12))
-
-        def act(_obs):
-            return pool[next(count) % len(pool)]
+        act = _random_motion(env, seed)
     for _ in range(warmup):
         obs, *_ = env.step(act(obs))
     timers.reset()
@@ -116,6 +105,39 @@ def run(config: dict, arenas: int, steps: int, warmup: int, policy: bool, seed: 
     return {"rate": robot_steps / total, "env_rate": robot_steps / (total - timers.spent["policy"]),
             "step": total / steps, "split": split, "sent": counters.sent,
             "admitted": counters.outcomes["admitted"] + counters.outcomes["claimed"]}
+
+
+def _random_motion(env, seed: int):
+    """A policy for `env` cycling through 8 seeded random motion actions (B, S, 9) with no
+    target and no message, drawn now."""
+    rng = np.random.default_rng(seed)
+    codec = ActionCodec(n_curves=env.cfg.max_curves, max_robots=env.n_slots)
+    pool = []
+    for _ in range(8):
+        a = np.zeros((env.n_arenas, env.n_slots, 9), dtype=np.float32)
+        a[..., MOTION] = rng.uniform(-1, 1, (env.n_arenas, env.n_slots, 2))
+        flat = a.reshape(-1, 9)
+        flat[:] = codec.encode_many(flat[:, MOTION], np.full(len(flat), -1),
+                                    np.full(len(flat), int(MsgType.NONE)),
+                                    *(np.full(len(flat), -1),) * 3,
+                                    np.zeros(len(flat), bool), np.zeros(len(flat), bool))
+        pool.append(a)
+    count = iter(range(10**12))
+
+    def act(_obs):
+        return pool[next(count) % len(pool)]
+    return act
+
+
+def _compile(config: dict, policy: bool, seed: int) -> None:
+    """One episode and one more step of a 2-arena env of `config` (the reference policy or
+    random motion), untimed: every kernel the timed run reaches is compiled by then."""
+    env = curve_env.batched_env(2, **config)
+    obs, _ = env.reset(seed=seed)
+    act = ReferencePolicy(env) if policy else _random_motion(env, seed)
+    for _ in range(env.max_cycles + 1):
+        obs, *_ = env.step(act(obs))
+    env.close()
 
 
 def _show(name: str, r: dict) -> None:

@@ -39,13 +39,14 @@ def _train(tmp_path, name: str, algo: str, *extra: str):
 ])
 def test_onnx_matches_predict_on_env_observations(tmp_path, name, algo, extra):
     run = _train(tmp_path, name, algo, *extra)
-    if algo == "ppo":  # a fresh PPO's actions are ~0.01: make them O(1) and clipped, so that
-        from stable_baselines3 import PPO  # a wrong transform shows
+    # a briefly trained policy's actions are ~0.01-0.1: make them O(1) and clipped (SAC's
+    # squashed), so that a wrong transform shows
+    from stable_baselines3 import PPO, SAC
 
-        model = PPO.load(run / "model.zip", device="cpu")
-        with torch.no_grad():
-            model.policy.action_net.weight.mul_(100.0)
-        model.save(run / "model.zip")
+    model = (PPO if algo == "ppo" else SAC).load(run / "model.zip", device="cpu")
+    with torch.no_grad():
+        (model.policy.action_net if algo == "ppo" else model.actor.mu).weight.mul_(100.0)
+    model.save(run / "model.zip")
     onnx_path, json_path = export.main(["--policy", str(run / "model.zip"),
                                         "--onnx", str(tmp_path / "out" / "policy.onnx")])
     doc = json.loads(json_path.read_text())

@@ -185,7 +185,10 @@ class MessageBus:
         self._arena_size = self._rng_slots or int(n_slots)
         """rows of one arena (a leg is at most this long)"""
         self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
-        self.refused = np.zeros((n_slots, self.capacities.size), dtype=bool)  # (S, C)
+        n_arenas = n_slots // max(self._arena_size, 1)
+        self.refused = np.zeros((n_slots, self.capacities.size // max(n_arenas, 1)), dtype=bool)
+        """(S, C) refused by each curve of the row's own arena (local curve index c: global
+        curve b * C + c), so its size grows with the rows, not with rows x arenas"""
         self._counts = np.zeros(self.capacities.size, dtype=np.int64)
         self._att, self._leg, self._hist, self._hist_leg, self._tally, self._book = ex.new_state(
             n_slots, max(self._arena_size, 1), MAX_CLOSED, n_slots // max(self._arena_size, 1))

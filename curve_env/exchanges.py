@@ -17,7 +17,7 @@ State (every array int64 unless said)
 | array | shape | content |
 |---|---|---|
 | `assigned` | (S,) | curve each row is admitted to, -1 none |
-| `refused` | (S, C) bool | refused by that curve |
+| `refused` | (S, C) bool | refused by that curve of the row's arena (local index: c mod C) |
 | `capacities` | (C,) | N of each curve |
 | `counts` | (C,) | robots admitted to each curve (`send` recounts it from `assigned`) |
 | `att` | (S, F) | row k: k's open attempt, columns `K` ... `SEQ` (`OUTCOME`: `NO_ATTEMPT`) |
@@ -186,8 +186,8 @@ def reply(bus, m, step, safe, referee):  # pragma: no cover
     a[MESSAGES] += 1
     if admit:
         _assign(assigned, counts, to, c)
-    elif b0:
-        refused[to, c] = True
+    elif b0:  # the columns are the recipient's arena's curves: global c = b * C + local
+        refused[to, c % refused.shape[1]] = True
     end(bus, to, ADMITTED if admit else (REFUSED if b0 else (BUSY if b1 else NOT_ON_CURVE)),
         step)
     return True

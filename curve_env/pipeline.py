@@ -151,12 +151,9 @@ class Pipeline:
         return np.where(a >= 0, a - (rows // self.n_slots) * self.n_curves, -1)
 
     def refused_local(self, rows: NDArray[np.int64]) -> NDArray[np.bool_]:
-        """(n, C) each of global `rows` was refused by that curve (local indices)."""
-        if self.n_arenas == 1:
-            return self.bus.refused[rows]
-        refused = self.bus.refused
-        cols = (rows // self.n_slots)[:, None] * self.n_curves + np.arange(self.n_curves)
-        return np.take(refused, rows[:, None] * refused.shape[1] + cols)  # flat: one gather
+        """(n, C) each of global `rows` was refused by that curve (local indices, as the bus
+        keeps them)."""
+        return self.bus.refused[rows]
 
     # ------------------------------------------------------------------ phases
     def observe(self, m: Measured, cycle: int,

@@ -56,7 +56,9 @@ class OracleBus:
         self._rng = rng
         self._rng_slots = int(rng_slots)
         self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
-        self.refused = np.zeros((n_slots, self.capacities.size), dtype=bool)  # (S, C)
+        # (S, C): local curve indices, each row's own arena's curves
+        self.refused = np.zeros((n_slots, self.capacities.size // max(
+            n_slots // max(self._rng_slots or n_slots, 1), 1)), dtype=bool)
         self._size = self._rng_slots or n_slots  # rows of one arena
         self._arenas = [Counters() for _ in range(n_slots // max(self._size, 1))]
         self._restarted: list[Counters] = []
@@ -209,7 +211,7 @@ class OracleBus:
         if admit:
             self.assigned[m.to] = c
         elif m.b0:
-            self.refused[m.to, c] = True
+            self.refused[m.to, c % self.refused.shape[1]] = True
         self._end(m.to, "admitted" if admit else ("refused" if m.b0 else
                                                    ("busy" if m.b1 else "not_on_curve")))
         return True

@@ -215,3 +215,34 @@ def test_batched_env_with_the_oracle_bus_is_the_same(monkeypatch, protocol, loss
         assert np.array_equal(oa, ob) and np.array_equal(ra, rb)
     assert rest_a == rest_b
     assert "admitted" in rest_a[0] and rest_a[2]
+
+
+def test_refused_flags_take_each_arenas_own_curves():
+    """The refused flags of B arenas of S slots and C curves are (B S, C), local curve indices:
+    memory linear in the arenas (a (B S, B C) matrix was 12.6 MB at 1,024 arenas and 4 GB at
+    65,536 of one robot), and a refusal in arena b sets its robot's local column only."""
+    B, S, C = 5, 3, 2
+    j, k, c = 3 * S + 1, 3 * S + 2, 3 * C + 1  # arena 3: j admitted to its second curve
+    slots, pos = np.array([j, k]), np.array([[0.0, 0.0], [0.1, 0.0]])
+
+    def one(kind, to, uid_k, uid_j, sender):
+        z = np.full(2, -1, dtype=np.int64)
+        dec = DecodedActions(motion=np.zeros((2, 2)), target=z.copy(),
+                             msg_type=np.zeros(2, dtype=np.int64), to=z.copy(), uid_k=z.copy(),
+                             uid_j=z.copy(), b0=np.zeros(2, bool), b1=np.zeros(2, bool))
+        dec.msg_type[sender], dec.to[sender] = int(kind), to
+        dec.uid_k[sender], dec.uid_j[sender] = uid_k, uid_j
+        dec.b0[sender] = kind == MsgType.REPLY
+        return dec
+
+    for cls in (MessageBus, OracleBus):
+        bus = cls(B * S, np.tile([2, 3], B), 0.5, 4, 0.05,
+                  rng=[np.random.default_rng(b) for b in range(B)], rng_slots=S)
+        assert bus.refused.shape == (B * S, C)
+        bus.assigned[j] = c
+        target, dist = np.array([c, c]), np.zeros(2)
+        bus.step(0, slots, pos, one(MsgType.REQUEST, j, k, -1, 1), target, dist)
+        bus.step(1, slots, pos, one(MsgType.REPLY, k, k, j, 0), target, dist)
+        assert bus.refused[k].tolist() == [False, True], cls
+        assert not np.delete(bus.refused, k, axis=0).any(), cls
+        assert bus.counters.outcomes["refused"] == 1, cls

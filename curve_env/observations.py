@@ -12,9 +12,12 @@ from numpy.typing import NDArray
 from curve_env.spaces import ObsLayout
 
 
-@dataclass(frozen=True)
+@dataclass
 class ObsInputs:
-    """Everything one step's observations are made of; rows are the alive robots."""
+    """Everything one step's observations are made of; rows are the alive robots.
+
+    Not frozen: a frozen dataclass sets each of its 23 fields through `object.__setattr__`,
+    about 3 us of every env step; the pipeline makes one per step and nothing writes to it."""
 
     uid: NDArray[np.int64]  # (n,) slot index of each row
     position: NDArray  # (n, 2) [m]

@@ -35,9 +35,10 @@ from curve_env.spaces import DecodedActions, MsgType
 from curve_env.tasks import field_at
 
 
-@dataclass(frozen=True)
+@dataclass
 class Measured:
-    """The robots' state after the physics step; rows = alive robots, arena-major."""
+    """The robots' state after the physics step; rows = alive robots, arena-major (not frozen,
+    as `curve_env.observations.ObsInputs`: one per step, nothing writes to it)."""
 
     arena: NDArray[np.int64]  # (n,) arena of each row
     slot: NDArray[np.int64]  # (n,) slot (local uid) of each row, ascending within an arena
@@ -70,9 +71,9 @@ class Measured:
         )
 
 
-@dataclass(frozen=True)
+@dataclass
 class Observed:
-    """What the phases produced for the rows of a `Measured`."""
+    """What the phases produced for the rows of a `Measured` (not frozen, as `Measured`)."""
 
     rows: NDArray[np.int64]  # (n,) global rows
     obs: NDArray[np.float32]  # (n, D)

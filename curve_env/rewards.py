@@ -32,9 +32,10 @@ APPROACH_CLIP = 2.0
 """largest distance [m] the approach term counts"""
 
 
-@dataclass(frozen=True)
+@dataclass
 class RewardInputs:
-    """What the terms read, one row per robot (float64 and bool arrays)."""
+    """What the terms read, one row per robot (float64 and bool arrays); not frozen, as
+    `curve_env.observations.ObsInputs` (a new one each step, nothing writes to it)."""
 
     admitted: NDArray[np.bool_]
     """(n,) admitted to its target curve"""

@@ -115,6 +115,8 @@ class Curve:
         self._set_profile(speed_profile)
         self._spec = None if spec is None else dict(spec)
         self._rank: NDArray[np.int64] | None = None
+        self._track_args: tuple | None = None
+        """`track`'s arguments after the points and hints (built at its first call)"""
         starts = np.arange(0, m, _BOX)
         self._boxes = np.stack([np.minimum.reduceat(v[:, 0], starts),
                                 np.minimum.reduceat(v[:, 1], starts),
@@ -272,10 +274,13 @@ class Curve:
                 and self._m > 2 * _WINDOW + 1):
             p = self.project(points, hint)  # its checks name the problem
             return p.u, p.distance, p.point, p.tangent
-        u, q, dist, tangent, finite = _track(
-            points, hint, self.arc, self._vx, self._vy, self._sx, self._sy, self._seglen,
-            self._inv_len2, self._dir, self._vtan, self.length, float(self.orientation),
-            self._tree_rank(), self._boxes, self._h_max)
+        args = self._track_args
+        if args is None:  # the curve's own arrays, gathered once (a tuple, not 14 lookups a step)
+            args = self._track_args = (
+                self.arc, self._vx, self._vy, self._sx, self._sy, self._seglen, self._inv_len2,
+                self._dir, self._vtan, self.length, float(self.orientation), self._tree_rank(),
+                self._boxes, self._h_max)
+        u, q, dist, tangent, finite = _track(points, hint, *args)
         if not finite:
             p = self.project(points, hint)  # raises, naming the problem
         return u, dist, q, tangent

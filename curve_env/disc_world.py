@@ -55,7 +55,7 @@ from curve_env.physics import (
     world_state,
 )
 from curve_env.pipeline import Measured
-from curve_env.robot import RobotParams, wheel_limit
+from curve_env.robot import RobotParams, wheel_limit_rows
 
 _FIELDS = 6
 """columns of a robot record: angle [rad], x, y [m], vx, vy [m/s], w [rad/s] (pymunk.batch's
@@ -222,8 +222,7 @@ class DiscStack:
         rows = self._live_rows()
         live = check_live_commands(commands, self._slot_of)
         if self.actuation == "unicycle":
-            v, omega = wheel_limit(live[:, 0], live[:, 1], self.robot)
-            cmd = np.stack((v, omega), axis=1)
+            cmd = wheel_limit_rows(live, self.robot)
         else:
             cmd = holonomic_dv(live, self.robot, self.dt)
         self._buffers.step_arenas(self.substeps, self.robot.radius, self._phys, self._rec,

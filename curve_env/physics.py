@@ -515,9 +515,12 @@ def alive_rows(rec, robot_rows):  # pragma: no cover
     return position, heading, velocity, angular_velocity
 
 
-@dataclass(frozen=True)
+@dataclass
 class _Bodies:
-    """Per-robot arrays, one row per robot (see the subclasses for which rows). Fresh copies."""
+    """Per-robot arrays, one row per robot (see the subclasses for which rows). Fresh copies.
+
+    Not frozen (nor its subclasses): a frozen dataclass sets every field through
+    `object.__setattr__`, and the env makes a `LiveState` each step."""
 
     position: NDArray[np.float64]
     """(rows, 2) centre [m]"""
@@ -533,7 +536,7 @@ class _Bodies:
     """(rows,) distinct walls touched during the last control step"""
 
 
-@dataclass(frozen=True)
+@dataclass
 class LiveState(_Bodies):
     """The live robots only: row j is the robot in slot `slots[j]`, slots ascending."""
 
@@ -541,7 +544,7 @@ class LiveState(_Bodies):
     """(n,) slot of each row"""
 
 
-@dataclass(frozen=True)
+@dataclass
 class WorldState(_Bodies):
     """Every slot: row s is slot s; dead slots hold zeros and `alive` False."""
 

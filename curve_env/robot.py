@@ -126,6 +126,22 @@ def _wheel_limit(v, omega, max_speed, half_axle):  # pragma: no cover
     return v_out, omega_out
 
 
+def wheel_limit_rows(commands: NDArray[np.float64], params: RobotParams) -> NDArray[np.float64]:
+    """`wheel_limit` of unicycle rows (v [m/s], omega [rad/s]) as a float64 (n, 2) array, into
+    a new (n, 2) array: one pass, no column views or stacking."""
+    return _wheel_limit_rows(commands, params.max_speed, 0.5 * params.axle_length)
+
+
+@numba.njit(cache=True)
+def _wheel_limit_rows(commands, max_speed, half_axle):  # pragma: no cover
+    """`wheel_limit_rows`: each row through `wheel_limit_one`."""
+    out = np.empty((commands.shape[0], 2))
+    for i in range(commands.shape[0]):
+        out[i, 0], out[i, 1] = wheel_limit_one(commands[i, 0], commands[i, 1], max_speed,
+                                               half_axle)
+    return out
+
+
 @numba.njit(cache=True)
 def _unicycle_commands(motion, max_speed, max_omega, half_axle):  # pragma: no cover
     """Unicycle (v [m/s], omega [rad/s]) rows (n, 2) of `drive_commands`, in one pass: each

@@ -111,9 +111,10 @@ class Message:
     b1: bool = False
 
 
-@dataclass(frozen=True)
+@dataclass
 class DecodedActions:
-    """A batch of decoded actions, one row per robot."""
+    """A batch of decoded actions, one row per robot (not frozen: made every step, and a
+    frozen dataclass sets each field through `object.__setattr__`)."""
 
     motion: NDArray[np.float64]  # (n, 2) in [-1, 1]
     target: NDArray[np.int64]  # (n,) curve index, -1 none

@@ -76,8 +76,10 @@ def test_a_changed_callee_in_another_file_is_recompiled(tmp_path):
     def call(mode: str, value: int) -> str:
         (pkg / "callee.py").write_text(
             f"import numba\n\n\n@numba.njit(cache=True)\ndef value():\n    return {value}\n")
+        # no .pyc: Python checks one against its source by size and whole seconds, and the
+        # sources of 2 and 3 have one size and may be written within a second
         env = {"PYTHONPATH": f"{tmp_path}:{Path(numba_cache.__file__).parents[1]}",
-               "NUMBA_NUM_THREADS": "1"}
+               "NUMBA_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
         out = subprocess.run([sys.executable, "-c", run, mode, str(tmp_path)], env=env,
                              capture_output=True, text=True, check=True)
         return out.stdout.strip()

@@ -141,8 +141,7 @@ class Counters:
 
     def flat(self) -> dict[str, int]:
         """{name: count} in `COUNTER_NAMES` order (by_type and outcomes spelled out)."""
-        values = ([self.sent, self.delivered, self.out_of_range, self.lost, self.malformed,
-                   self.referee_overrides, self.inbox_overflow]
+        values = ([getattr(self, name) for name in COUNTER_NAMES[:ex.BY_TYPE0]]
                   + [self.by_type[t.name.lower()] for t in MsgType]
                   + [self.outcomes[o] for o in OUTCOMES])
         return dict(zip(COUNTER_NAMES, values))
@@ -191,7 +190,7 @@ class MessageBus:
         curve b * C + c), so its size grows with the rows, not with rows x arenas"""
         self._counts = np.zeros(self.capacities.size, dtype=np.int64)
         self._att, self._leg, self._hist, self._hist_leg, self._tally, self._book = ex.new_state(
-            n_slots, max(self._arena_size, 1), MAX_CLOSED, n_slots // max(self._arena_size, 1))
+            n_slots, max(self._arena_size, 1), MAX_CLOSED, n_arenas)
         self._restarted = np.zeros(ex.N_TALLY, dtype=np.int64)
         """the tally rows of arenas' episodes that ended (`restart`), summed"""
         self._flight = np.zeros((n_slots + 16, 8), dtype=np.int64)

@@ -21,6 +21,7 @@ kept) is held here, indexed by global row. Message loss draws from each arena's 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cache
 
 import numba
 import numpy as np
@@ -319,11 +320,19 @@ def _uids_global(dec: DecodedActions, base: NDArray[np.int64], protocol: str) ->
 def _inbox_local(inbox: NDArray[np.float32], base: NDArray[np.int64], protocol: str) -> None:
     """Turn the global rows the delivered messages in `inbox` (n, K, 7) name back into local
     slots, in place (sender, uid_k, and uid_j where it names a robot)."""
+    _shift_inbox(inbox, base.astype(np.float32), _names_j_table(protocol))
+
+
+@cache
+def _names_j_table(protocol: str) -> NDArray[np.bool_]:
+    """(message type, b0, b1) whether such a message's uid_j names a robot, made once per
+    protocol from `uid_j_names_robot`."""
     bits = np.array([False, True])
     kinds, b0, b1 = (a.ravel() for a in np.meshgrid(np.arange(len(MsgType)), bits, bits,
                                                     indexing="ij"))
-    names_j = uid_j_names_robot(kinds, b0, b1, protocol).reshape(len(MsgType), 2, 2)
-    _shift_inbox(inbox, base.astype(np.float32), names_j)
+    table = uid_j_names_robot(kinds, b0, b1, protocol).reshape(len(MsgType), 2, 2)
+    table.flags.writeable = False
+    return table
 
 
 @numba.njit(cache=True)

@@ -300,13 +300,5 @@ class OracleBus:
 
 
 def _sum(counters: list[Counters]) -> Counters:
-    total = Counters()
-    for c in counters:
-        for name in ("sent", "delivered", "out_of_range", "lost", "malformed",
-                     "referee_overrides", "inbox_overflow"):
-            setattr(total, name, getattr(total, name) + getattr(c, name))
-        for k, v in c.by_type.items():
-            total.by_type[k] += v
-        for k, v in c.outcomes.items():
-            total.outcomes[k] += v
-    return total
+    rows = np.array([list(c.flat().values()) for c in counters], dtype=np.int64)
+    return Counters.from_tally(rows.sum(axis=0))

@@ -113,20 +113,21 @@ def _take_clear(cand, placed, new, m, min_d):  # pragma: no cover
     k = new.shape[0]
     for c in range(cand.shape[0]):
         x, y = cand[c, 0], cand[c, 1]
-        if placed.shape[0]:
-            nearest = math.inf
-            for j in range(placed.shape[0]):
-                nearest = min(nearest, math.hypot(x - placed[j, 0], y - placed[j, 1]))
-            if not nearest >= min_d:
-                continue
-        if m:
-            nearest = math.inf
-            for j in range(m):
-                nearest = min(nearest, math.hypot(new[j, 0] - x, new[j, 1] - y))
-            if not nearest >= min_d:
-                continue
+        if not (_nearest(x, y, placed, placed.shape[0]) >= min_d
+                and _nearest(x, y, new, m) >= min_d):
+            continue
         new[m, 0], new[m, 1] = x, y
         m += 1
         if m == k:
             break
     return m
+
+
+@numba.njit(cache=True)
+def _nearest(x, y, points, n):  # pragma: no cover
+    """The distance [m] from (x, y) to the nearest of `points[:n]` (inf for none), libm's
+    hypot of the differences."""
+    nearest = math.inf
+    for j in range(n):
+        nearest = min(nearest, math.hypot(x - points[j, 0], y - points[j, 1]))
+    return nearest

@@ -197,20 +197,15 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{args.arenas} arenas x {ROBOTS} robots, circle, one thread; {args.steps} timed steps "
           f"after {args.warmup}")
     print(f"physics: {args.physics}, protocol: {args.protocol}")
-    if args.vmas:
-        _beside_vmas(args, {
-            "admission + joins/leaves, ReferencePolicy": (
+    runs = {"admission + joins/leaves, ReferencePolicy": (
                 {**ADMISSION, "physics": args.physics, "protocol": args.protocol}, True),
             "motion only, random motion actions": ({**MOTION_ONLY, "physics": args.physics},
-                                                   False)})
+                                                   False)}
+    if args.vmas:
+        _beside_vmas(args, runs)
         return
-    _show("admission + joins/leaves, ReferencePolicy",
-          run({**ADMISSION, "physics": args.physics, "protocol": args.protocol}, args.arenas,
-              args.steps, args.warmup, policy=True))
-    _show("motion only, random motion actions",
-          run({**MOTION_ONLY, "physics": args.physics}, args.arenas, args.steps, args.warmup,
-              policy=False))
-
+    for name, (config, policy) in runs.items():
+        _show(name, run(config, args.arenas, args.steps, args.warmup, policy=policy))
 
 if __name__ == "__main__":
     main()

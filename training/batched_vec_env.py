@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from itertools import repeat
 from typing import Any
 
@@ -57,6 +58,27 @@ from training.vec_env import AdapterOptions, ObsTransform, compose_actions, make
 
 DEFAULT_PHYSICS = "disc"
 """the physics backend of batched training when the config names none"""
+
+
+@dataclass
+class SlotStep:
+    """One `BatchedCurveVecEnv` step as arrays over its N = B S indices (not frozen: one per
+    step, nothing writes to it). What `step_wait` returns, with the per-index infos still
+    arrays: `dones` = finished | joined | empty_end."""
+
+    obs: NDArray[np.float32]  # (N, D') the policy's next observations, zeros where empty
+    rewards: NDArray[np.float32]  # (N,) 0 where no robot acted
+    dones: NDArray[np.bool_]  # (N,)
+    acted: NDArray[np.bool_]  # (N,) a robot acted (it has the env's info keys)
+    finished: NDArray[np.bool_]  # (N,) a robot's episode ended (it has `episode`)
+    joined: NDArray[np.bool_]  # (N,) a joiner ended its slot's empty stretch
+    empty_end: NDArray[np.bool_]  # (N,) an ended arena's empty slot
+    truncated: NDArray[np.bool_]  # (N,) `TimeLimit.truncated` where a stretch ended
+    terminal: NDArray[np.float32]  # (N, D') `terminal_observation`: the last one where
+    # finished, zeros elsewhere
+    episode_return: NDArray[np.float64]  # (N,) the stretch's return so far, this step's in
+    episode_length: NDArray[np.int64]  # (N,) its length [control steps]
+    env_infos: dict[str, NDArray]  # the batched env's infos, (B, S) per-robot keys
 
 
 class BatchedCurveVecEnv(VecEnv):
@@ -131,6 +153,25 @@ class BatchedCurveVecEnv(VecEnv):
         self._actions = a
 
     def step_wait(self):
+        out = self.step_arrays()
+        infos = self._infos(out.acted, out.env_infos)
+        t = round(time.time() - self._t0, 6)
+        for i in np.flatnonzero(out.finished).tolist():
+            infos[i]["terminal_observation"] = out.terminal[i].copy()
+            infos[i]["TimeLimit.truncated"] = bool(out.truncated[i])
+            infos[i]["episode"] = {"r": float(out.episode_return[i]),
+                                   "l": int(out.episode_length[i]), "t": t}
+        for i in np.flatnonzero(out.joined).tolist():
+            infos[i] = {"terminal_observation": self.transform.zeros(),
+                        "TimeLimit.truncated": False, "joined": True, "active": True}
+        for i in np.flatnonzero(out.empty_end).tolist():
+            infos[i]["terminal_observation"] = self.transform.zeros()
+            infos[i]["TimeLimit.truncated"] = True
+        return out.obs, out.rewards, out.dones, infos
+
+    def step_arrays(self) -> SlotStep:
+        """`step_wait` with its infos as arrays over the indices (`SlotStep`): what the SB3
+        infos and the RLlib vector env's infos are both made of."""
         if self._actions is None or self._raw is None:
             raise ValueError("reset() and step_async() must come before step_wait()")
         B, S, N = self.n_arenas, self.n_slots, self.num_envs
@@ -153,23 +194,12 @@ class BatchedCurveVecEnv(VecEnv):
         rewards = np.where(acted, rew.reshape(-1), 0.0)
         self._ep_return += rewards
         self._ep_length += acted
+        episode_return, episode_length = self._ep_return.copy(), self._ep_length.copy()
         obs = np.where((acted & ~finished | joined & alive & ~ended)[:, None], mapped, 0.0)
         obs = obs.astype(np.float32)
-        dones = finished | joined | empty_end
-        infos = self._infos(acted, env_infos)
-        t = round(time.time() - self._t0, 6)
-        leave_trunc = self.options.leave_as_truncation
-        for i in np.flatnonzero(finished).tolist():
-            infos[i]["terminal_observation"] = mapped[i].copy()
-            infos[i]["TimeLimit.truncated"] = bool(trunc[i] or (leave_trunc and term[i]))
-            infos[i]["episode"] = {"r": float(self._ep_return[i]), "l": int(self._ep_length[i]),
-                                   "t": t}
-        for i in np.flatnonzero(joined).tolist():
-            infos[i] = {"terminal_observation": self.transform.zeros(),
-                        "TimeLimit.truncated": False, "joined": True, "active": True}
-        for i in np.flatnonzero(empty_end).tolist():
-            infos[i]["terminal_observation"] = self.transform.zeros()
-            infos[i]["TimeLimit.truncated"] = True
+        terminal = np.where(finished[:, None], mapped, np.float32(0.0)).astype(np.float32)
+        truncated = np.where(finished, trunc | (self.options.leave_as_truncation & term),
+                             empty_end)
         restart = finished | joined | ended
         self._ep_return[restart] = 0.0
         self._ep_length[restart] = 0
@@ -179,7 +209,11 @@ class BatchedCurveVecEnv(VecEnv):
             obs[ended] = first
         self._raw = raw
         self._active = alive.copy()
-        return obs, rewards.astype(np.float32), dones, infos
+        return SlotStep(obs=obs, rewards=rewards.astype(np.float32),
+                        dones=finished | joined | empty_end, acted=acted, finished=finished,
+                        joined=joined, empty_end=empty_end, truncated=truncated,
+                        terminal=terminal, episode_return=episode_return,
+                        episode_length=episode_length, env_infos=env_infos)
 
     def close(self) -> None:
         self.env.close()

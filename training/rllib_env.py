@@ -75,7 +75,7 @@ Needs the `rllib` extra (`pip install -e '.[rllib]'`, in its own venv: Ray pins 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium
 import numpy as np
@@ -92,6 +92,9 @@ except ImportError as err:  # pragma: no cover - depends on the optional extra
 import curve_env
 from training.policies import prepare_episode, reference_actions
 from training.vec_env import AdapterOptions, ObsTransform, compose_actions, make_comms
+
+if TYPE_CHECKING:  # the batched SB3 VecEnv is imported where the batched env is built
+    from training.batched_vec_env import SlotStep
 
 ENV_NAME = "curve_env_rllib"
 """name under which `register_env` knows the env"""
@@ -269,8 +272,7 @@ class BatchedRLlibVectorEnv(gymnasium.vector.VectorEnv):
         obs = self.venv.reset()
         self._resetting[:] = False
         self._return[:] = 0.0
-        active = self.venv.active
-        return obs, self._vector_infos([{"active": bool(a)} for a in active])
+        return obs, {"active": self.venv.active, "_active": np.ones(self.num_envs, dtype=bool)}
 
     def step(self, actions: NDArray):
         """One step of every arena; `actions` (B S, A) in the policy's space."""
@@ -284,22 +286,20 @@ class BatchedRLlibVectorEnv(gymnasium.vector.VectorEnv):
         resetting = self._resetting
         a[resetting] = self._filler
         counted = self.venv.active & ~resetting
-        obs, rew, dones, infos = self.venv.step(a)
-        ended = dones & ~resetting
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        truncated = np.zeros(self.num_envs, dtype=bool)
-        for i in np.flatnonzero(ended).tolist():
-            obs[i] = infos[i]["terminal_observation"]
-            truncated[i] = infos[i]["TimeLimit.truncated"]
-            terminated[i] = not truncated[i]
-            if "episode" in infos[i]:  # a robot's end, not an empty stretch's
-                self.robot_returns.append(float(self._return[i] + rew[i]))
-        rewards = np.where(resetting, np.float32(0.0), rew)
+        self.venv.step_async(a)
+        out = self.venv.step_arrays()
+        ended = out.dones & ~resetting
+        obs = np.where(ended[:, None], out.terminal, out.obs)
+        truncated = ended & out.truncated
+        terminated = ended & ~out.truncated
+        robot_end = np.flatnonzero(ended & out.finished)  # a robot's end, not an empty stretch's
+        self.robot_returns.extend((self._return[robot_end] + out.rewards[robot_end]).tolist())
+        rewards = np.where(resetting, np.float32(0.0), out.rewards)
         self._return = np.where(resetting | ended, 0.0, self._return + rewards)
         self._resetting = ended
         self.env_steps += 1
         self.robot_steps += int(counted.sum())
-        return obs, rewards, terminated, truncated, self._vector_infos(infos)
+        return obs, rewards, terminated, truncated, self._vector_infos(out)
 
     def pop_robot_returns(self) -> list[float]:
         """The robots' episode returns since the last call (and forget them)."""
@@ -310,19 +310,20 @@ class BatchedRLlibVectorEnv(gymnasium.vector.VectorEnv):
         if hasattr(self, "venv"):  # not when __init__ failed
             self.venv.close()
 
-    def _vector_infos(self, infos: list[dict[str, Any]]) -> dict[str, NDArray]:
-        """gymnasium's vector infos ({key: (B S,) values, "_key": (B S,) has it}) of the
-        VecEnv's per-index infos."""
-        out: dict[str, NDArray] = {}
-        for key in self.info_keys:
-            mask = np.fromiter((key in inf for inf in infos), dtype=bool, count=self.num_envs)
-            if not mask.any():
-                continue
-            values = [inf.get(key, 0) for inf in infos]
-            out[key] = np.asarray(values)
-            out[f"_{key}"] = mask
-        return out
-
+    def _vector_infos(self, out: SlotStep) -> dict[str, NDArray]:
+        """gymnasium's vector infos ({key: (B S,) values, "_key": (B S,) has it}) of a
+        `SlotStep`: `active` at every index, the env's info keys where a robot acted (0
+        elsewhere, in the key's dtype), `joined` where a joiner ended an empty stretch."""
+        infos: dict[str, NDArray] = {"active": out.acted | out.joined,
+                                     "_active": np.ones(self.num_envs, dtype=bool)}
+        if out.acted.any():
+            for key in self.venv.env.info_keys:
+                values = out.env_infos[key].reshape(-1)
+                infos[key] = np.where(out.acted, values, np.zeros((), dtype=values.dtype))
+                infos[f"_{key}"] = out.acted
+        if out.joined.any():
+            infos["joined"], infos["_joined"] = out.joined, out.joined.copy()
+        return infos
 
 def make_batched_env(env_config: dict[str, Any] | None = None) -> BatchedRLlibVectorEnv:
     """The batched RLlib env: EnvConfig keys, `AdapterOptions` keys under `"adapter"`, the

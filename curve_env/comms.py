@@ -153,11 +153,9 @@ COUNTER_NAMES = (("sent", "delivered", "out_of_range", "lost", "malformed", "ref
 """the tally's columns as flat names (`Counters`' fields, by_type and outcomes spelled out)"""
 
 
-class MessageBus:
-    """Carries messages between robots (uids = slot indices) and keeps admission state.
-
-    The state lives in arrays (`curve_env.exchanges`, which also holds the rules, compiled);
-    `open` and `closed` are `Attempt` views of them, built when read."""
+class BusSettings:
+    """What every bus is made with, validated once: the settings below, and `_start(n_slots)`,
+    each bus's own state. `MessageBus` and the test oracle (`tests/bus_oracle.py`) share it."""
 
     def __init__(self, n_slots: int, capacities: NDArray[np.int64], comm_radius: float,
                  n_inbox: int, claim_tolerance: float, *, protocol: str = "safe",
@@ -188,6 +186,26 @@ class MessageBus:
         self.refused = np.zeros((n_slots, self.capacities.size // max(n_arenas, 1)), dtype=bool)
         """(S, C) refused by each curve of the row's own arena (local curve index c: global
         curve b * C + c), so its size grows with the rows, not with rows x arenas"""
+        self._start(int(n_slots), n_arenas)
+
+    def _start(self, n_slots: int, n_arenas: int) -> None:
+        """The bus's own state for `n_slots` rows of `n_arenas` arenas."""
+        raise NotImplementedError
+
+    def counts(self) -> NDArray[np.int64]:
+        """(C,) robots admitted to each curve."""
+        a = self.assigned[self.assigned >= 0]
+        return np.bincount(a, minlength=self.capacities.size).astype(np.int64)
+
+
+class MessageBus(BusSettings):
+    """Carries messages between robots (uids = slot indices) and keeps admission state.
+
+    The state lives in arrays (`curve_env.exchanges`, which also holds the rules, compiled);
+    `open` and `closed` are `Attempt` views of them, built when read. Made with
+    `BusSettings`' arguments."""
+
+    def _start(self, n_slots: int, n_arenas: int) -> None:
         self._counts = np.zeros(self.capacities.size, dtype=np.int64)
         self._att, self._leg, self._hist, self._hist_leg, self._tally, self._book = ex.new_state(
             n_slots, max(self._arena_size, 1), MAX_CLOSED, n_arenas)
@@ -203,11 +221,6 @@ class MessageBus:
         """The state arrays the rules read and write (`curve_env.exchanges`)."""
         return (self.assigned, self.refused, self.capacities, self._counts, self._att,
                 self._leg, self._hist, self._hist_leg, self._tally, self._book)
-
-    def counts(self) -> NDArray[np.int64]:
-        """(C,) robots admitted to each curve."""
-        a = self.assigned[self.assigned >= 0]
-        return np.bincount(a, minlength=self.capacities.size).astype(np.int64)
 
     # ------------------------------------------------------------------ attempts as records
     @property

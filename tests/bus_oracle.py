@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from curve_env.comms import MAX_CLOSED, PROTOCOLS, Attempt, CommsStep, Counters
+from curve_env.comms import MAX_CLOSED, Attempt, BusSettings, CommsStep, Counters
 from curve_env.spaces import DecodedActions, MsgType
 
 
@@ -29,48 +29,17 @@ class _InFlight:
     b1: bool
 
 
-class OracleBus:
+class OracleBus(BusSettings):
     """The bus as it was written in Python before `curve_env.exchanges` (one message at a time,
     `Attempt` records in a dict and a deque): the test oracle of the compiled one."""
 
-    def __init__(self, n_slots: int, capacities: NDArray[np.int64], comm_radius: float,
-                 n_inbox: int, claim_tolerance: float, *, protocol: str = "safe",
-                 referee: bool = True, loss: float = 0.0, delay: int = 0,
-                 rng: np.random.Generator | list[np.random.Generator] | None = None,
-                 rng_slots: int = 0) -> None:
-        # rng_slots > 0: `rng` is a list (one generator per arena of rng_slots slots, read
-        # when a message is sent, so its owner may replace an arena's generator in the list)
-        # and slot s's messages draw from rng[s // rng_slots]
-        if protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
-        if loss > 0.0 and rng is None:
-            raise ValueError("rng: a message_loss > 0 needs the env's random generator")
-        self.capacities = np.asarray(capacities, dtype=np.int64)  # (C,)
-        self.comm_radius = float(comm_radius)
-        self.n_inbox = int(n_inbox)
-        self.claim_tolerance = float(claim_tolerance)
-        self.protocol = protocol
-        self.referee = bool(referee)
-        self.loss = float(loss)
-        self.delay = int(delay)
-        self._rng = rng
-        self._rng_slots = int(rng_slots)
-        self.assigned = np.full(n_slots, -1, dtype=np.int64)  # (S,) curve each slot is admitted to
-        # (S, C): local curve indices, each row's own arena's curves
-        self.refused = np.zeros((n_slots, self.capacities.size // max(
-            n_slots // max(self._rng_slots or n_slots, 1), 1)), dtype=bool)
-        self._size = self._rng_slots or n_slots  # rows of one arena
-        self._arenas = [Counters() for _ in range(n_slots // max(self._size, 1))]
+    def _start(self, n_slots: int, n_arenas: int) -> None:
+        self._arenas = [Counters() for _ in range(n_arenas)]
         self._restarted: list[Counters] = []
         self.open: dict[int, Attempt] = {}
         self.closed: deque[Attempt] = deque(maxlen=MAX_CLOSED)
         self._flight: deque[_InFlight] = deque()
         self._step = 0
-
-    def counts(self) -> NDArray[np.int64]:
-        """(C,) robots admitted to each curve."""
-        a = self.assigned[self.assigned >= 0]
-        return np.bincount(a, minlength=self.capacities.size).astype(np.int64)
 
     def leave(self, slots: NDArray[np.int64]) -> None:
         """Robots leaving free their places; their open attempts end."""
@@ -88,12 +57,12 @@ class OracleBus:
         return np.array([list(c.flat().values()) for c in self._arenas], dtype=np.int64)
 
     def _cnt(self, row: int) -> Counters:
-        return self._arenas[row // self._size]
+        return self._arenas[row // self._arena_size]
 
     def restart(self, arenas: NDArray[np.int64]) -> None:
         """Arenas start a new episode: their rows forget, their counters start from 0."""
         for b in np.asarray(arenas, dtype=np.int64).reshape(-1).tolist():
-            self.forget(np.arange(b * self._size, (b + 1) * self._size))
+            self.forget(np.arange(b * self._arena_size, (b + 1) * self._arena_size))
             self._restarted.append(self._arenas[b])
             self._arenas[b] = Counters()
 

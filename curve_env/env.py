@@ -532,6 +532,10 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         `add_robots` (`only` = the joiners' slots) changes the stored state of no robot but the
         joiners (their target, last observation) and keeps the last step's `record`."""
         st = self._world.live()
+        if acted is not None and acted[0].size == st.slots.size:
+            # the actors are alive robots, so as many as there are alive are all of them, in
+            # slot order: the world's own array tells the pipeline so without a comparison
+            acted = (st.slots, acted[1])
         out: Observed = self._pipe.observe(Measured.of(_ARENA0, [st]), self._cycle, acted, only)
         if only is None:
             self._record, self._record_of = None, (self._cycle, st, out)  # built when read
@@ -575,7 +579,10 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                      out: Observed):
         """The observation, reward and info dicts of rows `keep` of a step's rows (robots in
         `slots`, the pipeline's results `out`)."""
-        names = list(map(self.possible_agents.__getitem__, slots[keep].tolist()))
+        if isinstance(keep, slice) and len(self.agents) == slots.size:
+            names = self.agents  # the alive robots are the agents (they are in slot order)
+        else:
+            names = list(map(self.possible_agents.__getitem__, slots[keep].tolist()))
         obs_d = dict(zip(names, out.obs[keep]))
         rew_d = dict(zip(names, out.reward[keep].tolist()))
         mode = self.cfg.infos

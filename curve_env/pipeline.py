@@ -195,8 +195,11 @@ class Pipeline:
             dec = _scatter_decoded(_default_decoded(n), ar[keep], acted[1], keep)
         else:
             dec = _default_decoded(n)
-        assigned_before = self.assigned_local(rows)
-        pre = targets.choose(dec.target, C, assigned_before, self.target[rows], d_all)
+        if C == 1:  # `targets.choose` has only curve 0 to give, and admission only curve 0
+            pre = np.zeros(n, dtype=np.int64)
+        else:
+            pre = targets.choose(dec.target, C, self.assigned_local(rows), self.target[rows],
+                                 d_all)
         if acted is not None:
             comm = self.bus.step(cycle, rows, pos, _uids_global(dec, base, cfg.protocol)
                                  if shifted else dec,
@@ -208,7 +211,7 @@ class Pipeline:
             comm = CommsStep(inbox=np.zeros((n, cfg.n_inbox, 7), dtype=np.float32),
                              sent=np.zeros(n, dtype=np.int64), links=np.zeros((0, 3), dtype=np.int64))
         assigned = self.assigned_local(rows)
-        target = np.where(assigned >= 0, assigned, pre)
+        target = pre if C == 1 else np.where(assigned >= 0, assigned, pre)
         joined = slice(None) if only is None else np.isin(rows, only)
         mem = _run_of(rows) if only is None else rows[joined]  # the memory rows written
         self.hint[mem] = u_all[joined]
@@ -218,7 +221,8 @@ class Pipeline:
         if C == 1:  # every robot on the one curve: no masks
             curve = self.curves[0]
             curvature, preview = curve.curvature_and_points(u, self._preview)
-            speed_scale = curve.speed_scale(u)
+            desired = (cfg.desired_speed * curve.speed_scale(u) if curve.profiled
+                       else np.full(n, cfg.desired_speed, dtype=np.float64))  # v_d * 1.0 = v_d
         else:
             curvature = np.zeros(n)
             speed_scale = np.ones(n)
@@ -231,12 +235,12 @@ class Pipeline:
                     continue
                 curvature[sel], preview[sel] = curve.curvature_and_points(u[sel], self._preview)
                 speed_scale[sel] = curve.speed_scale(u[sel])
+            desired = cfg.desired_speed * speed_scale
         admitted = assigned >= 0
         ring_uid, ring_gap = neighbours.ring_rows_grouped(target, u, admitted, self.lengths,
                                                           m.slot, starts)
         nb_rows = neighbours.nearest_grouped(np.ascontiguousarray(pos, dtype=np.float64),
                                              starts, cfg.n_neighbours, cfg.sensing_radius)
-        desired = cfg.desired_speed * speed_scale
         spacing = self.spacings[target]
         field_f, field_grad = field_at(self.fields, target, pos)
         inp = observations.ObsInputs(

@@ -211,10 +211,15 @@ class Curve:
         return _curvature_points(u, ds, self.arc, self._seglen, self._vcurv, self._vx, self._vy,
                                  self._sx, self._sy, self.length)
 
+    @property
+    def profiled(self) -> bool:
+        """Whether the curve has a speed profile (without one `speed_scale` is all ones)."""
+        return self._profile_fn is not None or self._profile_u is not None
+
     def speed_scale(self, u: ArrayLike) -> NDArray[np.float64]:
         """Speed profile s(u) > 0 at `u` (...,) [m] -> (...,); all ones without a profile."""
         u = np.asarray(u, dtype=np.float64)
-        if self._profile_fn is None and self._profile_u is None:
+        if not self.profiled:
             return np.ones_like(u)
         u = np.mod(u, self.length)
         if self._profile_fn is not None:

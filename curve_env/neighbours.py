@@ -248,7 +248,9 @@ def nearest_grouped(positions: NDArray[np.float64], starts: NDArray[np.int64], k
     of `positions` (n, 2) [m] (float64, C-contiguous), `starts` (G + 1,) ascending. Returns
     the neighbours' rows (n, k) (indices into all n rows, -1 where absent), each group's rows
     exactly those `nearest` gives it alone: no robot sees another group's."""
-    return _grouped_nearest(positions, starts, int(k), float(radius))
+    out = np.empty((positions.shape[0], int(k)), dtype=np.int64)  # a kernel's own costs boxing
+    _grouped_nearest(positions, starts, int(k), float(radius), out)
+    return out
 
 
 _DIRECT = 32
@@ -257,10 +259,10 @@ it saves there); larger ones search the grid: the same neighbours either way"""
 
 
 @numba.njit(cache=True)
-def _grouped_nearest(p, starts, k, radius):  # pragma: no cover
-    """Each group straight into its rows of the output, by `_pairs_into` or (more than
-    `_DIRECT` robots) `_grid_into`, one set of scratch arrays for all groups."""
-    out = np.full((p.shape[0], k), -1, dtype=np.int64)
+def _grouped_nearest(p, starts, k, radius, out):  # pragma: no cover
+    """Each group straight into its rows of `out` (n, k) (-1 where absent), by `_pairs_into`
+    or (more than `_DIRECT` robots) `_grid_into`, one set of scratch arrays for all groups."""
+    out[:] = -1
     width = 0
     for g in range(starts.shape[0] - 1):
         width = max(width, starts[g + 1] - starts[g])
@@ -277,7 +279,6 @@ def _grouped_nearest(p, starts, k, radius):  # pragma: no cover
             _pairs_into(p[a:b], radius, out[a:b], a, best, found)
         else:
             cells = _grid_into(p[a:b], radius, out[a:b], no_distances, a, best, per_row, cells)
-    return out
 
 
 @numba.njit(cache=True)
@@ -306,17 +307,20 @@ def ring_rows_grouped(target: NDArray[np.int64], u: NDArray[np.float64],
     """`ring_rows` within each group of rows (an arena, rows starts[g]:starts[g + 1]): rings
     are made of one group's robots only, `target` (n,) indexes the group's curves `lengths`
     (C,) [m], `uid` (n,) names each row within its group."""
-    return _grouped_ring(target, u, admitted, lengths, uid, starts)
+    n = target.shape[0]  # the outputs made here: a kernel's own arrays cost boxing
+    ring_uid, ring_gap = np.empty((n, 2), dtype=np.int64), np.empty((n, 2))
+    _grouped_ring(target, u, admitted, lengths, uid, starts, ring_uid, ring_gap)
+    return ring_uid, ring_gap
 
 
 @numba.njit(cache=True)
-def _grouped_ring(target, u, admitted, lengths, uid, starts):  # pragma: no cover
-    """Each group through `_ring_uid_into` straight into its rows of the output, one set of
-    scratch arrays for all groups. The ring kernels are inlined: a call per group and curve
-    paid an atomic reference count per array in and out (~30 % of this kernel at 10 robots)."""
+def _grouped_ring(target, u, admitted, lengths, uid, starts, ring_uid,
+                  ring_gap):  # pragma: no cover
+    """Each group through `_ring_uid_into` straight into its rows of `ring_uid`, `ring_gap`
+    (n, 2), one set of scratch arrays for all groups. The ring kernels are inlined: a call per
+    group and curve paid an atomic reference count per array in and out (~30 % of this kernel
+    at 10 robots)."""
     n = target.shape[0]
-    ring_uid = np.empty((n, 2), dtype=np.int64)
-    ring_gap = np.empty((n, 2))
     ahead = np.empty(n, dtype=np.int64)
     behind = np.empty(n, dtype=np.int64)
     order = np.empty(n, dtype=np.int64)
@@ -326,4 +330,3 @@ def _grouped_ring(target, u, admitted, lengths, uid, starts):  # pragma: no cove
         if b > a:
             _ring_uid_into(target[a:b], u[a:b], admitted[a:b], lengths, uid[a:b], ahead, behind,
                            ring_uid[a:b], ring_gap[a:b], order, ring_u)
-    return ring_uid, ring_gap

@@ -65,7 +65,8 @@ def build(inp: ObsInputs, layout: ObsLayout) -> NDArray[np.float32]:
             + 7 * layout.n_inbox:
         raise ValueError("observation layout does not match the compiled builder")
     f64, i64 = np.float64, np.int64
-    return _build(
+    out = np.empty((n, layout.low.shape[0]), dtype=np.float32)
+    _build(
         np.asarray(inp.uid, dtype=i64), np.asarray(inp.position, dtype=f64),
         np.asarray(inp.heading, dtype=f64), np.asarray(inp.velocity, dtype=f64),
         np.asarray(inp.angular_velocity, dtype=f64), np.asarray(inp.target, dtype=i64),
@@ -78,33 +79,36 @@ def build(inp: ObsInputs, layout: ObsLayout) -> NDArray[np.float32]:
         np.asarray(inp.curve_point, dtype=f64), np.asarray(inp.refused, dtype=np.bool_),
         np.asarray(inp.inbox, dtype=np.float32), np.asarray(inp.implicit_f, dtype=f64),
         np.asarray(inp.implicit_grad, dtype=f64), layout.n_curves,
-        layout.low.astype(f64), layout.high.astype(f64),
+        layout.low.astype(f64), layout.high.astype(f64), out,
     )
+    return out
 
 
 def build_rows(inp: ObsInputs, layout: ObsLayout, low: NDArray[np.float64],
                high: NDArray[np.float64]) -> NDArray[np.float32]:
     """`build` for inputs the env made itself (arrays already of the right dtypes and shapes,
     at least one row) with the layout's bounds as float64 `low`, `high`: no conversions."""
-    return _build(inp.uid, inp.position, inp.heading, inp.velocity, inp.angular_velocity,
-                  inp.target, inp.assigned, inp.distance, inp.point, inp.tangent, inp.curvature,
-                  inp.desired_speed, inp.spacing, inp.ring_gap, inp.ring_uid, inp.preview,
-                  inp.neighbour_rows, inp.curve_distance, inp.curve_point, inp.refused,
-                  inp.inbox, inp.implicit_f, inp.implicit_grad, layout.n_curves, low, high)
+    out = np.empty((inp.uid.shape[0], low.shape[0]), dtype=np.float32)  # no kernel's own: boxing
+    _build(inp.uid, inp.position, inp.heading, inp.velocity, inp.angular_velocity,
+           inp.target, inp.assigned, inp.distance, inp.point, inp.tangent, inp.curvature,
+           inp.desired_speed, inp.spacing, inp.ring_gap, inp.ring_uid, inp.preview,
+           inp.neighbour_rows, inp.curve_distance, inp.curve_point, inp.refused,
+           inp.inbox, inp.implicit_f, inp.implicit_grad, layout.n_curves, low, high, out)
+    return out
 
 
 @numba.njit(cache=True)
 def _build(uid, position, heading, velocity, angular_velocity, target, assigned, distance, point,
            tangent, curvature, desired_speed, spacing, ring_gap, ring_uid, preview,
            neighbour_rows, curve_distance, curve_point, refused, inbox, implicit_f,
-           implicit_grad, n_curves, low, high):  # pragma: no cover
-    """Rows of the observation in layout order (see `ObsLayout`), clipped, as float32.
+           implicit_grad, n_curves, low, high, out):  # pragma: no cover
+    """Rows of the observation in layout order (see `ObsLayout`), clipped, as float32 into
+    `out` (n, D).
 
     Robot-frame rotations are those of `to_robot_frame`, operation for operation."""
     n, n_preview, k = uid.shape[0], preview.shape[1], neighbour_rows.shape[1]
     c_used, n_inbox = curve_distance.shape[1], inbox.shape[1]
     d = low.shape[0]
-    out = np.empty((n, d), dtype=np.float32)
     row = np.zeros(d)
     for r in range(n):
         c, s = math.cos(heading[r]), math.sin(heading[r])
@@ -168,4 +172,3 @@ def _build(uid, position, heading, velocity, angular_velocity, target, assigned,
         row[j + 1], row[j + 2] = c * x + s * y, -s * x + c * y
         for j in range(d):
             out[r, j] = min(max(row[j], low[j]), high[j])
-    return out

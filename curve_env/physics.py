@@ -495,15 +495,24 @@ def _append_pair_keys(ids, keys, n_keys, node_ids, node_vals, n_nodes):  # pragm
     return keys, n_keys
 
 
-@numba.njit(cache=True)
-def alive_rows(rec, robot_rows):  # pragma: no cover
+def alive_rows(rec: NDArray[np.float64], robot_rows: NDArray[np.int64]
+               ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Rows of the live robots in slot order from records (angle, x, y, vx, vy, w): position
-    (n, 2), heading wrapped to [-pi, pi) (n,), velocity (n, 2), angular velocity (n,)."""
+    (n, 2), heading wrapped to [-pi, pi) (n,), velocity (n, 2), angular velocity (n,).
+
+    The arrays are made here and filled by the kernel: a numba kernel returning an array it
+    made pays for boxing it (about 2 us each at 10 robots, more than filling it)."""
     n = robot_rows.shape[0]
-    position = np.empty((n, 2))
-    heading = np.empty(n)
-    velocity = np.empty((n, 2))
-    angular_velocity = np.empty(n)
+    out = (np.empty((n, 2)), np.empty(n), np.empty((n, 2)), np.empty(n))
+    _alive_rows_into(rec, robot_rows, *out)
+    return out
+
+
+@numba.njit(cache=True)
+def _alive_rows_into(rec, robot_rows, position, heading, velocity,
+                     angular_velocity):  # pragma: no cover
+    """`alive_rows` into the arrays given."""
+    n = robot_rows.shape[0]
     two_pi = 2.0 * math.pi
     for j in range(n):
         r = robot_rows[j]
@@ -512,7 +521,6 @@ def alive_rows(rec, robot_rows):  # pragma: no cover
         heading[j] = wrapped - two_pi if wrapped >= math.pi else wrapped
         velocity[j, 0], velocity[j, 1] = rec[r, 3], rec[r, 4]
         angular_velocity[j] = rec[r, 5]
-    return position, heading, velocity, angular_velocity
 
 
 @dataclass

@@ -158,13 +158,12 @@ def _weights(values: dict) -> RewardWeights:
 def compute(weights: RewardWeights, x: RewardInputs) -> tuple[NDArray, NDArray]:
     """Total (n,) and the unweighted terms (len(weights), n) in the order of `weights` (the
     built-in terms first, in `TERMS` order); the total adds weight * term in that order."""
-    gap = x.ring_gap
-    total, base = _builtin(weights._base, x.admitted, x.distance, x.spacing, gap[:, 0],
-                           gap[:, 1], x.has_ring, x.along_speed, x.desired_speed,
-                           float(x.max_speed), x.contacts, x.sent)
+    n = x.distance.shape[0]  # the outputs made here: a kernel's own arrays cost boxing
+    total, terms = np.empty(n), np.empty((len(TERMS) + len(weights._extra), n))
+    _builtin(weights._base, x.admitted, x.distance, x.spacing, x.ring_gap, x.has_ring,
+             x.along_speed, x.desired_speed, float(x.max_speed), x.contacts, x.sent, total, terms)
     if not weights._extra:
-        return total, base
-    terms = np.concatenate((base, np.empty((len(weights._extra), base.shape[1]))))
+        return total, terms
     for i, (_, fn, w) in enumerate(weights._extra, start=len(TERMS)):
         terms[i] = fn(x)
         total = total + w * terms[i]
@@ -188,19 +187,18 @@ TERMS = registered()
 
 
 @numba.njit(cache=True)
-def _builtin(weights, admitted, distance, spacing, gap_ahead, gap_behind, has_ring, along_speed,
-             desired_speed, max_speed, contacts, sent):  # pragma: no cover
-    """Total (n,) and the built-in terms (6, n) in TERMS order (`_BUILTIN` says what each is):
+def _builtin(weights, admitted, distance, spacing, ring_gap, has_ring, along_speed,
+             desired_speed, max_speed, contacts, sent, total, terms):  # pragma: no cover
+    """Into `total` (n,) and rows 0-5 of `terms` (>= 6, n) the total and the built-in terms in
+    TERMS order (`_BUILTIN` says what each is; `ring_gap` (n, 2) ahead, behind):
     distance -adm min(|d|, 1) / DISTANCE_SCALE, approach -(1 - adm) min(|d|, APPROACH_CLIP),
     spacing -adm has_ring max(0, u_d - min gap) / u_d, speed -adm |v - v_d| / v_max,
     collision -contacts, message -sent; total = sum of weight * term in TERMS order."""
     n = distance.shape[0]
-    terms = np.empty((6, n))
-    total = np.empty(n)
     for r in range(n):
         adm = 1.0 if admitted[r] else 0.0
         absd = abs(distance[r])
-        shortfall = max(0.0, spacing[r] - min(gap_ahead[r], gap_behind[r])) / spacing[r]
+        shortfall = max(0.0, spacing[r] - min(ring_gap[r, 0], ring_gap[r, 1])) / spacing[r]
         terms[0, r] = -adm * min(absd, 1.0) / DISTANCE_SCALE
         terms[1, r] = -(1.0 - adm) * min(absd, APPROACH_CLIP)
         terms[2, r] = -adm * (1.0 if has_ring[r] else 0.0) * shortfall
@@ -211,4 +209,3 @@ def _builtin(weights, admitted, distance, spacing, gap_ahead, gap_behind, has_ri
         for t in range(6):
             acc += weights[t] * terms[t, r]
         total[r] = acc
-    return total, terms

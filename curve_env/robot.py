@@ -129,28 +129,27 @@ def _wheel_limit(v, omega, max_speed, half_axle):  # pragma: no cover
 def wheel_limit_rows(commands: NDArray[np.float64], params: RobotParams) -> NDArray[np.float64]:
     """`wheel_limit` of unicycle rows (v [m/s], omega [rad/s]) as a float64 (n, 2) array, into
     a new (n, 2) array: one pass, no column views or stacking."""
-    return _wheel_limit_rows(commands, params.max_speed, 0.5 * params.axle_length)
+    out = np.empty((commands.shape[0], 2))  # not the kernel's own: that costs boxing
+    _wheel_limit_rows(commands, params.max_speed, 0.5 * params.axle_length, out)
+    return out
 
 
 @numba.njit(cache=True)
-def _wheel_limit_rows(commands, max_speed, half_axle):  # pragma: no cover
-    """`wheel_limit_rows`: each row through `wheel_limit_one`."""
-    out = np.empty((commands.shape[0], 2))
+def _wheel_limit_rows(commands, max_speed, half_axle, out):  # pragma: no cover
+    """`wheel_limit_rows`: each row through `wheel_limit_one`, into `out` (n, 2)."""
     for i in range(commands.shape[0]):
         out[i, 0], out[i, 1] = wheel_limit_one(commands[i, 0], commands[i, 1], max_speed,
                                                half_axle)
-    return out
 
 
 @numba.njit(cache=True)
-def _unicycle_commands(motion, max_speed, max_omega, half_axle):  # pragma: no cover
-    """Unicycle (v [m/s], omega [rad/s]) rows (n, 2) of `drive_commands`, in one pass: each
-    row's scaled motion through `wheel_limit_one`, the operations of `wheel_limit`."""
-    out = np.empty((motion.shape[0], 2))
+def _unicycle_commands(motion, max_speed, max_omega, half_axle, out):  # pragma: no cover
+    """Unicycle (v [m/s], omega [rad/s]) rows (n, 2) of `drive_commands` into `out`, in one
+    pass: each row's scaled motion through `wheel_limit_one`, the operations of
+    `wheel_limit`."""
     for i in range(motion.shape[0]):
         out[i, 0], out[i, 1] = wheel_limit_one(motion[i, 0] * max_speed, motion[i, 1] * max_omega,
                                                max_speed, half_axle)
-    return out
 
 
 def drive_commands(motion: NDArray, robot: RobotParams, actuation: str) -> NDArray:
@@ -158,8 +157,10 @@ def drive_commands(motion: NDArray, robot: RobotParams, actuation: str) -> NDArr
     (v [m/s], omega [rad/s]) scaled so neither wheel exceeds its limit, holonomic (ax, ay)
     [m/s^2] with |a| <= max_accel."""
     if actuation == "unicycle":
-        return _unicycle_commands(motion, robot.max_speed, robot.max_omega,
-                                  0.5 * robot.axle_length)
+        out = np.empty((motion.shape[0], 2))  # not the kernel's own: that costs boxing
+        _unicycle_commands(motion, robot.max_speed, robot.max_omega, 0.5 * robot.axle_length,
+                           out)
+        return out
     acc = motion * robot.max_accel
     norm = np.hypot(acc[:, 0], acc[:, 1])
     over = norm > robot.max_accel

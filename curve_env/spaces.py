@@ -127,14 +127,12 @@ class DecodedActions:
 
 
 @numba.njit(cache=True)
-def _decode(a, n_target, n_type, n_uid):  # pragma: no cover
-    """Clip (n, 9) actions to [-1, 1]; motion (n, 2), the five binned fields (5, n) as bin - 1
-    (bin for the message type), the two bits (2, n), and whether every value of `a` is finite.
-    A field of B bins decodes x in [-1, 1] to bin clip(floor((x + 1) / 2 * B), 0, B - 1)."""
+def _decode(a, n_target, n_type, n_uid, motion, bins, bits):  # pragma: no cover
+    """Clip (n, 9) actions to [-1, 1]; into motion (n, 2), the five binned fields (5, n) as
+    bin - 1 (bin for the message type) and the two bits (2, n); returns whether every value of
+    `a` is finite. A field of B bins decodes x in [-1, 1] to bin clip(floor((x + 1) / 2 * B),
+    0, B - 1). The outputs are the caller's: a kernel's own arrays cost boxing."""
     n = a.shape[0]
-    motion = np.empty((n, 2))
-    bins = np.empty((5, n), dtype=np.int64)
-    bits = np.empty((2, n), dtype=np.bool_)
     sizes = (n_target, n_type, n_uid, n_uid, n_uid)
     finite = True
     for r in range(n):
@@ -148,7 +146,7 @@ def _decode(a, n_target, n_type, n_uid):  # pragma: no cover
             bins[f, r] = np.int64(b) - (0 if f == 1 else 1)
         bits[0, r] = min(max(a[r, MSG_B0], -1.0), 1.0) > 0.0
         bits[1, r] = min(max(a[r, MSG_B1], -1.0), 1.0) > 0.0
-    return motion, bins, bits, finite
+    return finite
 
 
 @dataclass(frozen=True)
@@ -177,7 +175,10 @@ class ActionCodec:
         a = np.asarray(actions, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != ACTION_DIM:
             raise ValueError(f"actions must have shape (n, {ACTION_DIM}), got {a.shape}")
-        motion, bins, bits, finite = _decode(a, *self._sizes)
+        n = a.shape[0]
+        motion, bins, bits = (np.empty((n, 2)), np.empty((5, n), dtype=np.int64),
+                              np.empty((2, n), dtype=np.bool_))
+        finite = _decode(a, *self._sizes, motion, bins, bits)
         return DecodedActions(motion=motion, target=bins[0], msg_type=bins[1], to=bins[2],
                               uid_k=bins[3], uid_j=bins[4], b0=bits[0], b1=bits[1]), finite
 

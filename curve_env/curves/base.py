@@ -208,8 +208,10 @@ class Curve:
         arc lengths `u` (n,) and offsets `ds` (P,) [m], in one pass."""
         u = np.ascontiguousarray(u, dtype=np.float64).reshape(-1)
         ds = np.ascontiguousarray(ds, dtype=np.float64).reshape(-1)
-        return _curvature_points(u, ds, self.arc, self._seglen, self._vcurv, self._vx, self._vy,
-                                 self._sx, self._sy, self.length)
+        curv, pts = np.empty(u.shape[0]), np.empty((u.shape[0], ds.shape[0], 2))
+        _curvature_points(u, ds, self.arc, self._seglen, self._vcurv, self._vx, self._vy,
+                          self._sx, self._sy, self.length, curv, pts)
+        return curv, pts
 
     @property
     def profiled(self) -> bool:
@@ -285,8 +287,9 @@ class Curve:
                 self.arc, self._vx, self._vy, self._sx, self._sy, self._seglen, self._inv_len2,
                 self._dir, self._vtan, self.length, float(self.orientation), self._tree_rank(),
                 self._boxes, self._h_max)
-        u, q, dist, tangent, finite = _track(points, hint, *args)
-        if not finite:
+        n = points.shape[0]  # the outputs made here: a kernel's own arrays cost boxing
+        u, q, dist, tangent = np.empty(n), np.empty((n, 2)), np.empty(n), np.empty((n, 2))
+        if not _track(points, hint, u, q, dist, tangent, *args):
             p = self.project(points, hint)  # raises, naming the problem
         return u, dist, q, tangent
 
@@ -569,11 +572,11 @@ def _closest_one(px, py, s, t, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
 
 
 @numba.njit(cache=True)
-def _curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length):  # pragma: no cover
-    """`Curve.curvature(u)` and `Curve.point(u + ds)`, operation for operation."""
+def _curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, curv,
+                      pts):  # pragma: no cover
+    """`Curve.curvature(u)` and `Curve.point(u + ds)`, operation for operation, into `curv`
+    (n,) and `pts` (n, P, 2) (the caller's: a kernel's own arrays cost boxing)."""
     n, p, m = u.shape[0], ds.shape[0], seglen.shape[0]
-    curv = np.empty(n)
-    pts = np.empty((n, p, 2))
     for r in range(n):
         i, f = _locate_one(u[r], arc, seglen, length)
         j = i + 1 if i + 1 < m else 0
@@ -582,24 +585,18 @@ def _curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length):  # pra
             i, f = _locate_one(u[r] + ds[q], arc, seglen, length)
             pts[r, q, 0] = vx[i] + f * sx[i]
             pts[r, q, 1] = vy[i] + f * sy[i]
-    return curv, pts
 
 
 @numba.njit(cache=True)
-def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length, orientation,
-           rank, boxes, h_max):  # pragma: no cover
-    """`_local_search`, `_global_search` for the points it lost, then `_closest`:
-    (u, point, distance, tangent, finite); nothing is computed (empty arrays, finite False)
-    if a point or hint is not finite."""
+def _track(p, hint, u, q, dist, tangent, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan,
+           length, orientation, rank, boxes, h_max):  # pragma: no cover
+    """`_local_search`, `_global_search` for the points it lost, then `_closest`, into u (n,),
+    point `q` (n, 2), distance (n,), tangent (n, 2); returns whether it did: nothing is
+    computed (False) if a point or hint is not finite."""
     n = p.shape[0]
     for r in range(n):
         if not (math.isfinite(p[r, 0]) and math.isfinite(p[r, 1]) and math.isfinite(hint[r])):
-            e = np.empty(0)
-            return e, np.empty((0, 2)), e, np.empty((0, 2)), False
-    u = np.empty(n)
-    q = np.empty((n, 2))
-    dist = np.empty(n)
-    tangent = np.empty((n, 2))
+            return False
     seg = np.empty(n, dtype=np.intp)
     frac = np.empty(n)
     is_lost = np.empty(n, dtype=np.bool_)
@@ -623,7 +620,7 @@ def _track(p, hint, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan, length, 
             u[r], q[r, 0], q[r, 1], dist[r], tangent[r, 0], tangent[r, 1] = _closest_one(
                 p[r, 0], p[r, 1], g_seg[k], g_frac[k], arc, vx, vy, sx, sy, seglen, direc, vtan,
                 length, orientation)
-    return u, q, dist, tangent, True
+    return True
 
 
 @numba.njit(cache=True)

@@ -90,7 +90,7 @@ def drive_params(width: float, height: float, dt: float, holonomic: bool, max_ac
 
 
 class Buffers:
-    """Work arrays of `control_step` for up to n robots (grown by `arena_steps` as needed)."""
+    """Work arrays of `control_step` for up to n robots (grown as `arena_steps` needs)."""
 
     def __init__(self, n: int, pairs: int | None = None) -> None:
         cap = max(1, 8 * n if pairs is None else pairs)
@@ -104,10 +104,22 @@ class Buffers:
     def step_arenas(self, substeps, radius, phys, rec, drive, rows, starts, cmd, robot_contacts,
                     wall_contacts) -> None:
         """`arena_steps` on these buffers (n: the most robots of one arena; `drive` is the
-        caller's, per slot), keeping what it grew."""
-        self.near, self.cand, self.hit, self.log = arena_steps(
-            substeps, radius, phys, rec, drive, rows, starts, cmd, self.near, self.cand,
-            self.hit, self.log, self.ref, self.wbits, robot_contacts, wall_contacts)
+        caller's, per slot): where a work array is too small it is grown here and the arenas
+        from the one that found it short stepped again (that one from its records)."""
+        first = 0
+        while True:
+            first, which, size = arena_steps(
+                substeps, radius, phys, rec, drive, rows, starts, cmd, self.near, self.cand,
+                self.hit, self.log, self.ref, self.wbits, robot_contacts, wall_contacts, first)
+            if which == 0:
+                return
+            if which == _SHORT_NEAR:
+                self.near = _grown(self.near, size)
+            elif which == _SHORT_CAND:
+                self.hit = _grown(self.hit, size)
+                self.cand = _grown(self.cand, size)
+            else:
+                self.log = _grown(self.log, size)
 
 
 @numba.njit(cache=True)
@@ -318,17 +330,19 @@ def control_step(substeps, radius, phys, pos, ang, vel, angvel, cmd, near, cand,
 
 @numba.njit(cache=True)
 def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, cand, hit, log, ref,
-                wbits, robot_contacts, wall_contacts):  # pragma: no cover
+                wbits, robot_contacts, wall_contacts, first):  # pragma: no cover
     """`control_step` of every arena in one call, over records kept per slot.
 
     rec (m, 6) (angle [rad], x, y [m], vx, vy [m/s], w [rad/s]) and drive (m, 5) (see
     `control_step`) of m slots; arena b's robots are the slots rows[starts[b]:starts[b + 1]]
     (ascending), stepped with commands cmd[starts[b]:starts[b + 1]] (units of `control_step`).
     Each arena's robots are gathered into compact rows, stepped by `control_step` (the work
-    arrays near .. wbits shared: each control step starts them afresh; where one is too small
-    it is grown and the arena stepped again from its records) and written back, so an arena
-    gives bitwise what `control_step` gives it alone. robot_contacts, wall_contacts (m,)
-    get the counts of the stepped slots. Returns (near, cand, hit, log), grown as needed."""
+    arrays near .. wbits shared: each control step starts them afresh) and written back, so an
+    arena gives bitwise what `control_step` gives it alone. robot_contacts, wall_contacts (m,)
+    get the counts of the stepped slots. Arenas `first` on are stepped; where a work array is
+    too small for arena b the call stops there (b's records untouched) and returns (b, which,
+    size) of `control_step` for the caller to grow it and call again from b (`Buffers`), else
+    (B, 0, 0). Only ints come back: returning the work arrays cost boxing each of them."""
     n_arenas = starts.shape[0] - 1
     k_max = 0
     for b in range(n_arenas):
@@ -341,29 +355,22 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
     trig = np.empty((k_max, 2))
     rc = np.empty(k_max, dtype=np.int64)
     wc = np.empty(k_max, dtype=np.int64)
-    for b in range(n_arenas):
+    for b in range(first, n_arenas):
         lo = starts[b]
         k = starts[b + 1] - lo
         if k == 0:
             continue
-        which = -1
-        while which != 0:  # a work array too small: grow it, step the arena again from rec
-            for q in range(k):
-                s = rows[lo + q]
-                ang[q], pos[q, 0], pos[q, 1] = rec[s, 0], rec[s, 1], rec[s, 2]
-                vel[q, 0], vel[q, 1], angvel[q] = rec[s, 3], rec[s, 4], rec[s, 5]
-                for f in range(5):
-                    loc_drive[q, f] = drive[s, f]
-            which, size = control_step(
-                substeps, radius, phys, pos[:k], ang[:k], vel[:k], angvel[:k], cmd[lo:lo + k],
-                near, cand, hit, log, ref, wbits, loc_drive[:k], trig, rc[:k], wc[:k])
-            if which == _SHORT_NEAR:
-                near = _grown(near, size)
-            elif which == _SHORT_CAND:
-                hit = _grown(hit, size)
-                cand = _grown(cand, size)
-            elif which == _SHORT_LOG:
-                log = _grown(log, size)
+        for q in range(k):
+            s = rows[lo + q]
+            ang[q], pos[q, 0], pos[q, 1] = rec[s, 0], rec[s, 1], rec[s, 2]
+            vel[q, 0], vel[q, 1], angvel[q] = rec[s, 3], rec[s, 4], rec[s, 5]
+            for f in range(5):
+                loc_drive[q, f] = drive[s, f]
+        which, size = control_step(
+            substeps, radius, phys, pos[:k], ang[:k], vel[:k], angvel[:k], cmd[lo:lo + k],
+            near, cand, hit, log, ref, wbits, loc_drive[:k], trig, rc[:k], wc[:k])
+        if which != 0:  # rec and drive untouched: the caller grows the array, steps b again
+            return b, which, size
         for q in range(k):
             s = rows[lo + q]
             rec[s, 0], rec[s, 1], rec[s, 2] = ang[q], pos[q, 0], pos[q, 1]
@@ -371,7 +378,7 @@ def arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near, can
             for f in range(5):
                 drive[s, f] = loc_drive[q, f]
             robot_contacts[s], wall_contacts[s] = rc[q], wc[q]
-    return near, cand, hit, log
+    return n_arenas, 0, 0
 
 
 @numba.njit(cache=True)

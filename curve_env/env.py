@@ -285,13 +285,11 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if leavers:
             self._world.remove(np.asarray(leavers, dtype=np.int64))
             self._bus.leave(np.asarray(leavers, dtype=np.int64))
-        # the acting robots' slots, ascending: the world's slots, without asking the world
-        slots = np.fromiter(map(self._slot_of.__getitem__, acting), np.int64, len(acting))
         self._world.step_live(drive_commands(dec.motion, self.cfg.robot, self.cfg.actuation))
         self._cycle += 1
         scheduled_leavers = self._apply_schedule()
         prev = self.record if leavers else None  # the leavers' last step
-        obs, rew, infos = self._observe((slots, dec))
+        obs, rew, infos = self._observe((acting, dec))
         for s in leavers:
             name = self.possible_agents[s]
             obs[name] = self._obs_out(self._pipe.last_obs[s].copy())
@@ -525,17 +523,22 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         return self._schedule.apply(self._cycle, self._rng, lambda: self._world.slots, self._place)
 
     def _observe(self, acted, only=None):
-        """Observe every alive robot; `acted` = (slots, DecodedActions) of this step's actors.
+        """Observe every alive robot; `acted` = (names, DecodedActions) of this step's actors.
 
         Only a step (`acted` given) sends and delivers messages. `reset` and `add_robots`
         (`acted` None) observe without stepping the bus: nobody has sent anything, and
         `add_robots` (`only` = the joiners' slots) changes the stored state of no robot but the
         joiners (their target, last observation) and keeps the last step's `record`."""
         st = self._world.live()
-        if acted is not None and acted[0].size == st.slots.size:
-            # the actors are alive robots, so as many as there are alive are all of them, in
-            # slot order: the world's own array tells the pipeline so without a comparison
-            acted = (st.slots, acted[1])
+        if acted is not None:
+            acting, dec = acted
+            if len(acting) == st.slots.size:
+                # the actors are alive robots, so as many as there are alive are all of them,
+                # in slot order: the world's own array tells the pipeline so, no comparison
+                acted = (st.slots, dec)
+            else:  # their slots, ascending (the agents are in slot order)
+                acted = (np.fromiter(map(self._slot_of.__getitem__, acting), np.int64,
+                                     len(acting)), dec)
         out: Observed = self._pipe.observe(Measured.of(_ARENA0, [st]), self._cycle, acted, only)
         if only is None:
             self._record, self._record_of = None, (self._cycle, st, out)  # built when read

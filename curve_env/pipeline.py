@@ -255,14 +255,14 @@ class Pipeline:
         obs = self.task.observe(inp)
         if self.last_obs is not None:
             self.last_obs[mem] = obs[joined]
-        along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
-        contacts = m.robot_contacts + m.wall_contacts
-        has_ring = ring_uid[:, 0] >= 0
+        along, contacts, sent = np.empty(n), np.empty(n), np.empty(n)
+        has_ring, on_assigned = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+        _reward_rows(vel, tangent, ring_uid, admitted, target, assigned, m.robot_contacts,
+                     m.wall_contacts, comm.sent, along, has_ring, on_assigned, contacts, sent)
         total, term_arr = self.task.reward(rewards.RewardInputs(
-            admitted=admitted & (target == assigned), distance=dist, spacing=spacing,
-            ring_gap=ring_gap, has_ring=has_ring, along_speed=along, desired_speed=desired,
-            max_speed=cfg.robot.max_speed, contacts=contacts.astype(np.float64),
-            sent=comm.sent.astype(np.float64)))
+            admitted=on_assigned, distance=dist, spacing=spacing, ring_gap=ring_gap,
+            has_ring=has_ring, along_speed=along, desired_speed=desired,
+            max_speed=cfg.robot.max_speed, contacts=contacts, sent=sent))
         return Observed(rows=rows, obs=obs, reward=total, terms=term_arr, target=target,
                         assigned=assigned, u=u, distance=dist, along_speed=along,
                         desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
@@ -357,6 +357,22 @@ def _shift_inbox(inbox, base, names_j):  # pragma: no cover
             if (0 <= kind < names_j.shape[0] and names_j[kind, int(b0), int(b1)]
                     and inbox[i, k, 4] >= zero):
                 inbox[i, k, 4] -= b
+
+
+@numba.njit(cache=True)
+def _reward_rows(vel, tangent, ring_uid, admitted, target, assigned, robot_contacts,
+                 wall_contacts, sent_count, along, has_ring, on_assigned, contacts,
+                 sent):  # pragma: no cover
+    """The per-row reward inputs the phases before do not give, in one pass into the arrays
+    given: `along` speed v . tangent [m/s], `has_ring` (a ring neighbour ahead),
+    `on_assigned` (admitted and targeting the admitted curve), `contacts` (robot + wall) and
+    `sent` as float64 (the operations of the numpy expressions they replace)."""
+    for r in range(along.shape[0]):
+        along[r] = vel[r, 0] * tangent[r, 0] + vel[r, 1] * tangent[r, 1]
+        has_ring[r] = ring_uid[r, 0] >= 0
+        on_assigned[r] = admitted[r] and target[r] == assigned[r]
+        contacts[r] = np.float64(robot_contacts[r] + wall_contacts[r])
+        sent[r] = np.float64(sent_count[r])
 
 
 def _default_decoded(n: int) -> DecodedActions:

@@ -183,7 +183,8 @@ class Pipeline:
             rows = base + m.slot if shifted else m.slot
             curve_base = m.arena * C
             starts = np.searchsorted(m.arena, np.arange(self.n_arenas + 1)).astype(np.int64)
-        u_all, d_all, pt_all, tg_all = self._project_all(rows, pos)
+        run = _run_of(rows)  # the rows as a slice where they are one run: views, not gathers
+        u_all, d_all, pt_all, tg_all = self._project_all(rows, pos, run)
         if acted is not None and (acted[0] is rows or (acted[0].shape == rows.shape
                                                        and bool((acted[0] == rows).all()))):
             dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
@@ -213,7 +214,7 @@ class Pipeline:
         assigned = self.assigned_local(rows)
         target = pre if C == 1 else np.where(assigned >= 0, assigned, pre)
         joined = slice(None) if only is None else np.isin(rows, only)
-        mem = _run_of(rows) if only is None else rows[joined]  # the memory rows written
+        mem = run if only is None else rows[joined]  # the memory rows written
         self.hint[mem] = u_all[joined]
         self.hinted[mem] = True
         self.target[mem] = target[joined]
@@ -269,14 +270,17 @@ class Pipeline:
                         sent=comm.sent, robot_contacts=m.robot_contacts,
                         wall_contacts=m.wall_contacts, links=comm.links)
 
-    def _project_all(self, rows: NDArray[np.int64], pos: NDArray):
+    def _project_all(self, rows: NDArray[np.int64], pos: NDArray,
+                     run: slice | NDArray[np.int64] | None = None):
         """Projection of every row onto every curve, warm-started from the last step's u
         (`hint`, which `observe` updates): u (n, C), distance (n, C), point (n, C, 2),
-        tangent (n, C, 2)."""
-        hinted = self.hinted[rows]
-        every = bool(hinted.all())
+        tangent (n, C, 2). `run`: `rows` as `_run_of` gives them (default: made here)."""
+        run = _run_of(rows) if run is None else run
+        hinted = self.hinted[run]
+        every = np.count_nonzero(hinted) == hinted.size  # a third of `.all()`'s time at n = 10
         if self.n_curves == 1:  # one curve: its columns as (n, 1) views, no copies
-            u, d, pt, tg = self._project_curve(self.curves[0], 0, rows, pos, hinted, every)
+            u, d, pt, tg = self._project_curve(self.curves[0], 0, rows, pos, hinted, every,
+                                               run)
             return u[:, None], d[:, None], pt[:, None], tg[:, None]
         n, C = rows.size, self.n_curves
         out = (np.empty((n, C)), np.empty((n, C)), np.empty((n, C, 2)), np.empty((n, C, 2)))
@@ -286,13 +290,16 @@ class Pipeline:
         return out
 
     def _project_curve(self, curve: Curve, ci: int, rows: NDArray[np.int64], pos: NDArray,
-                       hinted: NDArray[np.bool_], every: bool
+                       hinted: NDArray[np.bool_], every: bool,
+                       run: slice | NDArray[np.int64] | None = None
                        ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """(u, distance, point, tangent) of every row on curve `ci`: rows with a hint tracked
         from their last u, the others (joiners, an episode's first step) by the global search
-        (`every`: all rows are hinted)."""
+        (`every`: all rows are hinted). `run`: `rows` as one slice, if they are and the hint
+        column is contiguous there (one curve), read as a view."""
         if every:
-            return curve.track(pos, self.hint[rows, ci])
+            return curve.track(pos, self.hint[run, ci] if isinstance(run, slice)
+                               else self.hint[rows, ci])
         fresh = curve.project(pos[~hinted])
         if not hinted.any():
             return fresh.u, fresh.distance, fresh.point, fresh.tangent

@@ -55,7 +55,10 @@ class Measured:
         """The rows of the worlds' live states `lives`, one per arena of `arenas` (ascending)."""
         if len(lives) == 1:
             st = lives[0]
-            return cls(arena=np.full(st.slots.size, int(arenas[0]), dtype=np.int64),
+            b = int(arenas[0])  # (np.zeros for arena 0: a third of np.full's time)
+            arena = np.zeros(st.slots.size, dtype=np.int64) if b == 0 else np.full(
+                st.slots.size, b, dtype=np.int64)
+            return cls(arena=arena,
                        slot=st.slots, position=st.position, heading=st.heading,
                        velocity=st.velocity, angular_velocity=st.angular_velocity,
                        robot_contacts=st.robot_contacts, wall_contacts=st.wall_contacts)
@@ -222,8 +225,11 @@ class Pipeline:
         if C == 1:  # every robot on the one curve: no masks
             curve = self.curves[0]
             curvature, preview = curve.curvature_and_points(u, self._preview)
-            desired = (cfg.desired_speed * curve.speed_scale(u) if curve.profiled
-                       else np.full(n, cfg.desired_speed, dtype=np.float64))  # v_d * 1.0 = v_d
+            if curve.profiled:
+                desired = cfg.desired_speed * curve.speed_scale(u)
+            else:  # v_d * 1.0 = v_d (filled: faster than np.full)
+                desired = np.empty(n)
+                desired.fill(cfg.desired_speed)
         else:
             curvature = np.zeros(n)
             speed_scale = np.ones(n)

@@ -55,7 +55,10 @@ class Measured:
         """The rows of the worlds' live states `lives`, one per arena of `arenas` (ascending)."""
         if len(lives) == 1:
             st = lives[0]
-            return cls(arena=np.full(st.slots.size, int(arenas[0]), dtype=np.int64),
+            b = int(arenas[0])  # (np.zeros for arena 0: a third of np.full's time)
+            arena = np.zeros(st.slots.size, dtype=np.int64) if b == 0 else np.full(
+                st.slots.size, b, dtype=np.int64)
+            return cls(arena=arena,
                        slot=st.slots, position=st.position, heading=st.heading,
                        velocity=st.velocity, angular_velocity=st.angular_velocity,
                        robot_contacts=st.robot_contacts, wall_contacts=st.wall_contacts)
@@ -183,7 +186,8 @@ class Pipeline:
             rows = base + m.slot if shifted else m.slot
             curve_base = m.arena * C
             starts = np.searchsorted(m.arena, np.arange(self.n_arenas + 1)).astype(np.int64)
-        u_all, d_all, pt_all, tg_all = self._project_all(rows, pos)
+        run = _run_of(rows)  # the rows as a slice where they are one run: views, not gathers
+        u_all, d_all, pt_all, tg_all = self._project_all(rows, pos, run)
         if acted is not None and (acted[0] is rows or (acted[0].shape == rows.shape
                                                        and bool((acted[0] == rows).all()))):
             dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
@@ -195,8 +199,11 @@ class Pipeline:
             dec = _scatter_decoded(_default_decoded(n), ar[keep], acted[1], keep)
         else:
             dec = _default_decoded(n)
-        assigned_before = self.assigned_local(rows)
-        pre = targets.choose(dec.target, C, assigned_before, self.target[rows], d_all)
+        if C == 1:  # `targets.choose` has only curve 0 to give, and admission only curve 0
+            pre = np.zeros(n, dtype=np.int64)
+        else:
+            pre = targets.choose(dec.target, C, self.assigned_local(rows), self.target[rows],
+                                 d_all)
         if acted is not None:
             comm = self.bus.step(cycle, rows, pos, _uids_global(dec, base, cfg.protocol)
                                  if shifted else dec,
@@ -208,9 +215,9 @@ class Pipeline:
             comm = CommsStep(inbox=np.zeros((n, cfg.n_inbox, 7), dtype=np.float32),
                              sent=np.zeros(n, dtype=np.int64), links=np.zeros((0, 3), dtype=np.int64))
         assigned = self.assigned_local(rows)
-        target = np.where(assigned >= 0, assigned, pre)
+        target = pre if C == 1 else np.where(assigned >= 0, assigned, pre)
         joined = slice(None) if only is None else np.isin(rows, only)
-        mem = _run_of(rows) if only is None else rows[joined]  # the memory rows written
+        mem = run if only is None else rows[joined]  # the memory rows written
         self.hint[mem] = u_all[joined]
         self.hinted[mem] = True
         self.target[mem] = target[joined]
@@ -218,7 +225,11 @@ class Pipeline:
         if C == 1:  # every robot on the one curve: no masks
             curve = self.curves[0]
             curvature, preview = curve.curvature_and_points(u, self._preview)
-            speed_scale = curve.speed_scale(u)
+            if curve.profiled:
+                desired = cfg.desired_speed * curve.speed_scale(u)
+            else:  # v_d * 1.0 = v_d (filled: faster than np.full)
+                desired = np.empty(n)
+                desired.fill(cfg.desired_speed)
         else:
             curvature = np.zeros(n)
             speed_scale = np.ones(n)
@@ -231,12 +242,12 @@ class Pipeline:
                     continue
                 curvature[sel], preview[sel] = curve.curvature_and_points(u[sel], self._preview)
                 speed_scale[sel] = curve.speed_scale(u[sel])
+            desired = cfg.desired_speed * speed_scale
         admitted = assigned >= 0
         ring_uid, ring_gap = neighbours.ring_rows_grouped(target, u, admitted, self.lengths,
                                                           m.slot, starts)
         nb_rows = neighbours.nearest_grouped(np.ascontiguousarray(pos, dtype=np.float64),
                                              starts, cfg.n_neighbours, cfg.sensing_radius)
-        desired = cfg.desired_speed * speed_scale
         spacing = self.spacings[target]
         field_f, field_grad = field_at(self.fields, target, pos)
         inp = observations.ObsInputs(
@@ -251,28 +262,31 @@ class Pipeline:
         obs = self.task.observe(inp)
         if self.last_obs is not None:
             self.last_obs[mem] = obs[joined]
-        along = vel[:, 0] * tangent[:, 0] + vel[:, 1] * tangent[:, 1]
-        contacts = m.robot_contacts + m.wall_contacts
-        has_ring = ring_uid[:, 0] >= 0
+        along, contacts, sent = np.empty(n), np.empty(n), np.empty(n)
+        has_ring, on_assigned = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+        _reward_rows(vel, tangent, ring_uid, admitted, target, assigned, m.robot_contacts,
+                     m.wall_contacts, comm.sent, along, has_ring, on_assigned, contacts, sent)
         total, term_arr = self.task.reward(rewards.RewardInputs(
-            admitted=admitted & (target == assigned), distance=dist, spacing=spacing,
-            ring_gap=ring_gap, has_ring=has_ring, along_speed=along, desired_speed=desired,
-            max_speed=cfg.robot.max_speed, contacts=contacts.astype(np.float64),
-            sent=comm.sent.astype(np.float64)))
+            admitted=on_assigned, distance=dist, spacing=spacing, ring_gap=ring_gap,
+            has_ring=has_ring, along_speed=along, desired_speed=desired,
+            max_speed=cfg.robot.max_speed, contacts=contacts, sent=sent))
         return Observed(rows=rows, obs=obs, reward=total, terms=term_arr, target=target,
                         assigned=assigned, u=u, distance=dist, along_speed=along,
                         desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
                         sent=comm.sent, robot_contacts=m.robot_contacts,
                         wall_contacts=m.wall_contacts, links=comm.links)
 
-    def _project_all(self, rows: NDArray[np.int64], pos: NDArray):
+    def _project_all(self, rows: NDArray[np.int64], pos: NDArray,
+                     run: slice | NDArray[np.int64] | None = None):
         """Projection of every row onto every curve, warm-started from the last step's u
         (`hint`, which `observe` updates): u (n, C), distance (n, C), point (n, C, 2),
-        tangent (n, C, 2)."""
-        hinted = self.hinted[rows]
-        every = bool(hinted.all())
+        tangent (n, C, 2). `run`: `rows` as `_run_of` gives them (default: made here)."""
+        run = _run_of(rows) if run is None else run
+        hinted = self.hinted[run]
+        every = np.count_nonzero(hinted) == hinted.size  # a third of `.all()`'s time at n = 10
         if self.n_curves == 1:  # one curve: its columns as (n, 1) views, no copies
-            u, d, pt, tg = self._project_curve(self.curves[0], 0, rows, pos, hinted, every)
+            u, d, pt, tg = self._project_curve(self.curves[0], 0, rows, pos, hinted, every,
+                                               run)
             return u[:, None], d[:, None], pt[:, None], tg[:, None]
         n, C = rows.size, self.n_curves
         out = (np.empty((n, C)), np.empty((n, C)), np.empty((n, C, 2)), np.empty((n, C, 2)))
@@ -282,13 +296,16 @@ class Pipeline:
         return out
 
     def _project_curve(self, curve: Curve, ci: int, rows: NDArray[np.int64], pos: NDArray,
-                       hinted: NDArray[np.bool_], every: bool
+                       hinted: NDArray[np.bool_], every: bool,
+                       run: slice | NDArray[np.int64] | None = None
                        ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """(u, distance, point, tangent) of every row on curve `ci`: rows with a hint tracked
         from their last u, the others (joiners, an episode's first step) by the global search
-        (`every`: all rows are hinted)."""
+        (`every`: all rows are hinted). `run`: `rows` as one slice, if they are and the hint
+        column is contiguous there (one curve), read as a view."""
         if every:
-            return curve.track(pos, self.hint[rows, ci])
+            return curve.track(pos, self.hint[run, ci] if isinstance(run, slice)
+                               else self.hint[rows, ci])
         fresh = curve.project(pos[~hinted])
         if not hinted.any():
             return fresh.u, fresh.distance, fresh.point, fresh.tangent
@@ -353,6 +370,22 @@ def _shift_inbox(inbox, base, names_j):  # pragma: no cover
             if (0 <= kind < names_j.shape[0] and names_j[kind, int(b0), int(b1)]
                     and inbox[i, k, 4] >= zero):
                 inbox[i, k, 4] -= b
+
+
+@numba.njit(cache=True)
+def _reward_rows(vel, tangent, ring_uid, admitted, target, assigned, robot_contacts,
+                 wall_contacts, sent_count, along, has_ring, on_assigned, contacts,
+                 sent):  # pragma: no cover
+    """The per-row reward inputs the phases before do not give, in one pass into the arrays
+    given: `along` speed v . tangent [m/s], `has_ring` (a ring neighbour ahead),
+    `on_assigned` (admitted and targeting the admitted curve), `contacts` (robot + wall) and
+    `sent` as float64 (the operations of the numpy expressions they replace)."""
+    for r in range(along.shape[0]):
+        along[r] = vel[r, 0] * tangent[r, 0] + vel[r, 1] * tangent[r, 1]
+        has_ring[r] = ring_uid[r, 0] >= 0
+        on_assigned[r] = admitted[r] and target[r] == assigned[r]
+        contacts[r] = np.float64(robot_contacts[r] + wall_contacts[r])
+        sent[r] = np.float64(sent_count[r])
 
 
 def _default_decoded(n: int) -> DecodedActions:

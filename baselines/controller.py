@@ -21,6 +21,9 @@ Control law (paper, eq. 2 with eqs. 7-10 and, for parametric curves, eqs. 22-26)
 * f_r (eqs. 8-9): sum over neighbours j closer than d_s of K_r (d_s - d_ij) (x_i - x_j) / d_ij.
 * f_q (eq. 10): along the tangent, K_u (u_d - gap_behind)+ forward and K_u (u_d - gap_ahead)+
   backward, from the ring gaps to the admitted neighbours on the curve.
+* gap closing (beyond the paper; an option, `Preset.chase_speed` > 0): b times an
+  along-curve velocity that merges a ring's chains, so that a ring of fewer than N robots keeps
+  at most one gap out of the radio's reach, the ring a protocol can count (`gap_closing`).
 
 Dynamics: the paper's point mass uses x'' = F - b x' (`acceleration`). A velocity-commanded
 robot (the e-puck's wheels are speed-servoed) uses the overdamped limit of the same law,
@@ -113,6 +116,38 @@ def spacing_force(K_u: float, u_d: NDArray, ring_gap: NDArray, tangent: NDArray,
     """f_q (eq. 10) along the tangent (n, 2) from ring gaps (n, 2) (ahead, behind) [m]."""
     push = np.clip(u_d - ring_gap[:, 1], 0.0, None) - np.clip(u_d - ring_gap[:, 0], 0.0, None)
     return np.where(np.asarray(active)[:, None], K_u * push[:, None] * tangent, 0.0)
+
+
+CHASE_MARGIN = 1.05
+"""gap closing: a robot follows the robot ahead while its gap is above CHASE_MARGIN u_d"""
+CHASE_GAIN = 4.0
+"""gap closing: a follower's speed per metre of gap above CHASE_MARGIN u_d [1/s]"""
+CHASE_FOLLOW = 1.5
+"""gap closing: a follower's top speed, as a multiple of `Preset.chase_speed` (above every
+chain head's, so a chain keeps up with its head)"""
+CHASE_WINDOW = 10.0
+"""gap closing: how long a chain head keeps the level hashed from its uid [s]"""
+
+
+def gap_closing(chase_speed: float, level: NDArray, u_d: NDArray, gap_ahead: NDArray,
+                has_ahead: NDArray, in_reach: NDArray, active: NDArray) -> NDArray:
+    """Extra along-curve speed (n,) [m/s] that merges a ring's chains (beyond the paper).
+
+    A chain is a run of admitted robots each in radio reach of the next (`in_reach` (n,): the
+    robot ahead is, as the safe protocol's rule says: arc gap or sensed distance <= the radio's
+    range): a ring with two or more robots out of reach of their robot ahead cannot be counted
+    by any safe rule (docs/admission.md). A chain's head (its robot ahead out of reach) chases
+    the chain ahead at `chase_speed` * level (level (n,) in [0.5, 1], hashed from the head's
+    uid and the time, so two heads differ in speed and the gap between their chains closes); a
+    robot in reach of its robot ahead at an arc gap [m] above CHASE_MARGIN u_d follows at
+    min(CHASE_GAIN (gap - CHASE_MARGIN u_d), CHASE_FOLLOW chase_speed). Rows without a robot
+    ahead (`has_ahead` False) or not `active` get 0. At N robots every gap is u_d and nothing
+    changes: the paper's law."""
+    slack = gap_ahead - CHASE_MARGIN * u_d
+    follow = np.minimum(CHASE_GAIN * slack, CHASE_FOLLOW * chase_speed)
+    speed = np.where(~np.asarray(in_reach), chase_speed * level,
+                     np.where(slack > 0.0, follow, 0.0))
+    return np.where(np.asarray(active) & np.asarray(has_ahead), speed, 0.0)
 
 
 def standoff_attraction(K: float, distance: NDArray, curve_point: NDArray, tangent: NDArray,

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from baselines.admission import (BACKOFF_FACTORS, BUSY_GIVE_UP, CHAIN_MEMORY, ENTRY_OFFSET,
                                  HASH_MASK, HASH_MULTIPLIER, HASH_SHIFT, HASH_UID_STRIDE)
+from baselines.controller import CHASE_FOLLOW, CHASE_GAIN, CHASE_MARGIN, CHASE_WINDOW
 
 TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = range(6)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
@@ -121,7 +122,7 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
 (F_K, F_K_U, F_K_R, F_B, F_OMEGA, F_D_S, F_YIELD, F_STANDOFF, F_CLEAR_DISTANCE, F_LOOKAHEAD,
  F_NOMINAL_SPEED, F_TOP_SPEED, F_DT, F_MAX_SPEED, F_MAX_OMEGA, F_HALF_AXLE, F_MAX_ACCEL,
  F_CLAIM_TOLERANCE, F_GAP_MARGIN, F_REPLY_TIMEOUT, F_RESERVE_TIMEOUT, F_CLAIM_RETRY,
- F_REQUEST_RANGE, F_RETRY_AFTER, F_HOP_TIMEOUT, F_COMM_RADIUS, F_SLIDE_SPEED) = range(27)
+ F_REQUEST_RANGE, F_RETRY_AFTER, F_HOP_TIMEOUT, F_COMM_RADIUS, F_SLIDE_SPEED, F_CHASE) = range(28)
 
 
 def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
@@ -144,7 +145,8 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
         p.lookahead, policy.nominal_speed, policy.top_speed, policy.dt, robot.max_speed,
         robot.max_omega, 0.5 * robot.axle_length, robot.max_accel, policy.claim_tolerance,
         p.gap_margin, p.reply_timeout, p.reserve_timeout, p.claim_retry, p.request_range,
-        p.retry_after, p.hop_timeout, policy.comm_radius, p.slide_speed], dtype=np.float64)
+        p.retry_after, p.hop_timeout, policy.comm_radius, p.slide_speed, p.chase_speed],
+        dtype=np.float64)
     codec = policy.codec
     bins = np.concatenate((codec.bin_centres(codec.n_curves + 1),
                            codec.bin_centres(codec.max_robots + 1)))
@@ -900,8 +902,10 @@ def _outward_normal(cpx, cpy, dist, tx, ty):  # pragma: no cover
 
 
 @numba.njit(cache=True)
-def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, preview_arc):
-    """(n, 9) float32 actions: `ReferencePolicy.motion` and `_encode` for each row.
+def motion_actions(obs, uids, now, mode, target, msg, off, icfg, fcfg, bins, curve_info,
+                   preview_arc):
+    """(n, 9) float32 actions: `ReferencePolicy.motion` and `_encode` for each row (robots
+    `uids` (n,), time `now` [s]).
 
     msg (n, 6) int64: message type, to, uid_k, uid_j, b0, b1. icfg, fcfg, bins: `config` (law 0
     parametric / 1 implicit; dynamics 0 velocity / 1 acceleration; unit 0 points / 1 m /
@@ -914,7 +918,8 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
     own_field = icfg[C_OWN_FIELD] != 0
     K, K_u, K_r, b, omega = fcfg[F_K], fcfg[F_K_U], fcfg[F_K_R], fcfg[F_B], fcfg[F_OMEGA]
     d_s, yield_distance, standoff = fcfg[F_D_S], fcfg[F_YIELD], fcfg[F_STANDOFF]
-    slide_speed = fcfg[F_SLIDE_SPEED]
+    slide_speed, chase_speed, comm_radius = fcfg[F_SLIDE_SPEED], fcfg[F_CHASE], fcfg[F_COMM_RADIUS]
+    window = int(math.floor(now / CHASE_WINDOW))
     clear_distance, lookahead = fcfg[F_CLEAR_DISTANCE], fcfg[F_LOOKAHEAD]
     nominal_speed, top_speed, dt = fcfg[F_NOMINAL_SPEED], fcfg[F_TOP_SPEED], fcfg[F_DT]
     max_speed, max_omega = fcfg[F_MAX_SPEED], fcfg[F_MAX_OMEGA]
@@ -928,6 +933,7 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
     o_desired = off[_DESIRED]
     o_spacing = off[_SPACING]
     o_gap = off[_GAP]
+    o_ring = off[_RING]
     o_preview = off[_PREVIEW]
     o_nb = off[_NB]
     o_curves = off[_CURVES]
@@ -1014,6 +1020,20 @@ def motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info, pr
         if admitted and m == TRACK:
             push = max(u_d - gap_b, 0.0) - max(u_d - gap_a, 0.0)
             fqx, fqy = K_u * push * tx, K_u * push * ty
+        if chase_speed > 0.0:  # controller.gap_closing
+            speed = 0.0
+            ahead = np.int64(np.rint(np.float64(o[o_ring])))
+            if admitted and m == TRACK and ahead >= 0 and ahead != uids[r]:
+                slack = gap_a - CHASE_MARGIN * u_d
+                if not _reachable(o, o_nb, n_nb, uids[r], ahead, comm_radius, ahead, gap_a,
+                                  gap_b):
+                    level = (BACKOFF_FACTORS[_backoff_slot(uids[r], window)]
+                             / BACKOFF_FACTORS[len(BACKOFF_FACTORS) - 1])
+                    speed = chase_speed * level
+                elif slack > 0.0:
+                    speed = min(CHASE_GAIN * slack, CHASE_FOLLOW * chase_speed)
+            fqx = fqx + b * (speed * tx)
+            fqy = fqy + b * (speed * ty)
         # goal
         gx_, gy_ = 0.0, 0.0
         if m == TRACK or m == APPROACH:
@@ -1105,5 +1125,5 @@ def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, curve_info, previe
                         outbox, passed, passed_t, offc, offc_t, res, mode, target, msg)
     if row != -1:
         return row, np.empty((0, 9), dtype=np.float32)
-    return row, motion_actions(obs, mode, target, msg, off, icfg, fcfg, bins, curve_info,
-                               preview_arc)
+    return row, motion_actions(obs, uids, now, mode, target, msg, off, icfg, fcfg, bins,
+                               curve_info, preview_arc)

@@ -23,6 +23,7 @@ Both give the same actions (`tests/test_reference_fastpath.py`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -30,7 +31,8 @@ from numpy.typing import NDArray
 
 from baselines import controller as law
 from baselines import fastpath
-from baselines.admission import APPROACH, CLEAR, HOLD, SLIDE, TRACK, RobotProtocol, View
+from baselines.admission import (
+    APPROACH, BACKOFF_FACTORS, CLEAR, HOLD, SLIDE, TRACK, RobotProtocol, View, backoff_slot)
 from baselines.arenas import ArenaStates, arenas_step
 from baselines.presets import BUS_RULES, Preset, get, hop_timeout
 
@@ -245,7 +247,7 @@ class ReferencePolicy:
         decisions = [self._protocol(v.uid).step(v, now) for v in self._views(obs, uids)]
         modes = np.array([d.mode for d in decisions])
         targets = np.array([d.target for d in decisions], dtype=np.int64)
-        motion = self.motion(obs, modes, targets)
+        motion = self.motion(obs, modes, targets, uids, now)
         return self._encode(motion, decisions)
 
     def _encode(self, motion: NDArray, decisions: list) -> NDArray[np.float32]:
@@ -256,8 +258,11 @@ class ReferencePolicy:
             [m.to for m in msgs], [m.uid_k for m in msgs], [m.uid_j for m in msgs],
             [m.b0 for m in msgs], [m.b1 for m in msgs])
 
-    def motion(self, obs: NDArray, modes: NDArray, targets: NDArray) -> NDArray:
-        """Normalised motion commands (n, 2) for each row's mode (admission.TRACK, ...)."""
+    def motion(self, obs: NDArray, modes: NDArray, targets: NDArray,
+               uids: NDArray | None = None, now: float = 0.0) -> NDArray:
+        """Normalised motion commands (n, 2) for each row's mode (admission.TRACK, ...) of the
+        robots `uids` (n,) (by default each observation's own) at time `now` [s] (gap closing
+        reads both)."""
         p, L = self.preset, self.layout
         n = obs.shape[0]
         vel = obs[:, L["velocity"]]
@@ -288,6 +293,20 @@ class ReferencePolicy:
         yields = (~admitted)[:, None] & (nbs[..., 7] > 0.5)
         f_r = law.repulsion(p.K_r, p.d_s + p.yield_distance * yields, nbs)
         f_q = law.spacing_force(p.K_u, u_d, ring_gap, tan, admitted & (modes == TRACK))
+        if p.chase_speed > 0.0:
+            if uids is None:
+                uids = np.rint(obs[:, L["status"]][:, 1]).astype(np.int64)
+            window = int(math.floor(now / law.CHASE_WINDOW))
+            level = np.array([BACKOFF_FACTORS[backoff_slot(u, window)] / BACKOFF_FACTORS[-1]
+                              for u in np.asarray(uids).tolist()], dtype=np.float64)
+            ahead = np.rint(obs[:, L["ring_uid"]][:, 0]).astype(np.int64)
+            sensed = ((nbs[..., 0] > 0.5) & (np.rint(nbs[..., 5]) == ahead[:, None])
+                      & (np.hypot(nbs[..., 1], nbs[..., 2]) <= self.comm_radius)).any(axis=1)
+            speed = law.gap_closing(p.chase_speed, level, u_d, ring_gap[:, 0],
+                                    (ahead >= 0) & (ahead != uids),
+                                    (ring_gap[:, 0] <= self.comm_radius) | sensed,
+                                    admitted & (modes == TRACK))
+            f_q = f_q + p.b * (speed[:, None] * tan)
         hold = law.standoff_attraction(p.K, dist, cp, tan, p.standoff)
         # before the env switches the observed curve: the curve slot's bearing and distance
         rows = np.arange(n)

@@ -75,6 +75,10 @@ class Preset:
     """protocol 'safe': the speed at which a requester that has nobody to ask moves along the
     curve at the standoff against the ring's direction (mode SLIDE), so ring robots pass it
     faster and it meets a chain's end robot, the robots that can count a chain [m/s]"""
+    chase_speed: float = 0.0
+    """gap closing (beyond the paper, `baselines.controller.gap_closing`, an option: README,
+    "Admission you can trust", has what it changes): a chain head's top extra speed along the
+    curve [m/s], e.g. 0.04; 0 (the default) is the paper's law"""
     hop_timeout: float | None = None
     """protocol 'safe': h, the longest one ring hop or reply may take [s]; a loop of a ring of
     N takes N hops, a robot that passed it stays locked (N + 2) h. None: the env's radio bound,
@@ -115,7 +119,7 @@ class Preset:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
             if v < 0 or (v == 0 and f.name not in ("gap_margin", "K_u", "K_r", "yield_distance",
-                                                   "slide_speed")):
+                                                   "slide_speed", "chase_speed")):
                 raise ValueError(f"Preset.{f.name} must be > 0, got {v!r}")
 
 

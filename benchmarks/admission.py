@@ -84,16 +84,18 @@ class Tally:
 
 def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay: int = 0,
             referee: bool = False, seconds: float = SECONDS,
-            comm_radius: float | None = None) -> None:
+            comm_radius: float | None = None, chase_speed: float = 0.0) -> None:
     """Run one seeded episode of the scenario and add its figures to `tally` (`comm_radius`
-    [m]: the radio's and the sensors' range, the env's default unless given)."""
+    [m]: the radio's and the sensors' range, the env's default unless given; `chase_speed`
+    [m/s]: the reference's gap closing, `Preset.chase_speed`, 0 the paper's law)."""
     radio = {} if comm_radius is None else {"comm_radius": comm_radius,
                                             "sensing_radius": comm_radius}
     env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, schedule=SCHEDULE,
                            max_cycles=round(seconds / 0.05), protocol=env_protocol(protocol),
                            referee=referee, message_loss=loss, message_delay=delay, **radio)
     # a hop takes the radio's delay plus the step the robot reads it in
-    preset = get("epuck", protocol=protocol)  # h: the env's radio bound, delay + 1 steps
+    # h: the env's radio bound, delay + 1 steps
+    preset = get("epuck", protocol=protocol, chase_speed=chase_speed)
     policy = ReferencePolicy(env, preset)
     obs, _ = env.reset(seed=seed)
     policy.reset()
@@ -191,13 +193,13 @@ RADIO_ROWS = ((0.0, 0), (0.1, 0), (0.3, 0), (0.0, 1), (0.0, 3), (0.0, 5), (0.1, 
 
 
 def radio(episodes: int, comm_radius: float | None = None, seconds: float = SECONDS,
-          seed0: int = 1000, rows_of: tuple = RADIO_ROWS) -> list[tuple]:
+          seed0: int = 1000, rows_of: tuple = RADIO_ROWS, chase_speed: float = 0.0) -> list[tuple]:
     rows = []
     for loss, delay in rows_of:
         t = Tally()
         for seed in range(seed0, seed0 + episodes):
             episode(seed, "safe", t, loss=loss, delay=delay, comm_radius=comm_radius,
-                    seconds=seconds)
+                    seconds=seconds, chase_speed=chase_speed)
         rows.append((loss, delay, t))
     return rows
 
@@ -275,6 +277,9 @@ def main() -> None:
     parser.add_argument("--radio-rows", type=str, default=None,
                         help="the radio table's rows as loss:delay,... (default: all of "
                              "RADIO_ROWS), e.g. 0.3:0,0:3")
+    parser.add_argument("--chase-speed", type=float, default=0.0,
+                        help="the radio table's gap closing, `Preset.chase_speed` [m/s] (default "
+                             "0: the paper's law)")
     parser.add_argument("--trace-undecided", action="store_true",
                         help="print the admission attempts of each undecided robot of the radio "
                              "table")
@@ -305,13 +310,14 @@ def main() -> None:
     if args.radio_episodes:
         rng = "the env's 0.5 m" if args.radio_range is None else f"{args.radio_range} m"
         print(f"\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps), "
-              f"range {rng}, {args.radio_seconds:.0f} s episodes\n")
+              f"range {rng}, {args.radio_seconds:.0f} s episodes, chase_speed "
+              f"{args.chase_speed} m/s\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
               "msgs / 2n mean (max) | mean time to admission [s] | order changes |")
         print("|---|---|---|---|---|---|---|---|")
         traces = []
         for loss, delay, t in radio(args.radio_episodes, args.radio_range, args.radio_seconds,
-                                    rows_of=rows_of):
+                                    rows_of=rows_of, chase_speed=args.chase_speed):
             print(f"| {loss} | {delay} | {t.episodes_over} / {t.episodes} | {t.over_grants} "
                   f"| {t.undecided} / {t.robots} | {_mean(t.ratios)} "
                   f"({max(t.ratios, default=0):.2f}) | {_mean(t.waits)} | {t.order_changes} |")

@@ -1,0 +1,94 @@
+"""Gap closing (`Preset.chase_speed`, beyond the paper, off by default): the law, its two
+implementations, and what it does to a ring left with two gaps out of the radio's reach."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from baselines import ReferencePolicy
+from baselines import controller as law
+from baselines.presets import Preset, get
+from benchmarks.admission import SCHEDULE, TWO_CURVES
+from curve_env.env import CurveTrackingEnv
+
+torch.set_num_threads(1)
+CHASE = 0.04  # [m/s]
+
+
+def test_gap_closing_chases_out_of_reach_follows_in_reach_and_leaves_full_rings_alone():
+    u_d = np.full(6, 0.3)
+    gap = np.array([0.7, 0.4, 0.3, 0.31, 0.7, 0.7])
+    in_reach = np.array([False, True, True, True, False, False])
+    has_ahead = np.array([True, True, True, True, False, True])
+    active = np.array([True, True, True, True, True, False])
+    level = np.array([0.5, 1.0, 1.0, 1.0, 1.0, 1.0])
+    speed = law.gap_closing(CHASE, level, u_d, gap, has_ahead, in_reach, active)
+    assert speed[0] == CHASE * 0.5  # a chain head: its level of chase_speed
+    slack = 0.4 - law.CHASE_MARGIN * 0.3
+    assert speed[1] == min(law.CHASE_GAIN * slack, law.CHASE_FOLLOW * CHASE)  # a follower
+    assert speed[2] == 0.0 and speed[3] == 0.0  # gaps of u_d (a full ring) and within the margin
+    assert speed[4] == 0.0 and speed[5] == 0.0  # nobody ahead; not tracking
+    # a follower far behind (in reach by its sensors) is capped above every head's speed
+    far = law.gap_closing(CHASE, np.ones(1), np.full(1, 0.3), np.array([0.9]), np.ones(1, bool),
+                          np.ones(1, bool), np.ones(1, bool))
+    assert far[0] == law.CHASE_FOLLOW * CHASE > CHASE
+
+
+@pytest.mark.parametrize("bad", [-0.01, float("nan"), float("inf"), True])
+def test_chase_speed_must_be_a_finite_number_at_least_zero(bad):
+    with pytest.raises(ValueError, match="chase_speed"):
+        Preset(name="x", chase_speed=bad)
+
+
+def _two_circles(seed: int, seconds: float = 120.0):
+    env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, schedule=SCHEDULE,
+                           max_cycles=round(seconds / 0.05), protocol="safe", referee=False)
+    obs, _ = env.reset(seed=seed)
+    return env, obs
+
+
+def test_the_compiled_and_the_per_robot_paths_close_gaps_alike():
+    """Bitwise the same actions from both paths for 400 steps with joins and leaves, and the
+    rule acts: the actions differ from those of chase_speed 0 on the same observations."""
+    envs = [_two_circles(1000)[0] for _ in range(2)]
+    obs = [e.reset(seed=1000)[0] for e in envs]
+    preset = get("epuck", protocol="safe", chase_speed=CHASE)
+    fast, slow = ReferencePolicy(envs[0], preset), ReferencePolicy(envs[1], preset, fast=False)
+    plain = ReferencePolicy(envs[0], get("epuck", protocol="safe"))
+    for p in (fast, slow, plain):
+        p.reset()
+    differed = 0
+    for _ in range(400):
+        a, b = fast(obs[0]), slow(obs[1])
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
+        c = plain(obs[0])
+        differed += any(not np.array_equal(a[k][:2], c[k][:2]) for k in a)
+        obs = [e.step(x)[0] for e, x in zip(envs, (a, b))]
+    assert differed > 0
+
+
+def _ending(chase: float, seed: int):
+    env, obs = _two_circles(seed)
+    policy = ReferencePolicy(env, get("epuck", protocol="safe", chase_speed=chase))
+    policy.reset()
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+    bus, slots = env._bus, env.record.slots
+    undecided = int(((bus.assigned[slots] < 0) & ~bus.refused[slots].all(axis=1)).sum())
+    return bus.counts().tolist(), undecided, env.capacities.tolist()
+
+
+def test_gap_closing_fills_a_ring_left_with_two_gaps_out_of_reach():
+    """Seed 1000 of the radio table's scenario at the env's 0.5 m (`benchmarks.admission`):
+    with the paper's law curve 0 ends at 4 of its 5 (arc gaps 0.7 and 0.58 m: two robots out of
+    reach of their robot ahead, a ring no safe rule counts) with robots waiting beside it; with
+    gap closing its chains merge and it fills. Never above N either way (referee off)."""
+    counts, undecided, caps = _ending(0.0, 1000)
+    assert counts[0] < caps[0] and undecided > 0
+    counts_c, undecided_c, _ = _ending(CHASE, 1000)
+    assert counts_c == caps and undecided_c < undecided
+    assert all(c <= n for c, n in zip(counts + counts_c, caps + caps))

@@ -125,7 +125,7 @@ CHASE_GAIN = 4.0
 CHASE_FOLLOW = 1.5
 """gap closing: a follower's top speed, as a multiple of `Preset.chase_speed` (above every
 chain head's, so a chain keeps up with its head)"""
-CHASE_WINDOW = 10.0
+CHASE_WINDOW = 40.0
 """gap closing: how long a chain head keeps the level hashed from its uid [s]"""
 
 

@@ -70,6 +70,11 @@ Ring robot i, on RING [k, X, 0, 1] from a ring neighbour (a leg out)
     leg and sends it back, RING [k, 1, 1, i == X].
 Ring robot i, on RING [k, c, 1, f] (a leg back)
     passes RING [k, c + 1, 1, f] to the robot it got the leg's token from.
+Copies
+    every ring message goes `Preset.repeats` = r times on consecutive steps, and so does a
+    grant (a refusal max(2, r) times, a busy answer once): a hop is lost only if every copy
+    is, and the bus drops a copy after a delivered one as malformed, so nothing counts twice.
+    r = 1 on a radio without loss; h covers the copies' r - 1 extra steps.
 Requester (safe)
     asks only a ring robot beside its own entry point: within ENTRY_OFFSET of the curve near
     its closest point (the tangent line bent by the curvature there) and within `request_range`
@@ -231,8 +236,14 @@ class RobotProtocol:
         reserved = u_d * len(self.reservations)
         return gap - reserved > u_d * (1.0 + self.preset.gap_margin)
 
-    def _send(self, msg: Message) -> None:
-        self.outbox.append(msg)
+    def _send(self, msg: Message, copies: int = 1) -> None:
+        for _ in range(copies):
+            self.outbox.append(msg)
+
+    def _send_count(self, msg: Message) -> None:
+        """Queue a ring message `Preset.repeats` times (protocol 'safe'): the copies leave on
+        consecutive steps, and the bus delivers one only if every copy before it was lost."""
+        self._send(msg, self.preset.repeats)
 
     def target_curve(self) -> int:
         """First curve in preference order that has not refused this robot; if every curve
@@ -437,16 +448,21 @@ class RobotProtocol:
         answers = [k] + self.queued
         n_grants = min(len(answers), places, self._grants_allowed(v, n))
         granted = n_grants > 0
+        rep = self.preset.repeats
+        pos = 0  # where the next answer that goes first is put
         for i, uid in enumerate(answers):
             ok = i < n_grants
             no = refused and i == 0
             msg = Message(MsgType.REPLY, to=uid, uid_k=uid, uid_j=v.uid, b0=ok or no, b1=not no)
-            if ok or i == 0:
-                self.outbox.insert(i, msg)
-            else:
-                self.outbox.append(msg)
-            if no:  # twice, so one lost costs no count; the bus drops a copy that comes after
-                self.outbox.insert(1, msg)  # the first as malformed
+            # a grant `repeats` times, a refusal at least twice (one lost costs no count; the
+            # bus drops a copy that comes after a delivered one as malformed), busy once
+            copies = max(2, rep) if no else (rep if ok else 1)
+            for _ in range(copies):
+                if ok or i == 0:
+                    self.outbox.insert(pos, msg)
+                    pos += 1
+                else:
+                    self.outbox.append(msg)
         self.queued = []
         self.origin_at = None
         if not granted:
@@ -494,14 +510,14 @@ class RobotProtocol:
             self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
         elif reach_a and reach_b:
             self.origin_at = now
-            self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))
+            self._send_count(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))
         elif ahead == behind:  # a ring of two out of each other's reach: n = 2
             self._answer(v, k, 2)
         elif reach_a or reach_b:  # one leg, away from the gap out of reach, to find the robot
             # across it (`_leg_out`)
             self.origin_at, self.lock_len = now, self._leg_time(v)
             to, find = (ahead, behind) if reach_a else (behind, ahead)
-            self._send(Message(MsgType.RING, to=to, uid_k=k, uid_j=find, b1=True))
+            self._send_count(Message(MsgType.RING, to=to, uid_k=k, uid_j=find, b1=True))
         else:  # both gaps out of reach: no loop, no leg, no count
             self._answer(v, k, -1)
 
@@ -516,7 +532,7 @@ class RobotProtocol:
             return  # (the robot ahead out of reach: the loop cannot close, j's pass ends busy;
             # a pass that cannot grant needs no lock here)
         self.lock_k, self.lock_at, self.lock_len = k, now, self._lock_time(v)
-        self._send(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=hops + 1))
+        self._send_count(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=hops + 1))
 
     def _leg_out(self, v: View, now: float, sender: int, k: int, find: int) -> None:
         """A one-leg token RING [k, find, 0, 1] from a ring neighbour: pass it on, away from the
@@ -537,9 +553,10 @@ class RobotProtocol:
         self.leg_from = sender
         me = v.uid
         if me != find and nxt != sender and self._reachable(v, nxt):
-            self._send(Message(MsgType.RING, to=nxt, uid_k=k, uid_j=find, b1=True))
+            self._send_count(Message(MsgType.RING, to=nxt, uid_k=k, uid_j=find, b1=True))
         else:
-            self._send(Message(MsgType.RING, to=sender, uid_k=k, uid_j=1, b0=True, b1=me == find))
+            self._send_count(Message(MsgType.RING, to=sender, uid_k=k, uid_j=1, b0=True,
+                                     b1=me == find))
             self.leg_from = -1
 
     def _leg_back(self, v: View, k: int, c: int, found: bool) -> None:
@@ -554,7 +571,8 @@ class RobotProtocol:
             return
         if self.lock_k != k or self.leg_from < 0:
             return
-        self._send(Message(MsgType.RING, to=self.leg_from, uid_k=k, uid_j=c + 1, b0=True, b1=found))
+        self._send_count(Message(MsgType.RING, to=self.leg_from, uid_k=k, uid_j=c + 1, b0=True,
+                                 b1=found))
         self.leg_from = -1
 
     def _back_to(self, v: View, j: int, behind: int) -> int:

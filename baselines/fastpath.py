@@ -116,7 +116,7 @@ _FIELDS = ("velocity", "curve_distance", "curve_point", "curve_tangent", "curve_
  _STATUS, _INBOX, _FIELD_F, _FIELD_GRAD) = range(len(_FIELDS))
 # icfg: integer configuration of the kernels
 (C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX, C_LAW, C_DYNAMICS, C_UNIT,
- C_HOLONOMIC, C_FEEDFORWARD, C_PROTOCOL, C_OWN_FIELD) = range(13)
+ C_HOLONOMIC, C_FEEDFORWARD, C_PROTOCOL, C_OWN_FIELD, C_REPEATS) = range(14)
 # fcfg: gains, limits and protocol settings (SI units)
 (F_K, F_K_U, F_K_R, F_B, F_OMEGA, F_D_S, F_YIELD, F_STANDOFF, F_CLEAR_DISTANCE, F_LOOKAHEAD,
  F_NOMINAL_SPEED, F_TOP_SPEED, F_DT, F_MAX_SPEED, F_MAX_OMEGA, F_HALF_AXLE, F_MAX_ACCEL,
@@ -128,7 +128,7 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
     """(icfg, fcfg, bins) of the kernels for a `ReferencePolicy` (its preset, robot, layout,
     codec); bins: the encoded target curve -1.. and uid -1.. (`ActionCodec` bin centres)."""
     p, L, robot = policy.preset, policy.layout, policy.robot
-    icfg = np.zeros(13, dtype=np.int64)
+    icfg = np.zeros(14, dtype=np.int64)
     icfg[[C_NB, C_PREVIEW, C_CURVES, C_CURVE_SLOTS, C_UID, C_INBOX]] = (
         L.n_neighbours, L.n_preview, policy.n_curves, policy.codec.n_curves,
         policy.codec.max_robots + 1, L.n_inbox)
@@ -139,6 +139,7 @@ def config(policy) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.f
     icfg[C_FEEDFORWARD] = bool(p.turn_feedforward)
     icfg[C_PROTOCOL] = PROTOCOL_CODES.index(p.protocol or "safe")
     icfg[C_OWN_FIELD] = p.implicit_field == "f"
+    icfg[C_REPEATS] = p.repeats if (p.protocol or "safe") == "safe" and p.repeats else 1
     fcfg = np.array([
         p.K, p.K_u, p.K_r, p.b, p.omega, p.d_s, p.yield_distance, p.standoff, p.clear_distance,
         p.lookahead, policy.nominal_speed, policy.top_speed, policy.dt, robot.max_speed,
@@ -175,6 +176,13 @@ def _send(outbox, ints, u, kind, to, k, j, b0, b1):
 
 
 @numba.njit(cache=True)
+def _send_count(outbox, ints, u, rep, kind, to, k, j, b0, b1):
+    """RobotProtocol._send_count: append a ring message rep times (`Preset.repeats`)."""
+    for _ in range(rep):
+        _send_at(outbox, ints, u, ints[u, OUT_N], kind, to, k, j, b0, b1)
+
+
+@numba.njit(cache=True)
 def _reachable(o, o_nb, n_nb, me, uid, comm_radius, ahead, gap_a, gap_b):
     """RobotProtocol._reachable: ring neighbour uid within radio range (arc gap or slots)."""
     if uid < 0 or uid == me:
@@ -196,10 +204,10 @@ def _in_slots(o, o_nb, n_nb, uid, radius):
 
 
 @numba.njit(cache=True)
-def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop):
+def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop, rep):
     """RobotProtocol._answer: grants to k and the queued requesters from the ring's n < N (as
     many as fit within N and arrive within j's lock), [1, 0] to k twice if n >= N, else
-    [0, 1]."""
+    [0, 1]; a grant goes rep times, a refusal max(2, rep) times, busy once."""
     places = n_cap - n if n >= 0 else 0
     refused = n >= n_cap
     allowed = 0
@@ -207,14 +215,16 @@ def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop):
         allowed = max(int((times[u, LOCK_LEN] - (now - times[u, LOCK_AT])) / hop + 1e-9), 0)
     n_queued = ints[u, N_PASSED]
     n_grants = min(1 + n_queued, places, allowed)
-    _send_at(outbox, ints, u, 0, MSG_REPLY, k, k, me, 1 if (n_grants > 0 or refused) else 0,
-             0 if refused else 1)
-    if refused:  # twice: the bus drops the copy after a delivered one
-        _send_at(outbox, ints, u, 1, MSG_REPLY, k, k, me, 1, 0)
+    # the bus drops a copy after a delivered one as malformed
+    copies = max(2, rep) if refused else (rep if n_grants > 0 else 1)
+    for pos in range(copies):
+        _send_at(outbox, ints, u, pos, MSG_REPLY, k, k, me,
+                 1 if (n_grants > 0 or refused) else 0, 0 if refused else 1)
     for i in range(1, 1 + n_queued):
         q = queue[u, i - 1, 0]
         if i < n_grants:
-            _send_at(outbox, ints, u, i, MSG_REPLY, q, q, me, 1, 1)
+            for c in range(rep):
+                _send_at(outbox, ints, u, i * rep + c, MSG_REPLY, q, q, me, 1, 1)
         else:
             _send(outbox, ints, u, MSG_REPLY, q, q, me, 0, 1)
     ints[u, N_PASSED] = 0
@@ -333,7 +343,7 @@ def _add_passed(ints, passed, passed_t, u, k, j, now):
 @numba.njit(cache=True)
 def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, admitted, distance,
                  claim_tol, ahead, behind, gap_a, gap_b, n_cap, loop_time, leg_time, now, hop,
-                 comm_radius):
+                 comm_radius, rep):
     """RobotProtocol._safe_request: admitted robot u answers k's REQUEST (protocol safe).
 
     Off the curve (|distance| > claim_tol [m]): [0, 0]. Locked: queue k for the running pass,
@@ -361,7 +371,7 @@ def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, adm
         return
     _lock(ints, times, u, k, now, loop_time)
     if ahead < 0 or ahead == u:
-        _answer(outbox, ints, times, passed, u, k, u, 1, n_cap, now, hop)
+        _answer(outbox, ints, times, passed, u, k, u, 1, n_cap, now, hop, rep)
         return
     reach_a = _reachable(o, o_nb, n_nb, u, ahead, comm_radius, ahead, gap_a, gap_b)
     reach_b = reach_a
@@ -373,22 +383,22 @@ def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, adm
         _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 1)
     elif reach_a and reach_b:
         _start_pass(ints, times, u, now)
-        _send(outbox, ints, u, MSG_RING, ahead, k, 0, 0, 0)
+        _send_count(outbox, ints, u, rep, MSG_RING, ahead, k, 0, 0, 0)
     elif ahead == behind:  # a ring of two out of each other's reach: n = 2
-        _answer(outbox, ints, times, passed, u, k, u, 2, n_cap, now, hop)
+        _answer(outbox, ints, times, passed, u, k, u, 2, n_cap, now, hop, rep)
     elif reach_a or reach_b:  # one leg away from the gap out of reach
         _start_pass(ints, times, u, now)
         times[u, LOCK_LEN] = leg_time
         if reach_a:
-            _send(outbox, ints, u, MSG_RING, ahead, k, behind, 0, 1)
+            _send_count(outbox, ints, u, rep, MSG_RING, ahead, k, behind, 0, 1)
         else:
-            _send(outbox, ints, u, MSG_RING, behind, k, ahead, 0, 1)
+            _send_count(outbox, ints, u, rep, MSG_RING, behind, k, ahead, 0, 1)
     else:  # both gaps out of reach: no loop, no leg, no count
-        _answer(outbox, ints, times, passed, u, k, u, -1, n_cap, now, hop)
+        _answer(outbox, ints, times, passed, u, k, u, -1, n_cap, now, hop, rep)
 
 
 @numba.njit(cache=True)
-def safe_leg_back(ints, times, outbox, passed, u, k, c, found, admitted, n_cap, now, hop):
+def safe_leg_back(ints, times, outbox, passed, u, k, c, found, admitted, n_cap, now, hop, rep):
     """RobotProtocol._leg_back: a leg's token on its way back, RING [k, c, 1, found].
 
     At j, the pass's origin: answer k for n = c + 1 robots (exact if found, else a lower bound,
@@ -399,17 +409,17 @@ def safe_leg_back(ints, times, outbox, passed, u, k, c, found, admitted, n_cap, 
     if ints[u, ORIGIN] != 0 and k == ints[u, LOCK_K]:
         n = c + 1
         _answer(outbox, ints, times, passed, u, k, u, n if (found or n >= n_cap) else -1, n_cap,
-                now, hop)
+                now, hop, rep)
         return
     if ints[u, LOCK_K] != k or ints[u, LEG_FROM] < 0:
         return
-    _send(outbox, ints, u, MSG_RING, ints[u, LEG_FROM], k, c + 1, 1, 1 if found else 0)
+    _send_count(outbox, ints, u, rep, MSG_RING, ints[u, LEG_FROM], k, c + 1, 1, 1 if found else 0)
     ints[u, LEG_FROM] = -1
 
 
 @numba.njit(cache=True)
 def safe_leg_out(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, find, admitted, ahead,
-                 behind, gap_a, gap_b, n_cap, leg_time, now, hop, comm_radius):
+                 behind, gap_a, gap_b, n_cap, leg_time, now, hop, comm_radius, rep):
     """RobotProtocol._leg_out: a leg's token RING [k, find, 0, 1] from a ring neighbour.
 
     At j: the ring changed, busy. Locked, or from neither neighbour: drop it. Else lock for
@@ -419,7 +429,7 @@ def safe_leg_out(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, find,
     if not admitted:
         return
     if ints[u, ORIGIN] != 0 and k == ints[u, LOCK_K]:
-        _answer(outbox, ints, times, passed, u, k, u, -1, n_cap, now, hop)
+        _answer(outbox, ints, times, passed, u, k, u, -1, n_cap, now, hop, rep)
         return
     if _locked(ints, times, u, now) or (sender != ahead and sender != behind):
         return
@@ -429,15 +439,15 @@ def safe_leg_out(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, find,
     ints[u, LEG_FROM] = sender
     if (u != find and nxt != sender
             and _reachable(o, o_nb, n_nb, u, nxt, comm_radius, ahead, gap_a, gap_b)):
-        _send(outbox, ints, u, MSG_RING, nxt, k, find, 0, 1)
+        _send_count(outbox, ints, u, rep, MSG_RING, nxt, k, find, 0, 1)
     else:
-        _send(outbox, ints, u, MSG_RING, sender, k, 1, 1, 1 if u == find else 0)
+        _send_count(outbox, ints, u, rep, MSG_RING, sender, k, 1, 1, 1 if u == find else 0)
         ints[u, LEG_FROM] = -1
 
 
 @numba.njit(cache=True)
 def safe_loop_ring(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, hops, admitted,
-                   ahead, behind, gap_a, gap_b, n_cap, loop_time, now, hop, comm_radius):
+                   ahead, behind, gap_a, gap_b, n_cap, loop_time, now, hop, comm_radius, rep):
     """RobotProtocol._safe_ring: a loop's token RING [k, hops, 0, 0].
 
     At j: back round the whole ring from behind, answer k for n = hops + 1, else (the ring
@@ -448,13 +458,13 @@ def safe_loop_ring(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, hop
         return
     if ints[u, ORIGIN] != 0 and k == ints[u, LOCK_K]:
         _answer(outbox, ints, times, passed, u, k, u, hops + 1 if sender == behind else -1,
-                n_cap, now, hop)
+                n_cap, now, hop, rep)
         return
     if (_locked(ints, times, u, now) or sender != behind
             or not _reachable(o, o_nb, n_nb, u, ahead, comm_radius, ahead, gap_a, gap_b)):
         return
     _lock(ints, times, u, k, now, loop_time)
-    _send(outbox, ints, u, MSG_RING, ahead, k, hops + 1, 0, 0)
+    _send_count(outbox, ints, u, rep, MSG_RING, ahead, k, hops + 1, 0, 0)
 
 
 @numba.njit(cache=True)
@@ -623,7 +633,7 @@ def _reply_wait(ints, capacity, u, safe, reply_timeout, hop):
 
 @numba.njit(cache=True)
 def expire(ints, times, outbox, passed, passed_t, res, capacity, u, admitted, spacing, gap_a,
-           gap_b, ahead, behind, n_cap, now, reply_timeout, hop, safe):
+           gap_b, ahead, behind, n_cap, now, reply_timeout, hop, safe, rep):
     """RobotProtocol._expire: robot u forgets what timed out at now [s].
 
     Reservations (`_expire_reservations`), passed entries older than reply_timeout [s], a
@@ -639,7 +649,7 @@ def expire(ints, times, outbox, passed, passed_t, res, capacity, u, admitted, sp
         ints[u, WAITING_CURVE] = -1
     if ints[u, ORIGIN] != 0 and now - times[u, ORIGIN_AT] > times[u, LOCK_LEN]:
         _answer(outbox, ints, times, passed, u, ints[u, LOCK_K], u, -1, n_cap, now,
-                hop)  # busy: no token back
+                hop, rep)  # busy: no token back
 
 
 @numba.njit(cache=True)
@@ -761,11 +771,11 @@ def _fresh(ints, times, refused, u):
 
 
 @numba.njit(cache=True)
-def _could_overflow(ints, u, n_inbox, cap):
+def _could_overflow(ints, u, n_inbox, cap, rep):
     """Whether robot u's step could overflow a list of capacity cap: each of n_inbox messages
-    adds at most one entry to one list, a pass's end or timeout a reply to each queued
-    requester and two more (a refusal goes twice)."""
-    return (ints[u, OUT_N] + ints[u, N_PASSED] + n_inbox + 2 > cap
+    adds at most one entry to one list (rep copies to the outbox), a pass's end or timeout a
+    reply to each queued requester and two more (a refusal goes twice), each rep times."""
+    return (ints[u, OUT_N] + rep * (ints[u, N_PASSED] + n_inbox + 2) > cap
             or ints[u, N_PASSED] + n_inbox > cap or ints[u, N_OFF] + n_inbox > cap
             or ints[u, N_RES] + n_inbox > cap)
 
@@ -805,6 +815,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
     short = icfg[C_PROTOCOL] == 1
     safe = icfg[C_PROTOCOL] == 2
     hop = fcfg[F_HOP_TIMEOUT]
+    rep = icfg[C_REPEATS]
     dt = fcfg[F_DT]
     comm_radius = fcfg[F_COMM_RADIUS]
     if start == 0 and not _forget_gone(uids[:n], ints):
@@ -814,7 +825,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         u = uids[r]
         if ints[u, KNOWN] == 0:
             _fresh(ints, times, refused, u)
-        if _could_overflow(ints, u, n_inbox, cap):
+        if _could_overflow(ints, u, n_inbox, cap, rep):
             return r
         admitted = np.float64(o[o_status]) > 0.5
         assigned = np.int64(np.rint(np.float64(o[o_status + 3])))
@@ -844,18 +855,18 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
             if safe and kind == MSG_REQUEST:
                 safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k,
                              admitted, distance, claim_tol, ahead, behind, gap_a, gap_b, n_cap,
-                             loop_time, leg_time, now, hop, comm_radius)
+                             loop_time, leg_time, now, hop, comm_radius, rep)
             elif safe and kind == MSG_RING and b0:
                 safe_leg_back(ints, times, outbox, passed, u, k, j, b1, admitted, n_cap, now,
-                              hop)
+                              hop, rep)
             elif safe and kind == MSG_RING and b1:
                 safe_leg_out(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, j,
                              admitted, ahead, behind, gap_a, gap_b, n_cap, leg_time, now, hop,
-                             comm_radius)
+                             comm_radius, rep)
             elif safe and kind == MSG_RING:
                 safe_loop_ring(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, j,
                                admitted, ahead, behind, gap_a, gap_b, n_cap, loop_time, now,
-                               hop, comm_radius)
+                               hop, comm_radius, rep)
             elif kind == MSG_REQUEST:
                 algorithm_1_request(ints, outbox, res, u, k, admitted, distance, claim_tol,
                                     spacing, gap_a, gap_b, margin, short, ahead, reserve_until)
@@ -869,7 +880,7 @@ def protocol_step(obs, uids, now, start, off, icfg, fcfg, capacity, ints, times,
         if (ints[u, N_RES] != 0 or ints[u, N_PASSED] != 0 or ints[u, WAITING] != 0
                 or ints[u, ORIGIN] != 0):  # else nothing to expire: skip the call's cost
             expire(ints, times, outbox, passed, passed_t, res, capacity, u, admitted, spacing,
-                   gap_a, gap_b, ahead, behind, n_cap, now, reply_timeout, hop, safe)
+                   gap_a, gap_b, ahead, behind, n_cap, now, reply_timeout, hop, safe, rep)
         if admitted:
             refused[u, :] = 0
             ints[u, WAITING] = 0

@@ -48,7 +48,7 @@ class ReferencePolicy:
             raise ValueError(f"ReferencePolicy reads raw observations: the env's obs_mode must be "
                              f"'raw', got {cfg.obs_mode!r}")
         self.preset = hop_timeout(_with_protocol(get(preset), cfg.protocol), cfg.control_dt,
-                                  cfg.message_delay)
+                                  cfg.message_delay, cfg.message_loss)
         self.robot = cfg.robot
         self.actuation = cfg.actuation
         self.dt = float(cfg.control_dt)

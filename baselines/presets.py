@@ -78,8 +78,15 @@ class Preset:
     hop_timeout: float | None = None
     """protocol 'safe': h, the longest one ring hop or reply may take [s]; a loop of a ring of
     N takes N hops, a robot that passed it stays locked (N + 2) h. None: the env's radio bound,
-    (message_delay + 1) control steps (`hop_timeout`); a value below that bound breaks the
-    safety argument's assumption 2 (docs/admission.md), and `ReferencePolicy` refuses it"""
+    (message_delay + repeats) control steps (`hop_timeout`: the last copy of a message leaves
+    repeats - 1 steps after the first); a value below that bound breaks the safety argument's
+    assumption 2 (docs/admission.md), and `ReferencePolicy` refuses it"""
+    repeats: int | None = None
+    """protocol 'safe': how many times a robot sends each ring message and each answer of a
+    count (a grant, a refusal: at least twice), on consecutive steps, so a hop is lost only if
+    every copy is (the bus drops a copy after a delivered one as malformed: nothing counts
+    twice). None: derived from the env's radio (`repeats`): 1 without message loss, 2 with;
+    h covers the copies' extra steps (`hop_timeout`). The paper's protocols send once"""
     gap_margin: float = 0.03
     """a gap counts as free only if larger than u_d * (1 + gap_margin)"""
     reply_timeout: float = 4.0
@@ -110,7 +117,12 @@ class Preset:
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in ("name", "law", "implicit_field", "dynamics", "omega_unit", "paper_variant",
-                          "turn_feedforward", "protocol") or (f.name == "hop_timeout" and v is None):
+                          "turn_feedforward", "protocol") or (
+                              f.name in ("hop_timeout", "repeats") and v is None):
+                continue
+            if f.name == "repeats":
+                if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                    raise ValueError(f"Preset.repeats must be an integer >= 1 or None, got {v!r}")
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"Preset.{f.name} must be a finite number, got {v!r}")
@@ -151,22 +163,39 @@ speed error 80 %, against 0.04 % with the signed distance)."""
 PRESETS = {"paper": PAPER, "epuck": EPUCK}
 
 
-def radio_bound(control_dt: float, message_delay: int) -> float:
-    """The longest a message may take to be read [s]: its delay plus the step it is read in."""
-    return (int(message_delay) + 1) * float(control_dt)
+def radio_bound(control_dt: float, message_delay: int, repeats: int = 1) -> float:
+    """The longest a message may take to be read [s]: its delay plus the step it is read in,
+    plus, sent `repeats` times on consecutive steps, the steps its last copy leaves later."""
+    return (int(message_delay) + int(repeats)) * float(control_dt)
 
 
-def hop_timeout(preset: Preset, control_dt: float, message_delay: int) -> Preset:
-    """`preset` with h resolved for an env of `control_dt` [s] and `message_delay` [steps]:
-    None becomes `radio_bound`; a 'safe' preset whose h is below it raises ValueError naming
-    hop_timeout (its locks would end before a hop is read)."""
-    bound = radio_bound(control_dt, message_delay)
+def repeats(message_loss: float) -> int:
+    """The copies a 'safe' robot sends of each ring message and count answer on a radio that
+    loses `message_loss` of its messages (`Preset.repeats` None): 1 on a radio without loss
+    (nothing changes there), else 2 -- a hop lost with probability loss^2 (0.09 at 0.3), a pass
+    over n robots with its answer failing about n + 1 times less often than with one copy."""
+    return 1 if float(message_loss) == 0.0 else 2
+
+
+def hop_timeout(preset: Preset, control_dt: float, message_delay: int,
+                message_loss: float = 0.0) -> Preset:
+    """`preset` with `repeats` and h resolved for an env of `control_dt` [s], `message_delay`
+    [steps] and `message_loss`: repeats None becomes `repeats(message_loss)` under protocol
+    'safe' (1 under the others, which send once); h None becomes `radio_bound`; a 'safe' preset
+    whose h is below it raises ValueError naming hop_timeout (its locks would end before a hop,
+    or a grant's last copy, is read)."""
+    if preset.repeats is None:
+        copies = repeats(message_loss) if preset.protocol == "safe" else 1
+        preset = replace(preset, repeats=copies)
+    copies = preset.repeats if preset.protocol == "safe" else 1
+    bound = radio_bound(control_dt, message_delay, copies)
     if preset.hop_timeout is None:
         return replace(preset, hop_timeout=bound)
     if preset.protocol == "safe" and preset.hop_timeout < bound * (1.0 - 1e-9):
         raise ValueError(f"hop_timeout={preset.hop_timeout!r} s is below the env's radio bound "
-                         f"(message_delay + 1) * control_dt = {bound!r} s: protocol 'safe' needs "
-                         "every hop read within hop_timeout (None takes the bound)")
+                         f"(message_delay + repeats) * control_dt = {bound!r} s (repeats="
+                         f"{copies}): protocol 'safe' needs every hop read within hop_timeout "
+                         "(None takes the bound)")
     return preset
 
 

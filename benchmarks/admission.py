@@ -93,7 +93,7 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
                            max_cycles=round(seconds / 0.05), protocol=env_protocol(protocol),
                            referee=referee, message_loss=loss, message_delay=delay, **radio)
     # a hop takes the radio's delay plus the step the robot reads it in
-    preset = get("epuck", protocol=protocol)  # h: the env's radio bound, delay + 1 steps
+    preset = get("epuck", protocol=protocol)  # h: the env's radio bound, delay + repeats steps
     policy = ReferencePolicy(env, preset)
     obs, _ = env.reset(seed=seed)
     policy.reset()
@@ -101,7 +101,8 @@ def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay:
     loads = [np.zeros(len(caps), dtype=np.int64)]  # robots per curve after each step
     first_seen: dict[int, int] = {int(s): 0 for s in env.record.slots}
     admitted_at: dict[int, int] = {}
-    lock_steps = (int(np.max(caps)) + 2) * (delay + 1)  # a lock time [control steps]
+    hop = round(policy.preset.hop_timeout / env.cfg.control_dt)  # h [control steps]
+    lock_steps = (int(np.max(caps)) + 2) * hop  # a lock time [control steps]
     lay = env.layout
     gaps: dict[int, list] = {}  # slot -> [(step, uid ahead, gap ahead)] while admitted
     ring_before: dict[int, tuple] = {}  # slot -> (curve, uid ahead) of the admitted robots
@@ -304,8 +305,9 @@ def main() -> None:
                   f"| {t.undecided} / {t.robots} | {1e3 * t.drift:.1f} | {t.order_changes} |")
     if args.radio_episodes:
         rng = "the env's 0.5 m" if args.radio_range is None else f"{args.radio_range} m"
-        print(f"\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + 1 control steps), "
-              f"range {rng}, {args.radio_seconds:.0f} s episodes\n")
+        print(f"\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + repeats control "
+              f"steps, repeats 1 without loss, 2 with), range {rng}, "
+              f"{args.radio_seconds:.0f} s episodes\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
               "msgs / 2n mean (max) | mean time to admission [s] | order changes |")
         print("|---|---|---|---|---|---|---|---|")

@@ -98,9 +98,9 @@ EPUCK = {
     "dynamics": "velocity", "K": 90.0, "K_u": 90.0, "K_r": 300.0, "b": 15.0, "omega": 1.0,
     "omega_unit": "speed", "d_s": 0.11, "yield_distance": 0.06, "lookahead": 0.015,
     "turn_feedforward": True, "standoff": 0.15, "request_range": 0.35, "protocol": "short",
-    "paper_variant": "short", "slide_speed": 0.04, "hop_timeout": 0.05, "gap_margin": 0.03,
-    "reply_timeout": 4.0, "reserve_timeout": 20.0, "claim_retry": 1.0, "clear_distance": 0.2,
-    "retry_after": 20.0,
+    "paper_variant": "short", "slide_speed": 0.04, "hop_timeout": 0.05, "repeats": 1,
+    "gap_margin": 0.03, "reply_timeout": 4.0, "reserve_timeout": 20.0, "claim_retry": 1.0,
+    "clear_distance": 0.2, "retry_after": 20.0,
 }
 """`baselines.EPUCK` with the protocol it runs on the env's protocol='paper' ('short'); gains
 [1/s^2], damping [1/s], distances [m], times [s]"""

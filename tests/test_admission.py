@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from baselines import EPUCK
-from baselines.admission import BACKOFF_FACTORS, BUSY_GIVE_UP, backoff_slot
+from baselines.admission import BACKOFF_FACTORS, BUSY_GIVE_UP, RobotProtocol, backoff_slot
 from baselines.fastpath import _backoff_slot
+from baselines.presets import get
 from benchmarks.admission import Tally, episode
 from curve_env.comms import MAX_CLOSED, MessageBus
 from curve_env.env import CurveTrackingEnv
@@ -368,6 +369,50 @@ def test_a_refusal_goes_twice_and_the_bus_drops_the_copy():
     assert send(b, 3, (J, MsgType.REPLY, R, R, J, True, False))[R, 0, 0] == 0.0  # the copy
     assert state(b) == before and b.counters.malformed == malformed + 1
     assert b.refused[R, 0] and b.counters.outcomes["refused"] == 1
+
+
+def test_copies_of_ring_messages_and_grants_count_once():
+    """With `Preset.repeats` = 2 a ring robot sends each ring message, and j its grant, twice on
+    consecutive steps (a busy answer once). The bus delivers a copy only where its original
+    was lost: a copy after a delivered original is malformed and changes nothing, so a pass
+    counts each robot once and a grant admits once (4 messages: request, 2 rings, reply)."""
+    p = RobotProtocol(get("epuck", protocol="safe", repeats=2), 2, claim_tolerance=0.05,
+                      control_dt=0.05, capacities=(3, 3), comm_radius=0.5, was_admitted=True)
+    assert p.preset.hop_timeout == pytest.approx(0.1)  # (delay 0 + 2 copies) control steps
+    out = [msg_of_full(p.step(view(uid=J, ring=(I, I), inbox=[(MsgType.REQUEST, R, R, -1, 0, 0)]),
+                              0.0))]
+    out.append(msg_of_full(p.step(view(uid=J, ring=(I, I)), 0.05)))
+    assert out == [(MsgType.RING, I, R, 0, False, False)] * 2
+    grant = (MsgType.REPLY, R, R, J, True, True)
+    out = [msg_of_full(p.step(view(uid=J, ring=(I, I), inbox=[(MsgType.RING, I, R, 1, 0, 0)]),
+                              0.1))]
+    out.append(msg_of_full(p.step(view(uid=J, ring=(I, I)), 0.15)))
+    assert out == [grant, grant]
+    q = RobotProtocol(get("epuck", protocol="safe", repeats=2), 2, claim_tolerance=0.05,
+                      control_dt=0.05, capacities=(3, 3), comm_radius=0.5, was_admitted=True)
+    busy = q.step(view(uid=I, ring=(J, J), inbox=[(MsgType.REQUEST, K, K, -1, 0, 0)]), 0.0)
+    assert msg_of_full(busy) == (MsgType.REPLY, K, K, I, False, True)  # the higher uid: busy
+    assert q.step(view(uid=I, ring=(J, J)), 0.05).message.type == MsgType.NONE  # once
+    b = bus()
+    assert send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))[J, 0, 0] == 1.0
+    for step, hop in ((2, (J, RING, I, R, 0, False, False)), (4, (I, RING, J, R, 1, False, False)),
+                      (6, (J, MsgType.REPLY, R, R, J, True, True))):
+        assert send(b, step, hop)[hop[2], 0, 0] == 1.0  # the original, delivered
+        before, malformed = state(b), b.counters.malformed
+        assert send(b, step + 1, hop)[hop[2], 0, 0] == 0.0  # its copy
+        assert state(b) == before and b.counters.malformed == malformed + 1, hop
+    assert b.assigned[R] == 0 and b.closed[-1].messages == 4
+    b = bus()  # the original of each hop lost: its copy goes through, counted once
+    send(b, 1, (K, MsgType.REQUEST, J, K, -1, False, False))
+    for step, hop in ((3, (J, RING, I, K, 0, False, False)), (5, (I, RING, J, K, 1, False, False)),
+                      (7, (J, MsgType.REPLY, K, K, J, True, True))):
+        assert send(b, step, hop)[hop[2], 0, 0] == 1.0
+    assert b.assigned[K] == 0 and b.closed[-1].messages == 4
+
+
+def msg_of_full(d) -> tuple:
+    m = d.message
+    return (m.type, m.to, m.uid_k, m.uid_j, m.b0, m.b1)
 
 
 def msg_of(d) -> tuple:

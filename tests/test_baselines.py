@@ -812,3 +812,27 @@ def test_hop_timeout_follows_the_env_radio_and_refuses_a_shorter_one():
     for bad in (0.0, -1.0, float("nan"), "0.1"):
         with pytest.raises(ValueError, match="hop_timeout"):
             get("epuck", hop_timeout=bad)
+
+
+def test_repeats_follow_the_env_loss_and_h_covers_the_copies():
+    """`Preset.repeats` None: 1 copy on a radio without loss (h as before), 2 with loss, and h
+    grows by the copy's step, (message_delay + repeats) control steps; the paper's protocols
+    send once. A preset h below that bound, or a repeats that is not an integer >= 1, is a
+    ValueError naming it."""
+    assert EPUCK.repeats is None
+    for loss, delay, copies in ((0.0, 0, 1), (0.0, 5, 1), (0.1, 0, 2), (0.3, 5, 2)):
+        env = CurveTrackingEnv(curves=["circle"], n_robots=2, message_loss=loss,
+                               message_delay=delay)
+        p = ReferencePolicy(env).preset
+        assert p.repeats == copies and p.hop_timeout == pytest.approx((delay + copies) * 0.05)
+        three = ReferencePolicy(env, get("epuck", repeats=3)).preset
+        assert three.repeats == 3 and three.hop_timeout == pytest.approx((delay + 3) * 0.05)
+    lossy = CurveTrackingEnv(curves=["circle"], n_robots=2, message_loss=0.3, message_delay=2)
+    with pytest.raises(ValueError, match="hop_timeout"):
+        ReferencePolicy(lossy, get("epuck", hop_timeout=0.15))  # (2 + 1) steps: no room for a copy
+    assert ReferencePolicy(lossy, get("epuck", hop_timeout=0.15, repeats=1)).preset.repeats == 1
+    paper = CurveTrackingEnv(curves=["circle"], n_robots=2, message_loss=0.3, protocol="paper")
+    assert ReferencePolicy(paper).preset.repeats == 1
+    for bad in (0, -1, 1.5, True, "2", float("nan")):
+        with pytest.raises(ValueError, match="repeats"):
+            get("epuck", repeats=bad)

@@ -38,7 +38,7 @@ CASES = {
         {"curves": TWO_CURVES, "n_robots": 12, "message_loss": 0.2, "message_delay": 2,
          "protocol": "safe", "referee": False,
          "schedule": [{"t": 6, "remove": 2}, {"t": 9, "add": 3}]},
-        get("epuck", hop_timeout=0.15), 4, 500),
+        get("epuck", hop_timeout=0.2), 4, 500),
     "safe protocol, the admission benchmark's joins and leaves (busy answers, give-ups)": (
         {"curves": TWO_CURVES, "n_robots": 12, "protocol": "safe", "referee": False,
          "schedule": [{"t": 8, "remove": 2}, {"t": 10, "add": 3}, {"t": 16, "remove": 2},

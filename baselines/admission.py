@@ -71,9 +71,9 @@ Ring robot i, on RING [k, X, 0, 1] from a ring neighbour (a leg out)
 Ring robot i, on RING [k, c, 1, f] (a leg back)
     passes RING [k, c + 1, 1, f] to the robot it got the leg's token from.
 Copies
-    every ring message goes `Preset.repeats` = r times on consecutive steps, and so does a
-    grant (a refusal max(2, r) times, a busy answer once): a hop is lost only if every copy
-    is, and the bus drops a copy after a delivered one as malformed, so nothing counts twice.
+    every ring message and every reply goes `Preset.repeats` = r times on consecutive steps
+    (a refusal max(2, r) times): a hop or an answer is lost only if every copy is, and the bus
+    drops a copy after a delivered one as malformed, so nothing counts twice.
     r = 1 on a radio without loss; h covers the copies' r - 1 extra steps.
 Requester (safe)
     asks only a ring robot beside its own entry point: within ENTRY_OFFSET of the curve near
@@ -241,8 +241,9 @@ class RobotProtocol:
             self.outbox.append(msg)
 
     def _send_count(self, msg: Message) -> None:
-        """Queue a ring message `Preset.repeats` times (protocol 'safe'): the copies leave on
-        consecutive steps, and the bus delivers one only if every copy before it was lost."""
+        """Queue a ring message or a reply `Preset.repeats` times (protocol 'safe'): the copies
+        leave on consecutive steps, and the bus delivers one only if every copy before it was
+        lost."""
         self._send(msg, self.preset.repeats)
 
     def target_curve(self) -> int:
@@ -454,9 +455,9 @@ class RobotProtocol:
             ok = i < n_grants
             no = refused and i == 0
             msg = Message(MsgType.REPLY, to=uid, uid_k=uid, uid_j=v.uid, b0=ok or no, b1=not no)
-            # a grant `repeats` times, a refusal at least twice (one lost costs no count; the
-            # bus drops a copy that comes after a delivered one as malformed), busy once
-            copies = max(2, rep) if no else (rep if ok else 1)
+            # `repeats` times, a refusal at least twice (one lost costs no count; the bus drops
+            # a copy that comes after a delivered one as malformed)
+            copies = max(2, rep) if no else rep
             for _ in range(copies):
                 if ok or i == 0:
                     self.outbox.insert(pos, msg)
@@ -482,19 +483,19 @@ class RobotProtocol:
     def _safe_request(self, v: View, now: float, k: int) -> None:
         me = v.uid
         if not v.admitted or abs(v.distance) > self.claim_tolerance:
-            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me))
+            self._send_count(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me))
             return
         if self._locked(v, now):
             if (self.origin_at is not None and k != self.lock_k and k not in self.queued
                     and len(self.queued) < self._capacity(v) - 1):
                 self.queued.append(k)  # answered from the running pass's count
             else:
-                self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
+                self._send_count(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
             return
         ahead = int(v.ring_uid[0])
         if ahead >= 0 and ahead == int(v.ring_uid[1]) and me > ahead:
             # a ring of two: only the lower uid counts it, so its single grant is the only one
-            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
+            self._send_count(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
             return
         self.lock_k, self.lock_at, self.lock_len = k, now, self._lock_time(v)
         if ahead < 0 or ahead == me:
@@ -507,7 +508,7 @@ class RobotProtocol:
             # a loop that would not close: another robot has a gap out of reach (a leg passed
             # here) or this robot's last loop did not come back; busy, no pass, no lock
             self.lock_k, self.lock_at = -1, -1e9
-            self._send(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
+            self._send_count(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
         elif reach_a and reach_b:
             self.origin_at = now
             self._send_count(Message(MsgType.RING, to=ahead, uid_k=k, uid_j=0))

@@ -177,7 +177,8 @@ def _send(outbox, ints, u, kind, to, k, j, b0, b1):
 
 @numba.njit(cache=True)
 def _send_count(outbox, ints, u, rep, kind, to, k, j, b0, b1):
-    """RobotProtocol._send_count: append a ring message rep times (`Preset.repeats`)."""
+    """RobotProtocol._send_count: append a ring message or a reply rep times
+    (`Preset.repeats`)."""
     for _ in range(rep):
         _send_at(outbox, ints, u, ints[u, OUT_N], kind, to, k, j, b0, b1)
 
@@ -207,7 +208,7 @@ def _in_slots(o, o_nb, n_nb, uid, radius):
 def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop, rep):
     """RobotProtocol._answer: grants to k and the queued requesters from the ring's n < N (as
     many as fit within N and arrive within j's lock), [1, 0] to k twice if n >= N, else
-    [0, 1]; a grant goes rep times, a refusal max(2, rep) times, busy once."""
+    [0, 1]; each rep times, a refusal max(2, rep) times."""
     places = n_cap - n if n >= 0 else 0
     refused = n >= n_cap
     allowed = 0
@@ -216,7 +217,7 @@ def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop, rep):
     n_queued = ints[u, N_PASSED]
     n_grants = min(1 + n_queued, places, allowed)
     # the bus drops a copy after a delivered one as malformed
-    copies = max(2, rep) if refused else (rep if n_grants > 0 else 1)
+    copies = max(2, rep) if refused else rep
     for pos in range(copies):
         _send_at(outbox, ints, u, pos, MSG_REPLY, k, k, me,
                  1 if (n_grants > 0 or refused) else 0, 0 if refused else 1)
@@ -226,7 +227,7 @@ def _answer(outbox, ints, times, queue, u, k, me, n, n_cap, now, hop, rep):
             for c in range(rep):
                 _send_at(outbox, ints, u, i * rep + c, MSG_REPLY, q, q, me, 1, 1)
         else:
-            _send(outbox, ints, u, MSG_REPLY, q, q, me, 0, 1)
+            _send_count(outbox, ints, u, rep, MSG_REPLY, q, q, me, 0, 1)
     ints[u, N_PASSED] = 0
     ints[u, ORIGIN] = 0
     if n_grants <= 0:
@@ -353,7 +354,7 @@ def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, adm
     CHAIN_MEMORY (busy, no lock); one in reach, a leg token towards it; none, busy.
     loop_time, leg_time, now, hop [s]."""
     if not admitted or abs(distance) > claim_tol:
-        _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 0)
+        _send_count(outbox, ints, u, rep, MSG_REPLY, k, k, u, 0, 0)
         return
     if _locked(ints, times, u, now):
         queued = False
@@ -364,10 +365,10 @@ def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, adm
                 and ints[u, N_PASSED] < n_cap - 1):
             _add_passed(ints, passed, passed_t, u, k, 0, now)
         else:
-            _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 1)
+            _send_count(outbox, ints, u, rep, MSG_REPLY, k, k, u, 0, 1)
         return
     if ahead >= 0 and ahead == behind and u > ahead:  # a ring of two: the lower uid counts
-        _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 1)
+        _send_count(outbox, ints, u, rep, MSG_REPLY, k, k, u, 0, 1)
         return
     _lock(ints, times, u, k, now, loop_time)
     if ahead < 0 or ahead == u:
@@ -380,7 +381,7 @@ def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, adm
     if reach_a and reach_b and now - times[u, CHAIN_AT] < CHAIN_MEMORY:
         ints[u, LOCK_K] = -1  # a loop that would not close: busy, no pass, no lock
         times[u, LOCK_AT] = -1e9
-        _send(outbox, ints, u, MSG_REPLY, k, k, u, 0, 1)
+        _send_count(outbox, ints, u, rep, MSG_REPLY, k, k, u, 0, 1)
     elif reach_a and reach_b:
         _start_pass(ints, times, u, now)
         _send_count(outbox, ints, u, rep, MSG_RING, ahead, k, 0, 0, 0)

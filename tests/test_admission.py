@@ -372,8 +372,8 @@ def test_a_refusal_goes_twice_and_the_bus_drops_the_copy():
 
 
 def test_copies_of_ring_messages_and_grants_count_once():
-    """With `Preset.repeats` = 2 a ring robot sends each ring message, and j its grant, twice on
-    consecutive steps (a busy answer once). The bus delivers a copy only where its original
+    """With `Preset.repeats` = 2 a ring robot sends each ring message, and j each reply (a grant,
+    busy), twice on consecutive steps. The bus delivers a copy only where its original
     was lost: a copy after a delivered original is malformed and changes nothing, so a pass
     counts each robot once and a grant admits once (4 messages: request, 2 rings, reply)."""
     p = RobotProtocol(get("epuck", protocol="safe", repeats=2), 2, claim_tolerance=0.05,
@@ -390,9 +390,11 @@ def test_copies_of_ring_messages_and_grants_count_once():
     assert out == [grant, grant]
     q = RobotProtocol(get("epuck", protocol="safe", repeats=2), 2, claim_tolerance=0.05,
                       control_dt=0.05, capacities=(3, 3), comm_radius=0.5, was_admitted=True)
-    busy = q.step(view(uid=I, ring=(J, J), inbox=[(MsgType.REQUEST, K, K, -1, 0, 0)]), 0.0)
-    assert msg_of_full(busy) == (MsgType.REPLY, K, K, I, False, True)  # the higher uid: busy
-    assert q.step(view(uid=I, ring=(J, J)), 0.05).message.type == MsgType.NONE  # once
+    busy = [msg_of_full(q.step(view(uid=I, ring=(J, J),
+                                    inbox=[(MsgType.REQUEST, K, K, -1, 0, 0)]), 0.0))]
+    busy += [msg_of_full(q.step(view(uid=I, ring=(J, J)), t)) for t in (0.05, 0.1)]
+    assert busy == [(MsgType.REPLY, K, K, I, False, True)] * 2 + [(MsgType.NONE, -1, -1, -1,
+                                                                   False, False)]
     b = bus()
     assert send(b, 1, (R, MsgType.REQUEST, J, R, -1, False, False))[J, 0, 0] == 1.0
     for step, hop in ((2, (J, RING, I, R, 0, False, False)), (4, (I, RING, J, R, 1, False, False)),

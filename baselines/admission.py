@@ -51,7 +51,8 @@ Admitted robot j, on REQUEST from k
     neither refused it nor been given up, the curves it gave up in turn), except while j's own
     pass runs: then k is queued and
     answered from that pass's count; a ring of two (the same robot ahead and behind) of which j
-    has the higher uid -> busy; alone on the curve -> n = 1; the ring of two, its robot out of
+    has the higher uid -> busy (with copies, repeats > 1, only if the other is out of reach:
+    else a loop through it); alone on the curve -> n = 1; the ring of two, its robot out of
     reach -> n = 2. Otherwise, by which of its ring neighbours are within radio range (its arc
     gap is at most the radius, or it is in the neighbour slots within it):
     both: a loop, RING [k, 0, 0, 0] to the robot ahead (uid_j counts the robots the token
@@ -493,8 +494,11 @@ class RobotProtocol:
                 self._send_count(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
             return
         ahead = int(v.ring_uid[0])
-        if ahead >= 0 and ahead == int(v.ring_uid[1]) and me > ahead:
-            # a ring of two: only the lower uid counts it, so its single grant is the only one
+        if (ahead >= 0 and ahead == int(v.ring_uid[1]) and me > ahead
+                and not (self.preset.repeats > 1 and self._reachable(v, ahead))):
+            # a ring of two: only the lower uid counts it without a pass (its robot out of
+            # reach: n = 2), so its single grant is the only one; with copies the higher uid
+            # counts it with a loop through the lower one
             self._send_count(Message(MsgType.REPLY, to=k, uid_k=k, uid_j=me, b1=True))
             return
         self.lock_k, self.lock_at, self.lock_len = k, now, self._lock_time(v)

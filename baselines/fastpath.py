@@ -348,7 +348,8 @@ def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, adm
     """RobotProtocol._safe_request: admitted robot u answers k's REQUEST (protocol safe).
 
     Off the curve (|distance| > claim_tol [m]): [0, 0]. Locked: queue k for the running pass,
-    else busy [0, 1]. The higher uid of a ring of two: busy. Otherwise lock and count: alone,
+    else busy [0, 1]. The higher uid of a ring of two: busy (rep > 1: only with the other out
+    of reach, else a loop). Each message rep times (`Preset.repeats`). Otherwise lock and count: alone,
     n = 1; a ring of two out of reach, n = 2; both neighbours in reach (gaps [m] within
     comm_radius [m]), a loop token ahead, unless the ring was seen not to be a loop within
     CHAIN_MEMORY (busy, no lock); one in reach, a leg token towards it; none, busy.
@@ -367,7 +368,9 @@ def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, adm
         else:
             _send_count(outbox, ints, u, rep, MSG_REPLY, k, k, u, 0, 1)
         return
-    if ahead >= 0 and ahead == behind and u > ahead:  # a ring of two: the lower uid counts
+    if (ahead >= 0 and ahead == behind and u > ahead and not (
+            rep > 1 and _reachable(o, o_nb, n_nb, u, ahead, comm_radius, ahead, gap_a, gap_b))):
+        # a ring of two: the lower uid counts it without a pass; with copies the higher a loop
         _send_count(outbox, ints, u, rep, MSG_REPLY, k, k, u, 0, 1)
         return
     _lock(ints, times, u, k, now, loop_time)

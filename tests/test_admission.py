@@ -390,9 +390,10 @@ def test_copies_of_ring_messages_and_grants_count_once():
     assert out == [grant, grant]
     q = RobotProtocol(get("epuck", protocol="safe", repeats=2), 2, claim_tolerance=0.05,
                       control_dt=0.05, capacities=(3, 3), comm_radius=0.5, was_admitted=True)
-    busy = [msg_of_full(q.step(view(uid=I, ring=(J, J),
+    far = (0.6, 0.6)  # a ring of two, J out of I's reach: only the lower uid counts it, I busy
+    busy = [msg_of_full(q.step(view(uid=I, ring=(J, J), gaps=far,
                                     inbox=[(MsgType.REQUEST, K, K, -1, 0, 0)]), 0.0))]
-    busy += [msg_of_full(q.step(view(uid=I, ring=(J, J)), t)) for t in (0.05, 0.1)]
+    busy += [msg_of_full(q.step(view(uid=I, ring=(J, J), gaps=far), t)) for t in (0.05, 0.1)]
     assert busy == [(MsgType.REPLY, K, K, I, False, True)] * 2 + [(MsgType.NONE, -1, -1, -1,
                                                                    False, False)]
     b = bus()
@@ -410,6 +411,26 @@ def test_copies_of_ring_messages_and_grants_count_once():
                       (7, (J, MsgType.REPLY, K, K, J, True, True))):
         assert send(b, step, hop)[hop[2], 0, 0] == 1.0
     assert b.assigned[K] == 0 and b.closed[-1].messages == 4
+
+
+def test_with_copies_the_higher_uid_of_a_ring_of_two_counts_with_a_loop():
+    """A ring of two {J, I} (J < I), each in the other's reach: with one copy (a radio without
+    loss) I answers busy, as before; with `Preset.repeats` = 2 it starts a loop through J
+    (which touches J, so it is serial with J's counts) and grants on n = 2 when it comes back
+    from J."""
+    def robot(copies):
+        return RobotProtocol(get("epuck", protocol="safe", repeats=copies), 2,
+                             claim_tolerance=0.05, control_dt=0.05, capacities=(3, 3),
+                             comm_radius=0.5, was_admitted=True)
+    ask = [(MsgType.REQUEST, K, K, -1, 0, 0)]
+    one = robot(1).step(view(uid=I, ring=(J, J), inbox=ask), 0.0)
+    assert msg_of_full(one) == (MsgType.REPLY, K, K, I, False, True)
+    p = robot(2)
+    assert msg_of_full(p.step(view(uid=I, ring=(J, J), inbox=ask), 0.0)) == (
+        MsgType.RING, J, K, 0, False, False)
+    p.step(view(uid=I, ring=(J, J)), 0.05)  # the copy
+    back = p.step(view(uid=I, ring=(J, J), inbox=[(MsgType.RING, J, K, 1, 0, 0)]), 0.1)
+    assert msg_of_full(back) == (MsgType.REPLY, K, K, I, True, True)
 
 
 def msg_of_full(d) -> tuple:

@@ -85,8 +85,9 @@ class Preset:
     """protocol 'safe': how many times a robot sends each ring message and each answer of a
     count (a grant, a refusal: at least twice), on consecutive steps, so a hop is lost only if
     every copy is (the bus drops a copy after a delivered one as malformed: nothing counts
-    twice). None: derived from the env's radio (`repeats`): 1 without message loss, 2 with;
-    h covers the copies' extra steps (`hop_timeout`). The paper's protocols send once"""
+    twice). None: derived from the env's message loss (`repeats`: 1 without loss or up to
+    0.05, 2 at 0.1, 3 at 0.3); h covers the copies' extra steps (`hop_timeout`). The paper's
+    protocols send once"""
     gap_margin: float = 0.03
     """a gap counts as free only if larger than u_d * (1 + gap_margin)"""
     reply_timeout: float = 4.0
@@ -169,12 +170,21 @@ def radio_bound(control_dt: float, message_delay: int, repeats: int = 1) -> floa
     return (int(message_delay) + int(repeats)) * float(control_dt)
 
 
+REPEAT_LOSS = 0.05
+"""`repeats`: copies until a message is lost, every copy of it, at most this often"""
+MAX_REPEATS = 4
+"""`repeats`: at most this many copies (each one more makes h a control step longer)"""
+
+
 def repeats(message_loss: float) -> int:
-    """The copies a 'safe' robot sends of each ring message and count answer on a radio that
-    loses `message_loss` of its messages (`Preset.repeats` None): 1 on a radio without loss
-    (nothing changes there), else 2 -- a hop lost with probability loss^2 (0.09 at 0.3), a pass
-    over n robots with its answer failing about n + 1 times less often than with one copy."""
-    return 1 if float(message_loss) == 0.0 else 2
+    """The copies a 'safe' robot sends of each ring message and reply on a radio that loses
+    `message_loss` of its messages (`Preset.repeats` None): the fewest r with loss^r at most
+    REPEAT_LOSS, at most MAX_REPEATS -- 1 up to a loss of 0.05 (and without loss: nothing
+    changes there), 2 at 0.1 and 0.2, 3 at 0.3 (a hop lost 2.7 % of the time, not 30 %)."""
+    loss, r = float(message_loss), 1
+    while loss ** r > REPEAT_LOSS and r < MAX_REPEATS:
+        r += 1
+    return r
 
 
 def hop_timeout(preset: Preset, control_dt: float, message_delay: int,

@@ -306,7 +306,7 @@ def main() -> None:
     if args.radio_episodes:
         rng = "the env's 0.5 m" if args.radio_range is None else f"{args.radio_range} m"
         print(f"\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + repeats control "
-              f"steps, repeats 1 without loss, 2 with), range {rng}, "
+              f"steps, repeats 1 without loss, 2 at 0.1, 3 at 0.3), range {rng}, "
               f"{args.radio_seconds:.0f} s episodes\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
               "msgs / 2n mean (max) | mean time to admission [s] | order changes |")

@@ -815,12 +815,13 @@ def test_hop_timeout_follows_the_env_radio_and_refuses_a_shorter_one():
 
 
 def test_repeats_follow_the_env_loss_and_h_covers_the_copies():
-    """`Preset.repeats` None: 1 copy on a radio without loss (h as before), 2 with loss, and h
-    grows by the copy's step, (message_delay + repeats) control steps; the paper's protocols
-    send once. A preset h below that bound, or a repeats that is not an integer >= 1, is a
+    """`Preset.repeats` None: 1 copy on a radio without loss (h as before), more with loss (the
+    fewest with loss^r <= 0.05, at most 4), and h grows by the copies' steps, (message_delay +
+    repeats) control steps; the paper's protocols send once. A preset h below that bound, or a repeats that is not an integer >= 1, is a
     ValueError naming it."""
     assert EPUCK.repeats is None
-    for loss, delay, copies in ((0.0, 0, 1), (0.0, 5, 1), (0.1, 0, 2), (0.3, 5, 2)):
+    for loss, delay, copies in ((0.0, 0, 1), (0.0, 5, 1), (0.05, 0, 1), (0.1, 0, 2),
+                                (0.2, 2, 2), (0.3, 5, 3), (0.6, 1, 4)):
         env = CurveTrackingEnv(curves=["circle"], n_robots=2, message_loss=loss,
                                message_delay=delay)
         p = ReferencePolicy(env).preset

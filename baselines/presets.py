@@ -82,8 +82,8 @@ class Preset:
     repeats - 1 steps after the first); a value below that bound breaks the safety argument's
     assumption 2 (docs/admission.md), and `ReferencePolicy` refuses it"""
     repeats: int | None = None
-    """protocol 'safe': how many times a robot sends each ring message and each answer of a
-    count (a grant, a refusal: at least twice), on consecutive steps, so a hop is lost only if
+    """protocol 'safe': how many times an admitted robot sends each ring message and each reply
+    (a refusal at least twice), on consecutive steps, so a hop or an answer is lost only if
     every copy is (the bus drops a copy after a delivered one as malformed: nothing counts
     twice). None: derived from the env's message loss (`repeats`: 1 without loss or up to
     0.05, 2 at 0.1, 3 at 0.3); h covers the copies' extra steps (`hop_timeout`). The paper's
@@ -193,15 +193,16 @@ def hop_timeout(preset: Preset, control_dt: float, message_delay: int,
     [steps] and `message_loss`: repeats None becomes `repeats(message_loss)` under protocol
     'safe' (1 under the others, which send once); h None becomes `radio_bound`; a 'safe' preset
     whose h is below it raises ValueError naming hop_timeout (its locks would end before a hop,
-    or a grant's last copy, is read)."""
+    or a grant's last copy, is read). A preset's protocol None counts as 'safe' here
+    (`RobotProtocol` runs 'safe' then)."""
+    copying = (preset.protocol or "safe") == "safe"
     if preset.repeats is None:
-        copies = repeats(message_loss) if preset.protocol == "safe" else 1
-        preset = replace(preset, repeats=copies)
-    copies = preset.repeats if preset.protocol == "safe" else 1
+        preset = replace(preset, repeats=repeats(message_loss) if copying else 1)
+    copies = preset.repeats if copying else 1
     bound = radio_bound(control_dt, message_delay, copies)
     if preset.hop_timeout is None:
         return replace(preset, hop_timeout=bound)
-    if preset.protocol == "safe" and preset.hop_timeout < bound * (1.0 - 1e-9):
+    if copying and preset.hop_timeout < bound * (1.0 - 1e-9):
         raise ValueError(f"hop_timeout={preset.hop_timeout!r} s is below the env's radio bound "
                          f"(message_delay + repeats) * control_dt = {bound!r} s (repeats="
                          f"{copies}): protocol 'safe' needs every hop read within hop_timeout "

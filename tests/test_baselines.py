@@ -795,9 +795,9 @@ def test_requester_that_gave_every_curve_up_asks_again_and_waits_n_plus_5_hops()
 
 
 def test_hop_timeout_follows_the_env_radio_and_refuses_a_shorter_one():
-    """h defaults to the env's radio bound, (message_delay + 1) control steps, so the safe
-    protocol's locks cover a delayed radio; a preset's h below the bound is a ValueError naming
-    hop_timeout (the paper's protocols, which have no locks, take any)."""
+    """h defaults to the env's radio bound, (message_delay + 1) control steps on a radio without
+    loss, so the safe protocol's locks cover a delayed radio; a preset's h below the bound is a
+    ValueError naming hop_timeout (the paper's protocols, which have no locks, take any)."""
     assert EPUCK.hop_timeout is None
     for dt, delay in ((0.05, 0), (0.05, 3), (0.02, 5)):
         env = CurveTrackingEnv(curves=["circle"], n_robots=2, control_dt=dt, message_delay=delay)

@@ -795,9 +795,9 @@ def test_requester_that_gave_every_curve_up_asks_again_and_waits_n_plus_5_hops()
 
 
 def test_hop_timeout_follows_the_env_radio_and_refuses_a_shorter_one():
-    """h defaults to the env's radio bound, (message_delay + 1) control steps, so the safe
-    protocol's locks cover a delayed radio; a preset's h below the bound is a ValueError naming
-    hop_timeout (the paper's protocols, which have no locks, take any)."""
+    """h defaults to the env's radio bound, (message_delay + 1) control steps on a radio without
+    loss, so the safe protocol's locks cover a delayed radio; a preset's h below the bound is a
+    ValueError naming hop_timeout (the paper's protocols, which have no locks, take any)."""
     assert EPUCK.hop_timeout is None
     for dt, delay in ((0.05, 0), (0.05, 3), (0.02, 5)):
         env = CurveTrackingEnv(curves=["circle"], n_robots=2, control_dt=dt, message_delay=delay)
@@ -812,3 +812,28 @@ def test_hop_timeout_follows_the_env_radio_and_refuses_a_shorter_one():
     for bad in (0.0, -1.0, float("nan"), "0.1"):
         with pytest.raises(ValueError, match="hop_timeout"):
             get("epuck", hop_timeout=bad)
+
+
+def test_repeats_follow_the_env_loss_and_h_covers_the_copies():
+    """`Preset.repeats` None: 1 copy on a radio without loss (h as before), more with loss (the
+    fewest with loss^r <= 0.05, at most 4), and h grows by the copies' steps, (message_delay +
+    repeats) control steps; the paper's protocols send once. A preset h below that bound, or a repeats that is not an integer >= 1, is a
+    ValueError naming it."""
+    assert EPUCK.repeats is None
+    for loss, delay, copies in ((0.0, 0, 1), (0.0, 5, 1), (0.05, 0, 1), (0.1, 0, 2),
+                                (0.2, 2, 2), (0.3, 5, 3), (0.6, 1, 4)):
+        env = CurveTrackingEnv(curves=["circle"], n_robots=2, message_loss=loss,
+                               message_delay=delay)
+        p = ReferencePolicy(env).preset
+        assert p.repeats == copies and p.hop_timeout == pytest.approx((delay + copies) * 0.05)
+        three = ReferencePolicy(env, get("epuck", repeats=3)).preset
+        assert three.repeats == 3 and three.hop_timeout == pytest.approx((delay + 3) * 0.05)
+    lossy = CurveTrackingEnv(curves=["circle"], n_robots=2, message_loss=0.3, message_delay=2)
+    with pytest.raises(ValueError, match="hop_timeout"):
+        ReferencePolicy(lossy, get("epuck", hop_timeout=0.15))  # (2 + 1) steps: no room for a copy
+    assert ReferencePolicy(lossy, get("epuck", hop_timeout=0.15, repeats=1)).preset.repeats == 1
+    paper = CurveTrackingEnv(curves=["circle"], n_robots=2, message_loss=0.3, protocol="paper")
+    assert ReferencePolicy(paper).preset.repeats == 1
+    for bad in (0, -1, 1.5, True, "2", float("nan")):
+        with pytest.raises(ValueError, match="repeats"):
+            get("epuck", repeats=bad)

@@ -51,24 +51,21 @@ def _two_circles(seed: int, seconds: float = 120.0):
 
 def test_the_compiled_and_the_per_robot_paths_close_gaps_alike():
     """Bitwise the same actions from both paths for 400 steps with joins and leaves, and the
-    rule acts: the actions differ from those of chase_speed 0 on the same observations."""
-    envs = [_two_circles(1000)[0] for _ in range(2)]
+    rule acts: a third env driven without it ends elsewhere."""
+    envs = [_two_circles(1000)[0] for _ in range(3)]
     obs = [e.reset(seed=1000)[0] for e in envs]
     preset = get("epuck", protocol="safe", chase_speed=CHASE)
-    fast, slow = ReferencePolicy(envs[0], preset), ReferencePolicy(envs[1], preset, fast=False)
-    plain = ReferencePolicy(envs[0], get("epuck", protocol="safe"))
-    for p in (fast, slow, plain):
+    policies = (ReferencePolicy(envs[0], preset), ReferencePolicy(envs[1], preset, fast=False),
+                ReferencePolicy(envs[2], get("epuck", protocol="safe")))
+    for p in policies:
         p.reset()
-    differed = 0
     for _ in range(400):
-        a, b = fast(obs[0]), slow(obs[1])
+        a, b, c = (p(o) for p, o in zip(policies, obs))
         assert a.keys() == b.keys()
         for k in a:
             np.testing.assert_array_equal(a[k], b[k])
-        c = plain(obs[0])
-        differed += any(not np.array_equal(a[k][:2], c[k][:2]) for k in a)
-        obs = [e.step(x)[0] for e, x in zip(envs, (a, b))]
-    assert differed > 0
+        obs = [e.step(x)[0] for e, x in zip(envs, (a, b, c))]
+    assert not np.array_equal(envs[0].record.position, envs[2].record.position)
 
 
 def _ending(chase: float, seed: int):
@@ -92,3 +89,36 @@ def test_gap_closing_fills_a_ring_left_with_two_gaps_out_of_reach():
     counts_c, undecided_c, _ = _ending(CHASE, 1000)
     assert counts_c == caps and undecided_c < undecided
     assert all(c <= n for c, n in zip(counts + counts_c, caps + caps))
+
+
+def test_the_batched_env_closes_gaps_as_each_single_env():
+    """The reference on 2 arenas of the batched env (disc physics) with gap closing gives each
+    arena the actions it gives that arena's single env, step by step through the joins and
+    leaves (the window of the level runs on each arena's own clock); the rule acts (arena 0's
+    single env driven without it ends elsewhere)."""
+    import curve_env
+
+    cfg = dict(curves=TWO_CURVES, n_robots=12, schedule=SCHEDULE, max_cycles=900,
+               protocol="safe", referee=False, physics="disc")
+    preset = get("epuck", protocol="safe", chase_speed=CHASE)
+    benv = curve_env.batched_env(2, **cfg)
+    policy = ReferencePolicy(benv, preset)
+    obs, _ = benv.reset(options={"arena_seeds": [1000, 1001]})
+    singles = []
+    for seed in (1000, 1001):
+        env = CurveTrackingEnv(**cfg)
+        singles.append([env, ReferencePolicy(env, preset), env.reset(seed=seed)[0]])
+    plain_env = CurveTrackingEnv(**cfg)
+    plain = ReferencePolicy(plain_env, get("epuck", protocol="safe"))
+    plain_obs = plain_env.reset(seed=1000)[0]
+    for t in range(900):
+        actions = policy(obs)
+        plain_obs = plain_env.step(plain(plain_obs))[0]
+        for b, single in enumerate(singles):
+            env, single_policy, env_obs = single
+            act = single_policy(env_obs)
+            for a, row in act.items():
+                assert row.tobytes() == actions[b, int(a[6:])].tobytes(), (t, b, a)
+            single[2] = env.step(act)[0]
+        obs, *_ = benv.step(actions)
+    assert not np.array_equal(singles[0][0].record.position, plain_env.record.position)

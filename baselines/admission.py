@@ -141,6 +141,19 @@ standoff; move away from every curve; stand still; (protocol 'safe') move along 
 against the ring's direction at `Preset.slide_speed`"""
 
 
+def in_reach(gap: float, uid: int, neighbours: NDArray, comm_radius: float) -> bool:
+    """Whether the ring neighbour `uid` at arc gap `gap` [m] is within the radio's range
+    `comm_radius` [m]: its arc gap is (the chord is no longer), or it is in the robot's
+    neighbour slots (K, 8) within range."""
+    if gap <= comm_radius:
+        return True
+    for row, d in zip(neighbours.tolist(),
+                      np.hypot(neighbours[:, 1], neighbours[:, 2]).tolist()):
+        if row[0] > 0.5 and round(row[5]) == uid and d <= comm_radius:
+            return True
+    return False
+
+
 def backoff_slot(uid: int, step: int) -> int:
     """Index into BACKOFF_FACTORS for requester `uid` answered busy at control step `step`: a
     32-bit integer hash of the two (the same in `baselines.fastpath`), so robots answered at
@@ -425,18 +438,11 @@ class RobotProtocol:
         return self.origin_at is not None or now - self.lock_at < self.lock_len
 
     def _reachable(self, v: View, uid: int) -> bool:
-        """Whether ring neighbour `uid` is within radio range: its arc gap is (the chord is no
-        longer), or it is in this robot's neighbour slots within range."""
+        """Whether ring neighbour `uid` is within radio range (`in_reach`)."""
         if uid < 0 or uid == v.uid:
             return False
         side = 0 if uid == int(v.ring_uid[0]) else 1
-        if float(v.ring_gap[side]) <= self.comm_radius:
-            return True
-        nb = v.neighbours
-        for row, d in zip(nb.tolist(), np.hypot(nb[:, 1], nb[:, 2]).tolist()):
-            if row[0] > 0.5 and round(row[5]) == uid and d <= self.comm_radius:
-                return True
-        return False
+        return in_reach(float(v.ring_gap[side]), uid, v.neighbours, self.comm_radius)
 
     def _answer(self, v: View, k: int, n: int) -> None:
         """j's answer to k and to the requesters queued behind k, for the ring's n robots (n < 0:

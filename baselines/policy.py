@@ -32,7 +32,8 @@ from numpy.typing import NDArray
 from baselines import controller as law
 from baselines import fastpath
 from baselines.admission import (
-    APPROACH, BACKOFF_FACTORS, CLEAR, HOLD, SLIDE, TRACK, RobotProtocol, View, backoff_slot)
+    APPROACH, BACKOFF_FACTORS, CLEAR, HOLD, SLIDE, TRACK, RobotProtocol, View, backoff_slot,
+    in_reach)
 from baselines.arenas import ArenaStates, arenas_step
 from baselines.presets import BUS_RULES, Preset, get, hop_timeout
 
@@ -300,11 +301,10 @@ class ReferencePolicy:
             level = np.array([BACKOFF_FACTORS[backoff_slot(u, window)] / BACKOFF_FACTORS[-1]
                               for u in np.asarray(uids).tolist()], dtype=np.float64)
             ahead = np.rint(obs[:, L["ring_uid"]][:, 0]).astype(np.int64)
-            sensed = ((nbs[..., 0] > 0.5) & (np.rint(nbs[..., 5]) == ahead[:, None])
-                      & (np.hypot(nbs[..., 1], nbs[..., 2]) <= self.comm_radius)).any(axis=1)
+            reach = np.array([in_reach(g, a, nb, self.comm_radius) for g, a, nb
+                              in zip(ring_gap[:, 0].tolist(), ahead.tolist(), nbs)], dtype=bool)
             speed = law.gap_closing(p.chase_speed, level, u_d, ring_gap[:, 0],
-                                    (ahead >= 0) & (ahead != uids),
-                                    (ring_gap[:, 0] <= self.comm_radius) | sensed,
+                                    (ahead >= 0) & (ahead != uids), reach,
                                     admitted & (modes == TRACK))
             f_q = f_q + p.b * (speed[:, None] * tan)
         hold = law.standoff_attraction(p.K, dist, cp, tan, p.standoff)

@@ -277,11 +277,10 @@ class Pipeline:
                         wall_contacts=m.wall_contacts, links=comm.links)
 
     def _project_all(self, rows: NDArray[np.int64], pos: NDArray,
-                     run: slice | NDArray[np.int64] | None = None):
+                     run: slice | NDArray[np.int64]):
         """Projection of every row onto every curve, warm-started from the last step's u
         (`hint`, which `observe` updates): u (n, C), distance (n, C), point (n, C, 2),
-        tangent (n, C, 2). `run`: `rows` as `_run_of` gives them (default: made here)."""
-        run = _run_of(rows) if run is None else run
+        tangent (n, C, 2). `run`: `rows` as `_run_of` gives them."""
         hinted = self.hinted[run]
         every = np.count_nonzero(hinted) == hinted.size  # a third of `.all()`'s time at n = 10
         if self.n_curves == 1:  # one curve: its columns as (n, 1) views, no copies

@@ -64,11 +64,10 @@ DEFAULT_PHYSICS = "disc"
 class SlotStep:
     """One `BatchedCurveVecEnv` step as arrays over its N = B S indices (not frozen: one per
     step, nothing writes to it). What `step_wait` returns, with the per-index infos still
-    arrays: `dones` = finished | joined | empty_end."""
+    arrays."""
 
     obs: NDArray[np.float32]  # (N, D') the policy's next observations, zeros where empty
     rewards: NDArray[np.float32]  # (N,) 0 where no robot acted
-    dones: NDArray[np.bool_]  # (N,)
     acted: NDArray[np.bool_]  # (N,) a robot acted (it has the env's info keys)
     finished: NDArray[np.bool_]  # (N,) a robot's episode ended (it has `episode`)
     joined: NDArray[np.bool_]  # (N,) a joiner ended its slot's empty stretch
@@ -79,6 +78,11 @@ class SlotStep:
     episode_return: NDArray[np.float64]  # (N,) the stretch's return so far, this step's in
     episode_length: NDArray[np.int64]  # (N,) its length [control steps]
     env_infos: dict[str, NDArray]  # the batched env's infos, (B, S) per-robot keys
+
+    @property
+    def dones(self) -> NDArray[np.bool_]:
+        """(N,) a stretch ended at this step: a robot finished, a joiner came, an arena ended."""
+        return self.finished | self.joined | self.empty_end
 
 
 class BatchedCurveVecEnv(VecEnv):
@@ -210,7 +214,7 @@ class BatchedCurveVecEnv(VecEnv):
         self._raw = raw
         self._active = alive.copy()
         return SlotStep(obs=obs, rewards=rewards.astype(np.float32),
-                        dones=finished | joined | empty_end, acted=acted, finished=finished,
+                        acted=acted, finished=finished,
                         joined=joined, empty_end=empty_end, truncated=truncated,
                         terminal=terminal, episode_return=episode_return,
                         episode_length=episode_length, env_infos=env_infos)

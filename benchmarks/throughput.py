@@ -46,13 +46,14 @@ from itertools import repeat
 import numpy as np
 
 import curve_env
-from curve_env import neighbours, observations, rewards
+from curve_env import rewards
 from curve_env.env import INFO_KEYS
 
 SIZES = (1, 10, 100, 1000)
-PHASES = ("actions", "physics", "state", "projection", "comms", "neighbours", "ring",
-          "observations", "rewards", "dicts")
-"""timed phases of a step; the rest (decoding, target choice, preview points, records) is glue"""
+PHASES = ("actions", "physics", "state", "projection", "comms", "after_bus", "dicts")
+"""timed phases of a step (after_bus: the pipeline's one compiled call for preview points, rings,
+neighbours, observation and reward rows, with the Python around it, `Pipeline._fused`); the rest
+(target choice, the pipeline's memory, records) is glue"""
 
 
 def _arena_for(n: int) -> tuple[float, float]:
@@ -196,12 +197,7 @@ def phase_split(n: int, steps: int, physics: str = "pymunk") -> tuple[float, dic
     env._pipe._project_all = timed("projection", env._pipe._project_all)
     env._bus.step = timed("comms", env._bus.step)
     env._agent_dicts = timed("dicts", env._agent_dicts)
-    modules = {"neighbours": (neighbours, "nearest_grouped"),
-               "ring": (neighbours, "ring_rows_grouped"),
-               "observations": (observations, "build_rows"), "rewards": (rewards, "compute")}
-    saved = {name: getattr(mod, fn) for name, (mod, fn) in modules.items()}
-    for name, (mod, fn) in modules.items():
-        setattr(mod, fn, timed(name, saved[name]))
+    env._pipe._fused = timed("after_bus", env._pipe._fused)
     try:
         for _ in range(5):
             env.step(acts)
@@ -211,8 +207,6 @@ def phase_split(n: int, steps: int, physics: str = "pymunk") -> tuple[float, dic
             env.step(acts)
         total = time.perf_counter() - t0
     finally:
-        for name, (mod, fn) in modules.items():
-            setattr(mod, fn, saved[name])
         env.close()
     split = {k: v / steps for k, v in spent.items()}
     split["glue"] = max(0.0, total / steps - sum(split.values()))

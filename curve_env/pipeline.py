@@ -27,7 +27,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from curve_env import neighbours, observations, rewards, targets
+from curve_env import fused, neighbours, observations, rewards, targets
 from curve_env.comms import CommsStep, MessageBus, uid_j_names_robot
 from curve_env.curves import Curve
 from curve_env.physics import LiveState
@@ -131,6 +131,12 @@ class Pipeline:
         self.last_obs = (np.zeros((rows, task.layout.size), dtype=np.float32) if keep_obs
                          else None)
         """each row's last observation (None unless `keep_obs`)"""
+        self._builtin = task.builtin_rows() if self.n_curves == 1 else None
+        """(low, high, weights) for the fused phases after the bus (`_fused`), None: the task's
+        own `observe` and `reward` one phase at a time"""
+        self._scratch: fused.Scratch | None = None
+        self._n_neighbours, self._sensing_radius = int(cfg.n_neighbours), float(cfg.sensing_radius)
+        self._layout_curves, self._max_speed = task.layout.n_curves, float(cfg.robot.max_speed)
 
     # ------------------------------------------------------------------ memory
     def joined(self, rows: NDArray[np.int64]) -> None:
@@ -222,14 +228,12 @@ class Pipeline:
         self.hinted[mem] = True
         self.target[mem] = target[joined]
         u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
+        if self._builtin is not None:  # one curve, the task's own rows: one compiled call
+            return self._fused(m, rows, starts, target, assigned, u, dist, point, tangent, d_all,
+                               pt_all, comm, mem, joined)
         if C == 1:  # every robot on the one curve: no masks
-            curve = self.curves[0]
-            curvature, preview = curve.curvature_and_points(u, self._preview)
-            if curve.profiled:
-                desired = cfg.desired_speed * curve.speed_scale(u)
-            else:  # v_d * 1.0 = v_d (filled: faster than np.full)
-                desired = np.empty(n)
-                desired.fill(cfg.desired_speed)
+            curvature, preview = self.curves[0].curvature_and_points(u, self._preview)
+            desired = self._desired_one_curve(u)
         else:
             curvature = np.zeros(n)
             speed_scale = np.ones(n)
@@ -264,13 +268,65 @@ class Pipeline:
             self.last_obs[mem] = obs[joined]
         along, contacts, sent = np.empty(n), np.empty(n), np.empty(n)
         has_ring, on_assigned = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
-        _reward_rows(vel, tangent, ring_uid, admitted, target, assigned, m.robot_contacts,
-                     m.wall_contacts, comm.sent, along, has_ring, on_assigned, contacts, sent)
+        rewards.reward_rows(vel, tangent, ring_uid, admitted, target, assigned, m.robot_contacts,
+                            m.wall_contacts, comm.sent, along, has_ring, on_assigned, contacts,
+                            sent)
         total, term_arr = self.task.reward(rewards.RewardInputs(
             admitted=on_assigned, distance=dist, spacing=spacing, ring_gap=ring_gap,
             has_ring=has_ring, along_speed=along, desired_speed=desired,
             max_speed=cfg.robot.max_speed, contacts=contacts, sent=sent))
         return Observed(rows=rows, obs=obs, reward=total, terms=term_arr, target=target,
+                        assigned=assigned, u=u, distance=dist, along_speed=along,
+                        desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
+                        sent=comm.sent, robot_contacts=m.robot_contacts,
+                        wall_contacts=m.wall_contacts, links=comm.links)
+
+    def _desired_one_curve(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(n,) desired speed [m/s] at arc lengths `u` (n,) [m] on the one curve."""
+        curve = self.curves[0]
+        if curve.profiled:
+            return self.cfg.desired_speed * curve.speed_scale(u)
+        desired = np.empty(u.shape[0])  # v_d * 1.0 = v_d (filled: faster than np.full)
+        desired.fill(self.cfg.desired_speed)
+        return desired
+
+    def _fused(self, m: Measured, rows: NDArray[np.int64], starts: NDArray[np.int64],
+               target: NDArray[np.int64], assigned: NDArray[np.int64], u: NDArray, dist: NDArray,
+               point: NDArray, tangent: NDArray, d_all: NDArray, pt_all: NDArray,
+               comm: CommsStep, mem: slice | NDArray[np.int64],
+               joined: slice | NDArray[np.bool_]) -> Observed:
+        """`observe` from the projection onto the target curve on, for one curve and the
+        task's built-in observation and reward (`CurveTask.builtin_rows`): the same kernels
+        in one `fused.after_bus` call, the same `Observed`."""
+        low, high, weights = self._builtin
+        n = rows.size
+        sc = self._scratch = fused.scratch_for(self._scratch, n, self._preview.size,
+                                               self._n_neighbours, self.n_curves)
+        pos = np.ascontiguousarray(m.position, dtype=np.float64)
+        desired = self._desired_one_curve(u)
+        spacing = self.spacings[target]
+        if self.fields[0] is None:  # `field_at`'s zeros, held
+            field_f, field_grad = sc.field_f, sc.field_grad
+        else:
+            field_f, field_grad = field_at(self.fields, target, pos)
+        admitted = assigned >= 0
+        obs = np.empty((n, low.shape[0]), dtype=np.float32)
+        along, ring_gap, total = np.empty(n), np.empty((n, 2)), np.empty(n)
+        has_ring = np.empty(n, dtype=np.bool_)
+        terms = np.empty((len(rewards.TERMS), n))
+        fused.after_bus(
+            m.slot, pos, m.heading, m.velocity, m.angular_velocity, target, assigned, admitted,
+            u, dist, point, tangent, d_all, pt_all, desired, spacing, self.lengths, starts,
+            self._preview, *self.curves[0].points_args(), self._n_neighbours,
+            self._sensing_radius, self.bus.refused, rows, comm.inbox, field_f, field_grad,
+            self._layout_curves, low, high, m.robot_contacts, m.wall_contacts, comm.sent,
+            weights, self._max_speed, sc.curvature, sc.preview, sc.ring_uid, ring_gap,
+            sc.neighbour_rows, sc.refused, obs, along, has_ring, sc.on_assigned, sc.contacts,
+            sc.sent, total, terms)
+        obs = self.task.shaped(obs)
+        if self.last_obs is not None:
+            self.last_obs[mem] = obs[joined]
+        return Observed(rows=rows, obs=obs, reward=total, terms=terms, target=target,
                         assigned=assigned, u=u, distance=dist, along_speed=along,
                         desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
                         sent=comm.sent, robot_contacts=m.robot_contacts,
@@ -369,22 +425,6 @@ def _shift_inbox(inbox, base, names_j):  # pragma: no cover
             if (0 <= kind < names_j.shape[0] and names_j[kind, int(b0), int(b1)]
                     and inbox[i, k, 4] >= zero):
                 inbox[i, k, 4] -= b
-
-
-@numba.njit(cache=True)
-def _reward_rows(vel, tangent, ring_uid, admitted, target, assigned, robot_contacts,
-                 wall_contacts, sent_count, along, has_ring, on_assigned, contacts,
-                 sent):  # pragma: no cover
-    """The per-row reward inputs the phases before do not give, in one pass into the arrays
-    given: `along` speed v . tangent [m/s], `has_ring` (a ring neighbour ahead),
-    `on_assigned` (admitted and targeting the admitted curve), `contacts` (robot + wall) and
-    `sent` as float64 (the operations of the numpy expressions they replace)."""
-    for r in range(along.shape[0]):
-        along[r] = vel[r, 0] * tangent[r, 0] + vel[r, 1] * tangent[r, 1]
-        has_ring[r] = ring_uid[r, 0] >= 0
-        on_assigned[r] = admitted[r] and target[r] == assigned[r]
-        contacts[r] = np.float64(robot_contacts[r] + wall_contacts[r])
-        sent[r] = np.float64(sent_count[r])
 
 
 def _default_decoded(n: int) -> DecodedActions:

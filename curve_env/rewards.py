@@ -170,6 +170,12 @@ def compute(weights: RewardWeights, x: RewardInputs) -> tuple[NDArray, NDArray]:
     return total, terms
 
 
+def builtin_only(weights: RewardWeights) -> NDArray[np.float64] | None:
+    """The built-in terms' weights in `TERMS` order (read only) if `weights` weighs no
+    registered numpy term (`compute` is then the kernel `_builtin` alone), else None."""
+    return None if weights._extra else weights._base
+
+
 # ------------------------------------------------------------------------ built-in terms
 _BUILTIN = (
     ("distance", 1.0, "-min(|distance to the assigned curve|, 1 m) / DISTANCE_SCALE, for admitted robots"),
@@ -209,3 +215,19 @@ def _builtin(weights, admitted, distance, spacing, ring_gap, has_ring, along_spe
         for t in range(6):
             acc += weights[t] * terms[t, r]
         total[r] = acc
+
+
+@numba.njit(cache=True)
+def reward_rows(vel, tangent, ring_uid, admitted, target, assigned, robot_contacts,
+                wall_contacts, sent_count, along, has_ring, on_assigned, contacts,
+                sent):  # pragma: no cover
+    """The per-row `RewardInputs` the pipeline's phases before do not give, in one pass into the arrays
+    given: `along` speed v . tangent [m/s], `has_ring` (a ring neighbour ahead),
+    `on_assigned` (admitted and targeting the admitted curve), `contacts` (robot + wall) and
+    `sent` as float64 (the operations of the numpy expressions they replace)."""
+    for r in range(along.shape[0]):
+        along[r] = vel[r, 0] * tangent[r, 0] + vel[r, 1] * tangent[r, 1]
+        has_ring[r] = ring_uid[r, 0] >= 0
+        on_assigned[r] = admitted[r] and target[r] == assigned[r]
+        contacts[r] = np.float64(robot_contacts[r] + wall_contacts[r])
+        sent[r] = np.float64(sent_count[r])

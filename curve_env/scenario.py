@@ -92,8 +92,24 @@ class CurveTask:
         """Observation rows (n, D) float32 from the step's measurements (`obs_mode` applied:
         raw rows, or normalised into [-1, 1] for "normalized"), a new array each call (the
         batched env hands it out without copying)."""
-        obs = observations.build_rows(inp, self.layout, self._low, self._high)
+        return self.shaped(observations.build_rows(inp, self.layout, self._low, self._high))
+
+    def shaped(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Raw observation rows (n, D) as `observe` returns them (`obs_mode` applied)."""
         return self.layout.normalize(obs) if self.cfg.obs_mode == "normalized" else obs
+
+    def builtin_rows(self) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                    NDArray[np.float64]] | None:
+        """(low, high, weights) if `observe` and `reward` are this class's own and the reward
+        weighs built-in terms only: the layout's bounds as float64 (D,) and the built-in
+        weights (`rewards.builtin_only`), what the pipeline's fused call needs to make the
+        rows `observations.build_rows` and `rewards.compute` make (then `shaped`); else None."""
+        cls = type(self)
+        weights = rewards.builtin_only(self.cfg.reward)
+        if cls.observe is not CurveTask.observe or cls.reward is not CurveTask.reward \
+                or weights is None:
+            return None
+        return self._low, self._high, weights
 
     def reward(self, x: rewards.RewardInputs) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Total (n,) and unweighted terms (T, n), in the order of `reward_terms`."""

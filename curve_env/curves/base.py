@@ -117,6 +117,8 @@ class Curve:
         self._rank: NDArray[np.int64] | None = None
         self._track_args: tuple | None = None
         """`track`'s arguments after the points and hints (built at its first call)"""
+        self._points_args: tuple | None = None
+        """`points_args()` (built at its first call)"""
         starts = np.arange(0, m, _BOX)
         self._boxes = np.stack([np.minimum.reduceat(v[:, 0], starts),
                                 np.minimum.reduceat(v[:, 1], starts),
@@ -209,9 +211,16 @@ class Curve:
         u = np.ascontiguousarray(u, dtype=np.float64).reshape(-1)
         ds = np.ascontiguousarray(ds, dtype=np.float64).reshape(-1)
         curv, pts = np.empty(u.shape[0]), np.empty((u.shape[0], ds.shape[0], 2))
-        _curvature_points(u, ds, self.arc, self._seglen, self._vcurv, self._vx, self._vy,
-                          self._sx, self._sy, self.length, curv, pts)
+        curvature_points(u, ds, *self.points_args(), curv, pts)
         return curv, pts
+
+    def points_args(self) -> tuple:
+        """The curve's own arrays `curvature_points` takes after `u` and `ds` (arc, seglen,
+        vcurv, vx, vy, sx, sy, length), gathered once."""
+        if self._points_args is None:
+            self._points_args = (self.arc, self._seglen, self._vcurv, self._vx, self._vy,
+                                 self._sx, self._sy, self.length)
+        return self._points_args
 
     @property
     def profiled(self) -> bool:
@@ -572,7 +581,7 @@ def _closest_one(px, py, s, t, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
 
 
 @numba.njit(cache=True)
-def _curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, curv,
+def curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, curv,
                       pts):  # pragma: no cover
     """`Curve.curvature(u)` and `Curve.point(u + ds)`, operation for operation, into `curv`
     (n,) and `pts` (n, P, 2) (the caller's: a kernel's own arrays cost boxing)."""

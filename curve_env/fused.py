@@ -1,0 +1,79 @@
+"""The phases after the message bus as one compiled call: the pipeline's path for one curve
+with the built-in observation builder and reward terms.
+
+Preview points and curvature, rings, sensing neighbours, observation rows, reward rows and the
+built-in reward terms of every row, through the same compiled kernels the general path calls
+one at a time (`curve_env.curves.base.curvature_points`, `neighbours._grouped_ring`,
+`neighbours._grouped_nearest`, `observations._build`, `rewards.reward_rows`,
+`rewards._builtin`), in one dispatch: each kernel call from Python unboxes its 8-27 arrays
+and the Python around it builds inputs and outputs, several microseconds a phase at 10 robots.
+
+`Scratch` holds the arrays only the call reads back (curvature, preview points, ring rows,
+neighbour rows, ...), made once per row count; what the step hands out is new each step.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from curve_env.curves.base import curvature_points
+from curve_env.neighbours import _grouped_nearest, _grouped_ring
+from curve_env.observations import _build
+from curve_env.rewards import _builtin, reward_rows
+
+
+class Scratch:
+    """The fused call's inner arrays for n rows (P preview points, K neighbours, C curves)."""
+
+    def __init__(self, n: int, n_preview: int, n_neighbours: int, n_curves: int) -> None:
+        self.n = n
+        self.curvature = np.empty(n)  # [1/m]
+        self.preview = np.empty((n, n_preview, 2))  # [m]
+        self.ring_uid = np.empty((n, 2), dtype=np.int64)
+        self.neighbour_rows = np.empty((n, n_neighbours), dtype=np.int64)
+        self.refused = np.empty((n, n_curves), dtype=np.bool_)
+        self.on_assigned = np.empty(n, dtype=np.bool_)
+        self.contacts = np.empty(n)
+        self.sent = np.empty(n)
+        self.field_f = np.zeros(n)  # stays zero for a curve that is not implicit
+        self.field_grad = np.zeros((n, 2))
+
+
+@numba.njit(cache=True)
+def after_bus(uid, position, heading, velocity, angular_velocity, target, assigned, admitted,
+              u, distance, point, tangent, curve_distance, curve_point, desired_speed, spacing,
+              lengths, starts, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, n_neighbours,
+              radius, refused_all, rows, inbox, field_f, field_grad, n_curves, low, high,
+              robot_contacts, wall_contacts, sent_count, weights, max_speed, curvature, preview, ring_uid, ring_gap, neighbour_rows, refused, obs, along,
+              has_ring, on_assigned, contacts, sent, total, terms):  # pragma: no cover
+    """The general path's kernels in its order, into the arrays given: curvature and
+    `preview` points (`ds` (P,) [m] ahead on the curve of `arc` ... `length`), rings
+    (`ring_uid`, `ring_gap`), sensing neighbours (`neighbour_rows`, `n_neighbours` within
+    `radius` [m]), each row's refusals (`refused` = `refused_all[rows]`), observation rows
+    `obs` (n, D), then the reward rows (`along`, `has_ring`, `on_assigned`, `contacts`,
+    `sent`) and the built-in terms (`total`, `terms`)."""
+    curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, curvature, preview)
+    _grouped_ring(target, u, admitted, lengths, uid, starts, ring_uid, ring_gap)
+    _grouped_nearest(position, starts, n_neighbours, radius, neighbour_rows)
+    for r in range(rows.shape[0]):
+        for c in range(refused.shape[1]):
+            refused[r, c] = refused_all[rows[r], c]
+    _build(uid, position, heading, velocity, angular_velocity, target, assigned, distance,
+           point, tangent, curvature, desired_speed, spacing, ring_gap, ring_uid, preview,
+           neighbour_rows, curve_distance, curve_point, refused, inbox, field_f, field_grad,
+           n_curves, low, high, obs)
+    reward_rows(velocity, tangent, ring_uid, admitted, target, assigned, robot_contacts,
+                wall_contacts, sent_count, along, has_ring, on_assigned, contacts, sent)
+    _builtin(weights, on_assigned, distance, spacing, ring_gap, has_ring, along, desired_speed,
+             max_speed, contacts, sent, total, terms)
+
+
+def scratch_for(held: Scratch | None, n: int, n_preview: int, n_neighbours: int,
+                n_curves: int) -> Scratch:
+    """`held` if it is for n rows, else a new `Scratch`."""
+    if held is not None and held.n == n:
+        return held
+    return Scratch(n, n_preview, n_neighbours, n_curves)
+

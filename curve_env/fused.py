@@ -29,37 +29,46 @@ class Scratch:
 
     def __init__(self, n: int, n_preview: int, n_neighbours: int, n_curves: int) -> None:
         self.n = n
-        self.curvature = np.empty(n)  # [1/m]
-        self.preview = np.empty((n, n_preview, 2))  # [m]
-        self.ring_uid = np.empty((n, 2), dtype=np.int64)
-        self.neighbour_rows = np.empty((n, n_neighbours), dtype=np.int64)
-        self.refused = np.empty((n, n_curves), dtype=np.bool_)
-        self.on_assigned = np.empty(n, dtype=np.bool_)
-        self.contacts = np.empty(n)
-        self.sent = np.empty(n)
         self.field_f = np.zeros(n)  # stays zero for a curve that is not implicit
         self.field_grad = np.zeros((n, 2))
+        self.desired: NDArray[np.float64] | None = None
+        """(n,) the desired speed [m/s] where it is the same every step (the caller's)"""
+        self.arrays = (
+            np.empty(n, dtype=np.bool_),  # admitted
+            np.empty(n),  # curvature [1/m]
+            np.empty((n, n_preview, 2)),  # preview points [m]
+            np.empty((n, 2), dtype=np.int64),  # ring uids
+            np.empty((n, n_neighbours), dtype=np.int64),  # neighbour rows
+            np.empty((n, n_curves), dtype=np.bool_),  # refused
+            np.empty(n, dtype=np.bool_),  # on_assigned
+            np.empty(n),  # contacts
+            np.empty(n),  # sent
+        )
+        """`after_bus`'s scratch arguments, in its order"""
 
 
 @numba.njit(cache=True)
-def after_bus(uid, position, heading, velocity, angular_velocity, target, assigned, admitted,
-              u, distance, point, tangent, curve_distance, curve_point, desired_speed, spacing,
-              lengths, starts, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, n_neighbours,
-              radius, refused_all, rows, inbox, field_f, field_grad, n_curves, low, high,
-              robot_contacts, wall_contacts, sent_count, weights, max_speed, curvature, preview, ring_uid, ring_gap, neighbour_rows, refused, obs, along,
-              has_ring, on_assigned, contacts, sent, total, terms):  # pragma: no cover
-    """The general path's kernels in its order, into the arrays given: curvature and
-    `preview` points (`ds` (P,) [m] ahead on the curve of `arc` ... `length`), rings
-    (`ring_uid`, `ring_gap`), sensing neighbours (`neighbour_rows`, `n_neighbours` within
-    `radius` [m]), each row's refusals (`refused` = `refused_all[rows]`), observation rows
-    `obs` (n, D), then the reward rows (`along`, `has_ring`, `on_assigned`, `contacts`,
-    `sent`) and the built-in terms (`total`, `terms`)."""
+def after_bus(uid, position, heading, velocity, angular_velocity, target, assigned, u,
+              distance, point, tangent, curve_distance, curve_point, desired_speed, spacing,
+              refused_all, rows, inbox, field_f, field_grad, robot_contacts, wall_contacts,
+              sent_count, starts, lengths, ds, arc, seglen, vcurv, vx, vy, sx, sy, length,
+              n_neighbours, radius, n_curves, low, high, weights, max_speed, admitted,
+              curvature, preview, ring_uid, neighbour_rows, refused, on_assigned, contacts,
+              sent, obs, along, ring_gap, has_ring, total, terms):  # pragma: no cover
+    """The general path's kernels in its order, into the arrays given: `admitted`
+    (assigned >= 0), curvature and `preview` points (`ds` (P,) [m] ahead on the curve of
+    `arc` ... `length`), rings (`ring_uid`, `ring_gap`), sensing neighbours
+    (`neighbour_rows`, `n_neighbours` within `radius` [m]), each row's refusals (`refused` =
+    `refused_all[rows]`), observation rows `obs` (n, D), then the reward rows (`along`,
+    `has_ring`, `on_assigned`, `contacts`, `sent`) and the built-in terms (`total`,
+    `terms`)."""
+    for r in range(rows.shape[0]):
+        admitted[r] = assigned[r] >= 0
+        for c in range(refused.shape[1]):
+            refused[r, c] = refused_all[rows[r], c]
     curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, curvature, preview)
     _grouped_ring(target, u, admitted, lengths, uid, starts, ring_uid, ring_gap)
     _grouped_nearest(position, starts, n_neighbours, radius, neighbour_rows)
-    for r in range(rows.shape[0]):
-        for c in range(refused.shape[1]):
-            refused[r, c] = refused_all[rows[r], c]
     _build(uid, position, heading, velocity, angular_velocity, target, assigned, distance,
            point, tangent, curvature, desired_speed, spacing, ring_gap, ring_uid, preview,
            neighbour_rows, curve_distance, curve_point, refused, inbox, field_f, field_grad,

@@ -135,8 +135,14 @@ class Pipeline:
         """(low, high, weights) for the fused phases after the bus (`_fused`), None: the task's
         own `observe` and `reward` one phase at a time"""
         self._scratch: fused.Scratch | None = None
-        self._n_neighbours, self._sensing_radius = int(cfg.n_neighbours), float(cfg.sensing_radius)
-        self._layout_curves, self._max_speed = task.layout.n_curves, float(cfg.robot.max_speed)
+        self._one_arena = np.array([0, -1], dtype=np.int64)
+        """`_starts_of`'s last starts (no rows yet: -1)"""
+        if self._builtin is not None:
+            low, high, weights = self._builtin
+            self._fused_static = (
+                self.lengths, self._preview, *self.curves[0].points_args(),
+                int(cfg.n_neighbours), float(cfg.sensing_radius), task.layout.n_curves, low, high, weights, float(cfg.robot.max_speed))
+            """`fused.after_bus`'s arguments that stay (arrays written in place only)"""
 
     # ------------------------------------------------------------------ memory
     def joined(self, rows: NDArray[np.int64]) -> None:
@@ -185,7 +191,7 @@ class Pipeline:
             base = curve_base = None
             shifted = False
             rows = m.slot
-            starts = np.array([0, n], dtype=np.int64)
+            starts = self._one_arena if self._one_arena[1] == n else self._starts_of(n)
         else:
             base = m.arena * S  # (n,) the arena's first global row
             shifted = bool(base.any())
@@ -281,6 +287,13 @@ class Pipeline:
                         sent=comm.sent, robot_contacts=m.robot_contacts,
                         wall_contacts=m.wall_contacts, links=comm.links)
 
+    def _starts_of(self, n: int) -> NDArray[np.int64]:
+        """The group starts (0, n) of one arena's n rows, held (read only) until n changes."""
+        starts = np.array([0, n], dtype=np.int64)
+        starts.flags.writeable = False
+        self._one_arena = starts
+        return starts
+
     def _desired_one_curve(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n,) desired speed [m/s] at arc lengths `u` (n,) [m] on the one curve."""
         curve = self.curves[0]
@@ -298,31 +311,30 @@ class Pipeline:
         """`observe` from the projection onto the target curve on, for one curve and the
         task's built-in observation and reward (`CurveTask.builtin_rows`): the same kernels
         in one `fused.after_bus` call, the same `Observed`."""
-        low, high, weights = self._builtin
         n = rows.size
         sc = self._scratch = fused.scratch_for(self._scratch, n, self._preview.size,
-                                               self._n_neighbours, self.n_curves)
+                                               self.cfg.n_neighbours, self.n_curves)
         pos = np.ascontiguousarray(m.position, dtype=np.float64)
-        desired = self._desired_one_curve(u)
-        spacing = self.spacings[target]
+        if sc.desired is None:
+            desired = self._desired_one_curve(u)
+            if not self.curves[0].profiled:  # v_d in every row, every step: held, read only
+                desired.flags.writeable = False
+                sc.desired = desired
+        else:
+            desired = sc.desired
         if self.fields[0] is None:  # `field_at`'s zeros, held
             field_f, field_grad = sc.field_f, sc.field_grad
         else:
             field_f, field_grad = field_at(self.fields, target, pos)
-        admitted = assigned >= 0
-        obs = np.empty((n, low.shape[0]), dtype=np.float32)
+        obs = np.empty((n, self._builtin[0].shape[0]), dtype=np.float32)
         along, ring_gap, total = np.empty(n), np.empty((n, 2)), np.empty(n)
         has_ring = np.empty(n, dtype=np.bool_)
         terms = np.empty((len(rewards.TERMS), n))
         fused.after_bus(
-            m.slot, pos, m.heading, m.velocity, m.angular_velocity, target, assigned, admitted,
-            u, dist, point, tangent, d_all, pt_all, desired, spacing, self.lengths, starts,
-            self._preview, *self.curves[0].points_args(), self._n_neighbours,
-            self._sensing_radius, self.bus.refused, rows, comm.inbox, field_f, field_grad,
-            self._layout_curves, low, high, m.robot_contacts, m.wall_contacts, comm.sent,
-            weights, self._max_speed, sc.curvature, sc.preview, sc.ring_uid, ring_gap,
-            sc.neighbour_rows, sc.refused, obs, along, has_ring, sc.on_assigned, sc.contacts,
-            sc.sent, total, terms)
+            m.slot, pos, m.heading, m.velocity, m.angular_velocity, target, assigned, u, dist,
+            point, tangent, d_all, pt_all, desired, self.spacings[target], self.bus.refused, rows,
+            comm.inbox, field_f, field_grad, m.robot_contacts, m.wall_contacts, comm.sent, starts,
+            *self._fused_static, *sc.arrays, obs, along, ring_gap, has_ring, total, terms)
         obs = self.task.shaped(obs)
         if self.last_obs is not None:
             self.last_obs[mem] = obs[joined]
@@ -375,8 +387,11 @@ class Pipeline:
 def _run_of(rows: NDArray[np.int64]) -> slice | NDArray[np.int64]:
     """`rows` (ascending, distinct) as a slice where they are one run (every slot of some
     arenas alive): writing through a slice is a block copy, through an index a scatter."""
-    if rows.size and rows[-1] - rows[0] + 1 == rows.size:
-        return slice(int(rows[0]), int(rows[-1]) + 1)
+    n = rows.size
+    if n:
+        first, last = int(rows[0]), int(rows[-1])  # Python ints: cheaper than numpy scalars
+        if last - first + 1 == n:
+            return slice(first, last + 1)
     return rows
 
 

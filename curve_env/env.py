@@ -121,16 +121,19 @@ def info_keys(terms: tuple[str, ...], infos: str) -> tuple[str, ...]:
 
 
 def info_builder(keys: tuple[str, ...]):
-    """A function of len(`keys`) values returning the info dict {keys[i]: value i}.
+    """A function of agent names (n,) and len(`keys`) columns of n values each returning
+    {name: info dict {keys[i]: column i's value}}.
 
-    Its body is one dict display with `keys` as constants, which CPython builds presized in one
-    instruction: about half the time of `dict(zip(keys, values))` for the 16 keys of
-    `infos="full"`, and `map(builder, *columns)` needs no row tuples."""
+    Its body is one dict comprehension over the zipped columns whose inner dict is a dict
+    display with `keys` as constants, which CPython builds presized in one instruction: about
+    half the time of `dict(zip(keys, values))` for the 16 keys of `infos="full"`, with no call
+    and no row tuple per agent."""
     args = ", ".join(f"v{i}" for i in range(len(keys)))
     items = ", ".join(f"{k!r}: v{i}" for i, k in enumerate(keys))
     scope: dict = {}
-    exec(f"def info_row({args}):\n    return {{{items}}}\n", scope)  # noqa: S102 (keys are str)
-    return scope["info_row"]
+    exec(f"def info_dicts(names, {args}):\n"  # noqa: S102 (keys are str)
+         f"    return {{a: {{{items}}} for a, {args} in zip(names, {args})}}\n", scope)
+    return scope["info_dicts"]
 
 
 def check_seed(seed) -> int | None:
@@ -216,7 +219,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         """the reward terms this env weighs and reports (`reward_<term>` infos), in order"""
         self.info_keys = info_keys(self.reward_terms, cfg.infos)
         """every agent's info keys (the same each step)"""
-        self._info_row = info_builder(self.info_keys)
+        self._info_dicts = info_builder(self.info_keys)
         self._plan = SchedulePlan.for_config(cfg)
         """the schedule as control steps and slots (`curve_env.schedule`)"""
         self.agents: list[str] = []
@@ -455,6 +458,22 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         action); ValueError naming the first stray, missing, malformed or non-finite one."""
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        try:  # fast path: every action present, numeric and of the right shape
+            out = np.array([actions[name] for name in acting], dtype=np.float64)
+        except (KeyError, TypeError, ValueError):
+            out = None  # `_checked_actions` names the first offending agent
+        # as many actions as actors, each of them named: no other name (no stray) to check
+        if len(actions) != len(acting) or out is None:
+            self._check_stray(actions)
+        if out is not None and out.shape == (len(acting), ACTION_DIM):
+            dec = self.codec.decode_finite(out)  # None: a NaN or inf, named below
+            if dec is not None:
+                return dec
+        return self.codec.decode(self._checked_actions(actions, acting))
+
+    def _check_stray(self, actions: dict) -> None:
+        """ValueError naming the first agent of `actions` (in the dict's order) that is not
+        alive (with `dead_actions="raise"`) or unknown."""
         stray = actions.keys() - set(self.agents)  # a set operation, no per-agent loop
         if stray:
             bad = stray if self.cfg.dead_actions == "raise" else stray - self._slot_of.keys()
@@ -462,15 +481,6 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                 name = next(a for a in actions if a in bad)  # the first one, in the dict's order
                 kind = "unknown" if name not in self._slot_of else "not alive"
                 raise ValueError(f"action for {kind} agent {name!r}")
-        try:  # fast path: every action present, numeric and of the right shape
-            out = np.array([actions[name] for name in acting], dtype=np.float64)
-        except (KeyError, TypeError, ValueError):
-            out = None  # `_checked_actions` names the first offending agent
-        if out is not None and out.shape == (len(acting), ACTION_DIM):
-            dec = self.codec.decode_finite(out)  # None: a NaN or inf, named below
-            if dec is not None:
-                return dec
-        return self.codec.decode(self._checked_actions(actions, acting))
 
     @staticmethod
     def _checked_actions(actions: dict, acting: list[str]) -> NDArray[np.float64]:
@@ -580,25 +590,25 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
 
     def _agent_dicts(self, keep: NDArray[np.int64] | slice, slots: NDArray[np.int64],
                      out: Observed):
-        """The observation, reward and info dicts of rows `keep` of a step's rows (robots in
-        `slots`, the pipeline's results `out`)."""
+        """The observation, reward and info dicts of rows `keep` (indices, or slice(None):
+        every row) of a step's rows (robots in `slots`, the pipeline's results `out`)."""
         if isinstance(keep, slice) and len(self.agents) == slots.size:
             names = self.agents  # the alive robots are the agents (they are in slot order)
         else:
             names = list(map(self.possible_agents.__getitem__, slots[keep].tolist()))
-        obs_d = dict(zip(names, out.obs[keep]))
-        rew_d = dict(zip(names, out.reward[keep].tolist()))
+        every = isinstance(keep, slice)  # every row: the arrays themselves, no views
+        obs_d = dict(zip(names, out.obs if every else out.obs[keep]))
+        rew_d = dict(zip(names, (out.reward if every else out.reward[keep]).tolist()))
         mode = self.cfg.infos
         if mode == "none":
             return obs_d, rew_d, {a: {} for a in names}
-        cols = out.terms[:, keep].tolist()
+        cols = (out.terms if every else out.terms[:, keep]).tolist()
         if mode == "full":
-            cols += [out.u[keep].tolist(), out.distance[keep].tolist(),
-                     out.along_speed[keep].tolist(), out.target[keep].tolist(),
-                     out.assigned[keep].tolist(), out.robot_contacts[keep].tolist(),
-                     out.wall_contacts[keep].tolist(), out.sent[keep].tolist()]
-        cols.append(repeat(False))  # left: only a departure row has it True
-        return obs_d, rew_d, dict(zip(names, map(self._info_row, *cols)))
+            tracked = (out.u, out.distance, out.along_speed, out.target, out.assigned,
+                       out.robot_contacts, out.wall_contacts, out.sent)
+            cols += [a.tolist() for a in tracked] if every else [a[keep].tolist()
+                                                                 for a in tracked]
+        return obs_d, rew_d, self._info_dicts(names, *cols, repeat(False))  # left: False
 
     def _departure_info(self, slot: int, prev: StepRecord) -> dict:
         """The info of a robot taken out by `remove_robots` in the step it did not act in."""

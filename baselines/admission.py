@@ -71,6 +71,12 @@ Ring robot i, on RING [k, X, 0, 1] from a ring neighbour (a leg out)
     leg and sends it back, RING [k, 1, 1, i == X].
 Ring robot i, on RING [k, c, 1, f] (a leg back)
     passes RING [k, c + 1, 1, f] to the robot it got the leg's token from.
+Two gaps out of reach (for gap closing, `Preset.chase_speed`; it changes no rule above)
+    a leg that ends with f = 0 proves the ring has a second gap out of reach besides its
+    origin's, and a robot with neither ring neighbour in reach is between two: that robot, and
+    with f = 0 the leg's end and every robot its token passes on the way back, note the time
+    (`chase_at`); for CHASE_WINDOW after it the motion law closes its gaps
+    (`baselines.controller.gap_closing`).
 Copies
     every ring message and every reply goes `Preset.repeats` = r times on consecutive steps
     (a refusal max(2, r) times): a hop or an answer is lost only if every copy is, and the bus
@@ -235,6 +241,7 @@ class RobotProtocol:
     now: float = 0.0  # the time of the current step [s]
     was_admitted: bool = False  # admitted at the last step
     chain_at: float = -1e9  # safe: when this robot last saw that its ring is not a loop [s]
+    chase_at: float = -1e9  # safe: when it last learned its ring has two gaps out of reach [s]
 
     def __post_init__(self) -> None:
         # h None: a radio without delay (`ReferencePolicy` resolves it for its env's radio)
@@ -530,6 +537,7 @@ class RobotProtocol:
             to, find = (ahead, behind) if reach_a else (behind, ahead)
             self._send_count(Message(MsgType.RING, to=to, uid_k=k, uid_j=find, b1=True))
         else:  # both gaps out of reach: no loop, no leg, no count
+            self.chase_at = now  # (and so two gaps out of reach)
             self._answer(v, k, -1)
 
     def _safe_ring(self, v: View, now: float, sender: int, k: int, hops: int) -> None:
@@ -569,6 +577,8 @@ class RobotProtocol:
             self._send_count(Message(MsgType.RING, to=sender, uid_k=k, uid_j=1, b0=True,
                                      b1=me == find))
             self.leg_from = -1
+            if me != find:  # a second gap out of reach, beside this robot
+                self.chase_at = now
 
     def _leg_back(self, v: View, k: int, c: int, found: bool) -> None:
         """A one-leg token on its way back, RING [k, c, 1, found] (c robots from here to the
@@ -577,11 +587,15 @@ class RobotProtocol:
         if not v.admitted:
             return
         if self.origin_at is not None and k == self.lock_k:  # j
+            if not found:  # the leg ended at a second gap out of reach
+                self.chase_at = self.now
             n = c + 1
             self._answer(v, k, n if found or n >= self._capacity(v) else -1)
             return
         if self.lock_k != k or self.leg_from < 0:
             return
+        if not found:
+            self.chase_at = self.now
         self._send_count(Message(MsgType.RING, to=self.leg_from, uid_k=k, uid_j=c + 1, b0=True,
                                  b1=found))
         self.leg_from = -1

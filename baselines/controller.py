@@ -23,7 +23,10 @@ Control law (paper, eq. 2 with eqs. 7-10 and, for parametric curves, eqs. 22-26)
   backward, from the ring gaps to the admitted neighbours on the curve.
 * gap closing (beyond the paper; an option, `Preset.chase_speed` > 0): b times an
   along-curve velocity that merges a ring's chains, so that a ring of fewer than N robots keeps
-  at most one gap out of the radio's reach, the ring a protocol can count (`gap_closing`).
+  at most one gap out of the radio's reach, the ring a protocol can count (`gap_closing`). Only
+  robots that learned, within CHASE_WINDOW, that their ring has two gaps out of reach use it
+  (a leg of the safe protocol ended at a second gap: `RobotProtocol.chase_at`); every other
+  robot runs the paper's law.
 
 Dynamics: the paper's point mass uses x'' = F - b x' (`acceleration`). A velocity-commanded
 robot (the e-puck's wheels are speed-servoed) uses the overdamped limit of the same law,
@@ -40,6 +43,7 @@ scaled so no wheel exceeds its limit (keeping v : omega) and normalised by v_max
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -126,7 +130,19 @@ CHASE_FOLLOW = 1.5
 """gap closing: a follower's top speed, as a multiple of `Preset.chase_speed` (above every
 chain head's, so a chain keeps up with its head)"""
 CHASE_WINDOW = 40.0
-"""gap closing: how long a chain head keeps the level hashed from its uid [s]"""
+"""gap closing: how long a robot closes gaps after it learned that its ring has two gaps out of
+reach [s]"""
+
+
+@numba.njit(cache=True)
+def chase_level(comm_radius: float, gap_ahead: float) -> float:
+    """A chain head's share of `Preset.chase_speed`: comm_radius / gap_ahead (gap [m] to its
+    robot ahead, out of the radio's reach comm_radius [m]), at most 1. Of two heads, the one
+    with the shorter gap out of reach runs faster, so that gap closes first (equal shares
+    would leave both gaps as they are)."""
+    if gap_ahead <= comm_radius:
+        return 1.0
+    return comm_radius / gap_ahead
 
 
 def gap_closing(chase_speed: float, level: NDArray, u_d: NDArray, gap_ahead: NDArray,
@@ -137,12 +153,13 @@ def gap_closing(chase_speed: float, level: NDArray, u_d: NDArray, gap_ahead: NDA
     robot ahead is, as the safe protocol's rule says: arc gap or sensed distance <= the radio's
     range): a ring with two or more robots out of reach of their robot ahead cannot be counted
     by any safe rule (docs/admission.md). A chain's head (its robot ahead out of reach) chases
-    the chain ahead at `chase_speed` * level (level (n,) in [0.5, 1], hashed from the head's
-    uid and the time, so two heads differ in speed and the gap between their chains closes); a
+    the chain ahead at `chase_speed` * level (level (n,) in (0, 1], `chase_level`: the shorter
+    its gap, the faster, so two heads differ in speed and the shorter gap closes); a
     robot in reach of its robot ahead at an arc gap [m] above CHASE_MARGIN u_d follows at
     min(CHASE_GAIN (gap - CHASE_MARGIN u_d), CHASE_FOLLOW chase_speed). Rows without a robot
-    ahead (`has_ahead` False) or not `active` get 0. At N robots every gap is u_d and nothing
-    changes: the paper's law."""
+    ahead (`has_ahead` False) or not `active` get 0 (the policy makes active only robots
+    that learned within CHASE_WINDOW that their ring has two gaps out of reach). At N robots
+    every gap is u_d and nothing changes: the paper's law."""
     slack = gap_ahead - CHASE_MARGIN * u_d
     follow = np.minimum(CHASE_GAIN * slack, CHASE_FOLLOW * chase_speed)
     speed = np.where(~np.asarray(in_reach), chase_speed * level,

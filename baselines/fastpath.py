@@ -31,9 +31,17 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.admission import (BACKOFF_FACTORS, BUSY_GIVE_UP, CHAIN_MEMORY, ENTRY_OFFSET,
-                                 HASH_MASK, HASH_MULTIPLIER, HASH_SHIFT, HASH_UID_STRIDE)
-from baselines.controller import CHASE_FOLLOW, CHASE_GAIN, CHASE_MARGIN, CHASE_WINDOW
+from baselines.admission import (
+    BACKOFF_FACTORS,
+    BUSY_GIVE_UP,
+    CHAIN_MEMORY,
+    ENTRY_OFFSET,
+    HASH_MASK,
+    HASH_MULTIPLIER,
+    HASH_SHIFT,
+    HASH_UID_STRIDE,
+)
+from baselines.controller import CHASE_FOLLOW, CHASE_GAIN, CHASE_MARGIN, CHASE_WINDOW, chase_level
 
 TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = range(6)
 """motion mode codes (`baselines.admission.TRACK` ...)"""
@@ -44,7 +52,7 @@ TRACK, APPROACH, HOLD, CLEAR, STOP, SLIDE = range(6)
  ORIGIN, BUSY_N, WAS_ADMITTED, LEG_FROM) = range(14)
 # columns of ProtocolState.times [s]
 (WAITING_SINCE, RETRY_AT, LAST_CLAIM, LAST_REPLY, LOCK_AT, ORIGIN_AT, BUSY_UNTIL,
- LOCK_LEN, CHAIN_AT) = range(9)
+ LOCK_LEN, CHAIN_AT, CHASE_AT) = range(10)
 REFUSED, GAVE_UP = 1, 2
 """ProtocolState.refused codes: refused by the curve; given up on (`RobotProtocol.gave_up`)"""
 PROTOCOL_CODES = ("paper", "short", "safe")
@@ -61,8 +69,9 @@ class ProtocolState:
     passed entries (safe: queued requesters), off_curve entries, reservations; safe: locked
     for, started that pass, busy answers; admitted at the last step; safe: the robot a one-leg
     token came from (-1 none).
-    times (U, 9) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
-    no request before (safe), how long the lock holds (safe), saw its ring is not a loop (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
+    times (U, 10) [s]: waiting since, retry at, last claim, last reply, locked at, pass started,
+    no request before (safe), how long the lock holds (safe), saw its ring is not a loop (safe),
+    learned its ring has two gaps out of reach (safe). refused (U, C): curve c refused the robot (REFUSED) or, protocol
     safe, the robot gave it up after BUSY_GIVE_UP busy answers (GAVE_UP), else 0. outbox (U, Q, 6): queued
     messages (type, to, uid_k, uid_j, b0, b1), first out first. passed (U, P, 2) with times
     passed_t (U, P) [s]: (uid_k, uid_j) passed on with m = 0; protocol safe: (uid_k, 0) of the
@@ -74,7 +83,7 @@ class ProtocolState:
 
     def __init__(self, size: int, n_curves: int, capacity: int = 8) -> None:
         self.ints = np.zeros((size, 14), dtype=np.int64)
-        self.times = np.zeros((size, 9))
+        self.times = np.zeros((size, 10))
         self.refused = np.zeros((size, max(n_curves, 1)), dtype=np.int8)
         self.outbox = np.zeros((size, capacity, 6), dtype=np.int64)
         self.passed = np.zeros((size, capacity, 2), dtype=np.int64)
@@ -400,6 +409,7 @@ def safe_request(o, o_nb, n_nb, ints, times, outbox, passed, passed_t, u, k, adm
         else:
             _send_count(outbox, ints, u, rep, MSG_RING, behind, k, ahead, 0, 1)
     else:  # both gaps out of reach: no loop, no leg, no count
+        times[u, CHASE_AT] = now  # (and so two gaps out of reach)
         _answer(outbox, ints, times, passed, u, k, u, -1, n_cap, now, hop, rep)
 
 
@@ -413,12 +423,16 @@ def safe_leg_back(ints, times, outbox, passed, u, k, c, found, admitted, n_cap, 
     if not admitted:
         return
     if ints[u, ORIGIN] != 0 and k == ints[u, LOCK_K]:
+        if not found:  # the leg ended at a second gap out of reach
+            times[u, CHASE_AT] = now
         n = c + 1
         _answer(outbox, ints, times, passed, u, k, u, n if (found or n >= n_cap) else -1, n_cap,
                 now, hop, rep)
         return
     if ints[u, LOCK_K] != k or ints[u, LEG_FROM] < 0:
         return
+    if not found:
+        times[u, CHASE_AT] = now
     _send_count(outbox, ints, u, rep, MSG_RING, ints[u, LEG_FROM], k, c + 1, 1, 1 if found else 0)
     ints[u, LEG_FROM] = -1
 
@@ -449,6 +463,8 @@ def safe_leg_out(o, o_nb, n_nb, ints, times, outbox, passed, u, sender, k, find,
     else:
         _send_count(outbox, ints, u, rep, MSG_RING, sender, k, 1, 1, 1 if u == find else 0)
         ints[u, LEG_FROM] = -1
+        if u != find:  # a second gap out of reach, beside u
+            times[u, CHASE_AT] = now
 
 
 @numba.njit(cache=True)
@@ -773,6 +789,7 @@ def _fresh(ints, times, refused, u):
     times[u, LOCK_LEN] = 0.0
     times[u, BUSY_UNTIL] = -1e9
     times[u, CHAIN_AT] = -1e9
+    times[u, CHASE_AT] = -1e9
     refused[u, :] = 0
 
 
@@ -918,9 +935,10 @@ def _outward_normal(cpx, cpy, dist, tx, ty):  # pragma: no cover
 
 @numba.njit(cache=True)
 def motion_actions(obs, uids, now, mode, target, msg, off, icfg, fcfg, bins, curve_info,
-                   preview_arc):
+                   preview_arc, times):
     """(n, 9) float32 actions: `ReferencePolicy.motion` and `_encode` for each row (robots
-    `uids` (n,), time `now` [s]).
+    `uids` (n,), time `now` [s]; `times` the robots' `ProtocolState.times`: gap closing acts
+    for CHASE_WINDOW after CHASE_AT).
 
     msg (n, 6) int64: message type, to, uid_k, uid_j, b0, b1. icfg, fcfg, bins: `config` (law 0
     parametric / 1 implicit; dynamics 0 velocity / 1 acceleration; unit 0 points / 1 m /
@@ -934,7 +952,6 @@ def motion_actions(obs, uids, now, mode, target, msg, off, icfg, fcfg, bins, cur
     K, K_u, K_r, b, omega = fcfg[F_K], fcfg[F_K_U], fcfg[F_K_R], fcfg[F_B], fcfg[F_OMEGA]
     d_s, yield_distance, standoff = fcfg[F_D_S], fcfg[F_YIELD], fcfg[F_STANDOFF]
     slide_speed, chase_speed, comm_radius = fcfg[F_SLIDE_SPEED], fcfg[F_CHASE], fcfg[F_COMM_RADIUS]
-    window = int(math.floor(now / CHASE_WINDOW))
     clear_distance, lookahead = fcfg[F_CLEAR_DISTANCE], fcfg[F_LOOKAHEAD]
     nominal_speed, top_speed, dt = fcfg[F_NOMINAL_SPEED], fcfg[F_TOP_SPEED], fcfg[F_DT]
     max_speed, max_omega = fcfg[F_MAX_SPEED], fcfg[F_MAX_OMEGA]
@@ -1038,12 +1055,12 @@ def motion_actions(obs, uids, now, mode, target, msg, off, icfg, fcfg, bins, cur
         if chase_speed > 0.0:  # controller.gap_closing
             speed = 0.0
             ahead = np.int64(np.rint(np.float64(o[o_ring])))
-            if admitted and m == TRACK and ahead >= 0 and ahead != uids[r]:
+            if (admitted and m == TRACK and ahead >= 0 and ahead != uids[r]
+                    and now - times[uids[r], CHASE_AT] < CHASE_WINDOW):
                 slack = gap_a - CHASE_MARGIN * u_d
                 if not _reachable(o, o_nb, n_nb, uids[r], ahead, comm_radius, ahead, gap_a,
                                   gap_b):
-                    level = (BACKOFF_FACTORS[_backoff_slot(uids[r], window)]
-                             / BACKOFF_FACTORS[len(BACKOFF_FACTORS) - 1])
+                    level = chase_level(comm_radius, gap_a)
                     speed = chase_speed * level
                 elif slack > 0.0:
                     speed = min(CHASE_GAIN * slack, CHASE_FOLLOW * chase_speed)
@@ -1141,4 +1158,4 @@ def policy_step(obs, uids, now, start, off, icfg, fcfg, bins, curve_info, previe
     if row != -1:
         return row, np.empty((0, 9), dtype=np.float32)
     return row, motion_actions(obs, uids, now, mode, target, msg, off, icfg, fcfg, bins,
-                               curve_info, preview_arc)
+                               curve_info, preview_arc, times)

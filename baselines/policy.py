@@ -23,7 +23,6 @@ Both give the same actions (`tests/test_reference_fastpath.py`).
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -31,9 +30,7 @@ from numpy.typing import NDArray
 
 from baselines import controller as law
 from baselines import fastpath
-from baselines.admission import (
-    APPROACH, BACKOFF_FACTORS, CLEAR, HOLD, SLIDE, TRACK, RobotProtocol, View, backoff_slot,
-    in_reach)
+from baselines.admission import APPROACH, CLEAR, HOLD, SLIDE, TRACK, RobotProtocol, View, in_reach
 from baselines.arenas import ArenaStates, arenas_step
 from baselines.presets import BUS_RULES, Preset, get, hop_timeout
 
@@ -248,7 +245,9 @@ class ReferencePolicy:
         decisions = [self._protocol(v.uid).step(v, now) for v in self._views(obs, uids)]
         modes = np.array([d.mode for d in decisions])
         targets = np.array([d.target for d in decisions], dtype=np.int64)
-        motion = self.motion(obs, modes, targets, uids, now)
+        chasing = np.array([now - self._protocols[u].chase_at < law.CHASE_WINDOW
+                            for u in uids.tolist()], dtype=bool)
+        motion = self.motion(obs, modes, targets, uids, now, chasing)
         return self._encode(motion, decisions)
 
     def _encode(self, motion: NDArray, decisions: list) -> NDArray[np.float32]:
@@ -260,10 +259,13 @@ class ReferencePolicy:
             [m.b0 for m in msgs], [m.b1 for m in msgs])
 
     def motion(self, obs: NDArray, modes: NDArray, targets: NDArray,
-               uids: NDArray | None = None, now: float = 0.0) -> NDArray:
+               uids: NDArray | None = None, now: float = 0.0,
+               chasing: NDArray | None = None) -> NDArray:
         """Normalised motion commands (n, 2) for each row's mode (admission.TRACK, ...) of the
         robots `uids` (n,) (by default each observation's own) at time `now` [s] (gap closing
-        reads both)."""
+        reads both, for the rows `chasing` (n,) marks: robots that learned within
+        CHASE_WINDOW that their ring has two gaps out of reach, `RobotProtocol.chase_at`; None:
+        none)."""
         p, L = self.preset, self.layout
         n = obs.shape[0]
         vel = obs[:, L["velocity"]]
@@ -294,18 +296,17 @@ class ReferencePolicy:
         yields = (~admitted)[:, None] & (nbs[..., 7] > 0.5)
         f_r = law.repulsion(p.K_r, p.d_s + p.yield_distance * yields, nbs)
         f_q = law.spacing_force(p.K_u, u_d, ring_gap, tan, admitted & (modes == TRACK))
-        if p.chase_speed > 0.0:
+        if p.chase_speed > 0.0 and chasing is not None and chasing.any():
             if uids is None:
                 uids = np.rint(obs[:, L["status"]][:, 1]).astype(np.int64)
-            window = int(math.floor(now / law.CHASE_WINDOW))
-            level = np.array([BACKOFF_FACTORS[backoff_slot(u, window)] / BACKOFF_FACTORS[-1]
-                              for u in np.asarray(uids).tolist()], dtype=np.float64)
+            level = np.array([law.chase_level(self.comm_radius, g)
+                              for g in ring_gap[:, 0].tolist()], dtype=np.float64)
             ahead = np.rint(obs[:, L["ring_uid"]][:, 0]).astype(np.int64)
             reach = np.array([in_reach(g, a, nb, self.comm_radius) for g, a, nb
                               in zip(ring_gap[:, 0].tolist(), ahead.tolist(), nbs)], dtype=bool)
             speed = law.gap_closing(p.chase_speed, level, u_d, ring_gap[:, 0],
                                     (ahead >= 0) & (ahead != uids), reach,
-                                    admitted & (modes == TRACK))
+                                    admitted & (modes == TRACK) & chasing)
             f_q = f_q + p.b * (speed[:, None] * tan)
         hold = law.standoff_attraction(p.K, dist, cp, tan, p.standoff)
         # before the env switches the observed curve: the curve slot's bearing and distance

@@ -78,7 +78,8 @@ class Preset:
     chase_speed: float = 0.0
     """gap closing (beyond the paper, `baselines.controller.gap_closing`, an option: README,
     "Admission you can trust", has what it changes): a chain head's top extra speed along the
-    curve [m/s], e.g. 0.04; 0 (the default) is the paper's law"""
+    curve [m/s], e.g. 0.04, used only by robots that learned within CHASE_WINDOW that their
+    ring has two gaps out of reach (protocol 'safe'); 0 (the default) is the paper's law"""
     hop_timeout: float | None = None
     """protocol 'safe': h, the longest one ring hop or reply may take [s]; a loop of a ring of
     N takes N hops, a robot that passed it stays locked (N + 2) h. None: the env's radio bound,

@@ -1,5 +1,6 @@
-"""Gap closing (`Preset.chase_speed`, beyond the paper, off by default): the law, its two
-implementations, and what it does to a ring left with two gaps out of the radio's reach."""
+"""Gap closing (`Preset.chase_speed`, beyond the paper, off by default): the law, what starts
+it (a leg that ends at a second gap out of reach), its two implementations, and what it does to
+a ring left with two gaps out of the radio's reach."""
 
 from __future__ import annotations
 
@@ -9,9 +10,12 @@ import torch
 
 from baselines import ReferencePolicy
 from baselines import controller as law
+from baselines.admission import TRACK
 from baselines.presets import Preset, get
 from benchmarks.admission import SCHEDULE, TWO_CURVES
 from curve_env.env import CurveTrackingEnv
+from curve_env.spaces import MsgType
+from tests.test_baselines import msg, proto, view
 
 torch.set_num_threads(1)
 CHASE = 0.04  # [m/s]
@@ -34,6 +38,71 @@ def test_gap_closing_chases_out_of_reach_follows_in_reach_and_leaves_full_rings_
     far = law.gap_closing(CHASE, np.ones(1), np.full(1, 0.3), np.array([0.9]), np.ones(1, bool),
                           np.ones(1, bool), np.ones(1, bool))
     assert far[0] == law.CHASE_FOLLOW * CHASE > CHASE
+
+
+def test_only_a_leg_that_ends_at_a_second_gap_starts_gap_closing():
+    """`RobotProtocol.chase_at`: a leg that ends elsewhere than at the robot it looked for (a
+    second gap out of reach) marks its end robot, each robot on its way back and j; a leg that
+    finds its robot marks nobody (its ring is one chain, which a leg counts), nor does passing a
+    leg's token on its way out; a robot with neither ring neighbour in reach marks itself."""
+    wide = 0.8
+    j, i, end = proto(), proto(), proto()
+    for p in (j, i, end):
+        p.capacities = (5, 5)
+    j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
+           0.0)
+    i.step(view(uid=2, ring=(5, 4), inbox=[(MsgType.RING, 5, 9, 1, 0, 1)]), 0.05)
+    assert (j.chase_at, i.chase_at) == (-1e9, -1e9)  # out: nothing proved yet
+    d = end.step(view(uid=4, ring=(2, 7), gaps=(0.25, wide),
+                      inbox=[(MsgType.RING, 2, 9, 1, 0, 1)]), 0.1)
+    assert msg(d) == (MsgType.RING, 2, 9, 1, True, False) and end.chase_at == 0.1
+    d = i.step(view(uid=2, ring=(5, 4), inbox=[(MsgType.RING, 4, 9, 1, 1, 0)]), 0.15)
+    assert msg(d) == (MsgType.RING, 5, 9, 2, True, False) and i.chase_at == 0.15
+    d = j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25), inbox=[(MsgType.RING, 2, 9, 2, 1, 0)]),
+               0.2)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True) and j.chase_at == 0.2  # busy
+    # the same chain, but the leg ends at the robot it looks for: nobody marked
+    j, i, x = proto(), proto(), proto()
+    for p in (j, i, x):
+        p.capacities = (5, 5)
+    j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
+           0.0)
+    i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 5, 9, 1, 0, 1)]), 0.05)
+    x.step(view(uid=1, ring=(2, 5), gaps=(0.25, wide), inbox=[(MsgType.RING, 2, 9, 1, 0, 1)]), 0.1)
+    i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 1, 9, 1, 1, 1)]), 0.15)
+    d = j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25), inbox=[(MsgType.RING, 2, 9, 2, 1, 1)]),
+               0.2)
+    assert msg(d) == (MsgType.REPLY, 9, 9, 5, True, True)
+    assert (j.chase_at, i.chase_at, x.chase_at) == (-1e9, -1e9, -1e9)
+    lone = proto()
+    lone.capacities = (5, 5)
+    d = lone.step(view(uid=3, ring=(1, 2), gaps=(wide, wide),
+                       inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.3)
+    assert msg(d)[:2] == (MsgType.REPLY, 9) and lone.chase_at == 0.3
+
+
+def test_gap_closing_moves_only_robots_that_learned_of_two_gaps():
+    """`ReferencePolicy.motion`: with chase_speed > 0 a chain head out of reach of its robot
+    ahead gets the paper's law unless its row is `chasing`; then it runs faster along the
+    curve."""
+    env = CurveTrackingEnv(curves="circle", n_robots=1, protocol="safe")
+    chase = ReferencePolicy(env, get("epuck", protocol="safe", chase_speed=CHASE), fast=False)
+    paper = ReferencePolicy(env, get("epuck", protocol="safe", chase_speed=0.0), fast=False)
+    L = chase.layout
+    obs = np.zeros((2, L.size))
+    obs[:, L["curve_tangent"]] = [1.0, 0.0]
+    obs[:, L["spacing"]] = 0.3
+    obs[:, L["ring_gap"]] = [0.9, 0.3]  # the robot ahead out of the radio's reach
+    obs[:, L["ring_uid"]] = [1.0, 2.0]
+    obs[:, L["status"]] = [1.0, 0.0, 0.0, 0.0]  # admitted to curve 0
+    modes, targets = np.array([TRACK, TRACK]), np.zeros(2, dtype=np.int64)
+    base = paper.motion(obs, modes, targets, now=1.0)
+    np.testing.assert_array_equal(chase.motion(obs, modes, targets, now=1.0), base)
+    np.testing.assert_array_equal(
+        chase.motion(obs, modes, targets, now=1.0, chasing=np.zeros(2, bool)), base)
+    cmd = chase.motion(obs, modes, targets, now=1.0, chasing=np.array([True, False]))
+    np.testing.assert_array_equal(cmd[1], base[1])
+    assert cmd[0, 0] > base[0, 0]  # faster forward: it chases
 
 
 @pytest.mark.parametrize("bad", [-0.01, float("nan"), float("inf"), True])

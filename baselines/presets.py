@@ -78,8 +78,9 @@ class Preset:
     chase_speed: float = 0.0
     """gap closing (beyond the paper, `baselines.controller.gap_closing`, an option: README,
     "Admission you can trust", has what it changes): a chain head's top extra speed along the
-    curve [m/s], e.g. 0.04, used only by robots that learned within CHASE_WINDOW that their
-    ring has two gaps out of reach (protocol 'safe'); 0 (the default) is the paper's law"""
+    curve [m/s], used only by robots that learned within CHASE_WINDOW that their ring has two
+    gaps out of reach (protocol 'safe' only: no other protocol's rule can teach it); 0 is the
+    paper's law (the paper preset's); the e-puck preset takes 0.04"""
     hop_timeout: float | None = None
     """protocol 'safe': h, the longest one ring hop or reply may take [s]; a loop of a ring of
     N takes N hops, a robot that passed it stays locked (N + 2) h. None: the env's radio bound,
@@ -157,6 +158,7 @@ stiffness is 2 K |grad f|^2, which depends on how f is scaled (the benchmark pri
 EPUCK = Preset(
     name="epuck", law="parametric", dynamics="velocity", K=90.0, K_u=90.0, K_r=300.0, b=15.0,
     omega=1.0, omega_unit="speed", d_s=0.11, lookahead=0.015, implicit_field="signed_distance",
+    chase_speed=0.04,
 )
 """Tuned for velocity-commanded e-pucks (0.129 m/s): approach rate K / b = 6 /s, so the
 look-ahead is ds = desired * b / K (13 mm at 0.08 m/s; the chord cuts a 82 mm bend by 1 mm);
@@ -164,7 +166,8 @@ spacing rate K_u / b = 6 /s (a full ring of 19 evens out to 0.97 u_d within 30 s
 rate K_r / b = 20 /s inside d_s = 0.11 m. The implicit law runs on the signed distance: with
 the curve's own f the approach rate 2 K |grad f|^2 / b reaches 950 /s on `implicit_loop`
 (|grad f| up to 8.9), far beyond the 2 / dt = 40 /s a 20 Hz velocity loop holds (measured:
-speed error 80 %, against 0.04 % with the signed distance)."""
+speed error 80 %, against 0.04 % with the signed distance). Gap closing at 0.04 m/s (a third of
+the top speed; `chase_speed`), for a ring the safe protocol proved it cannot count."""
 
 PRESETS = {"paper": PAPER, "epuck": EPUCK}
 

@@ -84,17 +84,19 @@ class Tally:
 
 def episode(seed: int, protocol: str, tally: Tally, *, loss: float = 0.0, delay: int = 0,
             referee: bool = False, seconds: float = SECONDS,
-            comm_radius: float | None = None, chase_speed: float = 0.0) -> None:
+            comm_radius: float | None = None, chase_speed: float | None = None) -> None:
     """Run one seeded episode of the scenario and add its figures to `tally` (`comm_radius`
     [m]: the radio's and the sensors' range, the env's default unless given; `chase_speed`
-    [m/s]: the reference's gap closing, `Preset.chase_speed`, 0 the paper's law)."""
+    [m/s]: the reference's gap closing, `Preset.chase_speed`, 0 the paper's law, None the
+    e-puck preset's)."""
     radio = {} if comm_radius is None else {"comm_radius": comm_radius,
                                             "sensing_radius": comm_radius}
     env = CurveTrackingEnv(curves=TWO_CURVES, n_robots=12, schedule=SCHEDULE,
                            max_cycles=round(seconds / 0.05), protocol=env_protocol(protocol),
                            referee=referee, message_loss=loss, message_delay=delay, **radio)
     # h: the env's radio bound, delay + repeats steps
-    preset = get("epuck", protocol=protocol, chase_speed=chase_speed)
+    preset = get("epuck", protocol=protocol,
+                 **({} if chase_speed is None else {"chase_speed": chase_speed}))
     policy = ReferencePolicy(env, preset)
     obs, _ = env.reset(seed=seed)
     policy.reset()
@@ -193,7 +195,8 @@ RADIO_ROWS = ((0.0, 0), (0.1, 0), (0.3, 0), (0.0, 1), (0.0, 3), (0.0, 5), (0.1, 
 
 
 def radio(episodes: int, comm_radius: float | None = None, seconds: float = SECONDS,
-          seed0: int = 1000, rows_of: tuple = RADIO_ROWS, chase_speed: float = 0.0) -> list[tuple]:
+          seed0: int = 1000, rows_of: tuple = RADIO_ROWS,
+          chase_speed: float | None = None) -> list[tuple]:
     rows = []
     for loss, delay in rows_of:
         t = Tally()
@@ -277,9 +280,9 @@ def main() -> None:
     parser.add_argument("--radio-rows", type=str, default=None,
                         help="the radio table's rows as loss:delay,... (default: all of "
                              "RADIO_ROWS), e.g. 0.3:0,0:3")
-    parser.add_argument("--chase-speed", type=float, default=0.0,
-                        help="the radio table's gap closing, `Preset.chase_speed` [m/s] (default "
-                             "0: the paper's law)")
+    parser.add_argument("--chase-speed", type=float, default=None,
+                        help="the radio table's gap closing, `Preset.chase_speed` [m/s] (default: "
+                             "the e-puck preset's, 0.04; 0: the paper's law)")
     parser.add_argument("--trace-undecided", action="store_true",
                         help="print the admission attempts of each undecided robot of the radio "
                              "table")
@@ -311,7 +314,8 @@ def main() -> None:
         rng = "the env's 0.5 m" if args.radio_range is None else f"{args.radio_range} m"
         print(f"\nprotocol 'safe', lossy and delayed radio (hop_timeout = delay + repeats control "
               f"steps, repeats 1 without loss, 2 at 0.1, 3 at 0.3), range {rng}, "
-              f"{args.radio_seconds:.0f} s episodes, chase_speed {args.chase_speed} m/s\n")
+              f"{args.radio_seconds:.0f} s episodes, chase_speed "
+              f"{get('epuck').chase_speed if args.chase_speed is None else args.chase_speed} m/s\n")
         print("| loss | delay [steps] | episodes over N | over-grants | undecided / robots | "
               "msgs / 2n mean (max) | mean time to admission [s] | order changes |")
         print("|---|---|---|---|---|---|---|---|")

@@ -1,4 +1,4 @@
-"""Gap closing (`Preset.chase_speed`, beyond the paper, off by default): the law, what starts
+"""Gap closing (`Preset.chase_speed`, beyond the paper; on in the e-puck preset): the law, what starts
 it (a leg that ends at a second gap out of reach), its two implementations, and what it does to
 a ring left with two gaps out of the radio's reach."""
 
@@ -125,7 +125,7 @@ def test_the_compiled_and_the_per_robot_paths_close_gaps_alike():
     obs = [e.reset(seed=1000)[0] for e in envs]
     preset = get("epuck", protocol="safe", chase_speed=CHASE)
     policies = (ReferencePolicy(envs[0], preset), ReferencePolicy(envs[1], preset, fast=False),
-                ReferencePolicy(envs[2], get("epuck", protocol="safe")))
+                ReferencePolicy(envs[2], get("epuck", protocol="safe", chase_speed=0.0)))
     for p in policies:
         p.reset()
     for _ in range(400):
@@ -178,7 +178,7 @@ def test_the_batched_env_closes_gaps_as_each_single_env():
         env = CurveTrackingEnv(**cfg)
         singles.append([env, ReferencePolicy(env, preset), env.reset(seed=seed)[0]])
     plain_env = CurveTrackingEnv(**cfg)
-    plain = ReferencePolicy(plain_env, get("epuck", protocol="safe"))
+    plain = ReferencePolicy(plain_env, get("epuck", protocol="safe", chase_speed=0.0))
     plain_obs = plain_env.reset(seed=1000)[0]
     for t in range(900):
         actions = policy(obs)

@@ -40,17 +40,25 @@ def test_gap_closing_chases_out_of_reach_follows_in_reach_and_leaves_full_rings_
     assert far[0] == law.CHASE_FOLLOW * CHASE > CHASE
 
 
+def _leg_started(wide: float):
+    """Robots j = 5, i and a third (N = 5), j asked by 9 with its gap ahead `wide` [m] out of
+    reach: j has sent its leg behind, to 2, looking for 1."""
+    j, i, other = proto(), proto(), proto()
+    for p in (j, i, other):
+        p.capacities = (5, 5)
+    d = j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25),
+                    inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]), 0.0)
+    assert msg(d) == (MsgType.RING, 2, 9, 1, False, True)
+    return j, i, other
+
+
 def test_only_a_leg_that_ends_at_a_second_gap_starts_gap_closing():
     """`RobotProtocol.chase_at`: a leg that ends elsewhere than at the robot it looked for (a
     second gap out of reach) marks its end robot, each robot on its way back and j; a leg that
     finds its robot marks nobody (its ring is one chain, which a leg counts), nor does passing a
     leg's token on its way out; a robot with neither ring neighbour in reach marks itself."""
     wide = 0.8
-    j, i, end = proto(), proto(), proto()
-    for p in (j, i, end):
-        p.capacities = (5, 5)
-    j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
-           0.0)
+    j, i, end = _leg_started(wide)
     i.step(view(uid=2, ring=(5, 4), inbox=[(MsgType.RING, 5, 9, 1, 0, 1)]), 0.05)
     assert (j.chase_at, i.chase_at) == (-1e9, -1e9)  # out: nothing proved yet
     d = end.step(view(uid=4, ring=(2, 7), gaps=(0.25, wide),
@@ -62,11 +70,7 @@ def test_only_a_leg_that_ends_at_a_second_gap_starts_gap_closing():
                0.2)
     assert msg(d) == (MsgType.REPLY, 9, 9, 5, False, True) and j.chase_at == 0.2  # busy
     # the same chain, but the leg ends at the robot it looks for: nobody marked
-    j, i, x = proto(), proto(), proto()
-    for p in (j, i, x):
-        p.capacities = (5, 5)
-    j.step(view(uid=5, ring=(1, 2), gaps=(wide, 0.25), inbox=[(MsgType.REQUEST, 9, 9, -1, 0, 0)]),
-           0.0)
+    j, i, x = _leg_started(wide)
     i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 5, 9, 1, 0, 1)]), 0.05)
     x.step(view(uid=1, ring=(2, 5), gaps=(0.25, wide), inbox=[(MsgType.RING, 2, 9, 1, 0, 1)]), 0.1)
     i.step(view(uid=2, ring=(5, 1), inbox=[(MsgType.RING, 1, 9, 1, 1, 1)]), 0.15)

@@ -247,7 +247,7 @@ class ReferencePolicy:
         targets = np.array([d.target for d in decisions], dtype=np.int64)
         chasing = np.array([now - self._protocols[u].chase_at < law.CHASE_WINDOW
                             for u in uids.tolist()], dtype=bool)
-        motion = self.motion(obs, modes, targets, uids, now, chasing)
+        motion = self.motion(obs, modes, targets, uids, chasing)
         return self._encode(motion, decisions)
 
     def _encode(self, motion: NDArray, decisions: list) -> NDArray[np.float32]:
@@ -259,13 +259,11 @@ class ReferencePolicy:
             [m.b0 for m in msgs], [m.b1 for m in msgs])
 
     def motion(self, obs: NDArray, modes: NDArray, targets: NDArray,
-               uids: NDArray | None = None, now: float = 0.0,
-               chasing: NDArray | None = None) -> NDArray:
+               uids: NDArray | None = None, chasing: NDArray | None = None) -> NDArray:
         """Normalised motion commands (n, 2) for each row's mode (admission.TRACK, ...) of the
-        robots `uids` (n,) (by default each observation's own) at time `now` [s] (gap closing
-        reads both, for the rows `chasing` (n,) marks: robots that learned within
-        CHASE_WINDOW that their ring has two gaps out of reach, `RobotProtocol.chase_at`; None:
-        none)."""
+        robots `uids` (n,) (by default each observation's own); gap closing acts on the rows
+        `chasing` (n,) marks (robots that learned within CHASE_WINDOW that their ring has two
+        gaps out of reach, `RobotProtocol.chase_at`; None: none)."""
         p, L = self.preset, self.layout
         n = obs.shape[0]
         vel = obs[:, L["velocity"]]

@@ -100,11 +100,11 @@ def test_gap_closing_moves_only_robots_that_learned_of_two_gaps():
     obs[:, L["ring_uid"]] = [1.0, 2.0]
     obs[:, L["status"]] = [1.0, 0.0, 0.0, 0.0]  # admitted to curve 0
     modes, targets = np.array([TRACK, TRACK]), np.zeros(2, dtype=np.int64)
-    base = paper.motion(obs, modes, targets, now=1.0)
-    np.testing.assert_array_equal(chase.motion(obs, modes, targets, now=1.0), base)
+    base = paper.motion(obs, modes, targets)
+    np.testing.assert_array_equal(chase.motion(obs, modes, targets), base)
     np.testing.assert_array_equal(
-        chase.motion(obs, modes, targets, now=1.0, chasing=np.zeros(2, bool)), base)
-    cmd = chase.motion(obs, modes, targets, now=1.0, chasing=np.array([True, False]))
+        chase.motion(obs, modes, targets, chasing=np.zeros(2, bool)), base)
+    cmd = chase.motion(obs, modes, targets, chasing=np.array([True, False]))
     np.testing.assert_array_equal(cmd[1], base[1])
     assert cmd[0, 0] > base[0, 0]  # faster forward: it chases
 

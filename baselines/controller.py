@@ -21,7 +21,7 @@ Control law (paper, eq. 2 with eqs. 7-10 and, for parametric curves, eqs. 22-26)
 * f_r (eqs. 8-9): sum over neighbours j closer than d_s of K_r (d_s - d_ij) (x_i - x_j) / d_ij.
 * f_q (eq. 10): along the tangent, K_u (u_d - gap_behind)+ forward and K_u (u_d - gap_ahead)+
   backward, from the ring gaps to the admitted neighbours on the curve.
-* gap closing (beyond the paper; an option, `Preset.chase_speed` > 0): b times an
+* gap closing (beyond the paper; `Preset.chase_speed` > 0, on in the e-puck preset): b times an
   along-curve velocity that merges a ring's chains, so that a ring of fewer than N robots keeps
   at most one gap out of the radio's reach, the ring a protocol can count (`gap_closing`). Only
   robots that learned, within CHASE_WINDOW, that their ring has two gaps out of reach use it

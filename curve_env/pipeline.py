@@ -141,7 +141,8 @@ class Pipeline:
             low, high, weights = self._builtin
             self._fused_static = (
                 self.lengths, self._preview, *self.curves[0].points_args(),
-                int(cfg.n_neighbours), float(cfg.sensing_radius), task.layout.n_curves, low, high, weights, float(cfg.robot.max_speed))
+                int(cfg.n_neighbours), float(cfg.sensing_radius), task.layout.n_curves, low,
+                high, weights, float(cfg.robot.max_speed))
             """`fused.after_bus`'s arguments that stay (arrays written in place only)"""
 
     # ------------------------------------------------------------------ memory

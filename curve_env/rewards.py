@@ -221,8 +221,8 @@ def _builtin(weights, admitted, distance, spacing, ring_gap, has_ring, along_spe
 def reward_rows(vel, tangent, ring_uid, admitted, target, assigned, robot_contacts,
                 wall_contacts, sent_count, along, has_ring, on_assigned, contacts,
                 sent):  # pragma: no cover
-    """The per-row `RewardInputs` the pipeline's phases before do not give, in one pass into the arrays
-    given: `along` speed v . tangent [m/s], `has_ring` (a ring neighbour ahead),
+    """The per-row `RewardInputs` the pipeline's phases before do not give, in one pass into
+    the arrays given: `along` speed v . tangent [m/s], `has_ring` (a ring neighbour ahead),
     `on_assigned` (admitted and targeting the admitted curve), `contacts` (robot + wall) and
     `sent` as float64 (the operations of the numpy expressions they replace)."""
     for r in range(along.shape[0]):

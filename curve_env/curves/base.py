@@ -582,7 +582,7 @@ def _closest_one(px, py, s, t, arc, vx, vy, sx, sy, seglen, direc, vtan, length,
 
 @numba.njit(cache=True)
 def curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, curv,
-                      pts):  # pragma: no cover
+                     pts):  # pragma: no cover
     """`Curve.curvature(u)` and `Curve.point(u + ds)`, operation for operation, into `curv`
     (n,) and `pts` (n, P, 2) (the caller's: a kernel's own arrays cost boxing)."""
     n, p, m = u.shape[0], ds.shape[0], seglen.shape[0]

@@ -102,11 +102,11 @@ class Buffers:
         self.wbits = np.zeros(max(n, 1), dtype=np.uint8)
 
     def step_arenas(self, substeps, radius, phys, rec, drive, rows, starts, cmd, robot_contacts,
-                    wall_contacts) -> None:
+                    wall_contacts, first: int = 0) -> None:
         """`arena_steps` on these buffers (n: the most robots of one arena; `drive` is the
-        caller's, per slot): where a work array is too small it is grown here and the arenas
-        from the one that found it short stepped again (that one from its records)."""
-        first = 0
+        caller's, per slot) from arena `first` on: where a work array is too small it is grown
+        here and the arenas from the one that found it short stepped again (that one from its
+        records)."""
         while True:
             first, which, size = arena_steps(
                 substeps, radius, phys, rec, drive, rows, starts, cmd, self.near, self.cand,

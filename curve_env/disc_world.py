@@ -36,13 +36,16 @@ beyond 1000 robots it is not measured.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from curve_env.disc import Buffers, drive_params
+from curve_env.disc import Buffers, arena_steps, drive_params
 from curve_env.physics import (
     LiveState,
     WorldState,
+    _alive_rows_into,
+    _all_finite,
     alive_rows,
     check_commands,
     check_live_commands,
@@ -55,7 +58,13 @@ from curve_env.physics import (
     world_state,
 )
 from curve_env.pipeline import Measured
-from curve_env.robot import RobotParams, wheel_limit_rows
+from curve_env.robot import (
+    RobotParams,
+    _unicycle_commands,
+    _wheel_limit_rows,
+    drive_commands,
+    wheel_limit_rows,
+)
 
 _FIELDS = 6
 """columns of a robot record: angle [rad], x, y [m], vx, vy [m/s], w [rad/s] (pymunk.batch's
@@ -316,6 +325,35 @@ class DiscWorld:
         self._check_open()
         self._stack.step(live)
 
+    def drive(self, motion: ArrayLike) -> LiveState:
+        """`step_live` with the commands of normalised motion actions `motion` (n, 2) in
+        [-1, 1] of the occupied slots (`robot.drive_commands`), then `live()`: unicycle in one
+        compiled call (`_drive_unicycle`), bitwise the same."""
+        self._check_open()
+        st = self._stack
+        rows = st._live_rows()
+        n = rows.size
+        motion = np.asarray(motion, dtype=np.float64)
+        if self.actuation != "unicycle" or motion.shape != (n, 2):
+            self.step_live(drive_commands(motion, self.robot, self.actuation))
+            return self.live()
+        robot, buf = self.robot, st._buffers
+        cmd = np.empty((n, 2))
+        out = (np.empty((n, 2)), np.empty(n), np.empty((n, 2)), np.empty(n),
+               np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
+        first, which, _ = _drive_unicycle(
+            motion, robot.max_speed, robot.max_omega, 0.5 * robot.axle_length, st.substeps,
+            robot.radius, st._phys, st._rec, st._drive, rows, st._starts, cmd, buf.near,
+            buf.cand, buf.hit, buf.log, buf.ref, buf.wbits, st._robot_contacts,
+            st._wall_contacts, *out)
+        if first < 0:  # a command is not finite: the check names its slot
+            check_live_commands(cmd, rows)
+        if which:  # a work array was short: grown, and the arenas from `first` stepped again
+            buf.step_arenas(st.substeps, robot.radius, st._phys, st._rec, st._drive, rows,
+                            st._starts, cmd, st._robot_contacts, st._wall_contacts, first)
+            out = st._bodies(rows)
+        return LiveState(*out, slots=rows.copy())
+
     def state(self) -> WorldState:
         """Fresh arrays over all slots (see `physics.WorldState`)."""
         st = self._stack
@@ -330,3 +368,27 @@ class DiscWorld:
         """Drop every robot; idempotent. Afterwards `state()` reports no robots."""
         self._open = False
         self._stack.close()
+
+
+@numba.njit(cache=True)
+def _drive_unicycle(motion, max_speed, max_omega, half_axle, substeps, radius, phys, rec, drive,
+                    rows, starts, cmd, near, cand, hit, log, ref, wbits, robot_contacts,
+                    wall_contacts, position, heading, velocity, angular_velocity, robot_out,
+                    wall_out):  # pragma: no cover
+    """`DiscWorld.drive` for unicycle robots, the kernels of the calls it replaces in their
+    order: `drive_commands` into `cmd`, `check_live_commands`' finiteness test, `DiscStack.step`'s
+    wheel limit (in place), `arena_steps`, then `live()`'s rows into `position` ..
+    `wall_out`. Returns `arena_steps`' (first, which, size), or (-1, 0, 0) with nothing
+    stepped if a command is not finite; the rows are filled only if which is 0."""
+    _unicycle_commands(motion, max_speed, max_omega, half_axle, cmd)
+    if not _all_finite(cmd):
+        return -1, 0, 0
+    _wheel_limit_rows(cmd, max_speed, half_axle, cmd)
+    first, which, size = arena_steps(substeps, radius, phys, rec, drive, rows, starts, cmd, near,
+                                     cand, hit, log, ref, wbits, robot_contacts, wall_contacts, 0)
+    if which == 0:
+        _alive_rows_into(rec, rows, position, heading, velocity, angular_velocity)
+        for j in range(rows.shape[0]):
+            robot_out[j] = robot_contacts[rows[j]]
+            wall_out[j] = wall_contacts[rows[j]]
+    return first, which, size

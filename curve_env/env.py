@@ -90,9 +90,8 @@ from curve_env import rewards
 from curve_env.comms import Counters, MessageBus
 from curve_env.config import EnvConfig, shown
 from curve_env.curves import Curve
-from curve_env.physics import World
+from curve_env.physics import LiveState, World
 from curve_env.pipeline import Measured, Observed, Pipeline
-from curve_env.robot import drive_commands
 from curve_env.scenario import CurveTask
 from curve_env.schedule import NO_SLOTS, SchedulePlan, ScheduleRun
 from curve_env.spaces import ACTION_DIM, ActionCodec, DecodedActions, Message, action_space
@@ -288,11 +287,13 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if leavers:
             self._world.remove(np.asarray(leavers, dtype=np.int64))
             self._bus.leave(np.asarray(leavers, dtype=np.int64))
-        self._world.step_live(drive_commands(dec.motion, self.cfg.robot, self.cfg.actuation))
+        st = self._world.drive(dec.motion)
         self._cycle += 1
+        if self._schedule.pending(self._cycle):  # joiners change the world: read it after them
+            st = None
         scheduled_leavers = self._apply_schedule()
         prev = self.record if leavers else None  # the leavers' last step
-        obs, rew, infos = self._observe((acting, dec))
+        obs, rew, infos = self._observe((acting, dec), st=st)
         for s in leavers:
             name = self.possible_agents[s]
             obs[name] = self._obs_out(self._pipe.last_obs[s].copy())
@@ -532,14 +533,16 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             return NO_SLOTS
         return self._schedule.apply(self._cycle, self._rng, lambda: self._world.slots, self._place)
 
-    def _observe(self, acted, only=None):
-        """Observe every alive robot; `acted` = (names, DecodedActions) of this step's actors.
+    def _observe(self, acted, only=None, st: LiveState | None = None):
+        """Observe every alive robot; `acted` = (names, DecodedActions) of this step's actors,
+        `st` the world's live state if the caller has it (else it is read here).
 
         Only a step (`acted` given) sends and delivers messages. `reset` and `add_robots`
         (`acted` None) observe without stepping the bus: nobody has sent anything, and
         `add_robots` (`only` = the joiners' slots) changes the stored state of no robot but the
         joiners (their target, last observation) and keeps the last step's `record`."""
-        st = self._world.live()
+        if st is None:
+            st = self._world.live()
         if acted is not None:
             acting, dec = acted
             if len(acting) == st.slots.size:

@@ -97,7 +97,7 @@ try:  # pymunk's private C layer, used by the compiled path only (see `compiled_
 except ImportError:  # pragma: no cover - depends on the pymunk build
     _ffi = _lib = None
 
-from curve_env.robot import RobotParams, wheel_limit
+from curve_env.robot import RobotParams, drive_commands, wheel_limit
 
 ACTUATIONS = ("unicycle", "holonomic")
 PYMUNK_PATHS = ("auto", "compiled", "public")
@@ -1001,6 +1001,12 @@ class World:
             self._dirty = False
         self._keys = keys
         self._count_contacts(keys[:n_keys])
+
+    def drive(self, motion: ArrayLike) -> LiveState:
+        """`step_live` with the commands of normalised motion actions `motion` (n, 2) in
+        [-1, 1] of the occupied slots (`robot.drive_commands`), then `live()`."""
+        self.step_live(drive_commands(motion, self.robot, self.actuation))
+        return self.live()
 
     def _public_substeps(self, unicycle: bool, v, omega, dv, vmax) -> NDArray[np.int64]:
         """The substep loop of `_run_substeps` through pymunk.batch's public functions and

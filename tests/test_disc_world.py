@@ -160,3 +160,45 @@ def test_add_many_and_remove_many_are_add_and_remove_per_arena():
     with pytest.raises(ValueError, match="slot 0 is empty"):
         many.remove_many(np.array([1, 2]), np.array([2, 0]))
     assert not many._occupied[SLOTS + 2]  # arena 1, before the faulty one, was removed
+
+
+@pytest.mark.parametrize("actuation", ["unicycle", "holonomic"])
+def test_drive_is_step_live_then_live_bitwise(actuation):
+    """`DiscWorld.drive(motion)` (one compiled call for unicycle robots) gives bitwise what
+    `step_live(drive_commands(motion))` then `live()` give, over crowded steps with contacts,
+    a leave and a join, and with work arrays too small at first (grown mid-call)."""
+    from curve_env.disc import Buffers
+    from curve_env.robot import drive_commands
+
+    rng = np.random.default_rng(11)
+    kw = {"n_slots": SLOTS, "arena": ARENA, "actuation": actuation}
+    fused, chain = DiscWorld(P, **kw), DiscWorld(P, **kw)
+    fused._buffers = Buffers(SLOTS, pairs=1)  # short from the start: drive must grow them
+    pos = clear_poses(rng, np.zeros((0, 2)), 20)
+    head = rng.uniform(-np.pi, np.pi, len(pos))
+    for w in (fused, chain):
+        w.add(np.arange(len(pos)), pos, head)
+    contacts = 0
+    for k in range(80):
+        if k == 30:
+            for w in (fused, chain):
+                w.remove([3, 7])
+        if k == 50:
+            free = np.setdiff1d(np.arange(SLOTS), chain.slots)[:2]
+            new = clear_poses(rng, chain.live().position, 2)
+            for w in (fused, chain):
+                w.add(free[:len(new)], new, np.zeros(len(new)))
+        motion = rng.uniform(-1.2, 1.2, (chain.slots.size, 2))
+        got = fused.drive(motion)
+        chain.step_live(drive_commands(motion, P, actuation))
+        want = chain.live()
+        for field in ("slots", "position", "heading", "velocity", "angular_velocity",
+                      "robot_contacts", "wall_contacts"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=field)
+        contacts += int(want.robot_contacts.sum())
+    assert contacts > 0  # the robots did touch
+    assert fused._buffers.near.shape[0] > 1  # and the short arrays were grown
+    bad = np.zeros((fused.slots.size, 2))
+    bad[2, 0] = np.nan
+    with pytest.raises(ValueError, match=f"slot {int(fused.slots[2])}: non-finite"):
+        fused.drive(bad)

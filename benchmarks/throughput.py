@@ -194,6 +194,7 @@ def phase_split(n: int, steps: int, physics: str = "pymunk") -> tuple[float, dic
     env._action_array = timed("actions", env._action_array)
     env._world.step_live = timed("physics", env._world.step_live)
     env._world.live = timed("state", env._world.live)
+    env._pipe._project_one = timed("projection", env._pipe._project_one)
     env._pipe._project_all = timed("projection", env._pipe._project_all)
     env._bus.step = timed("comms", env._bus.step)
     env._agent_dicts = timed("dicts", env._agent_dicts)

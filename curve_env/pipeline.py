@@ -200,7 +200,11 @@ class Pipeline:
             curve_base = m.arena * C
             starts = np.searchsorted(m.arena, np.arange(self.n_arenas + 1)).astype(np.int64)
         run = _run_of(rows)  # the rows as a slice where they are one run: views, not gathers
-        u_all, d_all, pt_all, tg_all = self._project_all(rows, pos, run)
+        if C == 1:  # the target is curve 0: its projection, and (n, 1) views where asked
+            u, dist, point, tangent = self._project_one(rows, pos, run)
+            u_all, d_all, pt_all = u[:, None], dist[:, None], point[:, None]
+        else:
+            u_all, d_all, pt_all, tg_all = self._project_all(rows, pos, run)
         if acted is not None and (acted[0] is rows or (acted[0].shape == rows.shape
                                                        and bool((acted[0] == rows).all()))):
             dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
@@ -234,7 +238,8 @@ class Pipeline:
         self.hint[mem] = u_all[joined]
         self.hinted[mem] = True
         self.target[mem] = target[joined]
-        u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
+        if C > 1:
+            u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
         if self._builtin is not None:  # one curve, the task's own rows: one compiled call
             return self._fused(m, rows, starts, target, assigned, u, dist, point, tangent, d_all,
                                pt_all, comm, mem, joined)
@@ -345,17 +350,23 @@ class Pipeline:
                         sent=comm.sent, robot_contacts=m.robot_contacts,
                         wall_contacts=m.wall_contacts, links=comm.links)
 
+    def _project_one(self, rows: NDArray[np.int64], pos: NDArray,
+                     run: slice | NDArray[np.int64]):
+        """`_project_all` for one curve, as (n,) and (n, 2) arrays: u, distance, point,
+        tangent."""
+        return self._project_curve(self.curves[0], 0, rows, pos, *self._hinted(run), run)
+
+    def _hinted(self, run: slice | NDArray[np.int64]) -> tuple[NDArray[np.bool_], bool]:
+        """Which of the rows `run` have a hint, and whether all of them do."""
+        hinted = self.hinted[run]
+        return hinted, np.count_nonzero(hinted) == hinted.size  # a third of `.all()`'s time
+
     def _project_all(self, rows: NDArray[np.int64], pos: NDArray,
                      run: slice | NDArray[np.int64]):
-        """Projection of every row onto every curve, warm-started from the last step's u
-        (`hint`, which `observe` updates): u (n, C), distance (n, C), point (n, C, 2),
+        """Projection of every row onto every curve (C > 1), warm-started from the last
+        step's u (`hint`, which `observe` updates): u (n, C), distance (n, C), point (n, C, 2),
         tangent (n, C, 2). `run`: `rows` as `_run_of` gives them."""
-        hinted = self.hinted[run]
-        every = np.count_nonzero(hinted) == hinted.size  # a third of `.all()`'s time at n = 10
-        if self.n_curves == 1:  # one curve: its columns as (n, 1) views, no copies
-            u, d, pt, tg = self._project_curve(self.curves[0], 0, rows, pos, hinted, every,
-                                               run)
-            return u[:, None], d[:, None], pt[:, None], tg[:, None]
+        hinted, every = self._hinted(run)
         n, C = rows.size, self.n_curves
         out = (np.empty((n, C)), np.empty((n, C)), np.empty((n, C, 2)), np.empty((n, C, 2)))
         for ci, curve in enumerate(self.curves):

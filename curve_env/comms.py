@@ -213,6 +213,7 @@ class MessageBus(BusSettings):
         """the tally rows of arenas' episodes that ended (`restart`), summed"""
         self._flight = np.zeros((n_slots + 16, 8), dtype=np.int64)
         self._queue = np.zeros(2, dtype=np.int64)  # the flight rows [head, tail)
+        self._idle: CommsStep | None = None  # `_idle_step`'s held arrays
         self._closed: deque[Attempt] = deque(maxlen=MAX_CLOSED)
         self._closed_seen = 0
         self._step = 0
@@ -304,9 +305,7 @@ class MessageBus(BusSettings):
         kind = _ints(dec.msg_type)
         # nothing sent, none in flight (count_nonzero: a third of `.any()`'s time at n = 10)
         if self._queue[1] == self._queue[0] and not np.count_nonzero(kind):
-            return CommsStep(inbox=np.zeros((n, self.n_inbox, 7), dtype=np.float32),
-                             sent=np.zeros(n, dtype=np.int64),
-                             links=np.zeros((0, 3), dtype=np.int64))
+            return self._idle_step(n)
         to = _ints(dec.to)
         positions = np.ascontiguousarray(positions)
         fate, row_of, sent = ex.radio(self.assigned.size, slots, positions, kind, to,
@@ -324,6 +323,17 @@ class MessageBus(BusSettings):
         links = ex.deliver(bus, step, self._flight, self._queue, row_of, inbox, safe,
                            self.referee)
         return CommsStep(inbox=inbox, sent=sent, links=links)
+
+    def _idle_step(self, n: int) -> CommsStep:
+        """The step of n robots in which nothing is sent or delivered: empty inboxes, no
+        messages sent, no links; held while n stays (nobody writes into them: they are read,
+        and an empty inbox has no message to rewrite)."""
+        idle = self._idle
+        if idle is None or idle.sent.shape[0] != n:
+            idle = self._idle = CommsStep(inbox=np.zeros((n, self.n_inbox, 7), dtype=np.float32),
+                                          sent=np.zeros(n, dtype=np.int64),
+                                          links=np.zeros((0, 3), dtype=np.int64))
+        return idle
 
     def _draw_losses(self, slots: NDArray[np.int64], fate: NDArray[np.int64]) -> NDArray[np.bool_]:
         """(n,) whether each message on the air is lost: one draw per such message, in row

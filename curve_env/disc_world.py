@@ -284,6 +284,8 @@ class DiscWorld:
         self.control_dt, self.substeps, self.dt = st.control_dt, st.substeps, st.dt
         self.actuation = st.actuation
         self._open = True
+        self._cmd = np.empty((0, 2))
+        """`drive`'s commands (n, 2), held while n stays"""
 
     @property
     def _buffers(self) -> Buffers:
@@ -338,7 +340,8 @@ class DiscWorld:
             self.step_live(drive_commands(motion, self.robot, self.actuation))
             return self.live()
         robot, buf = self.robot, st._buffers
-        cmd = np.empty((n, 2))
+        cmd = self._cmd if self._cmd.shape[0] == n else np.empty((n, 2))  # the kernel's only
+        self._cmd = cmd
         out = (np.empty((n, 2)), np.empty(n), np.empty((n, 2)), np.empty(n),
                np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
         first, which, _ = _drive_unicycle(

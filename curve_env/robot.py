@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 
@@ -71,12 +72,12 @@ class RobotParams:
                     else f"an integer of {value.bit_length()} bits"
                 raise ValueError(f"RobotParams.{f.name} must be in [{low:g}, {high:g}], got {shown}")
 
-    @property
+    @functools.cached_property  # once per instance: the env reads it every step
     def max_speed(self) -> float:
         """forward speed with both wheels at their limit [m/s] (e-puck: about 0.1287)"""
         return self.max_wheel_speed * self.wheel_radius
 
-    @property
+    @functools.cached_property
     def max_omega(self) -> float:
         """turn rate on the spot with the wheels at opposite limits [rad/s] (e-puck: about 4.86)"""
         return 2.0 * self.max_speed / self.axle_length

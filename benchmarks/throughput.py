@@ -51,9 +51,10 @@ from curve_env.env import INFO_KEYS
 
 SIZES = (1, 10, 100, 1000)
 PHASES = ("actions", "physics", "state", "projection", "comms", "after_bus", "dicts")
-"""timed phases of a step (after_bus: the pipeline's one compiled call for preview points, rings,
-neighbours, observation and reward rows, with the Python around it, `Pipeline._fused`); the rest
-(target choice, the pipeline's memory, records) is glue"""
+"""timed phases of a step (physics: the world's `drive`, which for disc physics reads the live
+state in the same compiled call, so its state is 0 there; after_bus: the pipeline's one compiled
+call for preview points, rings, neighbours, observation and reward rows, with the Python around
+it, `Pipeline._fused`); the rest (target choice, the pipeline's memory, records) is glue"""
 
 
 def _arena_for(n: int) -> tuple[float, float]:
@@ -192,8 +193,11 @@ def phase_split(n: int, steps: int, physics: str = "pymunk") -> tuple[float, dic
         return run
 
     env._action_array = timed("actions", env._action_array)
-    env._world.step_live = timed("physics", env._world.step_live)
-    env._world.live = timed("state", env._world.live)
+    if physics == "disc":  # motion to live state in one call
+        env._world.drive = timed("physics", env._world.drive)
+    else:  # drive = step_live, then live
+        env._world.step_live = timed("physics", env._world.step_live)
+        env._world.live = timed("state", env._world.live)
     env._pipe._project_one = timed("projection", env._pipe._project_one)
     env._pipe._project_all = timed("projection", env._pipe._project_all)
     env._bus.step = timed("comms", env._bus.step)

@@ -98,7 +98,7 @@ class Attempt:
     end_step: int = -1
 
 
-@dataclass
+@dataclass(slots=True)
 class CommsStep:
     """What one step of message passing produced."""
 

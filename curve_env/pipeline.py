@@ -36,10 +36,11 @@ from curve_env.spaces import DecodedActions, MsgType
 from curve_env.tasks import field_at
 
 
-@dataclass
+@dataclass(slots=True)
 class Measured:
     """The robots' state after the physics step; rows = alive robots, arena-major (not frozen,
-    as `curve_env.observations.ObsInputs`: one per step, nothing writes to it)."""
+    as `curve_env.observations.ObsInputs`: one per step, nothing writes to it; slotted, so no
+    `__dict__` is made either)."""
 
     arena: NDArray[np.int64]  # (n,) arena of each row
     slot: NDArray[np.int64]  # (n,) slot (local uid) of each row, ascending within an arena
@@ -75,7 +76,7 @@ class Measured:
         )
 
 
-@dataclass
+@dataclass(slots=True)
 class Observed:
     """What the phases produced for the rows of a `Measured` (not frozen, as `Measured`)."""
 

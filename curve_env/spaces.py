@@ -111,10 +111,10 @@ class Message:
     b1: bool = False
 
 
-@dataclass
+@dataclass(slots=True)
 class DecodedActions:
     """A batch of decoded actions, one row per robot (not frozen: made every step, and a
-    frozen dataclass sets each field through `object.__setattr__`)."""
+    frozen dataclass sets each field through `object.__setattr__`; slotted: no `__dict__`)."""
 
     motion: NDArray[np.float64]  # (n, 2) in [-1, 1]
     target: NDArray[np.int64]  # (n,) curve index, -1 none

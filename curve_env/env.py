@@ -306,14 +306,13 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
             self._bus.leave(scheduled_leavers)
         truncate = self._cycle >= self.max_cycles
         self._ended = truncate
-        names = list(obs.keys())
         if gone:
-            terminations = {a: self._slot_of[a] in gone for a in names}
-            truncations = {a: truncate and not terminations[a] for a in names}
+            terminations = {a: self._slot_of[a] in gone for a in obs}
+            truncations = {a: truncate and not terminations[a] for a in obs}
             self.agents = [] if truncate else [a for a in self.agents if self._slot_of[a] not in gone]
         else:  # nobody left: the same dicts without a lookup per agent
-            terminations = dict.fromkeys(names, False)
-            truncations = dict.fromkeys(names, truncate)
+            terminations = dict.fromkeys(obs, False)
+            truncations = dict.fromkeys(obs, truncate)
             if truncate:
                 self.agents = []
         if self.render_mode == "human":

@@ -27,8 +27,11 @@ from curve_env.rewards import _builtin, reward_rows
 class Scratch:
     """The fused call's inner arrays for n rows (P preview points, K neighbours, C curves)."""
 
-    def __init__(self, n: int, n_preview: int, n_neighbours: int, n_curves: int) -> None:
+    def __init__(self, n: int, n_preview: int, n_neighbours: int, n_curves: int,
+                 spacing: float) -> None:
         self.n = n
+        self.spacing = np.full(n, spacing)
+        """(n,) the one curve's spacing u_d [m] in every row"""
         self.field_f = np.zeros(n)  # stays zero for a curve that is not implicit
         self.field_grad = np.zeros((n, 2))
         self.desired: NDArray[np.float64] | None = None
@@ -77,12 +80,3 @@ def after_bus(uid, position, heading, velocity, angular_velocity, target, assign
                 wall_contacts, sent_count, along, has_ring, on_assigned, contacts, sent)
     _builtin(weights, on_assigned, distance, spacing, ring_gap, has_ring, along, desired_speed,
              max_speed, contacts, sent, total, terms)
-
-
-def scratch_for(held: Scratch | None, n: int, n_preview: int, n_neighbours: int,
-                n_curves: int) -> Scratch:
-    """`held` if it is for n rows, else a new `Scratch`."""
-    if held is not None and held.n == n:
-        return held
-    return Scratch(n, n_preview, n_neighbours, n_curves)
-

@@ -319,8 +319,10 @@ class Pipeline:
         task's built-in observation and reward (`CurveTask.builtin_rows`): the same kernels
         in one `fused.after_bus` call, the same `Observed`."""
         n = rows.size
-        sc = self._scratch = fused.scratch_for(self._scratch, n, self._preview.size,
-                                               self.cfg.n_neighbours, self.n_curves)
+        sc = self._scratch
+        if sc is None or sc.n != n:
+            sc = self._scratch = fused.Scratch(n, self._preview.size, self.cfg.n_neighbours,
+                                               self.n_curves, self.spacings[0])
         pos = np.ascontiguousarray(m.position, dtype=np.float64)
         if sc.desired is None:
             desired = self._desired_one_curve(u)
@@ -339,12 +341,12 @@ class Pipeline:
         terms = np.empty((len(rewards.TERMS), n))
         fused.after_bus(
             m.slot, pos, m.heading, m.velocity, m.angular_velocity, target, assigned, u, dist,
-            point, tangent, d_all, pt_all, desired, self.spacings[target], self.bus.refused, rows,
+            point, tangent, d_all, pt_all, desired, sc.spacing, self.bus.refused, rows,
             comm.inbox, field_f, field_grad, m.robot_contacts, m.wall_contacts, comm.sent, starts,
             *self._fused_static, *sc.arrays, obs, along, ring_gap, has_ring, total, terms)
         obs = self.task.shaped(obs)
         if self.last_obs is not None:
-            self.last_obs[mem] = obs[joined]
+            self.last_obs[mem] = obs if isinstance(joined, slice) else obs[joined]
         return Observed(rows=rows, obs=obs, reward=total, terms=terms, target=target,
                         assigned=assigned, u=u, distance=dist, along_speed=along,
                         desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,

@@ -235,10 +235,12 @@ class Pipeline:
         assigned = self.assigned_local(rows)
         target = pre if C == 1 else np.where(assigned >= 0, assigned, pre)
         joined = slice(None) if only is None else np.isin(rows, only)
-        mem = run if only is None else rows[joined]  # the memory rows written
-        self.hint[mem] = u_all[joined]
-        self.hinted[mem] = True
-        self.target[mem] = target[joined]
+        if only is None:  # every row's memory, from the arrays themselves
+            mem = run
+            self.hint[mem], self.hinted[mem], self.target[mem] = u_all, True, target
+        else:  # the memory rows written
+            mem = rows[joined]
+            self.hint[mem], self.hinted[mem], self.target[mem] = u_all[joined], True, target[joined]
         if C > 1:
             u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
         if self._builtin is not None:  # one curve, the task's own rows: one compiled call

@@ -33,7 +33,9 @@ def insert_nearest(best, out, r, found, d2, j):  # pragma: no cover
     """Insert candidate j at squared distance d2 into row r's sorted (d2, index) list of the k
     best so far (`best` (., k) squared distances, `out` (., k) indices, `found` entries used);
     returns the new count. Equal distances go by index, so the list is the k smallest in that
-    order whatever the order the candidates come in."""
+    order whatever the order the candidates come in. (Returning early for a candidate that is
+    not among them lets numba drop the reference counts of `best` and `out` around each
+    inlined call: four atomic calls per candidate before.)"""
     k = out.shape[1]
     q = min(found, k)
     while q > 0 and (best[r, q - 1] > d2 or (best[r, q - 1] == d2 and out[r, q - 1] > j)):
@@ -41,11 +43,11 @@ def insert_nearest(best, out, r, found, d2, j):  # pragma: no cover
             best[r, q] = best[r, q - 1]
             out[r, q] = out[r, q - 1]
         q -= 1
-    if q < k:
-        best[r, q] = d2
-        out[r, q] = j
-        found = min(found + 1, k)
-    return found
+    if q == k:  # not among the k best
+        return found
+    best[r, q] = d2
+    out[r, q] = j
+    return min(found + 1, k)
 
 
 @numba.njit(cache=True)

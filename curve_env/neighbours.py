@@ -14,8 +14,8 @@ def nearest(positions: NDArray, k: int, radius: float) -> tuple[NDArray, NDArray
     """The k nearest other robots of each robot within `radius` [m].
 
     positions: (n, 2) [m]. Returns (index (n, k) int, -1 where absent; distance (n, k) [m],
-    inf where absent), nearest first (equal distances by index). Uses a uniform grid of cells
-    at least `radius` wide: O(n) for a bounded density, never all pairs.
+    inf where absent), nearest first (equal distances by index). Uses a uniform grid (the cell
+    from the robots' density) searched ring by ring outwards: O(n) for a bounded density.
     """
     p = np.ascontiguousarray(positions, dtype=np.float64)
     n = p.shape[0]
@@ -60,19 +60,35 @@ def _grid_nearest(p, k, radius):  # pragma: no cover
     return out_i, out_d
 
 
+_PER_CELL = 1.5
+"""robots per grid cell on average over their bounding box (the cell side [m] follows from their
+density, with at most `_MAX_CELLS_PER_SIDE` cells along a side, whatever the radius): a robot's
+search grows ring by ring of cells from its own, so it reads its k nearest and about a ring more"""
+
+
 @numba.njit(cache=True)
 def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma: no cover
     """The k nearest of each of the n robots `p` (n, 2) into `out_i` (n, k), filled with -1,
     as indices plus `offset`, and their distances into `out_d` (n, k), filled with inf, unless
     it has no rows. Scratch: `best` (>= n, k), `per_row` (3, >= n) int64 and `cells` (int64,
-    any size); returns `cells`, reallocated if the grid needed more."""
-    n = p.shape[0]
+    any size); returns `cells`, reallocated if the grid needed more.
+
+    Each robot reads the Chebyshev rings of cells around its own, outwards: of each ring the
+    sides (the rows below and above, the columns left and right) that may hold a robot
+    strictly within `radius` and, once k are found, at a squared distance <= the k-th best;
+    it stops at the first ring with none. So the k smallest (d2, index) whatever the cell."""
+    n, k = p.shape[0], out_i.shape[1]
+    if k == 0:
+        return cells
     r2 = radius * radius  # a neighbour is strictly closer than radius (as cKDTree's bound)
     x0, y0, x1, y1 = p[0, 0], p[0, 1], p[0, 0], p[0, 1]
     for i in range(n):
         x0, x1 = min(x0, p[i, 0]), max(x1, p[i, 0])
         y0, y1 = min(y0, p[i, 1]), max(y1, p[i, 1])
-    cell = max(radius, max(x1 - x0, y1 - y0) / _MAX_CELLS_PER_SIDE, 1e-12)
+    cell = max(math.sqrt((x1 - x0) * (y1 - y0) * _PER_CELL / n),
+               max(x1 - x0, y1 - y0) / _MAX_CELLS_PER_SIDE, 1e-12)
+    # what the sides' distance bounds give up for the rounding of cells and of d2 [m]
+    slack = 1e-9 * (1.0 + max(abs(x0), abs(x1), abs(y0), abs(y1)))
     nx, ny = int((x1 - x0) / cell) + 1, int((y1 - y0) / cell) + 1
     cx, cy, members = per_row[0], per_row[1], per_row[2]
     if cells.shape[0] < 2 * (nx * ny + 1):
@@ -93,22 +109,51 @@ def _grid_into(p, radius, out_i, out_d, offset, best, per_row, cells):  # pragma
         fill[c] += 1
     for i in range(n):
         found = 0
-        for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
-            for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, nx)):
-                c = gy * nx + gx
-                for m in range(start[c], start[c + 1]):
-                    j = members[m]
-                    if j == i:
-                        continue
-                    dx, dy = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1]
-                    d2 = dx * dx + dy * dy
-                    if not d2 < r2:
-                        continue
-                    found = insert_nearest(best, out_i, i, found, d2, j + offset)
+        gx, gy = cx[i], cy[i]
+        fx, fy = (p[i, 0] - x0) / cell - gx, (p[i, 1] - y0) / cell - gy  # within its cell
+        for ring in range(max(gx, nx - 1 - gx, gy, ny - 1 - gy) + 1):
+            limit = best[i, k - 1] if found == k else r2  # what a robot's d2 must be under
+            # the ring's four sides that may hold one: each side's distance is more than this
+            left = gx - ring >= 0 and _within((ring - 1 + fx) * cell - slack, limit)
+            right = gx + ring < nx and _within((ring - fx) * cell - slack, limit)
+            below = gy - ring >= 0 and _within((ring - 1 + fy) * cell - slack, limit)
+            above = gy + ring < ny and _within((ring - fy) * cell - slack, limit)
+            if not (left or right or below or above):
+                break  # nor can any later ring
+            lo, hi = max(gx - ring, 0), min(gx + ring, nx - 1)
+            for row in range(max(gy - ring, 0), min(gy + ring, ny - 1) + 1):
+                whole = row == gy - ring or row == gy + ring  # a row of the ring, corners too
+                if whole and not ((row == gy - ring and below) or (row == gy + ring and above)):
+                    continue
+                for piece in range(1 if whole else 2):  # else its left and right cells
+                    if whole:
+                        a, b = lo, hi
+                    elif piece == 0:
+                        if not left:
+                            continue
+                        a = b = lo
+                    else:
+                        if not right:
+                            continue
+                        a = b = hi
+                    for m in range(start[row * nx + a], start[row * nx + b + 1]):
+                        j = members[m]
+                        if j == i:
+                            continue
+                        dx, dy = p[j, 0] - p[i, 0], p[j, 1] - p[i, 1]
+                        d2 = dx * dx + dy * dy
+                        if d2 < r2:
+                            found = insert_nearest(best, out_i, i, found, d2, j + offset)
         if out_d.shape[0]:
             for q in range(found):
                 out_d[i, q] = math.sqrt(best[i, q])
     return cells
+
+
+@numba.njit(cache=True, inline="always")
+def _within(bound, limit):  # pragma: no cover
+    """Whether a robot more than `bound` [m] away may have a squared distance under `limit`."""
+    return bound <= 0.0 or bound * bound < limit
 
 
 @dataclass(frozen=True)

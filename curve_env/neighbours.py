@@ -25,7 +25,8 @@ def nearest(positions: NDArray, k: int, radius: float) -> tuple[NDArray, NDArray
 
 
 _MAX_CELLS_PER_SIDE = 256
-"""the grid's cells grow beyond `radius` where more would be needed along one side"""
+"""the grid's cells grow beyond the robots' density (`_PER_CELL`) where more would be needed
+along one side"""
 
 
 @numba.njit(cache=True, inline="always")

@@ -49,8 +49,10 @@ def test_batched_env_benchmark_measures_every_part():
 
 
 def test_phase_split_of_the_disc_backend_covers_every_phase():
+    """Every phase is timed; the disc world reads its state inside `drive` (physics)."""
     _, split = throughput.phase_split(10, 5, physics="disc")
-    assert all(split[p] > 0 for p in throughput.PHASES), split
+    assert all(split[p] > 0 for p in throughput.PHASES if p != "state"), split
+    assert split["state"] == 0.0  # no separate read
     assert throughput.make_env(2, physics="disc").unwrapped.cfg.physics == "disc"
 
 

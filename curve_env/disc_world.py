@@ -49,6 +49,7 @@ from curve_env.physics import (
     alive_rows,
     check_commands,
     check_live_commands,
+    check_motion,
     check_new_robots,
     check_slots,
     check_world_args,
@@ -335,8 +336,8 @@ class DiscWorld:
         st = self._stack
         rows = st._live_rows()
         n = rows.size
-        motion = np.asarray(motion, dtype=np.float64)
-        if self.actuation != "unicycle" or motion.shape != (n, 2):
+        motion = check_motion(motion, n)
+        if self.actuation != "unicycle":
             self.step_live(drive_commands(motion, self.robot, self.actuation))
             return self.live()
         robot, buf = self.robot, st._buffers

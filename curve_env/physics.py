@@ -701,6 +701,16 @@ def check_live_commands(live: ArrayLike, live_slots: NDArray[np.int64]) -> NDArr
     return live
 
 
+def check_motion(motion: ArrayLike, n: int) -> NDArray[np.float64]:
+    """`motion` (n, 2) normalised motion actions of the n occupied slots as float64;
+    ValueError for another shape (non-finite rows are named by the command check after
+    `robot.drive_commands`)."""
+    motion = np.asarray(motion, dtype=np.float64)
+    if motion.shape != (n, 2):
+        raise ValueError(f"motion must have shape ({n}, 2), got {motion.shape}")
+    return motion
+
+
 def holonomic_dv(accel: NDArray[np.float64], robot: RobotParams, dt: float) -> NDArray[np.float64]:
     """Velocity change per substep (n, 2) [m/s] of acceleration commands `accel` (n, 2)
     [m/s^2], their norm clipped at `robot.max_accel`, over dt [s]."""
@@ -1005,6 +1015,7 @@ class World:
     def drive(self, motion: ArrayLike) -> LiveState:
         """`step_live` with the commands of normalised motion actions `motion` (n, 2) in
         [-1, 1] of the occupied slots (`robot.drive_commands`), then `live()`."""
+        motion = check_motion(motion, self._slots.size)
         self.step_live(drive_commands(motion, self.robot, self.actuation))
         return self.live()
 

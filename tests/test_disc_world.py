@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from curve_env.disc_world import DiscStack, DiscWorld
+from curve_env.physics import World
 from curve_env.robot import RobotParams
 from curve_env.worlds import ADD_CHUNK, add_robots
 
@@ -202,3 +203,6 @@ def test_drive_is_step_live_then_live_bitwise(actuation):
     bad[2, 0] = np.nan
     with pytest.raises(ValueError, match=f"slot {int(fused.slots[2])}: non-finite"):
         fused.drive(bad)
+    for world in (fused, World(P, n_slots=SLOTS, arena=ARENA, actuation=actuation)):
+        with pytest.raises(ValueError, match="motion must have shape"):
+            world.drive(np.zeros((world.slots.size, 3)))

@@ -118,6 +118,8 @@ class DiscStack:
         self._rows: NDArray[np.int64] | None = None  # the live global slots, None: stale
         self._starts = np.zeros(self.n_arenas + 1, dtype=np.int64)
         self._arena_of = self._slot_of = np.zeros(0, dtype=np.int64)  # of each live row
+        self._cmd = np.empty((0, 2))
+        """`drive_unicycle`'s commands (n, 2), held while n stays"""
 
     # ------------------------------------------------------------------ structure
 
@@ -229,15 +231,42 @@ class DiscStack:
         row order (units of `physics.World.step`: unicycle (v [m/s], omega [rad/s]) scaled
         into the wheel limits, holonomic (ax, ay) [m/s^2] with the norm clipped at
         `robot.max_accel`); a non-finite row raises ValueError naming its slot."""
-        rows = self._live_rows()
+        self._live_rows()  # the live rows, and `_slot_of` with them
         live = check_live_commands(commands, self._slot_of)
         if self.actuation == "unicycle":
             cmd = wheel_limit_rows(live, self.robot)
         else:
             cmd = holonomic_dv(live, self.robot, self.dt)
+        self._step_arenas(cmd)
+
+    def drive_unicycle(self, motion: NDArray[np.float64]) -> tuple[NDArray, ...]:
+        """`step` with the commands of unicycle robots' normalised motion actions `motion`
+        (n, 2) float64 of the live rows (`robot.drive_commands`), then those rows' fresh bodies
+        (`_bodies`' fields), in one compiled call (`_drive_unicycle`), bitwise the same."""
+        rows, robot, buf = self._live_rows(), self.robot, self._buffers
+        n = rows.size
+        cmd = self._cmd if self._cmd.shape[0] == n else np.empty((n, 2))  # the kernel's only
+        self._cmd = cmd
+        out = (np.empty((n, 2)), np.empty(n), np.empty((n, 2)), np.empty(n),
+               np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
+        first, which, _ = _drive_unicycle(
+            motion, robot.max_speed, robot.max_omega, 0.5 * robot.axle_length, self.substeps,
+            robot.radius, self._phys, self._rec, self._drive, rows, self._starts, cmd, buf.near,
+            buf.cand, buf.hit, buf.log, buf.ref, buf.wbits, self._robot_contacts,
+            self._wall_contacts, *out)
+        if first < 0:  # a command is not finite: the check raises, naming its slot
+            check_live_commands(cmd, self._slot_of)
+        if which:  # a work array was short: grown, and the arenas from `first` stepped again
+            self._step_arenas(cmd, first)
+            out = self._bodies(rows)
+        return out
+
+    def _step_arenas(self, cmd: NDArray[np.float64], first: int = 0) -> None:
+        """`Buffers.step_arenas` of the live rows with solver commands `cmd` (n, 2), from
+        arena `first` on."""
         self._buffers.step_arenas(self.substeps, self.robot.radius, self._phys, self._rec,
-                                  self._drive, rows, self._starts, cmd, self._robot_contacts,
-                                  self._wall_contacts)
+                                  self._drive, self._live_rows(), self._starts, cmd,
+                                  self._robot_contacts, self._wall_contacts, first)
 
     # ------------------------------------------------------------------ reading
 
@@ -285,8 +314,6 @@ class DiscWorld:
         self.control_dt, self.substeps, self.dt = st.control_dt, st.substeps, st.dt
         self.actuation = st.actuation
         self._open = True
-        self._cmd = np.empty((0, 2))
-        """`drive`'s commands (n, 2), held while n stays"""
 
     @property
     def _buffers(self) -> Buffers:
@@ -331,32 +358,14 @@ class DiscWorld:
     def drive(self, motion: ArrayLike) -> LiveState:
         """`step_live` with the commands of normalised motion actions `motion` (n, 2) in
         [-1, 1] of the occupied slots (`robot.drive_commands`), then `live()`: unicycle in one
-        compiled call (`_drive_unicycle`), bitwise the same."""
+        compiled call (`DiscStack.drive_unicycle`), bitwise the same."""
         self._check_open()
-        st = self._stack
-        rows = st._live_rows()
-        n = rows.size
-        motion = check_motion(motion, n)
+        rows = self._stack._live_rows()  # arena 0: global slot = slot
+        motion = check_motion(motion, rows.size)
         if self.actuation != "unicycle":
             self.step_live(drive_commands(motion, self.robot, self.actuation))
             return self.live()
-        robot, buf = self.robot, st._buffers
-        cmd = self._cmd if self._cmd.shape[0] == n else np.empty((n, 2))  # the kernel's only
-        self._cmd = cmd
-        out = (np.empty((n, 2)), np.empty(n), np.empty((n, 2)), np.empty(n),
-               np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
-        first, which, _ = _drive_unicycle(
-            motion, robot.max_speed, robot.max_omega, 0.5 * robot.axle_length, st.substeps,
-            robot.radius, st._phys, st._rec, st._drive, rows, st._starts, cmd, buf.near,
-            buf.cand, buf.hit, buf.log, buf.ref, buf.wbits, st._robot_contacts,
-            st._wall_contacts, *out)
-        if first < 0:  # a command is not finite: the check names its slot
-            check_live_commands(cmd, rows)
-        if which:  # a work array was short: grown, and the arenas from `first` stepped again
-            buf.step_arenas(st.substeps, robot.radius, st._phys, st._rec, st._drive, rows,
-                            st._starts, cmd, st._robot_contacts, st._wall_contacts, first)
-            out = st._bodies(rows)
-        return LiveState(*out, slots=rows.copy())
+        return LiveState(*self._stack.drive_unicycle(motion), slots=rows.copy())
 
     def state(self) -> WorldState:
         """Fresh arrays over all slots (see `physics.WorldState`)."""
@@ -379,9 +388,9 @@ def _drive_unicycle(motion, max_speed, max_omega, half_axle, substeps, radius, p
                     rows, starts, cmd, near, cand, hit, log, ref, wbits, robot_contacts,
                     wall_contacts, position, heading, velocity, angular_velocity, robot_out,
                     wall_out):  # pragma: no cover
-    """`DiscWorld.drive` for unicycle robots, the kernels of the calls it replaces in their
-    order: `drive_commands` into `cmd`, `check_live_commands`' finiteness test, `DiscStack.step`'s
-    wheel limit (in place), `arena_steps`, then `live()`'s rows into `position` ..
+    """`DiscStack.drive_unicycle`: the kernels of the calls it replaces, in their order:
+    `drive_commands` into `cmd`, `check_live_commands`' finiteness test, `DiscStack.step`'s
+    wheel limit (in place), `arena_steps`, then the live rows' bodies into `position` ..
     `wall_out`. Returns `arena_steps`' (first, which, size), or (-1, 0, 0) with nothing
     stepped if a command is not finite; the rows are filled only if which is 0."""
     _unicycle_commands(motion, max_speed, max_omega, half_axle, cmd)

@@ -299,13 +299,13 @@ class MessageBus(BusSettings):
         `target` (n,) is each robot's target curve and `target_distance` (n,) its signed
         distance to it [m] (used to check claims).
         """
-        self._step = step
         slots = _ints(slots)
         n = slots.shape[0]
         kind = _ints(dec.msg_type)
-        # nothing sent, none in flight (count_nonzero: a third of `.any()`'s time at n = 10)
-        if self._queue[1] == self._queue[0] and not np.count_nonzero(kind):
-            return self._idle_step(n)
+        idle = self.idle(step, n, kind)
+        if idle is not None:
+            return idle
+        self._step = step
         to = _ints(dec.to)
         positions = np.ascontiguousarray(positions)
         fate, row_of, sent = ex.radio(self.assigned.size, slots, positions, kind, to,
@@ -323,6 +323,16 @@ class MessageBus(BusSettings):
         links = ex.deliver(bus, step, self._flight, self._queue, row_of, inbox, safe,
                            self.referee)
         return CommsStep(inbox=inbox, sent=sent, links=links)
+
+    def idle(self, step: int, n: int, msg_type: NDArray[np.int64]) -> CommsStep | None:
+        """`step`'s result for n alive robots whose actions' message types are `msg_type` (n,)
+        if nothing is sent (every type NONE) and no message is in flight: then nothing is sent
+        or delivered, and the step needs neither positions nor targets. None otherwise."""
+        # count_nonzero: a third of `.any()`'s time at n = 10
+        if self._queue[1] == self._queue[0] and not np.count_nonzero(msg_type):
+            self._step = step
+            return self._idle_step(n)
+        return None
 
     def _idle_step(self, n: int) -> CommsStep:
         """The step of n robots in which nothing is sent or delivered: empty inboxes, no

@@ -1,5 +1,6 @@
 """The phases after the message bus as one compiled call: the pipeline's path for one curve
-with the built-in observation builder and reward terms.
+with the built-in observation builder and reward terms; on a step in which the bus is idle,
+the projection onto the curve too (nothing the bus does then depends on it).
 
 Preview points and curvature, rings, sensing neighbours, observation rows, reward rows and the
 built-in reward terms of every row, through the same compiled kernels the general path calls
@@ -18,7 +19,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from curve_env.curves.base import curvature_points
+from curve_env.curves.base import _track, curvature_points
 from curve_env.neighbours import _grouped_nearest, _grouped_ring
 from curve_env.observations import _build
 from curve_env.rewards import _builtin, reward_rows
@@ -51,20 +52,28 @@ class Scratch:
 
 
 @numba.njit(cache=True)
-def after_bus(uid, position, heading, velocity, angular_velocity, target, assigned, u,
-              distance, point, tangent, curve_distance, curve_point, desired_speed, spacing,
+def after_bus(track, hint, uid, position, heading, velocity, angular_velocity, target, assigned,
+              u, distance, point, tangent, curve_distance, curve_point, desired_speed, spacing,
               refused_all, rows, inbox, field_f, field_grad, robot_contacts, wall_contacts,
               sent_count, starts, lengths, ds, arc, seglen, vcurv, vx, vy, sx, sy, length,
-              n_neighbours, radius, n_curves, low, high, weights, max_speed, admitted,
-              curvature, preview, ring_uid, neighbour_rows, refused, on_assigned, contacts,
-              sent, obs, along, ring_gap, has_ring, total, terms):  # pragma: no cover
-    """The general path's kernels in its order, into the arrays given: `admitted`
-    (assigned >= 0), curvature and `preview` points (`ds` (P,) [m] ahead on the curve of
-    `arc` ... `length`), rings (`ring_uid`, `ring_gap`), sensing neighbours
-    (`neighbour_rows`, `n_neighbours` within `radius` [m]), each row's refusals (`refused` =
-    `refused_all[rows]`), observation rows `obs` (n, D), then the reward rows (`along`,
-    `has_ring`, `on_assigned`, `contacts`, `sent`) and the built-in terms (`total`,
-    `terms`)."""
+              inv_len2, direc, vtan, orientation, rank, boxes, h_max, n_neighbours, radius,
+              n_curves, low, high, weights, max_speed, admitted, curvature, preview, ring_uid,
+              neighbour_rows, refused, on_assigned, contacts, sent, obs, along, ring_gap,
+              has_ring, total, terms):  # pragma: no cover
+    """The general path's kernels in its order, into the arrays given: with `track`, first
+    the projection onto the curve (`Curve.track`'s `_track` from the rows' `hint` (n,) [m]
+    into `u`, `point`, `distance`, `tangent`, of which `curve_distance` and `curve_point`
+    are (n, 1) views), returning False with nothing else done if a position or hint is not
+    finite; then `admitted` (assigned >= 0), curvature and `preview` points (`ds` (P,) [m]
+    ahead on the curve of `arc` ... `length`), rings (`ring_uid`, `ring_gap`), sensing
+    neighbours (`neighbour_rows`, `n_neighbours` within `radius` [m]), each row's refusals
+    (`refused` = `refused_all[rows]`), observation rows `obs` (n, D), then the reward rows
+    (`along`, `has_ring`, `on_assigned`, `contacts`, `sent`) and the built-in terms (`total`,
+    `terms`). Returns True."""
+    if track and not _track(position, hint, u, point, distance, tangent, arc, seglen, vcurv, vx,
+                            vy, sx, sy, length, inv_len2, direc, vtan, orientation, rank, boxes,
+                            h_max):
+        return False
     for r in range(rows.shape[0]):
         admitted[r] = assigned[r] >= 0
         for c in range(refused.shape[1]):
@@ -80,3 +89,4 @@ def after_bus(uid, position, heading, velocity, angular_velocity, target, assign
                 wall_contacts, sent_count, along, has_ring, on_assigned, contacts, sent)
     _builtin(weights, on_assigned, distance, spacing, ring_gap, has_ring, along, desired_speed,
              max_speed, contacts, sent, total, terms)
+    return True

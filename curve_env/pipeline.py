@@ -141,7 +141,7 @@ class Pipeline:
         if self._builtin is not None:
             low, high, weights = self._builtin
             self._fused_static = (
-                self.lengths, self._preview, *self.curves[0].points_args(),
+                self.lengths, self._preview, *self.curves[0].track_args(),
                 int(cfg.n_neighbours), float(cfg.sensing_radius), task.layout.n_curves, low,
                 high, weights, float(cfg.robot.max_speed))
             """`fused.after_bus`'s arguments that stay (arrays written in place only)"""
@@ -201,11 +201,6 @@ class Pipeline:
             curve_base = m.arena * C
             starts = np.searchsorted(m.arena, np.arange(self.n_arenas + 1)).astype(np.int64)
         run = _run_of(rows)  # the rows as a slice where they are one run: views, not gathers
-        if C == 1:  # the target is curve 0: its projection, and (n, 1) views where asked
-            u, dist, point, tangent = self._project_one(rows, pos, run)
-            u_all, d_all, pt_all = u[:, None], dist[:, None], point[:, None]
-        else:
-            u_all, d_all, pt_all, tg_all = self._project_all(rows, pos, run)
         if acted is not None and (acted[0] is rows or (acted[0].shape == rows.shape
                                                        and bool((acted[0] == rows).all()))):
             dec = acted[1]  # every alive robot acted, in row order: nothing to scatter
@@ -217,35 +212,44 @@ class Pipeline:
             dec = _scatter_decoded(_default_decoded(n), ar[keep], acted[1], keep)
         else:
             dec = _default_decoded(n)
+        # a step in which the bus is idle needs no projection before it: the fused call
+        # projects then (`hint` the rows' hints), else the projection comes first
+        comm = None if acted is None else self.bus.idle(cycle, n, dec.msg_type)
+        hint = None if comm is None else self._fused_hint(run)
+        if hint is not None:
+            u, dist, point, tangent = np.empty(n), np.empty(n), np.empty((n, 2)), np.empty((n, 2))
+        elif C == 1:  # the target is curve 0: its projection, and (n, 1) views where asked
+            u, dist, point, tangent = self._project_one(rows, pos, run)
+        else:
+            u_all, d_all, pt_all, tg_all = self._project_all(rows, pos, run)
         if C == 1:  # `targets.choose` has only curve 0 to give, and admission only curve 0
+            u_all, d_all, pt_all = u[:, None], dist[:, None], point[:, None]
             pre = np.zeros(n, dtype=np.int64)
         else:
             pre = targets.choose(dec.target, C, self.assigned_local(rows), self.target[rows],
                                  d_all)
-        if acted is not None:
+        if acted is None:  # nothing sent: empty inboxes (messages in flight arrive next step)
+            comm = CommsStep(inbox=np.zeros((n, cfg.n_inbox, 7), dtype=np.float32),
+                             sent=np.zeros(n, dtype=np.int64), links=np.zeros((0, 3), dtype=np.int64))
+        elif comm is None:  # the bus is not idle: it sends and delivers
             comm = self.bus.step(cycle, rows, pos, _uids_global(dec, base, cfg.protocol)
                                  if shifted else dec,
                                  pre + curve_base if shifted else pre,
                                  d_all[:, 0] if C == 1 else d_all[np.arange(n), pre])
             if shifted:
                 _inbox_local(comm.inbox, base, cfg.protocol)
-        else:  # nothing sent: empty inboxes (messages in flight arrive at the next step)
-            comm = CommsStep(inbox=np.zeros((n, cfg.n_inbox, 7), dtype=np.float32),
-                             sent=np.zeros(n, dtype=np.int64), links=np.zeros((0, 3), dtype=np.int64))
         assigned = self.assigned_local(rows)
         target = pre if C == 1 else np.where(assigned >= 0, assigned, pre)
         joined = slice(None) if only is None else np.isin(rows, only)
-        if only is None:  # every row's memory, from the arrays themselves
-            mem = run
-            self.hint[mem], self.hinted[mem], self.target[mem] = u_all, True, target
-        else:  # the memory rows written
-            mem = rows[joined]
-            self.hint[mem], self.hinted[mem], self.target[mem] = u_all[joined], True, target[joined]
+        mem = run if only is None else rows[joined]  # the memory rows written
+        if self._builtin is not None:  # one curve, the task's own rows: one compiled call
+            out = self._fused(m, rows, run, starts, target, assigned, u, dist, point, tangent,
+                              d_all, pt_all, comm, hint, mem, joined)
+            self._remember(mem, joined, u_all, target)
+            return out
+        self._remember(mem, joined, u_all, target)
         if C > 1:
             u, dist, point, tangent = targets.on_target(target, u_all, d_all, pt_all, tg_all)
-        if self._builtin is not None:  # one curve, the task's own rows: one compiled call
-            return self._fused(m, rows, starts, target, assigned, u, dist, point, tangent, d_all,
-                               pt_all, comm, mem, joined)
         if C == 1:  # every robot on the one curve: no masks
             curvature, preview = self.curves[0].curvature_and_points(u, self._preview)
             desired = self._desired_one_curve(u)
@@ -312,21 +316,37 @@ class Pipeline:
         desired.fill(self.cfg.desired_speed)
         return desired
 
-    def _fused(self, m: Measured, rows: NDArray[np.int64], starts: NDArray[np.int64],
-               target: NDArray[np.int64], assigned: NDArray[np.int64], u: NDArray, dist: NDArray,
-               point: NDArray, tangent: NDArray, d_all: NDArray, pt_all: NDArray,
-               comm: CommsStep, mem: slice | NDArray[np.int64],
-               joined: slice | NDArray[np.bool_]) -> Observed:
+    def _fused_hint(self, run: slice | NDArray[np.int64]) -> NDArray[np.float64] | None:
+        """The hints (n,) [m] of the rows `run` if the fused call can project them itself
+        (the task's own rows on one trackable curve without a speed profile, which would need
+        u before the call; every row hinted), else None."""
+        curve = self.curves[0]
+        if self._builtin is None or not curve.trackable or curve.profiled:
+            return None
+        return self.hint[run, 0] if self._hinted(run)[1] else None
+
+    def _remember(self, mem: slice | NDArray[np.int64], joined: slice | NDArray[np.bool_],
+                  u_all: NDArray[np.float64], target: NDArray[np.int64]) -> None:
+        """The memory of rows `mem` (`joined` of this step's rows): their projections'
+        arc lengths `u_all` (n, C) [m] as the next step's hints, and their targets."""
+        self.hint[mem], self.hinted[mem], self.target[mem] = u_all[joined], True, target[joined]
+
+    def _fused(self, m: Measured, rows: NDArray[np.int64], run: slice | NDArray[np.int64],
+               starts: NDArray[np.int64], target: NDArray[np.int64], assigned: NDArray[np.int64],
+               u: NDArray, dist: NDArray, point: NDArray, tangent: NDArray, d_all: NDArray,
+               pt_all: NDArray, comm: CommsStep, hint: NDArray[np.float64] | None,
+               mem: slice | NDArray[np.int64], joined: slice | NDArray[np.bool_]) -> Observed:
         """`observe` from the projection onto the target curve on, for one curve and the
         task's built-in observation and reward (`CurveTask.builtin_rows`): the same kernels
-        in one `fused.after_bus` call, the same `Observed`."""
+        in one `fused.after_bus` call, the same `Observed`. With `hint` (the bus idle) the
+        call projects first, into `u` ... `tangent` (and their views `d_all`, `pt_all`)."""
         n = rows.size
         sc = self._scratch
         if sc is None or sc.n != n:
             sc = self._scratch = fused.Scratch(n, self._preview.size, self.cfg.n_neighbours,
                                                self.n_curves, self.spacings[0])
         pos = np.ascontiguousarray(m.position, dtype=np.float64)
-        if sc.desired is None:
+        if sc.desired is None:  # (`hint` given: not profiled, so `u` is not read)
             desired = self._desired_one_curve(u)
             if not self.curves[0].profiled:  # v_d in every row, every step: held, read only
                 desired.flags.writeable = False
@@ -341,11 +361,18 @@ class Pipeline:
         along, ring_gap, total = np.empty(n), np.empty((n, 2)), np.empty(n)
         has_ring = np.empty(n, dtype=np.bool_)
         terms = np.empty((len(rewards.TERMS), n))
-        fused.after_bus(
-            m.slot, pos, m.heading, m.velocity, m.angular_velocity, target, assigned, u, dist,
-            point, tangent, d_all, pt_all, desired, sc.spacing, self.bus.refused, rows,
-            comm.inbox, field_f, field_grad, m.robot_contacts, m.wall_contacts, comm.sent, starts,
-            *self._fused_static, *sc.arrays, obs, along, ring_gap, has_ring, total, terms)
+        args = (m.slot, pos, m.heading, m.velocity, m.angular_velocity, target, assigned, u, dist,
+                point, tangent, d_all, pt_all, desired, sc.spacing, self.bus.refused, rows,
+                comm.inbox, field_f, field_grad, m.robot_contacts, m.wall_contacts, comm.sent,
+                starts, *self._fused_static, *sc.arrays, obs, along, ring_gap, has_ring, total,
+                terms)
+        if hint is not None and not fused.after_bus(True, hint, *args):
+            # a position or hint is not finite: the projection's own checks raise, naming it
+            for arr, got in zip((u, dist, point, tangent), self._project_one(rows, pos, run)):
+                arr[...] = got
+            hint = None
+        if hint is None:
+            fused.after_bus(False, u, *args)  # `u` stands in for the hints it does not read
         obs = self.task.shaped(obs)
         if self.last_obs is not None:
             self.last_obs[mem] = obs if isinstance(joined, slice) else obs[joined]

@@ -110,3 +110,60 @@ def test_tasks_with_their_own_rows_take_the_general_path():
         env = CurveTrackingEnv(**kw)
         env.reset(seed=0)
         assert env._pipe._builtin is None, kw
+
+
+def _quiet(rng, agents) -> dict:
+    """Random actions without messages (message type NONE): the bus stays idle."""
+    acts = {}
+    for a in agents:
+        x = rng.uniform(-1, 1, 9).astype(np.float32)
+        x[3] = -1.0
+        acts[a] = x
+    return acts
+
+
+@pytest.mark.parametrize("physics", ["disc", "pymunk"])
+def test_idle_bus_steps_project_inside_the_fused_call(physics, monkeypatch):
+    """Steps without messages project onto the curve inside `fused.after_bus` (the bus
+    needs no distance then); with joins, leaves, `add_robots` and `remove_robots` (rows
+    without a hint go the general projection's way) they match the general path bitwise."""
+    import curve_env.fused as fused
+
+    tracked = []
+    kernel = fused.after_bus
+
+    def spy(track, *args):
+        tracked.append(bool(track))
+        return kernel(track, *args)
+
+    monkeypatch.setattr(fused, "after_bus", spy)
+    cfg = {"curves": "ellipse", "n_robots": 6, "physics": physics, "max_cycles": 40,
+           "max_robots": 12, "schedule": [{"t": 0.5, "add": 2}, {"t": 1.0, "remove": 1}]}
+    fast, oracle = CurveTrackingEnv(**cfg), CurveTrackingEnv(task=GeneralRows, **cfg)
+    rng = np.random.default_rng(8)
+    _same(fast.reset(seed=4)[0], oracle.reset(seed=4)[0])
+    for t in range(40):
+        if t == 15:
+            _same(fast.add_robots(1), oracle.add_robots(1))
+        if t == 25:
+            fast.remove_robots(fast.agents[:1])
+            oracle.remove_robots(oracle.agents[:1])
+        acts = _quiet(rng, fast.agents)
+        for x, y in zip(fast.step(acts), oracle.step(dict(acts))):
+            _same(x, y)
+        for field in ("u", "distance", "reward", "ring_gap"):
+            assert getattr(fast.record, field).tobytes() == getattr(oracle.record, field).tobytes()
+    # the first step (no hints yet) and the steps after joins project first, the rest inside
+    assert sum(tracked) >= 30 and not all(tracked), tracked
+
+
+def test_fused_projection_of_a_non_finite_hint_raises_naming_it():
+    """A hint that is not finite (never made by the env itself) is named as the general
+    projection names it, not computed on."""
+    env = CurveTrackingEnv(curves="circle", n_robots=3, physics="disc")
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    env.step(_quiet(rng, env.agents))
+    env._pipe.hint[1, 0] = np.nan
+    with pytest.raises(ValueError, match="hint"):
+        env.step(_quiet(rng, env.agents))

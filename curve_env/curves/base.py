@@ -116,7 +116,7 @@ class Curve:
         self._spec = None if spec is None else dict(spec)
         self._rank: NDArray[np.int64] | None = None
         self._track_args: tuple | None = None
-        """`track`'s arguments after the points and hints (built at its first call)"""
+        """`track_args()` (built at its first call)"""
         self._points_args: tuple | None = None
         """`points_args()` (built at its first call)"""
         starts = np.arange(0, m, _BOX)
@@ -268,7 +268,7 @@ class Curve:
             raise ValueError("points must be finite")
         if len(p) == 0:
             return self._projection(p, np.zeros(0, dtype=np.intp), np.zeros(0))
-        if hint is None or self._m <= 2 * _WINDOW + 1:
+        if hint is None or not self.trackable:
             seg, t = self._project_global(p)
         else:
             h = np.asarray(hint, dtype=np.float64).reshape(-1)
@@ -287,20 +287,30 @@ class Curve:
         if not (isinstance(points, np.ndarray) and isinstance(hint, np.ndarray)
                 and points.dtype == np.float64 and hint.dtype == np.float64
                 and points.ndim == 2 and points.shape[1] == 2 and hint.shape == points.shape[:1]
-                and self._m > 2 * _WINDOW + 1):
+                and self.trackable):
             p = self.project(points, hint)  # its checks name the problem
             return p.u, p.distance, p.point, p.tangent
-        args = self._track_args
-        if args is None:  # the curve's own arrays, gathered once (a tuple, not 14 lookups a step)
-            args = self._track_args = (
-                self.arc, self._vx, self._vy, self._sx, self._sy, self._seglen, self._inv_len2,
-                self._dir, self._vtan, self.length, float(self.orientation), self._tree_rank(),
-                self._boxes, self._h_max)
         n = points.shape[0]  # the outputs made here: a kernel's own arrays cost boxing
         u, q, dist, tangent = np.empty(n), np.empty((n, 2)), np.empty(n), np.empty((n, 2))
-        if not _track(points, hint, u, q, dist, tangent, *args):
+        if not _track(points, hint, u, q, dist, tangent, *self.track_args()):
             p = self.project(points, hint)  # raises, naming the problem
         return u, dist, q, tangent
+
+    @property
+    def trackable(self) -> bool:
+        """Whether `track` (`_track`) follows hints here; a curve of too few vertices for its
+        search window is always projected globally."""
+        return self._m > 2 * _WINDOW + 1
+
+    def track_args(self) -> tuple:
+        """The curve's own arrays `_track` takes after the points, hints and outputs:
+        `points_args()`, then inv_len2, direc, vtan, orientation, rank, boxes and h_max,
+        gathered once (read only when `trackable`)."""
+        if self._track_args is None:
+            self._track_args = (*self.points_args(), self._inv_len2, self._dir, self._vtan,
+                                float(self.orientation), self._tree_rank(), self._boxes,
+                                self._h_max)
+        return self._track_args
 
     def _segment_distance(
         self, p: NDArray[np.float64], seg: NDArray[np.intp]
@@ -597,11 +607,12 @@ def curvature_points(u, ds, arc, seglen, vcurv, vx, vy, sx, sy, length, curv,
 
 
 @numba.njit(cache=True)
-def _track(p, hint, u, q, dist, tangent, arc, vx, vy, sx, sy, seglen, inv_len2, direc, vtan,
-           length, orientation, rank, boxes, h_max):  # pragma: no cover
+def _track(p, hint, u, q, dist, tangent, arc, seglen, vcurv, vx, vy, sx, sy, length, inv_len2,
+           direc, vtan, orientation, rank, boxes, h_max):  # pragma: no cover
     """`_local_search`, `_global_search` for the points it lost, then `_closest`, into u (n,),
-    point `q` (n, 2), distance (n,), tangent (n, 2); returns whether it did: nothing is
-    computed (False) if a point or hint is not finite."""
+    point `q` (n, 2), distance (n,), tangent (n, 2), with the curve's `Curve.track_args()`
+    (`vcurv` is not read); returns whether it did: nothing is computed (False) if a point or
+    hint is not finite."""
     n = p.shape[0]
     for r in range(n):
         if not (math.isfinite(p[r, 0]) and math.isfinite(p[r, 1]) and math.isfinite(hint[r])):

@@ -52,9 +52,12 @@ from curve_env.env import INFO_KEYS
 SIZES = (1, 10, 100, 1000)
 PHASES = ("actions", "physics", "state", "projection", "comms", "after_bus", "dicts")
 """timed phases of a step (physics: the world's `drive`, which for disc physics reads the live
-state in the same compiled call, so its state is 0 there; after_bus: the pipeline's one compiled
-call for preview points, rings, neighbours, observation and reward rows, with the Python around
-it, `Pipeline._fused`); the rest (target choice, the pipeline's memory, records) is glue"""
+state in the same compiled call, so its state is 0 there; projection: onto the curve before the
+bus, which on a step without messages (the benchmark's) the fused call does instead, so it is 0
+then; comms: the bus, `MessageBus.idle` alone on such a step; after_bus: the pipeline's one
+compiled call for the projection where the bus is idle, preview points, rings, neighbours,
+observation and reward rows, with the Python around it, `Pipeline._fused`); the rest (target
+choice, the pipeline's memory, records) is glue"""
 
 
 def _arena_for(n: int) -> tuple[float, float]:
@@ -201,6 +204,7 @@ def phase_split(n: int, steps: int, physics: str = "pymunk") -> tuple[float, dic
     env._pipe._project_one = timed("projection", env._pipe._project_one)
     env._pipe._project_all = timed("projection", env._pipe._project_all)
     env._bus.step = timed("comms", env._bus.step)
+    env._bus.idle = timed("comms", env._bus.idle)
     env._agent_dicts = timed("dicts", env._agent_dicts)
     env._pipe._fused = timed("after_bus", env._pipe._fused)
     try:

@@ -576,14 +576,16 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
 
     def _step_record(self, cycle: int, st, out: Observed) -> StepRecord:
         """The `StepRecord` of control step `cycle` from the world's live state `st` after it
-        and what the pipeline made of it (`out`)."""
+        and what the pipeline made of it (`out`); copies of the per-row results the pipeline
+        holds for its next step (`fused.Scratch`)."""
         return StepRecord(
             time=cycle * self.cfg.control_dt, slots=st.slots, position=st.position,
             heading=st.heading, velocity=st.velocity, target=out.target, assigned=out.assigned,
-            u=out.u, distance=out.distance, along_speed=out.along_speed,
-            desired_speed=out.desired_speed, ring_gap=out.ring_gap, has_ring=out.has_ring,
-            robot_contacts=st.robot_contacts, wall_contacts=st.wall_contacts,
-            reward=out.reward, terms=dict(zip(self.reward_terms, out.terms)), links=out.links,
+            u=out.u.copy(), distance=out.distance.copy(), along_speed=out.along_speed.copy(),
+            desired_speed=out.desired_speed, ring_gap=out.ring_gap.copy(),
+            has_ring=out.has_ring.copy(), robot_contacts=st.robot_contacts,
+            wall_contacts=st.wall_contacts, reward=out.reward.copy(),
+            terms=dict(zip(self.reward_terms, out.terms.copy())), links=out.links,
         )
 
     def _obs_out(self, row: NDArray[np.float32]):

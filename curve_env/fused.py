@@ -10,7 +10,10 @@ one at a time (`curve_env.curves.base.curvature_points`, `neighbours._grouped_ri
 and the Python around it builds inputs and outputs, several microseconds a phase at 10 robots.
 
 `Scratch` holds the arrays only the call reads back (curvature, preview points, ring rows,
-neighbour rows, ...), made once per row count; what the step hands out is new each step.
+neighbour rows, ...), and the per-row results a step hands on only to be copied (projection,
+rewards, terms, rings: the env copies them into its `StepRecord`, the batched env into its
+per-slot arrays), made once per row count; the observations, handed out as they are, are new
+each step.
 """
 
 from __future__ import annotations
@@ -29,8 +32,16 @@ class Scratch:
     """The fused call's inner arrays for n rows (P preview points, K neighbours, C curves)."""
 
     def __init__(self, n: int, n_preview: int, n_neighbours: int, n_curves: int,
-                 spacing: float) -> None:
+                 spacing: float, n_terms: int) -> None:
         self.n = n
+        u, distance, point = np.empty(n), np.empty(n), np.empty((n, 2))
+        self.projection = (u, distance, point, np.empty((n, 2)), u[:, None], distance[:, None],
+                           point[:, None])
+        """the rows' u [m], distance [m], point [m], tangent (n,) (n,) (n, 2) (n, 2), and
+        u, distance and point as (n, 1) and (n, 1, 2) views (the C = 1 forms)"""
+        self.results = (np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.bool_), np.empty(n),
+                        np.empty((n_terms, n)))
+        """the rows' along speed [m/s], ring gaps [m], has_ring, reward and reward terms (T, n)"""
         self.spacing = np.full(n, spacing)
         """(n,) the one curve's spacing u_d [m] in every row"""
         self.field_f = np.zeros(n)  # stays zero for a curve that is not implicit

@@ -78,7 +78,10 @@ class Measured:
 
 @dataclass(slots=True)
 class Observed:
-    """What the phases produced for the rows of a `Measured` (not frozen, as `Measured`)."""
+    """What the phases produced for the rows of a `Measured` (not frozen, as `Measured`).
+
+    `obs` is new at each `observe`; other arrays may be the pipeline's own (`fused.Scratch`),
+    rewritten by its next `observe`: a caller copies what it keeps."""
 
     rows: NDArray[np.int64]  # (n,) global rows
     obs: NDArray[np.float32]  # (n, D)
@@ -216,14 +219,14 @@ class Pipeline:
         # projects then (`hint` the rows' hints), else the projection comes first
         comm = None if acted is None else self.bus.idle(cycle, n, dec.msg_type)
         hint = None if comm is None else self._fused_hint(run)
-        if hint is not None:
-            u, dist, point, tangent = np.empty(n), np.empty(n), np.empty((n, 2)), np.empty((n, 2))
+        if hint is not None:  # into the fused call's held rows (and their (n, 1) views)
+            u, dist, point, tangent, u_all, d_all, pt_all = self._scratch_for(n).projection
         elif C == 1:  # the target is curve 0: its projection, and (n, 1) views where asked
             u, dist, point, tangent = self._project_one(rows, pos, run)
+            u_all, d_all, pt_all = u[:, None], dist[:, None], point[:, None]
         else:
             u_all, d_all, pt_all, tg_all = self._project_all(rows, pos, run)
         if C == 1:  # `targets.choose` has only curve 0 to give, and admission only curve 0
-            u_all, d_all, pt_all = u[:, None], dist[:, None], point[:, None]
             pre = np.zeros(n, dtype=np.int64)
         else:
             pre = targets.choose(dec.target, C, self.assigned_local(rows), self.target[rows],
@@ -316,6 +319,15 @@ class Pipeline:
         desired.fill(self.cfg.desired_speed)
         return desired
 
+    def _scratch_for(self, n: int) -> fused.Scratch:
+        """The fused call's scratch for n rows, held until n changes."""
+        sc = self._scratch
+        if sc is None or sc.n != n:
+            sc = self._scratch = fused.Scratch(n, self._preview.size, self.cfg.n_neighbours,
+                                               self.n_curves, self.spacings[0],
+                                               len(rewards.TERMS))
+        return sc
+
     def _fused_hint(self, run: slice | NDArray[np.int64]) -> NDArray[np.float64] | None:
         """The hints (n,) [m] of the rows `run` if the fused call can project them itself
         (the task's own rows on one trackable curve without a speed profile, which would need
@@ -341,10 +353,7 @@ class Pipeline:
         in one `fused.after_bus` call, the same `Observed`. With `hint` (the bus idle) the
         call projects first, into `u` ... `tangent` (and their views `d_all`, `pt_all`)."""
         n = rows.size
-        sc = self._scratch
-        if sc is None or sc.n != n:
-            sc = self._scratch = fused.Scratch(n, self._preview.size, self.cfg.n_neighbours,
-                                               self.n_curves, self.spacings[0])
+        sc = self._scratch_for(n)
         pos = np.ascontiguousarray(m.position, dtype=np.float64)
         if sc.desired is None:  # (`hint` given: not profiled, so `u` is not read)
             desired = self._desired_one_curve(u)
@@ -358,9 +367,12 @@ class Pipeline:
         else:
             field_f, field_grad = field_at(self.fields, target, pos)
         obs = np.empty((n, self._builtin[0].shape[0]), dtype=np.float32)
-        along, ring_gap, total = np.empty(n), np.empty((n, 2)), np.empty(n)
-        has_ring = np.empty(n, dtype=np.bool_)
-        terms = np.empty((len(rewards.TERMS), n))
+        if isinstance(joined, slice):  # every row: held results (the last record is read)
+            along, ring_gap, has_ring, total, terms = sc.results
+        else:  # `add_robots`: the last step's record, built when read, holds the held ones
+            along, ring_gap, total = np.empty(n), np.empty((n, 2)), np.empty(n)
+            has_ring = np.empty(n, dtype=np.bool_)
+            terms = np.empty((len(rewards.TERMS), n))
         args = (m.slot, pos, m.heading, m.velocity, m.angular_velocity, target, assigned, u, dist,
                 point, tangent, d_all, pt_all, desired, sc.spacing, self.bus.refused, rows,
                 comm.inbox, field_f, field_grad, m.robot_contacts, m.wall_contacts, comm.sent,

@@ -10,8 +10,11 @@ from benchmarks import throughput
 def test_phase_split_covers_every_phase_of_the_step():
     step, split = throughput.phase_split(10, 5)
     assert set(split) == set(throughput.PHASES) | {"glue"}
-    # every wrapped phase ran (a renamed env function would leave its timer at 0 or raise)
-    assert all(split[p] > 0 for p in throughput.PHASES), split
+    # every wrapped phase ran (a renamed env function would leave its timer at 0 or raise),
+    # but the projection before the bus: the benchmark's actions send no messages, so the
+    # fused call projects (`throughput.PHASES`)
+    assert split["projection"] == 0.0, split
+    assert all(split[p] > 0 for p in throughput.PHASES if p != "projection"), split
     assert step > 0
 
 
@@ -49,10 +52,11 @@ def test_batched_env_benchmark_measures_every_part():
 
 
 def test_phase_split_of_the_disc_backend_covers_every_phase():
-    """Every phase is timed; the disc world reads its state inside `drive` (physics)."""
+    """Every phase is timed; the disc world reads its state inside `drive` (physics), and
+    the fused call projects on these steps without messages."""
     _, split = throughput.phase_split(10, 5, physics="disc")
-    assert all(split[p] > 0 for p in throughput.PHASES if p != "state"), split
-    assert split["state"] == 0.0  # no separate read
+    assert all(split[p] > 0 for p in throughput.PHASES if p not in ("state", "projection")), split
+    assert split["state"] == 0.0 and split["projection"] == 0.0  # no separate read or projection
     assert throughput.make_env(2, physics="disc").unwrapped.cfg.physics == "disc"
 
 

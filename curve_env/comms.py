@@ -327,7 +327,8 @@ class MessageBus(BusSettings):
     def idle(self, step: int, n: int, msg_type: NDArray[np.int64]) -> CommsStep | None:
         """`step`'s result for n alive robots whose actions' message types are `msg_type` (n,)
         if nothing is sent (every type NONE) and no message is in flight: then nothing is sent
-        or delivered, and the step needs neither positions nor targets. None otherwise."""
+        or delivered, and the step needs neither positions nor targets. None otherwise: then
+        `step` sends and delivers."""
         # count_nonzero: a third of `.any()`'s time at n = 10
         if self._queue[1] == self._queue[0] and not np.count_nonzero(msg_type):
             self._step = step

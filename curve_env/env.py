@@ -459,7 +459,10 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         try:  # fast path: every action present, numeric and of the right shape
-            out = np.array([actions[name] for name in acting], dtype=np.float64)
+            rows = [actions[name] for name in acting]
+            out = np.array(rows)  # float32 or float64 as given: the codec reads either
+            if out.dtype != np.float32 and out.dtype != np.float64:
+                out = np.array(rows, dtype=np.float64)  # ints, bools, ...: numpy's conversion
         except (KeyError, TypeError, ValueError):
             out = None  # `_checked_actions` names the first offending agent
         # as many actions as actors, each of them named: no other name (no stray) to check

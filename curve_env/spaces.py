@@ -131,7 +131,9 @@ def _decode(a, n_target, n_type, n_uid, motion, bins, bits):  # pragma: no cover
     """Clip (n, 9) actions to [-1, 1]; into motion (n, 2), the five binned fields (5, n) as
     bin - 1 (bin for the message type) and the two bits (2, n); returns whether every value of
     `a` is finite. A field of B bins decodes x in [-1, 1] to bin clip(floor((x + 1) / 2 * B),
-    0, B - 1). The outputs are the caller's: a kernel's own arrays cost boxing."""
+    0, B - 1). `a` float32 or float64: a float32 value is widened exactly to float64 before any
+    arithmetic, so both give the same bits. The outputs are the caller's: a kernel's own arrays
+    cost boxing."""
     n = a.shape[0]
     sizes = (n_target, n_type, n_uid, n_uid, n_uid)
     finite = True
@@ -172,7 +174,9 @@ class ActionCodec:
 
     def _decoded(self, actions: NDArray) -> tuple[DecodedActions, bool]:
         """(`decode`, whether every value of `actions` is finite)."""
-        a = np.asarray(actions, dtype=np.float64)
+        a = actions  # float32 or float64 arrays as they are (`_decode` widens float32 exactly)
+        if not (isinstance(a, np.ndarray) and (a.dtype == np.float32 or a.dtype == np.float64)):
+            a = np.asarray(a, dtype=np.float64)
         if a.ndim != 2 or a.shape[1] != ACTION_DIM:
             raise ValueError(f"actions must have shape (n, {ACTION_DIM}), got {a.shape}")
         n = a.shape[0]

@@ -77,6 +77,11 @@ class OracleBus(BusSettings):
         if self._flight:
             self._flight = deque(m for m in self._flight if m.sender not in gone and m.to not in gone)
 
+    def idle(self, step: int, n: int, msg_type: NDArray[np.int64]) -> None:
+        """Never idle ahead of `step` (None: the pipeline calls `step`, which handles every
+        step, the idle ones included)."""
+        return None
+
     def step(self, step: int, slots: NDArray[np.int64], positions: NDArray,
              dec: DecodedActions, target: NDArray[np.int64],
              target_distance: NDArray[np.float64]) -> CommsStep:

@@ -14,7 +14,7 @@ import pytest
 
 import curve_env
 from curve_env import closed_curve_v0
-from curve_env.env import INFO_KEYS, LIGHT_INFO_KEYS
+from curve_env.env import INFO_KEYS, LIGHT_INFO_KEYS, CurveTrackingEnv
 from curve_env.spaces import Message, MsgType
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -325,3 +325,38 @@ def test_package_functions_survive_importing_the_env_module():
     import curve_env.env
 
     assert callable(curve_env.env) and callable(curve_env.parallel_env)
+
+
+def test_float32_and_float64_actions_decode_to_the_same_bits():
+    """The codec reads float32 actions as they are and float64 ones too: every decoded field
+    has the same bits, at bin edges, outside [-1, 1] and at signed zeros; a NaN or an inf is
+    refused either way. Envs stepped with either give the same steps."""
+    env = CurveTrackingEnv(curves=["circle", "ellipse"], n_robots=4, physics="disc")
+    codec = env.codec
+    rng = np.random.default_rng(5)
+    # bin edges -1 + 2 b / B of each field (3 target, 5 type, 17 uid bins) and their float32
+    # neighbours, where a float32 product (x + 1) / 2 * B would round across an integer
+    edges = np.concatenate([-1.0 + 2.0 * np.arange(n + 1) / n for n in (3, 5, 17)])
+    edges = edges.astype(np.float32)
+    near = np.concatenate([edges, np.nextafter(edges, np.float32(2)),
+                           np.nextafter(edges, np.float32(-2))])
+    special = np.array([-1.0, 1.0, -0.0, 0.0, 1e-45, -1e-45, 3e38, -3e38, 1.0000001, -1.0000001])
+    vals = np.concatenate([rng.uniform(-1.5, 1.5, 900), near, special])
+    a32 = rng.permutation(np.resize(vals, 9 * (vals.size // 9 + 1))).astype(np.float32)
+    a32 = a32.reshape(-1, 9)
+    got, want = codec.decode_finite(a32), codec.decode_finite(a32.astype(np.float64))
+    for f in ("motion", "target", "msg_type", "to", "uid_k", "uid_j", "b0", "b1"):
+        x, y = getattr(got, f), getattr(want, f)
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f
+    for bad in (np.nan, np.inf):
+        a = a32.copy()
+        a[3, 4] = bad
+        assert codec.decode_finite(a) is None and codec.decode_finite(a.astype(np.float64)) is None
+    e32, e64 = (CurveTrackingEnv(curves="circle", n_robots=4, physics="disc") for _ in range(2))
+    e32.reset(seed=1)
+    e64.reset(seed=1)
+    for _ in range(20):
+        acts = {a: rng.uniform(-1, 1, 9).astype(np.float32) for a in e32.agents}
+        o32, r32, *_ = e32.step(acts)
+        o64, r64, *_ = e64.step({a: x.astype(np.float64) for a, x in acts.items()})
+        assert r32 == r64 and all(o32[a].tobytes() == o64[a].tobytes() for a in o32)

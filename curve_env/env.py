@@ -78,7 +78,6 @@ Version History
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import repeat
 
 import gymnasium
 import numpy as np
@@ -119,18 +118,21 @@ def info_keys(terms: tuple[str, ...], infos: str) -> tuple[str, ...]:
     return (*reward_keys, *TRACKING_INFO_KEYS, "left") if infos == "full" else (*reward_keys, "left")
 
 
-def info_builder(keys: tuple[str, ...]):
-    """A function of agent names (n,) and len(`keys`) columns of n values each returning
-    {name: info dict {keys[i]: column i's value}}.
+def info_builder(keys: tuple[str, ...], fixed: dict | None = None):
+    """A function of agent names (n,) and one column of n values per key of `keys` not in
+    `fixed` returning {name: info dict {key: its column's value, or `fixed`'s}}.
 
     Its body is one dict comprehension over the zipped columns whose inner dict is a dict
     display with `keys` as constants, which CPython builds presized in one instruction: about
     half the time of `dict(zip(keys, values))` for the 16 keys of `infos="full"`, with no call
     and no row tuple per agent."""
-    args = ", ".join(f"v{i}" for i in range(len(keys)))
-    items = ", ".join(f"{k!r}: v{i}" for i, k in enumerate(keys))
+    fixed = fixed or {}
+    cols = [k for k in keys if k not in fixed]
+    args = ", ".join(f"v{i}" for i in range(len(cols)))
+    value = {k: f"v{i}" for i, k in enumerate(cols)} | {k: repr(v) for k, v in fixed.items()}
+    items = ", ".join(f"{k!r}: {value[k]}" for k in keys)
     scope: dict = {}
-    exec(f"def info_dicts(names, {args}):\n"  # noqa: S102 (keys are str)
+    exec(f"def info_dicts(names, {args}):\n"  # noqa: S102 (keys are str, fixed values reprs)
          f"    return {{a: {{{items}}} for a, {args} in zip(names, {args})}}\n", scope)
     return scope["info_dicts"]
 
@@ -218,7 +220,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         """the reward terms this env weighs and reports (`reward_<term>` infos), in order"""
         self.info_keys = info_keys(self.reward_terms, cfg.infos)
         """every agent's info keys (the same each step)"""
-        self._info_dicts = info_builder(self.info_keys)
+        self._info_dicts = info_builder(self.info_keys, {"left": False})
         self._plan = SchedulePlan.for_config(cfg)
         """the schedule as control steps and slots (`curve_env.schedule`)"""
         self.agents: list[str] = []
@@ -615,7 +617,7 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
                        out.robot_contacts, out.wall_contacts, out.sent)
             cols += [a.tolist() for a in tracked] if every else [a[keep].tolist()
                                                                  for a in tracked]
-        return obs_d, rew_d, self._info_dicts(names, *cols, repeat(False))  # left: False
+        return obs_d, rew_d, self._info_dicts(names, *cols)
 
     def _departure_info(self, slot: int, prev: StepRecord) -> dict:
         """The info of a robot taken out by `remove_robots` in the step it did not act in."""

@@ -138,6 +138,11 @@ class Pipeline:
         self._builtin = task.builtin_rows() if self.n_curves == 1 else None
         """(low, high, weights) for the fused phases after the bus (`_fused`), None: the task's
         own `observe` and `reward` one phase at a time"""
+        curve = self.curves[0]
+        self._fused_tracks = (self._builtin is not None and curve.trackable
+                              and not curve.profiled)
+        """the fused call projects on idle-bus steps (one trackable curve without a speed
+        profile, which would need u before the call)"""
         self._scratch: fused.Scratch | None = None
         self._one_arena = np.array([0, -1], dtype=np.int64)
         """`_starts_of`'s last starts (no rows yet: -1)"""
@@ -330,10 +335,8 @@ class Pipeline:
 
     def _fused_hint(self, run: slice | NDArray[np.int64]) -> NDArray[np.float64] | None:
         """The hints (n,) [m] of the rows `run` if the fused call can project them itself
-        (the task's own rows on one trackable curve without a speed profile, which would need
-        u before the call; every row hinted), else None."""
-        curve = self.curves[0]
-        if self._builtin is None or not curve.trackable or curve.profiled:
+        (`_fused_tracks`, every row hinted), else None."""
+        if not self._fused_tracks:
             return None
         return self.hint[run, 0] if self._hinted(run)[1] else None
 
@@ -388,11 +391,10 @@ class Pipeline:
         obs = self.task.shaped(obs)
         if self.last_obs is not None:
             self.last_obs[mem] = obs if isinstance(joined, slice) else obs[joined]
-        return Observed(rows=rows, obs=obs, reward=total, terms=terms, target=target,
-                        assigned=assigned, u=u, distance=dist, along_speed=along,
-                        desired_speed=desired, ring_gap=ring_gap, has_ring=has_ring,
-                        sent=comm.sent, robot_contacts=m.robot_contacts,
-                        wall_contacts=m.wall_contacts, links=comm.links)
+        # in the fields' order (positional: a third of the keywords' time at 16 fields)
+        return Observed(rows, obs, total, terms, target, assigned, u, dist, along, desired,
+                        ring_gap, has_ring, comm.sent, m.robot_contacts, m.wall_contacts,
+                        comm.links)
 
     def _project_one(self, rows: NDArray[np.int64], pos: NDArray,
                      run: slice | NDArray[np.int64]):

@@ -34,13 +34,16 @@ class Scratch:
     def __init__(self, n: int, n_preview: int, n_neighbours: int, n_curves: int,
                  spacing: float, n_terms: int) -> None:
         self.n = n
-        u, distance, point = np.empty(n), np.empty(n), np.empty((n, 2))
+        self.info_floats = np.empty((n_terms + 3, n))
+        """(T + 3, n) the rows' reward terms, u [m], distance [m] and along speed [m/s]: the
+        float info columns in the infos' order, as one array (one `tolist` for all of them)"""
+        terms, u, distance, along = (self.info_floats[:n_terms], *self.info_floats[n_terms:])
+        point = np.empty((n, 2))
         self.projection = (u, distance, point, np.empty((n, 2)), u[:, None], distance[:, None],
                            point[:, None])
         """the rows' u [m], distance [m], point [m], tangent (n,) (n,) (n, 2) (n, 2), and
         u, distance and point as (n, 1) and (n, 1, 2) views (the C = 1 forms)"""
-        self.results = (np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.bool_), np.empty(n),
-                        np.empty((n_terms, n)))
+        self.results = (along, np.empty((n, 2)), np.empty(n, dtype=np.bool_), np.empty(n), terms)
         """the rows' along speed [m/s], ring gaps [m], has_ring, reward and reward terms (T, n)"""
         self.spacing = np.full(n, spacing)
         """(n,) the one curve's spacing u_d [m] in every row"""

@@ -99,6 +99,9 @@ class Observed:
     robot_contacts: NDArray[np.int64]  # (n,) during the step
     wall_contacts: NDArray[np.int64]  # (n,)
     links: NDArray[np.int64]  # (m, 3) sender row, receiver row, message type
+    info_floats: NDArray[np.float64] | None = None
+    """(T + 3, n) `terms`, `u`, `distance` and `along_speed` where they are the rows of one
+    array (`fused.Scratch.info_floats`), else None"""
 
 
 class Pipeline:
@@ -394,7 +397,8 @@ class Pipeline:
         # in the fields' order (positional: a third of the keywords' time at 16 fields)
         return Observed(rows, obs, total, terms, target, assigned, u, dist, along, desired,
                         ring_gap, has_ring, comm.sent, m.robot_contacts, m.wall_contacts,
-                        comm.links)
+                        comm.links, sc.info_floats if u.base is sc.info_floats
+                        and terms.base is sc.info_floats else None)
 
     def _project_one(self, rows: NDArray[np.int64], pos: NDArray,
                      run: slice | NDArray[np.int64]):

@@ -80,7 +80,6 @@ class OracleBus(BusSettings):
     def idle(self, step: int, n: int, msg_type: NDArray[np.int64]) -> None:
         """Never idle ahead of `step` (None: the pipeline calls `step`, which handles every
         step, the idle ones included)."""
-        return None
 
     def step(self, step: int, slots: NDArray[np.int64], positions: NDArray,
              dec: DecodedActions, target: NDArray[np.int64],

@@ -127,7 +127,7 @@ def test_idle_bus_steps_project_inside_the_fused_call(physics, monkeypatch):
     """Steps without messages project onto the curve inside `fused.after_bus` (the bus
     needs no distance then); with joins, leaves, `add_robots` and `remove_robots` (rows
     without a hint go the general projection's way) they match the general path bitwise."""
-    import curve_env.fused as fused
+    from curve_env import fused
 
     tracked = []
     kernel = fused.after_bus

@@ -373,9 +373,9 @@ class Pipeline:
         else:
             field_f, field_grad = field_at(self.fields, target, pos)
         obs = np.empty((n, self._builtin[0].shape[0]), dtype=np.float32)
-        if isinstance(joined, slice):  # every row: held results (the last record is read)
+        if isinstance(joined, slice):  # a step's or a reset's rows: the held results
             along, ring_gap, has_ring, total, terms = sc.results
-        else:  # `add_robots`: the last step's record, built when read, holds the held ones
+        else:  # `add_robots`: the last step's record, built when read, may hold the held ones
             along, ring_gap, total = np.empty(n), np.empty((n, 2)), np.empty(n)
             has_ring = np.empty(n, dtype=np.bool_)
             terms = np.empty((len(rewards.TERMS), n))

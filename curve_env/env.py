@@ -611,16 +611,14 @@ class CurveTrackingEnv(ParallelEnv, EzPickle):
         mode = self.cfg.infos
         if mode == "none":
             return obs_d, rew_d, {a: {} for a in names}
-        if mode == "full" and every and out.info_floats is not None:  # one block: one call
-            ints = (out.target, out.assigned, out.robot_contacts, out.wall_contacts, out.sent)
-            cols = out.info_floats.tolist() + [a.tolist() for a in ints]
-            return obs_d, rew_d, self._info_dicts(names, *cols)
-        cols = (out.terms if every else out.terms[:, keep]).tolist()
-        if mode == "full":
-            tracked = (out.u, out.distance, out.along_speed, out.target, out.assigned,
-                       out.robot_contacts, out.wall_contacts, out.sent)
-            cols += [a.tolist() for a in tracked] if every else [a[keep].tolist()
-                                                                 for a in tracked]
+        if mode == "full" and every and out.info_floats is not None:
+            cols = out.info_floats.tolist()  # terms, u, distance, along speed: one call
+            more = (out.target, out.assigned, out.robot_contacts, out.wall_contacts, out.sent)
+        else:
+            cols = (out.terms if every else out.terms[:, keep]).tolist()
+            more = (out.u, out.distance, out.along_speed, out.target, out.assigned,
+                    out.robot_contacts, out.wall_contacts, out.sent) if mode == "full" else ()
+        cols += [a.tolist() for a in more] if every else [a[keep].tolist() for a in more]
         return obs_d, rew_d, self._info_dicts(names, *cols)
 
     def _departure_info(self, slot: int, prev: StepRecord) -> dict:
